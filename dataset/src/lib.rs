@@ -1,0 +1,23 @@
+//! The on-disk schema of hgbench, shared by the generator (which writes it) and the models and
+//! evaluation (which read it). One HDF5 file per scene, a JSON manifest per dataset.
+//! See the README's "Dataset files" section for the layout as h5py sees it.
+
+pub mod error;
+pub mod export;
+pub mod manifest;
+pub mod material;
+pub mod normal_grid;
+pub mod obstacle;
+pub mod scene;
+pub mod stats;
+
+pub use error::{DatasetError, Result};
+pub use manifest::{Manifest, Split};
+pub use material::{Material, MaterialParams};
+pub use normal_grid::NormalGrid;
+pub use obstacle::{ObstacleKind, ObstacleRecord};
+pub use scene::{Scene, SceneHeader};
+pub use stats::{ComponentStats, NormalisationStats};
+
+/// Bumped whenever the layout of a scene file or the manifest changes.
+pub const SCHEMA_VERSION: u32 = 1;

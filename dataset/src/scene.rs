@@ -1,0 +1,303 @@
+//! One scene per HDF5 file. Layout (as h5py sees it):
+//!
+//! ```text
+//! /positions            f32 [frames, particles, 3]   chunked per frame, shuffle + deflate
+//! /particle_type        u8  [particles]              Material code: 0 water, 1 sand, 2 snow
+//! /substeps             u32 [frames]                 MPM substeps that led to each frame (0 for frame 0)
+//! /materials/<name>     attributes: density, youngs_modulus, poisson_ratio, ...
+//! /obstacles/kind       u8  [K]                      ObstacleKind code
+//! /obstacles/centre     f32 [K, 3]
+//! /obstacles/size       f32 [K, 3]
+//! /obstacles/rotation   f32 [K, 3, 3]                row-major, local -> world
+//! /obstacle_normals/cells    i32 [C, 3]              sparse normal grid (attribute cell_size)
+//! /obstacle_normals/normals  f32 [C, 3]
+//! attributes on /: schema_version, split, index, seed, dx, frame_dt, gravity, frames,
+//!                  particles, domain_min, domain_max, generator_version, config
+//! ```
+
+use std::path::Path;
+
+use hdf5::types::VarLenUnicode;
+
+use crate::error::{io_at, DatasetError, Hdf5Context, Result};
+use crate::{Material, MaterialParams, NormalGrid, ObstacleKind, ObstacleRecord, SCHEMA_VERSION};
+
+/// Scalar facts about a scene: everything but the arrays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneHeader {
+    pub split: String,
+    pub index: u32,
+    /// The dataset seed; the scene's random stream is (seed, split, index).
+    pub seed: u64,
+    pub dx: f32,
+    pub frame_dt: f32,
+    pub gravity: f32,
+    pub frames: usize,
+    pub particles: usize,
+    pub domain_min: [f32; 3],
+    pub domain_max: [f32; 3],
+    pub generator_version: String,
+    /// The dataset config (TOML) that produced the scene, verbatim.
+    pub config: String,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    pub header: SceneHeader,
+    pub particle_type: Vec<Material>,
+    /// `frames * particles * 3`, frame-major.
+    pub positions: Vec<f32>,
+    pub substeps: Vec<u32>,
+    /// Parameters of the materials this scene's particles use.
+    pub materials: Vec<(Material, MaterialParams)>,
+    pub obstacles: Vec<ObstacleRecord>,
+    pub normal_grid: NormalGrid,
+}
+
+impl Scene {
+    /// Positions of frame `t`, `particles * 3` values.
+    pub fn frame(&self, t: usize) -> &[f32] {
+        let n = self.header.particles * 3;
+        &self.positions[t * n..(t + 1) * n]
+    }
+
+    /// Writes to `<path>.tmp` and renames it into place, so a file at `path` is always complete.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        self.check_shapes(path)?;
+        let tmp = path.with_extension("h5.tmp");
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(io_at(dir))?;
+        }
+        self.write_to(&tmp)?;
+        std::fs::rename(&tmp, path).map_err(io_at(path))
+    }
+
+    fn check_shapes(&self, path: &Path) -> Result<()> {
+        let h = &self.header;
+        let bad = |what: String| Err(DatasetError::Invalid { path: path.to_path_buf(), what });
+        if self.positions.len() != h.frames * h.particles * 3 {
+            return bad(format!(
+                "positions hold {} values, header says {} frames x {} particles x 3",
+                self.positions.len(),
+                h.frames,
+                h.particles
+            ));
+        }
+        if self.particle_type.len() != h.particles {
+            return bad(format!("{} particle types for {} particles", self.particle_type.len(), h.particles));
+        }
+        if self.substeps.len() != h.frames {
+            return bad(format!("{} substep counts for {} frames", self.substeps.len(), h.frames));
+        }
+        Ok(())
+    }
+
+    fn write_to(&self, path: &Path) -> Result<()> {
+        let h = &self.header;
+        let file = hdf5::File::create(path).at(path, "create")?;
+        let frames = h.frames.max(1);
+        let chunk_particles = h.particles.max(1);
+        file.new_dataset::<f32>()
+            .shape([h.frames, h.particles, 3])
+            .chunk([1.min(frames), chunk_particles, 3])
+            .shuffle()
+            .deflate(4)
+            .create("positions")
+            .and_then(|d| d.write_raw(&self.positions))
+            .at(path, "write /positions")?;
+        let types: Vec<u8> = self.particle_type.iter().map(|m| m.code()).collect();
+        write_array(&file, path, "particle_type", &types, &[h.particles])?;
+        write_array(&file, path, "substeps", &self.substeps, &[h.frames])?;
+
+        let materials = file.create_group("materials").at(path, "create /materials")?;
+        for (m, p) in &self.materials {
+            let g = materials.create_group(m.name()).at(path, "create /materials/<name>")?;
+            for (name, value) in MaterialParams::FIELDS.iter().zip(p.to_array()) {
+                write_scalar_attr(&g, path, name, value)?;
+            }
+        }
+
+        let obstacles = file.create_group("obstacles").at(path, "create /obstacles")?;
+        let k = self.obstacles.len();
+        let kinds: Vec<u8> = self.obstacles.iter().map(|o| o.kind.code()).collect();
+        let centres: Vec<f32> = self.obstacles.iter().flat_map(|o| o.centre).collect();
+        let sizes: Vec<f32> = self.obstacles.iter().flat_map(|o| o.size).collect();
+        let rotations: Vec<f32> = self.obstacles.iter().flat_map(|o| o.rotation.into_iter().flatten()).collect();
+        write_array(&obstacles, path, "kind", &kinds, &[k])?;
+        write_array(&obstacles, path, "centre", &centres, &[k, 3])?;
+        write_array(&obstacles, path, "size", &sizes, &[k, 3])?;
+        write_array(&obstacles, path, "rotation", &rotations, &[k, 3, 3])?;
+        let names: Vec<&str> = ObstacleKind::ALL.iter().map(|k| k.name()).collect();
+        write_string_attr(&obstacles, path, "kind_names", &names.join(","))?;
+
+        let grid = file.create_group("obstacle_normals").at(path, "create /obstacle_normals")?;
+        let c = self.normal_grid.len();
+        let cells: Vec<i32> = self.normal_grid.cells.iter().flatten().copied().collect();
+        let normals: Vec<f32> = self.normal_grid.normals.iter().flatten().copied().collect();
+        write_array(&grid, path, "cells", &cells, &[c, 3])?;
+        write_array(&grid, path, "normals", &normals, &[c, 3])?;
+        write_scalar_attr(&grid, path, "cell_size", self.normal_grid.cell_size)?;
+
+        write_scalar_attr(&file, path, "schema_version", SCHEMA_VERSION)?;
+        write_string_attr(&file, path, "split", &h.split)?;
+        write_scalar_attr(&file, path, "index", h.index)?;
+        write_scalar_attr(&file, path, "seed", h.seed)?;
+        write_scalar_attr(&file, path, "dx", h.dx)?;
+        write_scalar_attr(&file, path, "frame_dt", h.frame_dt)?;
+        write_scalar_attr(&file, path, "gravity", h.gravity)?;
+        write_scalar_attr(&file, path, "frames", h.frames as u64)?;
+        write_scalar_attr(&file, path, "particles", h.particles as u64)?;
+        write_vec_attr(&file, path, "domain_min", &h.domain_min)?;
+        write_vec_attr(&file, path, "domain_max", &h.domain_max)?;
+        write_string_attr(&file, path, "generator_version", &h.generator_version)?;
+        write_string_attr(&file, path, "config", &h.config)?;
+        file.close().at(path, "close")
+    }
+
+    /// Reads the header only (no positions): cheap, for listings and resumption checks.
+    pub fn read_header(path: &Path) -> Result<SceneHeader> {
+        let file = open(path)?;
+        read_header_of(&file, path)
+    }
+
+    pub fn read(path: &Path) -> Result<Scene> {
+        let file = open(path)?;
+        let header = read_header_of(&file, path)?;
+        let (f, n) = (header.frames, header.particles);
+        let positions: Vec<f32> = read_array(&file, path, "positions", &[f, n, 3])?;
+        let particle_type = read_array::<u8>(&file, path, "particle_type", &[n])?
+            .into_iter()
+            .map(|c| {
+                Material::from_code(c).ok_or_else(|| invalid(path, format!("/particle_type holds unknown code {c}")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let substeps = read_array(&file, path, "substeps", &[f])?;
+
+        let mut materials = Vec::new();
+        let group = file.group("materials").map_err(|_| invalid(path, "missing group /materials".into()))?;
+        for m in Material::ALL {
+            if let Ok(g) = group.group(m.name()) {
+                let mut a = [0.0; 7];
+                for (slot, name) in a.iter_mut().zip(MaterialParams::FIELDS) {
+                    *slot = read_scalar_attr(&g, path, name)?;
+                }
+                materials.push((m, MaterialParams::from_array(a)));
+            }
+        }
+
+        let og = file.group("obstacles").map_err(|_| invalid(path, "missing group /obstacles".into()))?;
+        let kinds: Vec<u8> = read_array_any(&og, path, "obstacles/kind")?;
+        let k = kinds.len();
+        let centres: Vec<f32> = read_array(&og, path, "centre", &[k, 3])?;
+        let sizes: Vec<f32> = read_array(&og, path, "size", &[k, 3])?;
+        let rotations: Vec<f32> = read_array(&og, path, "rotation", &[k, 3, 3])?;
+        let obstacles = (0..k)
+            .map(|i| {
+                let kind = ObstacleKind::from_code(kinds[i])
+                    .ok_or_else(|| invalid(path, format!("/obstacles/kind holds unknown code {}", kinds[i])))?;
+                Ok(ObstacleRecord {
+                    kind,
+                    centre: std::array::from_fn(|j| centres[3 * i + j]),
+                    size: std::array::from_fn(|j| sizes[3 * i + j]),
+                    rotation: std::array::from_fn(|r| std::array::from_fn(|c| rotations[9 * i + 3 * r + c])),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+
+        let ng = file.group("obstacle_normals").map_err(|_| invalid(path, "missing group /obstacle_normals".into()))?;
+        let cells: Vec<i32> = read_array_any(&ng, path, "obstacle_normals/cells")?;
+        let c = cells.len() / 3;
+        let normals: Vec<f32> = read_array(&ng, path, "normals", &[c, 3])?;
+        let cell_size: f32 = read_scalar_attr(&ng, path, "cell_size")?;
+        let normal_grid = NormalGrid::from_cells(
+            cell_size,
+            cells.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+            normals.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        );
+        Ok(Scene { header, particle_type, positions, substeps, materials, obstacles, normal_grid })
+    }
+}
+
+fn invalid(path: &Path, what: String) -> DatasetError {
+    DatasetError::Invalid { path: path.to_path_buf(), what }
+}
+
+fn open(path: &Path) -> Result<hdf5::File> {
+    if !path.exists() {
+        return Err(invalid(path, "no such scene file".into()));
+    }
+    hdf5::File::open(path).map_err(|source| DatasetError::Open { path: path.to_path_buf(), source })
+}
+
+fn read_header_of(file: &hdf5::File, path: &Path) -> Result<SceneHeader> {
+    let version: u32 = read_scalar_attr(file, path, "schema_version")?;
+    if version != SCHEMA_VERSION {
+        return Err(invalid(path, format!("schema version {version}, this build reads {SCHEMA_VERSION}")));
+    }
+    Ok(SceneHeader {
+        split: read_string_attr(file, path, "split")?,
+        index: read_scalar_attr(file, path, "index")?,
+        seed: read_scalar_attr(file, path, "seed")?,
+        dx: read_scalar_attr(file, path, "dx")?,
+        frame_dt: read_scalar_attr(file, path, "frame_dt")?,
+        gravity: read_scalar_attr(file, path, "gravity")?,
+        frames: read_scalar_attr::<u64>(file, path, "frames")? as usize,
+        particles: read_scalar_attr::<u64>(file, path, "particles")? as usize,
+        domain_min: read_vec_attr(file, path, "domain_min")?,
+        domain_max: read_vec_attr(file, path, "domain_max")?,
+        generator_version: read_string_attr(file, path, "generator_version")?,
+        config: read_string_attr(file, path, "config")?,
+    })
+}
+
+fn write_array<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str, data: &[T], shape: &[usize]) -> Result<()> {
+    g.new_dataset::<T>()
+        .shape(shape)
+        .create(name)
+        .and_then(|d| d.write_raw(data))
+        .at(path, &format!("write {}/{name}", g.name()))
+}
+
+fn read_array<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str, shape: &[usize]) -> Result<Vec<T>> {
+    let ds = g.dataset(name).map_err(|_| invalid(path, format!("missing dataset {}/{name}", g.name())))?;
+    if ds.shape() != shape {
+        return Err(invalid(path, format!("{}/{name} has shape {:?}, expected {shape:?}", g.name(), ds.shape())));
+    }
+    ds.read_raw().at(path, &format!("read {}/{name} (is the file truncated?)", g.name()))
+}
+
+/// Reads a dataset whose leading length defines the others' (obstacle and cell counts).
+fn read_array_any<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, full: &str) -> Result<Vec<T>> {
+    let name = full.rsplit('/').next().unwrap_or(full);
+    let ds = g.dataset(name).map_err(|_| invalid(path, format!("missing dataset /{full}")))?;
+    ds.read_raw().at(path, &format!("read /{full} (is the file truncated?)"))
+}
+
+fn write_scalar_attr<T: hdf5::H5Type>(g: &hdf5::Location, path: &Path, name: &str, v: T) -> Result<()> {
+    g.new_attr::<T>().create(name).and_then(|a| a.write_scalar(&v)).at(path, &format!("write attribute {name}"))
+}
+
+fn read_scalar_attr<T: hdf5::H5Type>(g: &hdf5::Location, path: &Path, name: &str) -> Result<T> {
+    let a = g.attr(name).map_err(|_| invalid(path, format!("missing attribute {name}")))?;
+    a.read_scalar().at(path, &format!("read attribute {name}"))
+}
+
+fn write_vec_attr(g: &hdf5::Location, path: &Path, name: &str, v: &[f32; 3]) -> Result<()> {
+    g.new_attr::<f32>().shape([3]).create(name).and_then(|a| a.write_raw(v)).at(path, &format!("write attribute {name}"))
+}
+
+fn read_vec_attr(g: &hdf5::Location, path: &Path, name: &str) -> Result<[f32; 3]> {
+    let a = g.attr(name).map_err(|_| invalid(path, format!("missing attribute {name}")))?;
+    let v: Vec<f32> = a.read_raw().at(path, &format!("read attribute {name}"))?;
+    v.try_into().map_err(|v: Vec<f32>| invalid(path, format!("attribute {name} has {} values, expected 3", v.len())))
+}
+
+fn write_string_attr(g: &hdf5::Location, path: &Path, name: &str, s: &str) -> Result<()> {
+    let v: VarLenUnicode = s.parse().map_err(|e| invalid(path, format!("attribute {name}: {e}")))?;
+    g.new_attr::<VarLenUnicode>().create(name).and_then(|a| a.write_scalar(&v)).at(path, &format!("write attribute {name}"))
+}
+
+fn read_string_attr(g: &hdf5::Location, path: &Path, name: &str) -> Result<String> {
+    let v: VarLenUnicode = read_scalar_attr(g, path, name)?;
+    Ok(v.as_str().to_string())
+}

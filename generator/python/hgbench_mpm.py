@@ -1,0 +1,437 @@
+"""MLS-MPM for water, sand and snow with convex obstacles: the solver behind `harness dataset`.
+
+Written for hgbench from the published equations:
+  - MLS-MPM transfer and force discretisation: Hu et al. 2018, "A moving least squares material
+    point method with displacement discontinuity and two-way rigid body coupling" (quadratic
+    B-splines, APIC affine momentum of Jiang et al. 2015).
+  - water: weakly compressible, Kirchhoff pressure tau = K J (J - 1) I on the tracked volume
+    ratio J (fixed-corotated model with mu = 0).
+  - snow: fixed-corotated elasticity with the plasticity clamp and hardening of Stomakhin et al.
+    2013, "A material point method for snow simulation".
+  - sand: Hencky elasticity with the Drucker-Prager return mapping of Klar et al. 2016,
+    "Drucker-Prager elastoplasticity for sand animation".
+
+The Rust driver (generator/src/driver.rs) owns everything else: it samples the scene, describes
+obstacles as intersections of half-spaces, spheres and cones (the `constraints`), picks the
+capacity, and copies positions out once a frame.
+
+Design constraints (see the README): field shapes are fixed at construction (capacity, grid), the
+particle count is a runtime argument, so one compiled kernel serves every scene; each frame is one
+kernel launch whose loops all run serially on one thread, which is bit-reproducible and, on small
+scenes, faster than Taichi's parallel loops (one worker process per core gives the parallelism).
+"""
+
+import math
+import os
+
+os.environ["ENABLE_TAICHI_HEADER_PRINT"] = "0"  # before the import, which prints the banner
+import taichi as ti  # noqa: E402
+
+WATER, SAND, SNOW = 0, 1, 2
+PLANE, SPHERE, CONE = 0, 1, 2
+# Grid nodes outside the unit cube on each side: the walls sit exactly on the domain faces.
+PAD = 3
+
+_initialised = False
+
+
+def init_taichi(cache_dir):
+    """ti.init once per process, with its banner and log lines kept off our stdout."""
+    global _initialised
+    if _initialised:
+        return
+    os.environ["ENABLE_TAICHI_HEADER_PRINT"] = "0"
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    try:
+        ti.init(
+            arch=ti.cpu,
+            cpu_max_num_threads=1,
+            default_fp=ti.f32,
+            default_ip=ti.i32,
+            offline_cache=True,
+            offline_cache_file_path=cache_dir,
+            log_level=ti.ERROR,
+            random_seed=0,
+        )
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+    _initialised = True
+
+
+@ti.data_oriented
+class Solver:
+    """One scene at a time; `capacity` particles and `max_constraints` obstacle constraints."""
+
+    def __init__(self, capacity, res, materials, max_constraints=128, max_obstacles=32):
+        self.capacity = capacity
+        self.res = res
+        self.dx = 1.0 / res
+        self.inv_dx = float(res)
+        self.p_vol = (self.dx * 0.5) ** 3  # 8 particles per cell
+        nodes = res + 2 * PAD + 1
+        self.nodes = nodes
+
+        self.x = ti.Vector.field(3, ti.f32, capacity)
+        self.v = ti.Vector.field(3, ti.f32, capacity)
+        self.C = ti.Matrix.field(3, 3, ti.f32, capacity)
+        self.F = ti.Matrix.field(3, 3, ti.f32, capacity)
+        # water: volume ratio J; snow: plastic volume J_p; sand: unused (1).
+        self.Jp = ti.field(ti.f32, capacity)
+        self.material = ti.field(ti.i32, capacity)
+
+        self.grid_v = ti.Vector.field(3, ti.f32, (nodes, nodes, nodes))
+        self.grid_m = ti.field(ti.f32, (nodes, nodes, nodes))
+
+        # Per material (indexed by WATER, SAND, SNOW).
+        self.rho = ti.field(ti.f32, 3)
+        self.mu0 = ti.field(ti.f32, 3)
+        self.la0 = ti.field(ti.f32, 3)
+        self.wave_speed0 = ti.field(ti.f32, 3)
+        self.snow_theta = ti.Vector.field(3, ti.f32, ())  # critical compression, stretch, hardening
+        self.sand_alpha = ti.field(ti.f32, ())
+        self.gravity = ti.field(ti.f32, ())
+        self.friction = ti.field(ti.f32, ())
+        self.set_materials(materials)
+
+        # Obstacles: obstacle o is the intersection of constraints [start[o], start[o] + count[o]).
+        self.n_obstacles = ti.field(ti.i32, ())
+        self.obs_start = ti.field(ti.i32, max_obstacles)
+        self.obs_count = ti.field(ti.i32, max_obstacles)
+        self.c_type = ti.field(ti.i32, max_constraints)
+        self.c_a = ti.Vector.field(3, ti.f32, max_constraints)
+        self.c_b = ti.Vector.field(3, ti.f32, max_constraints)
+        self.c_s = ti.Vector.field(2, ti.f32, max_constraints)
+        self.max_constraints = max_constraints
+        self.max_obstacles = max_obstacles
+
+        # max |v| and max material wave speed after the last frame, for the next CFL bound.
+        self.speed = ti.Vector.field(2, ti.f32, ())
+        self.n = 0
+
+    def set_materials(self, m):
+        for code, name in ((WATER, "water"), (SAND, "sand"), (SNOW, "snow")):
+            p = m[name]
+            e, nu = p["youngs_modulus"], p["poisson_ratio"]
+            mu = e / (2 * (1 + nu))
+            la = e * nu / ((1 + nu) * (1 - 2 * nu))
+            if code == WATER:
+                # Weakly compressible: no shear, bulk modulus K as the pressure stiffness.
+                la, mu = e / (3 * (1 - 2 * nu)), 0.0
+            self.rho[code] = p["density"]
+            self.mu0[code] = mu
+            self.la0[code] = la
+            self.wave_speed0[code] = math.sqrt((la + 2 * mu) / p["density"])
+        s = m["snow"]
+        self.snow_theta[None] = [s["critical_compression"], s["critical_stretch"], s["hardening"]]
+        sin_phi = math.sin(math.radians(m["sand"]["friction_angle_deg"]))
+        self.sand_alpha[None] = math.sqrt(2.0 / 3.0) * 2 * sin_phi / (3 - sin_phi)
+        self.gravity[None] = m["gravity"]
+        self.friction[None] = m["obstacle_friction"]
+
+    # ---------------------------------------------------------------- scene set-up
+
+    def load(self, x, v, material, obs_start, obs_count, c_type, c_a, c_b, c_s):
+        n = x.shape[0]
+        if n > self.capacity:
+            raise ValueError(f"scene has {n} particles, this solver was built for {self.capacity}")
+        if c_type.shape[0] > self.max_constraints or obs_start.shape[0] > self.max_obstacles:
+            raise ValueError("too many obstacles or obstacle constraints for this solver")
+        self.n = n
+        self._load_particles(n, x, v, material)
+        self.n_obstacles[None] = obs_start.shape[0]
+        self._load_obstacles(obs_start.shape[0], c_type.shape[0], obs_start, obs_count, c_type, c_a, c_b, c_s)
+        self._update_speed(n)
+
+    @ti.kernel
+    def _load_particles(self, n: ti.i32, x: ti.types.ndarray(), v: ti.types.ndarray(), m: ti.types.ndarray()):
+        for p in range(n):
+            self.x[p] = [x[p, 0], x[p, 1], x[p, 2]]
+            self.v[p] = [v[p, 0], v[p, 1], v[p, 2]]
+            self.C[p] = ti.Matrix.zero(ti.f32, 3, 3)
+            self.F[p] = ti.Matrix.identity(ti.f32, 3)
+            self.Jp[p] = 1.0
+            self.material[p] = m[p]
+
+    @ti.kernel
+    def _load_obstacles(
+        self,
+        k: ti.i32,
+        nc: ti.i32,
+        start: ti.types.ndarray(),
+        count: ti.types.ndarray(),
+        t: ti.types.ndarray(),
+        a: ti.types.ndarray(),
+        b: ti.types.ndarray(),
+        s: ti.types.ndarray(),
+    ):
+        for o in range(k):
+            self.obs_start[o] = start[o]
+            self.obs_count[o] = count[o]
+        for c in range(nc):
+            self.c_type[c] = t[c]
+            self.c_a[c] = [a[c, 0], a[c, 1], a[c, 2]]
+            self.c_b[c] = [b[c, 0], b[c, 1], b[c, 2]]
+            self.c_s[c] = [s[c, 0], s[c, 1]]
+
+    # ---------------------------------------------------------------- per frame
+
+    def step_frame(self, frame_dt, cfl, max_substeps):
+        """Advances one frame; returns the number of substeps, chosen from a CFL bound."""
+        vmax, cmax = self.speed[None][0], self.speed[None][1]
+        if not (math.isfinite(vmax) and math.isfinite(cmax)):
+            raise FloatingPointError("particle velocities are not finite: the simulation blew up")
+        dt_bound = cfl * self.dx / max(vmax + cmax, 1e-6)
+        substeps = max(1, math.ceil(frame_dt / dt_bound))
+        if substeps > max_substeps:
+            raise FloatingPointError(
+                f"CFL bound asks for {substeps} substeps (max speed {vmax:.3g} m/s), over the limit {max_substeps}"
+            )
+        self._advance(self.n, substeps, frame_dt / substeps)
+        return substeps
+
+    def positions(self, out):
+        """Copies the current positions into `out`, a float32 array of shape (n, 3)."""
+        self._export(self.n, out)
+        return out
+
+    def velocities(self, out):
+        self._export_v(self.n, out)
+        return out
+
+    @ti.kernel
+    def _export(self, n: ti.i32, out: ti.types.ndarray()):
+        for p in range(n):
+            for d in ti.static(range(3)):
+                out[p, d] = self.x[p][d]
+
+    @ti.kernel
+    def _export_v(self, n: ti.i32, out: ti.types.ndarray()):
+        for p in range(n):
+            for d in ti.static(range(3)):
+                out[p, d] = self.v[p][d]
+
+    @ti.func
+    def wave_speed(self, p):
+        m = self.material[p]
+        c = self.wave_speed0[m]
+        if m == SNOW:
+            c *= ti.sqrt(self.hardening(self.Jp[p]))
+        return c
+
+    @ti.func
+    def hardening(self, jp):
+        return ti.min(ti.max(ti.exp(self.snow_theta[None][2] * (1.0 - jp)), 0.1), 5.0)
+
+    @ti.kernel
+    def _update_speed(self, n: ti.i32):
+        vmax, cmax = 0.0, 0.0
+        ti.loop_config(serialize=True)
+        for p in range(n):
+            vmax = ti.max(vmax, self.v[p].norm())
+            cmax = ti.max(cmax, self.wave_speed(p))
+        self.speed[None] = [vmax, cmax]
+
+    @ti.func
+    def obstacle_sdf(self, pos):
+        """Signed distance to the nearest obstacle and the outward normal of its nearest face.
+        Each obstacle is an intersection of convex constraints, so its distance is the max of the
+        constraints' (exact inside, a lower bound outside: the boundary condition needs inside)."""
+        best = 1e9
+        best_n = ti.Vector([0.0, 0.0, 0.0])
+        for o in range(self.n_obstacles[None]):
+            phi = -1e9
+            nrm = ti.Vector([0.0, 0.0, 0.0])
+            for c in range(self.obs_start[o], self.obs_start[o] + self.obs_count[o]):
+                t = self.c_type[c]
+                d = 0.0
+                g = ti.Vector([0.0, 0.0, 0.0])
+                if t == PLANE:
+                    g = self.c_a[c]
+                    d = g.dot(pos) - self.c_s[c][0]
+                elif t == SPHERE:
+                    r = pos - self.c_a[c]
+                    length = r.norm()
+                    d = length - self.c_s[c][0]
+                    g = r / ti.max(length, 1e-9)
+                else:  # CONE: apex c_a, unit axis c_b into the cone, (cos, sin) of the half-angle
+                    q = pos - self.c_a[c]
+                    h = q.dot(self.c_b[c])
+                    radial = q - h * self.c_b[c]
+                    r = radial.norm()
+                    rhat = radial / ti.max(r, 1e-9)
+                    d = r * self.c_s[c][0] - h * self.c_s[c][1]
+                    g = self.c_s[c][0] * rhat - self.c_s[c][1] * self.c_b[c]
+                if d > phi:
+                    phi = d
+                    nrm = g
+            if phi < best:
+                best = phi
+                best_n = nrm
+        return best, best_n
+
+    @ti.kernel
+    def _advance(self, n: ti.i32, substeps: ti.i32, dt: ti.f32):
+        # Inside an `if`, no loop is at the kernel's outermost scope: the whole frame becomes one
+        # serial task (atomics demoted to plain adds), and local variables such as the particles'
+        # bounding box carry across substeps.
+        if n >= 0:
+            inv_dx = self.inv_dx
+            dx = self.dx
+            top = self.nodes - 3
+            lo = ti.Vector([top, top, top])
+            hi = ti.Vector([0, 0, 0])
+            for p in range(n):
+                base = ti.cast(self.x[p] * inv_dx + PAD - 0.5, ti.i32)
+                lo = ti.min(lo, base)
+                hi = ti.max(hi, base)
+            for s in range(substeps):
+                lo = ti.max(ti.min(lo, top), 0)
+                hi = ti.max(ti.min(hi, top), 0)
+                for i in range(lo[0], hi[0] + 3):
+                    for j in range(lo[1], hi[1] + 3):
+                        for k in range(lo[2], hi[2] + 3):
+                            self.grid_v[i, j, k] = [0.0, 0.0, 0.0]
+                            self.grid_m[i, j, k] = 0.0
+                self.p2g(n, dt)
+                for i in range(lo[0], hi[0] + 3):
+                    for j in range(lo[1], hi[1] + 3):
+                        for k in range(lo[2], hi[2] + 3):
+                            self.grid_update(i, j, k, dt)
+                lo = ti.Vector([top, top, top])
+                hi = ti.Vector([0, 0, 0])
+                for p in range(n):
+                    base = self.g2p(p, dt)
+                    lo = ti.min(lo, base)
+                    hi = ti.max(hi, base)
+            vmax, cmax = 0.0, 0.0
+            for p in range(n):
+                vmax = ti.max(vmax, self.v[p].norm())
+                cmax = ti.max(cmax, self.wave_speed(p))
+            self.speed[None] = [vmax, cmax]
+
+    @ti.func
+    def base_and_weights(self, xp):
+        gx = xp * self.inv_dx + PAD
+        base = ti.cast(gx - 0.5, ti.i32)
+        # A particle outside the padded grid has blown up; clamping keeps memory safe and the
+        # driver's blow-up checks report it.
+        base = ti.max(ti.min(base, self.nodes - 3), 0)
+        fx = gx - ti.cast(base, ti.f32)
+        w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
+        return base, fx, w
+
+    @ti.func
+    def kirchhoff_stress(self, p, dt):
+        """Updates the particle's deformation for this substep; returns its Kirchhoff stress."""
+        m = self.material[p]
+        eye = ti.Matrix.identity(ti.f32, 3)
+        stress = ti.Matrix.zero(ti.f32, 3, 3)
+        if m == WATER:
+            J = self.Jp[p] * (1.0 + dt * self.C[p].trace())
+            self.Jp[p] = J
+            stress = self.la0[WATER] * J * (J - 1.0) * eye
+        else:
+            F = (eye + dt * self.C[p]) @ self.F[p]
+            U, sig, V = ti.svd(F)
+            if m == SNOW:
+                theta = self.snow_theta[None]
+                jp = self.Jp[p]
+                for d in ti.static(range(3)):
+                    new_sig = ti.min(ti.max(sig[d, d], 1.0 - theta[0]), 1.0 + theta[1])
+                    jp *= sig[d, d] / new_sig
+                    sig[d, d] = new_sig
+                self.Jp[p] = jp
+                F = U @ sig @ V.transpose()
+                h = self.hardening(jp)
+                mu, la = self.mu0[SNOW] * h, self.la0[SNOW] * h
+                J = sig[0, 0] * sig[1, 1] * sig[2, 2]
+                stress = 2.0 * mu * (F - U @ V.transpose()) @ F.transpose() + la * J * (J - 1.0) * eye
+            else:  # SAND
+                mu, la = self.mu0[SAND], self.la0[SAND]
+                eps = ti.Vector([ti.log(ti.max(ti.abs(sig[d, d]), 1e-6)) for d in ti.static(range(3))])
+                tr = eps.sum()
+                dev = eps - tr / 3.0
+                dev_norm = dev.norm()
+                if tr >= 0.0:
+                    # Stretched: sand carries no tension, project to the cone's tip.
+                    eps = ti.Vector([0.0, 0.0, 0.0])
+                elif dev_norm > 1e-12:
+                    dgamma = dev_norm + (3.0 * la + 2.0 * mu) / (2.0 * mu) * tr * self.sand_alpha[None]
+                    if dgamma > 0.0:
+                        eps -= dgamma / dev_norm * dev
+                sig_new = ti.Matrix.zero(ti.f32, 3, 3)
+                tau_diag = ti.Matrix.zero(ti.f32, 3, 3)
+                tr_new = eps.sum()
+                for d in ti.static(range(3)):
+                    sig_new[d, d] = ti.exp(eps[d])
+                    tau_diag[d, d] = 2.0 * mu * eps[d] + la * tr_new
+                F = U @ sig_new @ V.transpose()
+                stress = U @ tau_diag @ U.transpose()
+            self.F[p] = F
+        return stress
+
+    @ti.func
+    def p2g(self, n, dt):
+        for p in range(n):
+            base, fx, w = self.base_and_weights(self.x[p])
+            mass = self.p_vol * self.rho[self.material[p]]
+            stress = self.kirchhoff_stress(p, dt)
+            affine = (-dt * self.p_vol * 4.0 * self.inv_dx * self.inv_dx) * stress + mass * self.C[p]
+            mv = mass * self.v[p]
+            for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+                offset = ti.Vector([i, j, k])
+                dpos = (ti.cast(offset, ti.f32) - fx) * self.dx
+                weight = w[i][0] * w[j][1] * w[k][2]
+                # Read-modify-write, not `+=`: the loop is serial and Taichi's `+=` is atomic.
+                node = base + offset
+                self.grid_v[node] = self.grid_v[node] + weight * (mv + affine @ dpos)
+                self.grid_m[node] = self.grid_m[node] + weight * mass
+
+    @ti.func
+    def grid_update(self, i, j, k, dt):
+        m = self.grid_m[i, j, k]
+        if m > 0.0:
+            v = self.grid_v[i, j, k] / m
+            v[1] -= dt * self.gravity[None]
+            pos = (ti.Vector([i, j, k]).cast(ti.f32) - PAD) * self.dx
+            phi, nrm = self.obstacle_sdf(pos)
+            if phi < 0.0:
+                # Separating slip with Coulomb friction on the obstacle surface.
+                vn = v.dot(nrm)
+                if vn < 0.0:
+                    vt = v - vn * nrm
+                    vt_norm = vt.norm()
+                    scale = 0.0
+                    if vt_norm > 1e-10:
+                        scale = ti.max(0.0, 1.0 + self.friction[None] * vn / vt_norm)
+                    v = vt * scale
+            # Domain walls on the faces of the unit cube: separating slip.
+            idx = ti.Vector([i, j, k])
+            for d in ti.static(range(3)):
+                if idx[d] <= PAD + 1 and v[d] < 0.0:
+                    v[d] = 0.0
+                if idx[d] >= self.nodes - 2 - PAD and v[d] > 0.0:
+                    v[d] = 0.0
+            self.grid_v[i, j, k] = v
+
+    @ti.func
+    def g2p(self, p, dt):
+        base, fx, w = self.base_and_weights(self.x[p])
+        new_v = ti.Vector.zero(ti.f32, 3)
+        new_C = ti.Matrix.zero(ti.f32, 3, 3)
+        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+            offset = ti.Vector([i, j, k])
+            dpos = ti.cast(offset, ti.f32) - fx
+            weight = w[i][0] * w[j][1] * w[k][2]
+            g_v = self.grid_v[base + offset]
+            new_v += weight * g_v
+            new_C += 4.0 * self.inv_dx * weight * g_v.outer_product(dpos)
+        self.v[p] = new_v
+        self.C[p] = new_C
+        self.x[p] += dt * new_v
+        nb = ti.cast(self.x[p] * self.inv_dx + PAD - 0.5, ti.i32)
+        return nb
