@@ -1,0 +1,292 @@
+//! The dataset config (`configs/dataset/*.toml`). Unknown keys are errors: a typo must never
+//! silently fall back to a default.
+
+use std::path::{Path, PathBuf};
+
+use dataset::{MaterialParams, Split};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetConfig {
+    /// Names the output folder (`data/<name>` by default).
+    pub name: String,
+    pub seed: u64,
+    /// Stored frames per scene, the initial state included.
+    pub frames: usize,
+    pub splits: Splits,
+    #[serde(default)]
+    pub scene: SceneConfig,
+    #[serde(default)]
+    pub solver: SolverConfig,
+    #[serde(default)]
+    pub materials: Materials,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Splits {
+    pub train: u32,
+    pub valid: u32,
+    pub test: u32,
+}
+
+impl Splits {
+    pub fn count(&self, split: Split) -> u32 {
+        match split {
+            Split::Train => self.train,
+            Split::Valid => self.valid,
+            Split::Test => self.test,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SceneConfig {
+    /// Obstacles per scene (0 for the no-obstacle datasets).
+    pub obstacles: usize,
+    /// Smallest and largest extent of an obstacle along each of its axes.
+    pub obstacle_size: [f32; 2],
+    pub groups: usize,
+    /// Side of a cube group, diameter of a sphere group.
+    pub group_size: f32,
+    /// Particles per MPM cell (8 = a lattice of spacing dx / 2).
+    pub particles_per_cell: u32,
+    /// Jitter of each particle off its lattice site, as a fraction of the lattice spacing.
+    pub jitter: f32,
+    /// Largest initial speed of a group along each axis (m/s); 0 starts every group at rest.
+    pub initial_speed: f32,
+    /// Clearance between obstacles, groups and walls, in MPM cells.
+    pub clearance_cells: f32,
+    /// Placement tries per obstacle or group before a scene is called impossible.
+    pub max_tries: u32,
+}
+
+impl Default for SceneConfig {
+    fn default() -> Self {
+        SceneConfig {
+            obstacles: 5,
+            obstacle_size: [0.1, 0.5],
+            groups: 4,
+            group_size: 0.08,
+            particles_per_cell: 8,
+            jitter: 0.25,
+            initial_speed: 0.0,
+            clearance_cells: 1.0,
+            max_tries: 2000,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverConfig {
+    /// MPM cells per unit length: dx = 1 / grid_resolution.
+    pub grid_resolution: u32,
+    pub frame_dt: f32,
+    /// Substep size as a fraction of dx / (max particle speed + max material wave speed).
+    pub cfl: f32,
+    /// A frame that would need more substeps than this has blown up.
+    pub max_substeps: u32,
+    pub gravity: f32,
+    /// Coulomb friction coefficient on obstacle surfaces.
+    pub obstacle_friction: f32,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        SolverConfig {
+            grid_resolution: 64,
+            frame_dt: 1.0 / 60.0,
+            cfl: 0.4,
+            max_substeps: 4000,
+            gravity: 9.8,
+            obstacle_friction: 0.4,
+        }
+    }
+}
+
+impl SolverConfig {
+    pub fn dx(&self) -> f32 {
+        1.0 / self.grid_resolution as f32
+    }
+}
+
+/// Material parameters; the README's "Materials" section gives their sources.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Materials {
+    pub water: MaterialParams,
+    pub sand: MaterialParams,
+    pub snow: MaterialParams,
+}
+
+impl Default for Materials {
+    fn default() -> Self {
+        let base = MaterialParams {
+            density: 0.0,
+            youngs_modulus: 0.0,
+            poisson_ratio: 0.0,
+            friction_angle_deg: 0.0,
+            critical_compression: 0.0,
+            critical_stretch: 0.0,
+            hardening: 0.0,
+        };
+        Materials {
+            // Bulk modulus K = E / (3 (1 - 2 nu)) = 1e5 Pa: sound speed 10 m/s, weakly compressible.
+            water: MaterialParams { density: 1000.0, youngs_modulus: 1.8e5, poisson_ratio: 0.2, ..base },
+            // Klar et al. 2016.
+            sand: MaterialParams {
+                density: 2200.0,
+                youngs_modulus: 3.537e5,
+                poisson_ratio: 0.3,
+                friction_angle_deg: 30.0,
+                ..base
+            },
+            // Stomakhin et al. 2013, the reference snow.
+            snow: MaterialParams {
+                density: 400.0,
+                youngs_modulus: 1.4e5,
+                poisson_ratio: 0.2,
+                critical_compression: 2.5e-2,
+                critical_stretch: 7.5e-3,
+                hardening: 10.0,
+                ..base
+            },
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+}
+
+impl DatasetConfig {
+    pub fn load(path: &Path) -> Result<(DatasetConfig, String), ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        let config = Self::parse(&text).map_err(|message| ConfigError::Parse { path: path.into(), message })?;
+        config.validate().map_err(|message| ConfigError::Invalid { path: path.into(), message })?;
+        Ok((config, text))
+    }
+
+    /// Parses TOML; the message gives the line, column and offending key.
+    pub fn parse(text: &str) -> Result<DatasetConfig, String> {
+        toml::from_str(text).map_err(|e| e.to_string().trim_end().to_string())
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        let s = &self.scene;
+        let checks = [
+            (self.frames >= 2, "frames must be at least 2".to_string()),
+            (self.solver.grid_resolution >= 8, "solver.grid_resolution must be at least 8".into()),
+            (self.solver.cfl > 0.0 && self.solver.cfl <= 1.0, "solver.cfl must be in (0, 1]".into()),
+            (self.solver.frame_dt > 0.0, "solver.frame_dt must be positive".into()),
+            (s.groups >= 1, "scene.groups must be at least 1".into()),
+            (s.group_size > 0.0 && s.group_size < 1.0, "scene.group_size must be in (0, 1)".into()),
+            (
+                s.obstacle_size[0] > 0.0 && s.obstacle_size[0] <= s.obstacle_size[1] && s.obstacle_size[1] < 1.0,
+                format!("scene.obstacle_size must be [min, max] with 0 < min <= max < 1, got {:?}", s.obstacle_size),
+            ),
+            (
+                [1, 8, 27, 64].contains(&s.particles_per_cell),
+                format!("scene.particles_per_cell must be a cube (1, 8, 27, 64), got {}", s.particles_per_cell),
+            ),
+            ((0.0..0.5).contains(&s.jitter), "scene.jitter must be in [0, 0.5)".into()),
+            (s.max_tries >= 1, "scene.max_tries must be at least 1".into()),
+        ];
+        match checks.into_iter().find(|(ok, _)| !ok) {
+            Some((_, message)) => Err(message),
+            None => Ok(()),
+        }
+    }
+
+    pub fn total_scenes(&self) -> u32 {
+        self.splits.train + self.splits.valid + self.splits.test
+    }
+
+    /// Every scene of the dataset in a fixed order: train, valid, test.
+    pub fn scene_ids(&self) -> Vec<SceneId> {
+        Split::ALL
+            .into_iter()
+            .flat_map(|split| (0..self.splits.count(split)).map(move |index| SceneId { split, index }))
+            .collect()
+    }
+}
+
+/// Which scene: its split and its index in that split.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct SceneId {
+    pub split: Split,
+    pub index: u32,
+}
+
+impl SceneId {
+    /// The scene's own random stream number: scenes of different splits never share one.
+    pub fn stream(&self) -> u64 {
+        ((self.split as u64) << 32) | self.index as u64
+    }
+
+    pub fn relative_path(&self) -> PathBuf {
+        self.split.scene_path(self.index)
+    }
+}
+
+impl std::fmt::Display for SceneId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.split.name(), self.index)
+    }
+}
+
+impl std::str::FromStr for SceneId {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (split, index) = s.split_once('/').ok_or_else(|| format!("scene id {s:?} is not <split>/<index>"))?;
+        let split = Split::parse(split).ok_or_else(|| format!("unknown split {split:?} in {s:?}"))?;
+        let index = index.parse().map_err(|_| format!("bad scene index in {s:?}"))?;
+        Ok(SceneId { split, index })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "name = \"t\"\nseed = 1\nframes = 10\n[splits]\ntrain = 2\nvalid = 1\ntest = 1\n";
+
+    #[test]
+    fn minimal_config_takes_the_paper_defaults() {
+        let c = DatasetConfig::parse(MINIMAL).unwrap();
+        assert_eq!(c.scene.obstacles, 5);
+        assert_eq!(c.solver.grid_resolution, 64);
+        assert_eq!(c.scene_ids().len(), 4);
+    }
+
+    #[test]
+    fn unknown_key_is_named_with_its_line() {
+        let text = format!("{MINIMAL}[scene]\nobstacels = 3\n");
+        let err = DatasetConfig::parse(&text).unwrap_err();
+        assert!(err.contains("obstacels"), "{err}");
+        assert!(err.contains("line 9"), "{err}");
+    }
+
+    #[test]
+    fn wrong_type_is_an_error() {
+        let err = DatasetConfig::parse(&MINIMAL.replace("frames = 10", "frames = \"ten\"")).unwrap_err();
+        assert!(err.contains("frames") || err.contains("line 3"), "{err}");
+    }
+
+    #[test]
+    fn scene_ids_round_trip_through_text() {
+        let id: SceneId = "valid/7".parse().unwrap();
+        assert_eq!(id, SceneId { split: Split::Valid, index: 7 });
+        assert_eq!(id.to_string(), "valid/7");
+        assert!("nope/1".parse::<SceneId>().is_err());
+    }
+}
