@@ -9,3 +9,5 @@ pub mod shapes;
 pub mod surface;
 
 pub use config::{DatasetConfig, SceneId};
+pub mod driver;
+pub mod generate;

@@ -1,0 +1,257 @@
+//! The embedded Python and the Taichi solver behind it (`python/hgbench_mpm.py`).
+//!
+//! One solver per process: Taichi initialises once, and its fields have a fixed capacity so a
+//! new particle count never recompiles the kernels. Each frame is one call; positions are
+//! copied once, from a NumPy array the solver fills, into a Rust-owned buffer.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use dataset::Material;
+use pyo3::buffer::PyBuffer;
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+
+use crate::config::{DatasetConfig, SolverConfig};
+use crate::geometry::Vec3;
+use crate::sampler::SceneSpec;
+use crate::shapes::Constraint;
+
+/// Smallest particle capacity of the solver's fields; bigger scenes round up to a power of two.
+const MIN_CAPACITY: usize = 1 << 16;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SolverError {
+    #[error("the Python side failed: {0}")]
+    Python(String),
+    #[error("frame {frame}: {message}")]
+    BlowUp { frame: usize, message: String },
+}
+
+fn py_err(py: Python<'_>, e: PyErr) -> SolverError {
+    let tb = e.traceback(py).and_then(|tb| tb.format().ok()).unwrap_or_default();
+    SolverError::Python(format!("{tb}{e}"))
+}
+
+/// The simulated frames of one scene.
+pub struct Trajectory {
+    /// `frames * particles * 3`, frame 0 the initial state.
+    pub positions: Vec<f32>,
+    /// Substeps that led to each frame (0 for frame 0).
+    pub substeps: Vec<u32>,
+}
+
+struct Loaded {
+    solver: Py<PyAny>,
+    capacity: usize,
+    resolution: u32,
+}
+
+static SOLVER: Mutex<Option<Loaded>> = Mutex::new(None);
+
+/// Where the project lives, for the solver source and the Taichi kernel cache. Both may be
+/// moved with HGBENCH_PYTHON_DIR and HGBENCH_CACHE_DIR.
+fn python_dir() -> PathBuf {
+    std::env::var_os("HGBENCH_PYTHON_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("python"))
+}
+
+fn cache_dir() -> PathBuf {
+    std::env::var_os("HGBENCH_CACHE_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.cache/taichi"))
+}
+
+/// The venv's site-packages: HGBENCH_VENV if set, else the venv the build was made against.
+fn site_packages() -> PathBuf {
+    match std::env::var_os("HGBENCH_VENV") {
+        Some(venv) => {
+            let lib = PathBuf::from(venv).join("lib");
+            std::fs::read_dir(&lib)
+                .ok()
+                .and_then(|mut it| it.find_map(|e| e.ok().filter(|e| e.file_name().to_string_lossy().starts_with("python"))))
+                .map(|e| e.path().join("site-packages"))
+                .unwrap_or(lib)
+        }
+        None => PathBuf::from(env!("HGBENCH_BUILD_SITE_PACKAGES")),
+    }
+}
+
+fn import_solver_module(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
+    let site = py.import("site")?;
+    let sp = site_packages();
+    if !sp.is_dir() {
+        return Err(pyo3::exceptions::PyImportError::new_err(format!(
+            "the project venv's site-packages {} does not exist: run `make setup` (or set HGBENCH_VENV)",
+            sp.display()
+        )));
+    }
+    site.call_method1("addsitedir", (sp.to_string_lossy().to_string(),))?;
+    let sys = py.import("sys")?;
+    sys.getattr("path")?.call_method1("insert", (0, python_dir().to_string_lossy().to_string()))?;
+    let module = py.import("hgbench_mpm")?;
+    let cache = cache_dir();
+    std::fs::create_dir_all(&cache).ok();
+    module.call_method1("init_taichi", (cache.to_string_lossy().to_string(),))?;
+    Ok(module)
+}
+
+fn materials_dict<'py>(py: Python<'py>, config: &DatasetConfig) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (m, p) in [
+        (Material::Water, &config.materials.water),
+        (Material::Sand, &config.materials.sand),
+        (Material::Snow, &config.materials.snow),
+    ] {
+        let e = PyDict::new(py);
+        for (name, value) in dataset::MaterialParams::FIELDS.iter().zip(p.to_array()) {
+            e.set_item(*name, value)?;
+        }
+        d.set_item(m.name(), e)?;
+    }
+    d.set_item("gravity", config.solver.gravity)?;
+    d.set_item("obstacle_friction", config.solver.obstacle_friction)?;
+    Ok(d)
+}
+
+/// A float32 or int32 NumPy array of `shape` holding `data`.
+fn numpy_array<'py, T: Copy>(
+    py: Python<'py>,
+    np: &Bound<'py, PyModule>,
+    data: &[T],
+    dtype: &str,
+    shape: &[usize],
+) -> PyResult<Bound<'py, PyAny>> {
+    // SAFETY: T is a plain f32 / i32 (Copy, no padding); we only reinterpret its bytes.
+    let bytes = unsafe { std::slice::from_raw_parts(data.as_ptr() as *const u8, std::mem::size_of_val(data)) };
+    let arr = np.call_method1("frombuffer", (PyBytes::new(py, bytes), dtype))?;
+    arr.call_method1("reshape", (shape.to_vec(),))?.call_method0("copy")
+}
+
+/// Obstacle constraints flattened for the solver: per obstacle a range of constraints.
+struct ConstraintArrays {
+    start: Vec<i32>,
+    count: Vec<i32>,
+    kind: Vec<i32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    s: Vec<f32>,
+}
+
+fn constraint_arrays(spec: &SceneSpec) -> ConstraintArrays {
+    let mut c = ConstraintArrays { start: vec![], count: vec![], kind: vec![], a: vec![], b: vec![], s: vec![] };
+    for solid in &spec.obstacles {
+        c.start.push(c.kind.len() as i32);
+        c.count.push(solid.constraints.len() as i32);
+        for k in &solid.constraints {
+            let (kind, a, b, s): (i32, Vec3, Vec3, [f32; 2]) = match *k {
+                Constraint::Plane { n, d } => (0, n, [0.0; 3], [d, 0.0]),
+                Constraint::Ball { c, r } => (1, c, [0.0; 3], [r, 0.0]),
+                Constraint::Cone { apex, axis, cos, sin } => (2, apex, axis, [cos, sin]),
+            };
+            c.kind.push(kind);
+            c.a.extend(a);
+            c.b.extend(b);
+            c.s.extend(s);
+        }
+    }
+    c
+}
+
+/// Simulates `frames` frames of `spec`; `on_frame(frame)` after each. Rejects NaN and
+/// particles leaving the domain instead of writing garbage.
+pub fn simulate(
+    config: &DatasetConfig,
+    spec: &SceneSpec,
+    mut on_frame: impl FnMut(usize),
+) -> Result<Trajectory, SolverError> {
+    let n = spec.positions.len();
+    let frames = config.frames;
+    let solver_cfg: SolverConfig = config.solver;
+    let mut guard = SOLVER.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    Python::attach(|py| -> Result<Trajectory, SolverError> {
+        let e = |err| py_err(py, err);
+        let module = import_solver_module(py).map_err(e)?;
+        let np = py.import("numpy").map_err(e)?;
+        let reuse = guard.as_ref().is_some_and(|l| l.capacity >= n && l.resolution == solver_cfg.grid_resolution);
+        if !reuse {
+            let capacity = n.next_power_of_two().max(MIN_CAPACITY);
+            let solver = module
+                .getattr("Solver")
+                .and_then(|cls| cls.call1((capacity, solver_cfg.grid_resolution, materials_dict(py, config)?)))
+                .map_err(e)?;
+            *guard = Some(Loaded { solver: solver.unbind(), capacity, resolution: solver_cfg.grid_resolution });
+        }
+        let solver = guard.as_ref().expect("solver loaded").solver.bind(py).clone();
+        solver.call_method1("set_materials", (materials_dict(py, config).map_err(e)?,)).map_err(e)?;
+
+        let flat = |v: &[Vec3]| v.iter().flatten().copied().collect::<Vec<f32>>();
+        let x = numpy_array(py, &np, &flat(&spec.positions), "float32", &[n, 3]).map_err(e)?;
+        let v = numpy_array(py, &np, &flat(&spec.velocities), "float32", &[n, 3]).map_err(e)?;
+        let mats: Vec<i32> = spec.materials.iter().map(|m| m.code() as i32).collect();
+        let m = numpy_array(py, &np, &mats, "int32", &[n]).map_err(e)?;
+        let c = constraint_arrays(spec);
+        let k = c.start.len();
+        let nc = c.kind.len();
+        let args = (
+            x,
+            v,
+            m,
+            numpy_array(py, &np, &c.start, "int32", &[k]).map_err(e)?,
+            numpy_array(py, &np, &c.count, "int32", &[k]).map_err(e)?,
+            numpy_array(py, &np, &c.kind, "int32", &[nc]).map_err(e)?,
+            numpy_array(py, &np, &c.a, "float32", &[nc, 3]).map_err(e)?,
+            numpy_array(py, &np, &c.b, "float32", &[nc, 3]).map_err(e)?,
+            numpy_array(py, &np, &c.s, "float32", &[nc, 2]).map_err(e)?,
+        );
+        solver.call_method1("load", args).map_err(e)?;
+
+        let out = np.call_method1("zeros", ((n, 3), "float32")).map_err(e)?;
+        let mut positions = vec![0.0f32; frames * n * 3];
+        let mut substeps = vec![0u32; frames];
+        positions[..n * 3].copy_from_slice(&flat(&spec.positions));
+        on_frame(0);
+        for frame in 1..frames {
+            let steps = solver
+                .call_method1("step_frame", (solver_cfg.frame_dt, solver_cfg.cfl, solver_cfg.max_substeps))
+                .map_err(|err| {
+                    if err.is_instance_of::<pyo3::exceptions::PyFloatingPointError>(py) {
+                        SolverError::BlowUp { frame, message: err.value(py).to_string() }
+                    } else {
+                        e(err)
+                    }
+                })?;
+            substeps[frame] = steps.extract().map_err(e)?;
+            solver.call_method1("positions", (&out,)).map_err(e)?;
+            let dst = &mut positions[frame * n * 3..(frame + 1) * n * 3];
+            PyBuffer::<f32>::get(&out).and_then(|buf| buf.copy_to_slice(py, dst)).map_err(e)?;
+            check_frame(dst, frame)?;
+            on_frame(frame);
+        }
+        Ok(Trajectory { positions, substeps })
+    })
+}
+
+/// A frame with NaN or with particles far outside the unit cube is a blow-up.
+fn check_frame(x: &[f32], frame: usize) -> Result<(), SolverError> {
+    let bad: Vec<usize> = x
+        .chunks_exact(3)
+        .enumerate()
+        .filter(|(_, p)| p.iter().any(|v| !v.is_finite() || *v < -0.05 || *v > 1.05))
+        .map(|(i, _)| i)
+        .collect();
+    if bad.is_empty() {
+        return Ok(());
+    }
+    let first = &x[bad[0] * 3..bad[0] * 3 + 3];
+    Err(SolverError::BlowUp {
+        frame,
+        message: format!(
+            "{} particles are NaN or left the domain (first: particle {} at {:?})",
+            bad.len(),
+            bad[0],
+            first
+        ),
+    })
+}

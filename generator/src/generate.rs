@@ -1,0 +1,78 @@
+//! One scene end to end: sample it, build its normal grid, simulate it, and assemble the file.
+
+use dataset::{Material, Scene, SceneHeader};
+
+use crate::config::{DatasetConfig, SceneId};
+use crate::driver::{simulate, SolverError};
+use crate::sampler::{sample_scene, scene_rng, SamplingError, SceneSpec};
+use crate::surface::obstacle_normal_grid;
+
+pub const GENERATOR_VERSION: &str = concat!("hgbench-generator ", env!("CARGO_PKG_VERSION"));
+
+#[derive(Debug, thiserror::Error)]
+pub enum GenerateError {
+    #[error(transparent)]
+    Sampling(#[from] SamplingError),
+    #[error("scene {id}: {source}")]
+    Solver { id: SceneId, source: SolverError },
+}
+
+pub fn generate_scene(
+    config: &DatasetConfig,
+    config_text: &str,
+    id: SceneId,
+    on_frame: impl FnMut(usize),
+) -> Result<Scene, GenerateError> {
+    let mut rng = scene_rng(config.seed, id);
+    let spec = sample_scene(config, id, &mut rng)?;
+    let normal_grid = obstacle_normal_grid(&spec.obstacles, config.solver.dx(), &mut rng);
+    let trajectory = simulate(config, &spec, on_frame).map_err(|source| GenerateError::Solver { id, source })?;
+    Ok(assemble(config, config_text, &spec, normal_grid, trajectory.positions, trajectory.substeps))
+}
+
+pub fn assemble(
+    config: &DatasetConfig,
+    config_text: &str,
+    spec: &SceneSpec,
+    normal_grid: dataset::NormalGrid,
+    positions: Vec<f32>,
+    substeps: Vec<u32>,
+) -> Scene {
+    let m = &config.materials;
+    let mut used: Vec<Material> = spec.materials.clone();
+    used.sort_by_key(|m| m.code());
+    used.dedup();
+    let materials = used
+        .into_iter()
+        .map(|mat| {
+            let p = match mat {
+                Material::Water => m.water,
+                Material::Sand => m.sand,
+                Material::Snow => m.snow,
+            };
+            (mat, p)
+        })
+        .collect();
+    Scene {
+        header: SceneHeader {
+            split: spec.id.split.name().to_string(),
+            index: spec.id.index,
+            seed: config.seed,
+            dx: config.solver.dx(),
+            frame_dt: config.solver.frame_dt,
+            gravity: config.solver.gravity,
+            frames: substeps.len(),
+            particles: spec.positions.len(),
+            domain_min: [0.0; 3],
+            domain_max: [1.0; 3],
+            generator_version: GENERATOR_VERSION.to_string(),
+            config: config_text.to_string(),
+        },
+        particle_type: spec.materials.clone(),
+        positions,
+        substeps,
+        materials,
+        obstacles: spec.obstacles.iter().map(|s| s.record).collect(),
+        normal_grid,
+    }
+}

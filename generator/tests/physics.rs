@@ -1,0 +1,117 @@
+//! Physics checks of the Taichi MLS-MPM solver, through the same driver the dataset uses.
+//! One process, one embedded Python: the driver serialises the tests on its solver.
+
+use dataset::{Material, ObstacleKind, ObstacleRecord, Split};
+use generator::config::{DatasetConfig, SceneId};
+use generator::driver::simulate;
+use generator::geometry::IDENTITY;
+use generator::sampler::{group_lattice, sample_scene, scene_rng, Group, GroupShape, SceneSpec};
+use generator::shapes::Solid;
+use rand::SeedableRng;
+
+fn config(frames: usize) -> DatasetConfig {
+    DatasetConfig::parse(&format!(
+        "name = \"physics\"\nseed = 3\nframes = {frames}\n[splits]\ntrain = 1\nvalid = 0\ntest = 0\n"
+    ))
+    .unwrap()
+}
+
+/// One group of `material` at `centre` with velocity `v0`, and the given obstacles.
+fn one_group(material: Material, centre: [f32; 3], v0: [f32; 3], obstacles: Vec<Solid>) -> SceneSpec {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let local = group_lattice(GroupShape::Cube, 0.08, 1.0 / 64.0, 8, 0.25, &mut rng);
+    let positions: Vec<[f32; 3]> = local.iter().map(|p| std::array::from_fn(|k| p[k] + centre[k])).collect();
+    let n = positions.len();
+    SceneSpec {
+        id: SceneId { split: Split::Train, index: 0 },
+        obstacles,
+        groups: vec![Group { shape: GroupShape::Cube, material, centre, velocity: v0, particles: 0..n }],
+        velocities: vec![v0; n],
+        materials: vec![material; n],
+        positions,
+    }
+}
+
+fn centroid(frame: &[f32]) -> [f64; 3] {
+    let n = frame.len() / 3;
+    let mut c = [0.0f64; 3];
+    for p in frame.chunks_exact(3) {
+        for k in 0..3 {
+            c[k] += p[k] as f64 / n as f64;
+        }
+    }
+    c
+}
+
+#[test]
+fn a_group_in_free_fall_follows_the_ballistic_path_until_it_lands() {
+    let frames = 16;
+    let c = config(frames);
+    let (x0, v0) = ([0.3, 0.8, 0.5], [0.6, 0.5, -0.3]);
+    for material in Material::ALL {
+        let spec = one_group(material, x0, v0, vec![]);
+        let traj = simulate(&c, &spec, |_| {}).unwrap();
+        let n = spec.positions.len();
+        let start = centroid(&traj.positions[..n * 3]);
+        for t in 1..frames {
+            let time = t as f64 * c.solver.frame_dt as f64;
+            let got = centroid(&traj.positions[t * n * 3..(t + 1) * n * 3]);
+            let g = c.solver.gravity as f64;
+            let expected = [
+                start[0] + v0[0] as f64 * time,
+                start[1] + v0[1] as f64 * time - 0.5 * g * time * time,
+                start[2] + v0[2] as f64 * time,
+            ];
+            // Symplectic Euler over substeps of ~1/3000 s: error below 1e-3 of a unit.
+            for k in 0..3 {
+                assert!(
+                    (got[k] - expected[k]).abs() < 1e-3,
+                    "{material:?} frame {t} axis {k}: centroid {} vs ballistic {}",
+                    got[k],
+                    expected[k]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn particles_stay_in_the_domain_and_out_of_obstacles() {
+    let frames = 90;
+    let c = config(frames);
+    let dx = c.solver.dx();
+    let slab = Solid::new(ObstacleRecord {
+        kind: ObstacleKind::Box,
+        centre: [0.5, 0.3, 0.5],
+        size: [0.5, 0.1, 0.5],
+        rotation: IDENTITY,
+    });
+    // Three materials dropped onto a box, then sliding off it onto the floor and walls.
+    for material in Material::ALL {
+        let spec = one_group(material, [0.45, 0.6, 0.5], [2.0, 0.0, 0.5], vec![slab.clone()]);
+        let traj = simulate(&c, &spec, |_| {}).unwrap();
+        let n = spec.positions.len();
+        assert_eq!(traj.positions.len(), frames * n * 3, "particle count changed");
+        let mut deepest = 0.0f32;
+        for t in 0..frames {
+            for p in traj.positions[t * n * 3..(t + 1) * n * 3].chunks_exact(3) {
+                let p = [p[0], p[1], p[2]];
+                assert!(p.iter().all(|v| (0.0..=1.0).contains(v)), "{material:?} frame {t}: {p:?} left the domain");
+                deepest = deepest.max(-slab.distance(p));
+            }
+        }
+        assert!(deepest <= dx / 2.0, "{material:?}: a particle ended a frame {deepest} inside the obstacle");
+    }
+}
+
+#[test]
+fn the_same_scene_simulates_to_identical_bits() {
+    let c = config(6);
+    let id = SceneId { split: Split::Train, index: 0 };
+    let spec = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap();
+    let a = simulate(&c, &spec, |_| {}).unwrap();
+    let b = simulate(&c, &spec, |_| {}).unwrap();
+    assert_eq!(a.positions, b.positions);
+    assert_eq!(a.substeps, b.substeps);
+    assert!(a.substeps[1..].iter().all(|&s| s > 0));
+}
