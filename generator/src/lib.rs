@@ -11,3 +11,6 @@ pub mod surface;
 pub use config::{DatasetConfig, SceneId};
 pub mod driver;
 pub mod generate;
+pub mod worker;
+pub mod pool;
+pub mod bench;

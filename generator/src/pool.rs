@@ -1,0 +1,295 @@
+//! `harness dataset`: generates a dataset with worker processes (one per core by default),
+//! resumable and shardable. A scene file appears only once complete (write, then rename), so a
+//! killed run loses at most the scenes in flight; rerunning the same command finishes the rest.
+//! The manifest, with the normalisation statistics, is written once every scene exists.
+
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use dataset::manifest::{compute_stats, MANIFEST_FILE};
+use dataset::{Manifest, Scene, Split, SCHEMA_VERSION};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::config::{DatasetConfig, SceneId};
+use crate::worker::Report;
+
+/// The config a dataset folder was made with, kept beside its scenes.
+pub const CONFIG_STAMP: &str = "dataset.toml";
+
+/// One of `count` disjoint slices of the scenes, for cluster array jobs: `K/N`, K from 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: u32,
+    pub count: u32,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Shard, String> {
+        let bad = || format!("shard {s:?} is not K/N with 0 <= K < N");
+        let (k, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count) = (k.parse().map_err(|_| bad())?, n.parse().map_err(|_| bad())?);
+        if count == 0 || index >= count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+/// How to start a worker: this program with these leading arguments.
+#[derive(Debug, Clone)]
+pub struct WorkerCommand {
+    pub program: PathBuf,
+    pub args: Vec<String>,
+}
+
+#[derive(Debug, Clone)]
+pub struct PoolOptions {
+    pub config_path: PathBuf,
+    /// Defaults to `data/<config name>`.
+    pub out_dir: Option<PathBuf>,
+    pub jobs: usize,
+    pub shard: Option<Shard>,
+    pub worker: WorkerCommand,
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct Summary {
+    pub out_dir: PathBuf,
+    pub generated: usize,
+    pub already_done: usize,
+    /// Scenes of the whole dataset (all shards) still missing.
+    pub missing: usize,
+    pub manifest_written: bool,
+    pub cpu_seconds: f64,
+    pub frames: usize,
+    pub wall_seconds: f64,
+}
+
+pub fn generate_dataset(opts: &PoolOptions) -> Result<Summary> {
+    let (config, text) = DatasetConfig::load(&opts.config_path)?;
+    let out = opts.out_dir.clone().unwrap_or_else(|| PathBuf::from("data").join(&config.name));
+    std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+    check_stamp(&out, &opts.config_path, &text)?;
+
+    let ids = config.scene_ids();
+    let mine: Vec<SceneId> = ids
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| opts.shard.is_none_or(|s| *i as u32 % s.count == s.index))
+        .map(|(_, id)| *id)
+        .collect();
+    let todo: Vec<SceneId> = mine.iter().copied().filter(|id| !is_complete(&out, *id, &text)).collect();
+    let mut summary = Summary { out_dir: out.clone(), already_done: mine.len() - todo.len(), ..Default::default() };
+    let start = Instant::now();
+    if !todo.is_empty() {
+        run_workers(opts, &config, &out, &todo, &mut summary)?;
+    }
+    summary.wall_seconds = start.elapsed().as_secs_f64();
+    summary.missing = ids.iter().filter(|id| !is_complete(&out, **id, &text)).count();
+    if summary.missing == 0 {
+        write_manifest(&config, &text, &out)?;
+        summary.manifest_written = true;
+    }
+    Ok(summary)
+}
+
+/// A folder belongs to one config: refuse to mix scenes of two.
+fn check_stamp(out: &Path, config_path: &Path, text: &str) -> Result<()> {
+    let stamp = out.join(CONFIG_STAMP);
+    match std::fs::read_to_string(&stamp) {
+        Ok(existing) if existing == text => Ok(()),
+        Ok(_) => bail!(
+            "{} holds a dataset made with another config than {} (see {}); choose another --out or remove the folder",
+            out.display(),
+            config_path.display(),
+            stamp.display()
+        ),
+        Err(_) => std::fs::write(&stamp, text).with_context(|| format!("{}: cannot write", stamp.display())),
+    }
+}
+
+/// A scene is done when its file exists and its header reads back with this config.
+fn is_complete(out: &Path, id: SceneId, text: &str) -> bool {
+    Scene::read_header(&out.join(id.relative_path())).is_ok_and(|h| h.config == text)
+}
+
+struct Worker {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    scene: Option<SceneId>,
+    log: PathBuf,
+}
+
+impl Worker {
+    fn send(&mut self, id: SceneId) -> Result<()> {
+        let stdin = self.stdin.as_mut().expect("worker stdin open while dispatching");
+        writeln!(stdin, "{id}").and_then(|_| stdin.flush()).context("a worker closed its input")?;
+        self.scene = Some(id);
+        Ok(())
+    }
+}
+
+enum Event {
+    Report(usize, Report),
+    Exited(usize),
+}
+
+fn run_workers(opts: &PoolOptions, config: &DatasetConfig, out: &Path, todo: &[SceneId], summary: &mut Summary) -> Result<()> {
+    let jobs = opts.jobs.max(1).min(todo.len());
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("{}: cannot create", logs.display()))?;
+    let (tx, rx) = mpsc::channel();
+    let mut workers = Vec::new();
+    for k in 0..jobs {
+        let log = logs.join(format!("worker-{k}.log"));
+        let log_file = std::fs::File::create(&log).with_context(|| format!("{}: cannot create", log.display()))?;
+        let mut child = Command::new(&opts.worker.program)
+            .args(&opts.worker.args)
+            .arg("--config")
+            .arg(&opts.config_path)
+            .arg("--out")
+            .arg(out)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(log_file)
+            .spawn()
+            .with_context(|| format!("cannot start worker {}", opts.worker.program.display()))?;
+        let stdout = child.stdout.take().expect("piped stdout");
+        let tx = tx.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Some(r) = Report::parse(&line) {
+                    let _ = tx.send(Event::Report(k, r));
+                }
+            }
+            let _ = tx.send(Event::Exited(k));
+        });
+        let stdin = child.stdin.take();
+        workers.push(Worker { child, stdin, scene: None, log });
+    }
+    drop(tx);
+
+    let total_frames = (todo.len() * config.frames) as u64;
+    let bar = progress_bar(total_frames);
+    let interactive = std::io::stderr().is_terminal();
+    let mut queue: VecDeque<SceneId> = todo.iter().copied().collect();
+    for w in workers.iter_mut() {
+        if let Some(id) = queue.pop_front() {
+            w.send(id)?;
+        }
+    }
+    let (mut failure, mut live, started) = (None::<String>, workers.len(), Instant::now());
+    while live > 0 {
+        let Ok(event) = rx.recv() else { break };
+        match event {
+            Event::Report(_, Report::Frame { .. }) => {
+                bar.inc(1);
+                summary.frames += 1;
+                let fps = summary.frames as f64 / started.elapsed().as_secs_f64().max(1e-9);
+                bar.set_message(format!("{}/{} scenes, {fps:.1} frames/s", summary.generated, todo.len()));
+            }
+            Event::Report(k, Report::Done { id, frames, cpu_seconds }) => {
+                summary.generated += 1;
+                summary.cpu_seconds += cpu_seconds;
+                let line = format!(
+                    "scene {id}: {frames} frames, {:.3} CPU-s per frame",
+                    cpu_seconds / (frames.saturating_sub(1)).max(1) as f64
+                );
+                if interactive {
+                    bar.println(line);
+                } else {
+                    eprintln!("[{}/{}] {line}", summary.generated, todo.len());
+                }
+                let w = &mut workers[k];
+                w.scene = None;
+                match queue.pop_front() {
+                    Some(next) if failure.is_none() => w.send(next)?,
+                    _ => w.stdin = None, // EOF: the worker exits
+                }
+            }
+            Event::Report(k, Report::Failed { id, message }) => {
+                failure.get_or_insert(format!("{}: scene {id}: {message}", opts.config_path.display()));
+                queue.clear();
+                workers.iter_mut().for_each(|w| if w.scene.is_none() { w.stdin = None });
+                workers[k].scene = None;
+                workers[k].stdin = None;
+            }
+            Event::Exited(k) => {
+                live -= 1;
+                let w = &mut workers[k];
+                if let Some(id) = w.scene.take() {
+                    failure.get_or_insert(format!(
+                        "worker {k} died while generating scene {id}; its log: {}",
+                        w.log.display()
+                    ));
+                    queue.clear();
+                }
+                w.stdin = None;
+            }
+        }
+    }
+    for w in workers.iter_mut() {
+        let _ = w.child.wait();
+    }
+    bar.finish_and_clear();
+    match failure {
+        Some(f) => bail!("{f}\n({} scenes finished and kept; rerun the same command to resume)", summary.generated),
+        None => Ok(()),
+    }
+}
+
+fn progress_bar(len: u64) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} frames  {msg}  ETA {eta}")
+            .expect("valid template"),
+    );
+    bar
+}
+
+fn write_manifest(config: &DatasetConfig, text: &str, out: &Path) -> Result<()> {
+    let rel = |split: Split| -> Vec<PathBuf> {
+        (0..config.splits.count(split)).map(|i| split.scene_path(i)).collect()
+    };
+    let (train, valid, test) = (rel(Split::Train), rel(Split::Valid), rel(Split::Test));
+    let existing = Manifest::read(out).ok();
+    if existing.as_ref().is_some_and(|m| m.config == text) {
+        return Ok(());
+    }
+    // Statistics come from the training split; a dataset with none uses all its scenes.
+    let stat_scenes = if train.is_empty() { [valid.clone(), test.clone()].concat() } else { train.clone() };
+    let stats = compute_stats(out, &stat_scenes).with_context(|| format!("{}: normalisation statistics", out.display()))?;
+    let manifest = Manifest {
+        schema_version: SCHEMA_VERSION,
+        name: config.name.clone(),
+        with_obstacles: config.scene.obstacles > 0,
+        dx: config.solver.dx(),
+        frame_dt: config.solver.frame_dt,
+        frames: config.frames,
+        train,
+        valid,
+        test,
+        stats,
+        config: text.to_string(),
+    };
+    manifest.write(out).with_context(|| format!("{}: cannot write {MANIFEST_FILE}", out.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_parse_and_reject_nonsense() {
+        assert_eq!("1/4".parse::<Shard>(), Ok(Shard { index: 1, count: 4 }));
+        for bad in ["4/4", "1", "a/b", "0/0"] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+    }
+}
