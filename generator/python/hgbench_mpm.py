@@ -101,6 +101,8 @@ class Solver:
         self.n_obstacles = ti.field(ti.i32, ())
         self.obs_start = ti.field(ti.i32, max_obstacles)
         self.obs_count = ti.field(ti.i32, max_obstacles)
+        # Bounding sphere (centre, radius) per obstacle: nodes outside it skip its constraints.
+        self.obs_bound = ti.Vector.field(4, ti.f32, max_obstacles)
         self.c_type = ti.field(ti.i32, max_constraints)
         self.c_a = ti.Vector.field(3, ti.f32, max_constraints)
         self.c_b = ti.Vector.field(3, ti.f32, max_constraints)
@@ -134,7 +136,7 @@ class Solver:
 
     # ---------------------------------------------------------------- scene set-up
 
-    def load(self, x, v, material, obs_start, obs_count, c_type, c_a, c_b, c_s):
+    def load(self, x, v, material, obs_start, obs_count, obs_bound, c_type, c_a, c_b, c_s):
         n = x.shape[0]
         if n > self.capacity:
             raise ValueError(f"scene has {n} particles, this solver was built for {self.capacity}")
@@ -143,7 +145,7 @@ class Solver:
         self.n = n
         self._load_particles(n, x, v, material)
         self.n_obstacles[None] = obs_start.shape[0]
-        self._load_obstacles(obs_start.shape[0], c_type.shape[0], obs_start, obs_count, c_type, c_a, c_b, c_s)
+        self._load_obstacles(obs_start.shape[0], c_type.shape[0], obs_start, obs_count, obs_bound, c_type, c_a, c_b, c_s)
         self._update_speed(n)
 
     @ti.kernel
@@ -163,6 +165,7 @@ class Solver:
         nc: ti.i32,
         start: ti.types.ndarray(),
         count: ti.types.ndarray(),
+        bound: ti.types.ndarray(),
         t: ti.types.ndarray(),
         a: ti.types.ndarray(),
         b: ti.types.ndarray(),
@@ -171,6 +174,7 @@ class Solver:
         for o in range(k):
             self.obs_start[o] = start[o]
             self.obs_count[o] = count[o]
+            self.obs_bound[o] = [bound[o, 0], bound[o, 1], bound[o, 2], bound[o, 3]]
         for c in range(nc):
             self.c_type[c] = t[c]
             self.c_a[c] = [a[c, 0], a[c, 1], a[c, 2]]
@@ -243,6 +247,9 @@ class Solver:
         best = 1e9
         best_n = ti.Vector([0.0, 0.0, 0.0])
         for o in range(self.n_obstacles[None]):
+            b = self.obs_bound[o]
+            if (pos - ti.Vector([b[0], b[1], b[2]])).norm() > b[3]:
+                continue  # outside the bounding sphere: not inside this obstacle
             phi = -1e9
             nrm = ti.Vector([0.0, 0.0, 0.0])
             for c in range(self.obs_start[o], self.obs_start[o] + self.obs_count[o]):

@@ -99,7 +99,7 @@ impl Default for SolverConfig {
         SolverConfig {
             grid_resolution: 64,
             frame_dt: 1.0 / 60.0,
-            cfl: 0.4,
+            cfl: 0.6,
             max_substeps: 4000,
             gravity: 9.8,
             obstacle_friction: 0.4,

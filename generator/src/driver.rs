@@ -133,6 +133,8 @@ fn numpy_array<'py, T: Copy>(
 struct ConstraintArrays {
     start: Vec<i32>,
     count: Vec<i32>,
+    /// Bounding sphere per obstacle: centre and half the diagonal of its bounding box.
+    bound: Vec<f32>,
     kind: Vec<i32>,
     a: Vec<f32>,
     b: Vec<f32>,
@@ -140,10 +142,12 @@ struct ConstraintArrays {
 }
 
 fn constraint_arrays(spec: &SceneSpec) -> ConstraintArrays {
-    let mut c = ConstraintArrays { start: vec![], count: vec![], kind: vec![], a: vec![], b: vec![], s: vec![] };
+    let mut c = ConstraintArrays { start: vec![], count: vec![], bound: vec![], kind: vec![], a: vec![], b: vec![], s: vec![] };
     for solid in &spec.obstacles {
         c.start.push(c.kind.len() as i32);
         c.count.push(solid.constraints.len() as i32);
+        c.bound.extend(solid.record.centre);
+        c.bound.push(0.5 * crate::geometry::norm(solid.record.size));
         for k in &solid.constraints {
             let (kind, a, b, s): (i32, Vec3, Vec3, [f32; 2]) = match *k {
                 Constraint::Plane { n, d } => (0, n, [0.0; 3], [d, 0.0]),
@@ -200,6 +204,7 @@ pub fn simulate(
             m,
             numpy_array(py, &np, &c.start, "int32", &[k]).map_err(e)?,
             numpy_array(py, &np, &c.count, "int32", &[k]).map_err(e)?,
+            numpy_array(py, &np, &c.bound, "float32", &[k, 4]).map_err(e)?,
             numpy_array(py, &np, &c.kind, "int32", &[nc]).map_err(e)?,
             numpy_array(py, &np, &c.a, "float32", &[nc, 3]).map_err(e)?,
             numpy_array(py, &np, &c.b, "float32", &[nc, 3]).map_err(e)?,

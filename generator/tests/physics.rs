@@ -53,22 +53,40 @@ fn a_group_in_free_fall_follows_the_ballistic_path_until_it_lands() {
         let traj = simulate(&c, &spec, |_| {}).unwrap();
         let n = spec.positions.len();
         let start = centroid(&traj.positions[..n * 3]);
+        let g = c.solver.gravity as f64;
+        // The exact path x0 + v0 t - g t^2 / 2, and the path of the solver's own integrator
+        // (symplectic Euler over the substeps it reports), which must match to rounding.
+        let (mut x, mut v) = (start, [v0[0] as f64, v0[1] as f64, v0[2] as f64]);
+        let mut h_max = 0.0f64;
         for t in 1..frames {
+            let h = c.solver.frame_dt as f64 / traj.substeps[t] as f64;
+            h_max = h_max.max(h);
+            for _ in 0..traj.substeps[t] {
+                v[1] -= g * h;
+                for k in 0..3 {
+                    x[k] += h * v[k];
+                }
+            }
             let time = t as f64 * c.solver.frame_dt as f64;
             let got = centroid(&traj.positions[t * n * 3..(t + 1) * n * 3]);
-            let g = c.solver.gravity as f64;
-            let expected = [
+            let exact = [
                 start[0] + v0[0] as f64 * time,
                 start[1] + v0[1] as f64 * time - 0.5 * g * time * time,
                 start[2] + v0[2] as f64 * time,
             ];
-            // Symplectic Euler over substeps of ~1/3000 s: error below 1e-3 of a unit.
             for k in 0..3 {
                 assert!(
-                    (got[k] - expected[k]).abs() < 1e-3,
+                    (got[k] - x[k]).abs() < 2e-5,
+                    "{material:?} frame {t} axis {k}: centroid {} vs symplectic Euler {}",
+                    got[k],
+                    x[k]
+                );
+                // First-order in the substep: at most g h t / 2 off the exact parabola, h the largest.
+                assert!(
+                    (got[k] - exact[k]).abs() < 0.5 * g * h_max * time + 2e-5,
                     "{material:?} frame {t} axis {k}: centroid {} vs ballistic {}",
                     got[k],
-                    expected[k]
+                    exact[k]
                 );
             }
         }
