@@ -1,0 +1,56 @@
+# hgbench: `make bench` runs the main job on the small default config, `make test` the tests.
+# Everything it needs is installed by `make setup` (a project venv from requirements.txt).
+
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+REQ_HASH := $(shell sha256sum requirements.txt | cut -c1-16)
+STAMP := $(VENV)/.installed-$(REQ_HASH)
+CONFIG ?= quick
+JOBS ?= $(shell nproc)
+
+# Build against the venv's Python (pyo3), its pip CMake (bundled HDF5) and its torch (tch).
+export PYO3_PYTHON := $(abspath $(PY))
+export CMAKE := $(abspath $(VENV)/bin/cmake)
+export LIBTORCH_USE_PYTORCH := 1
+export PATH := $(abspath $(VENV)/bin):$(PATH)
+# Where the harness finds the Taichi solver and keeps its compiled kernels.
+export HGBENCH_PYTHON_DIR := $(CURDIR)/generator/python
+export HGBENCH_CACHE_DIR ?= $(CURDIR)/.cache/taichi
+TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
+HARNESS := $(TARGET_DIR)/release/harness
+
+.PHONY: setup build dataset test bench bench-generator export clean-data help
+
+help:
+	@echo "make bench            the main job on the quick config"
+	@echo "make test             all tests (physics, files, errors, resumption)"
+	@echo "make dataset          generate data/\$$CONFIG (default quick; CONFIG=paper for the paper's)"
+	@echo "make bench-generator  MPM CPU seconds per frame at ~3.6k and ~40k particles"
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	@rm -f $(VENV)/.installed-*
+	@touch $@
+
+build: setup
+	cargo build --release
+
+dataset: build
+	$(HARNESS) dataset --config configs/dataset/$(CONFIG).toml --jobs $(JOBS)
+
+test: build
+	cargo test --release --workspace
+
+bench-generator: build
+	$(HARNESS) bench generator --out results/bench
+
+# The main job. For now: the quick dataset and the generator benchmark; the learned simulators
+# and their report join as they land.
+bench: dataset bench-generator
+
+export: build
+	$(HARNESS) export --dataset data/$(CONFIG) --out data/$(CONFIG)-lagrangebench

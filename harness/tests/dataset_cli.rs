@@ -1,0 +1,219 @@
+//! `harness dataset` end to end on tiny scenes: files that h5py reads back, resumption after a
+//! kill, and clear errors for bad input.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use dataset::{Manifest, Scene};
+
+const HARNESS: &str = env!("CARGO_BIN_EXE_harness");
+
+/// Two obstacles, one group, a handful of frames: seconds per scene.
+const TINY: &str = r#"
+name = "tiny"
+seed = 11
+frames = 5
+
+[splits]
+train = 3
+valid = 1
+test = 1
+
+[scene]
+obstacles = 2
+groups = 1
+"#;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn python() -> PathBuf {
+    std::env::var_os("HGBENCH_VENV").map(PathBuf::from).unwrap_or_else(|| root().join(".venv")).join("bin/python")
+}
+
+fn write_config(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn harness(args: &[&str]) -> std::process::Output {
+    Command::new(HARNESS).args(args).output().expect("harness runs")
+}
+
+fn dataset(config: &Path, out: &Path, jobs: u32) -> std::process::Output {
+    harness(&["dataset", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", &jobs.to_string()])
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+fn scenes_of(dir: &Path) -> Vec<Scene> {
+    let m = Manifest::read(dir).unwrap();
+    [m.train, m.valid, m.test].concat().iter().map(|rel| Scene::read(&dir.join(rel)).unwrap()).collect()
+}
+
+#[test]
+fn generated_scenes_read_back_identically_in_h5py() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = write_config(tmp.path(), "tiny.toml", TINY);
+    let out = tmp.path().join("data");
+    let o = dataset(&config, &out, 2);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = Manifest::read(&out).unwrap();
+    assert_eq!((m.train.len(), m.valid.len(), m.test.len()), (3, 1, 1));
+    assert!(m.stats.velocity.std.iter().all(|&s| s > 0.0));
+
+    let path = out.join(&m.train[1]);
+    let scene = Scene::read(&path).unwrap();
+    assert_eq!(scene.header.frames, 5);
+    assert_eq!(scene.obstacles.len(), 2);
+    assert!(!scene.normal_grid.is_empty());
+    let script = r#"
+import sys, json, h5py, numpy as np
+f = h5py.File(sys.argv[1], "r")
+p = f["positions"]
+print(json.dumps({
+    "shape": list(p.shape), "compression": p.compression, "shuffle": bool(p.shuffle),
+    "positions": p[...].astype(np.float64).ravel().tolist(),
+    "types": f["particle_type"][...].tolist(), "substeps": f["substeps"][...].tolist(),
+    "kinds": f["obstacles/kind"][...].tolist(), "rotation": f["obstacles/rotation"][...].ravel().tolist(),
+    "cells": f["obstacle_normals/cells"][...].ravel().tolist(), "normals": f["obstacle_normals/normals"][...].ravel().tolist(),
+    "dx": float(f.attrs["dx"]), "split": str(f.attrs["split"]), "config": str(f.attrs["config"]),
+    "water_density": float(f["materials"][list(f["materials"].keys())[0]].attrs["density"]),
+}))
+"#;
+    let o = Command::new(python()).args(["-c", script, path.to_str().unwrap()]).output().expect("venv python");
+    assert!(o.status.success(), "h5py failed: {}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["shape"], serde_json::json!([5, scene.header.particles, 3]));
+    assert_eq!(v["compression"], "gzip");
+    assert_eq!(v["shuffle"], true);
+    let floats = |k: &str| v[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect::<Vec<f32>>();
+    let ints = |k: &str| v[k].as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect::<Vec<i64>>();
+    assert_eq!(floats("positions"), scene.positions);
+    assert_eq!(ints("types"), scene.particle_type.iter().map(|m| m.code() as i64).collect::<Vec<_>>());
+    assert_eq!(ints("substeps"), scene.substeps.iter().map(|&s| s as i64).collect::<Vec<_>>());
+    assert_eq!(ints("kinds"), scene.obstacles.iter().map(|o| o.kind.code() as i64).collect::<Vec<_>>());
+    assert_eq!(floats("rotation"), scene.obstacles.iter().flat_map(|o| o.rotation.into_iter().flatten()).collect::<Vec<_>>());
+    assert_eq!(ints("cells"), scene.normal_grid.cells.iter().flatten().map(|&c| c as i64).collect::<Vec<_>>());
+    assert_eq!(floats("normals"), scene.normal_grid.normals.iter().flatten().copied().collect::<Vec<_>>());
+    assert_eq!(v["dx"].as_f64().unwrap() as f32, scene.header.dx);
+    assert_eq!(v["split"], "train");
+    assert_eq!(v["config"].as_str().unwrap(), TINY);
+    assert!(v["water_density"].as_f64().unwrap() > 0.0);
+
+    // The same seed gives the same data, whatever the number of workers.
+    let again = tmp.path().join("again");
+    let o = dataset(&config, &again, 1);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(scenes_of(&out), scenes_of(&again));
+
+    // LagrangeBench export: what its loaders read.
+    let lb = tmp.path().join("lb");
+    let o = harness(&["export", "--dataset", out.to_str().unwrap(), "--out", lb.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let check = r#"
+import sys, json, h5py
+d = sys.argv[1]
+meta = json.load(open(d + "/metadata.json"))
+f = h5py.File(d + "/train.h5", "r")
+print(json.dumps({"groups": sorted(f.keys()), "pos": list(f["00001"]["position"].shape), "dim": meta["dim"], "vel_std": meta["vel_std"]}))
+"#;
+    let o = Command::new(python()).args(["-c", check, lb.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["groups"], serde_json::json!(["00000", "00001", "00002"]));
+    assert_eq!(v["pos"], serde_json::json!([5, scene.header.particles, 3]));
+    assert_eq!(v["dim"], 3);
+}
+
+#[test]
+fn an_interrupted_generation_resumes_and_completes_with_the_same_data() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = write_config(tmp.path(), "tiny.toml", TINY);
+    let reference = tmp.path().join("reference");
+    let o = dataset(&config, &reference, 1);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    // Kill the run (parent and its worker) as soon as the first scene is reported done.
+    let out = tmp.path().join("interrupted");
+    let mut child = Command::new(HARNESS)
+        .args(["dataset", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "1"])
+        .stderr(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .unwrap();
+    let pid = child.id() as i32;
+    let lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    for line in lines.map_while(Result::ok) {
+        if line.contains("scene train/0") {
+            // SAFETY: signalling the process group we created.
+            unsafe { libc::kill(-pid, libc::SIGKILL) };
+            break;
+        }
+    }
+    let _ = child.wait();
+    assert!(!out.join("manifest.json").exists(), "the run finished before it was killed");
+    assert!(out.join("train/00000.h5").exists());
+
+    let o = dataset(&config, &out, 1);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("already there"), "{err}");
+    assert!(!err.contains("scene train/0:"), "the finished scene was generated again: {err}");
+    assert_eq!(scenes_of(&out), scenes_of(&reference));
+}
+
+use std::os::unix::process::CommandExt;
+
+#[test]
+fn bad_configs_are_named_with_the_problem() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+
+    let typo = write_config(tmp.path(), "typo.toml", &TINY.replace("groups = 1", "grups = 1"));
+    let o = dataset(&typo, &out, 1);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(err.contains("typo.toml") && err.contains("grups") && err.contains("line"), "{err}");
+
+    let malformed = write_config(tmp.path(), "malformed.toml", "name = \"x\"\nseed = [\n");
+    let err = stderr(&dataset(&malformed, &out, 1));
+    assert!(err.contains("malformed.toml") && err.contains("line"), "{err}");
+
+    let missing = stderr(&dataset(&tmp.path().join("nope.toml"), &out, 1));
+    assert!(missing.contains("nope.toml"), "{missing}");
+
+    let crowded = TINY.replace("groups = 1", "groups = 12\ngroup_size = 0.45\nmax_tries = 20");
+    let crowded = write_config(tmp.path(), "crowded.toml", &crowded);
+    let o = dataset(&crowded, &tmp.path().join("crowded"), 1);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(err.contains("crowded.toml") && err.contains("could not place particle group"), "{err}");
+}
+
+#[test]
+fn a_folder_of_another_config_and_a_truncated_scene_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = write_config(tmp.path(), "tiny.toml", &TINY.replace("train = 3", "train = 1").replace("valid = 1", "valid = 0").replace("test = 1", "test = 0"));
+    let out = tmp.path().join("data");
+    let o = dataset(&config, &out, 1);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let other = write_config(tmp.path(), "other.toml", &TINY.replace("seed = 11", "seed = 12"));
+    let err = stderr(&dataset(&other, &out, 1));
+    assert!(err.contains("another config") && err.contains("other.toml"), "{err}");
+
+    let scene = out.join("train/00000.h5");
+    let bytes = std::fs::read(&scene).unwrap();
+    let cut = tmp.path().join("cut.h5");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let o = harness(&["inspect", cut.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(err.contains("cut.h5") && err.contains("truncated"), "{err}");
+}
