@@ -112,6 +112,9 @@ class Solver:
 
         # max |v| and max material wave speed after the last frame, for the next CFL bound.
         self.speed = ti.Vector.field(2, ti.f32, ())
+        # Grid nodes the last substep cleared and filled (only the particles' bounding box is).
+        self.box_lo = ti.Vector.field(3, ti.i32, ())
+        self.box_hi = ti.Vector.field(3, ti.i32, ())
         self.n = 0
 
     def set_materials(self, m):
@@ -218,6 +221,26 @@ class Solver:
             for d in ti.static(range(3)):
                 out[p, d] = self.v[p][d]
 
+    @ti.kernel
+    def grid_mass(self) -> ti.f64:
+        """Mass on the grid after the last substep's particle-to-grid transfer."""
+        total = ti.cast(0.0, ti.f64)
+        lo, hi = self.box_lo[None], self.box_hi[None]
+        ti.loop_config(serialize=True)
+        for i in range(lo[0], hi[0]):
+            for j in range(lo[1], hi[1]):
+                for k in range(lo[2], hi[2]):
+                    total += ti.cast(self.grid_m[i, j, k], ti.f64)
+        return total
+
+    @ti.kernel
+    def particle_mass(self, n: ti.i32) -> ti.f64:
+        total = ti.cast(0.0, ti.f64)
+        ti.loop_config(serialize=True)
+        for p in range(n):
+            total += ti.cast(self.p_vol * self.rho[self.material[p]], ti.f64)
+        return total
+
     @ti.func
     def wave_speed(self, p):
         m = self.material[p]
@@ -304,6 +327,8 @@ class Solver:
                             self.grid_v[i, j, k] = [0.0, 0.0, 0.0]
                             self.grid_m[i, j, k] = 0.0
                 self.p2g(n, dt)
+                self.box_lo[None] = lo
+                self.box_hi[None] = hi + 3
                 for i in range(lo[0], hi[0] + 3):
                     for j in range(lo[1], hi[1] + 3):
                         for k in range(lo[2], hi[2] + 3):

@@ -39,6 +39,10 @@ pub struct Trajectory {
     pub positions: Vec<f32>,
     /// Substeps that led to each frame (0 for frame 0).
     pub substeps: Vec<u32>,
+    /// Total particle mass, and the mass the grid received in each frame's last substep:
+    /// equal when the transfers conserve mass (frame 0: before any transfer, 0).
+    pub particle_mass: f64,
+    pub grid_mass: Vec<f64>,
 }
 
 struct Loaded {
@@ -215,6 +219,8 @@ pub fn simulate(
         let out = np.call_method1("zeros", ((n, 3), "float32")).map_err(e)?;
         let mut positions = vec![0.0f32; frames * n * 3];
         let mut substeps = vec![0u32; frames];
+        let mut grid_mass = vec![0.0f64; frames];
+        let particle_mass: f64 = solver.call_method1("particle_mass", (n,)).and_then(|m| m.extract()).map_err(e)?;
         positions[..n * 3].copy_from_slice(&flat(&spec.positions));
         on_frame(0);
         for frame in 1..frames {
@@ -232,9 +238,10 @@ pub fn simulate(
             let dst = &mut positions[frame * n * 3..(frame + 1) * n * 3];
             PyBuffer::<f32>::get(&out).and_then(|buf| buf.copy_to_slice(py, dst)).map_err(e)?;
             check_frame(dst, frame)?;
+            grid_mass[frame] = solver.call_method0("grid_mass").and_then(|m| m.extract()).map_err(e)?;
             on_frame(frame);
         }
-        Ok(Trajectory { positions, substeps })
+        Ok(Trajectory { positions, substeps, particle_mass, grid_mass })
     })
 }
 

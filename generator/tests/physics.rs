@@ -94,7 +94,7 @@ fn a_group_in_free_fall_follows_the_ballistic_path_until_it_lands() {
 }
 
 #[test]
-fn particles_stay_in_the_domain_and_out_of_obstacles() {
+fn particles_stay_in_the_domain_and_out_of_obstacles_and_keep_their_mass() {
     let frames = 90;
     let c = config(frames);
     let dx = c.solver.dx();
@@ -110,6 +110,11 @@ fn particles_stay_in_the_domain_and_out_of_obstacles() {
         let traj = simulate(&c, &spec, |_| {}).unwrap();
         let n = spec.positions.len();
         assert_eq!(traj.positions.len(), frames * n * 3, "particle count changed");
+        // Mass: what the particles carry reaches the grid every frame, through impacts and all.
+        for (t, m) in traj.grid_mass.iter().enumerate().skip(1) {
+            let rel = (m - traj.particle_mass).abs() / traj.particle_mass;
+            assert!(rel < 1e-5, "{material:?} frame {t}: grid mass {m} vs particle mass {}", traj.particle_mass);
+        }
         let mut deepest = 0.0f32;
         for t in 0..frames {
             for p in traj.positions[t * n * 3..(t + 1) * n * 3].chunks_exact(3) {
