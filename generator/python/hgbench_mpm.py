@@ -255,8 +255,13 @@ class Solver:
 
     @ti.kernel
     def _update_speed(self, n: ti.i32):
+        if n >= 0:  # serial, like _advance
+            self.measure_speeds(n)
+
+    @ti.func
+    def measure_speeds(self, n):
+        """Max particle speed and max material wave speed, for the next frame's CFL bound."""
         vmax, cmax = 0.0, 0.0
-        ti.loop_config(serialize=True)
         for p in range(n):
             vmax = ti.max(vmax, self.v[p].norm())
             cmax = ti.max(cmax, self.wave_speed(p))
@@ -339,11 +344,7 @@ class Solver:
                     base = self.g2p(p, dt)
                     lo = ti.min(lo, base)
                     hi = ti.max(hi, base)
-            vmax, cmax = 0.0, 0.0
-            for p in range(n):
-                vmax = ti.max(vmax, self.v[p].norm())
-                cmax = ti.max(cmax, self.wave_speed(p))
-            self.speed[None] = [vmax, cmax]
+            self.measure_speeds(n)
 
     @ti.func
     def base_and_weights(self, xp):

@@ -147,10 +147,8 @@ fn place_groups(sc: &SceneConfig, dx: f32, clear: f32, obstacles: &[Solid], rng:
         let shape = if rng.random_bool(0.5) { GroupShape::Cube } else { GroupShape::Sphere };
         let material = Material::ALL[rng.random_range(0..Material::ALL.len())];
         let local = group_lattice(shape, sc.group_size, dx, sc.particles_per_cell, sc.jitter, rng);
-        let bound = match shape {
-            GroupShape::Cube => half * 3f32.sqrt(),
-            GroupShape::Sphere => half,
-        } + sc.jitter * dx;
+        let radius = |shape: GroupShape| bounding_radius(shape, sc.group_size) + sc.jitter * dx;
+        let bound = radius(shape);
         let mut centre = None;
         for _ in 0..sc.max_tries {
             let lo = half + clear + dx;
@@ -158,13 +156,7 @@ fn place_groups(sc: &SceneConfig, dx: f32, clear: f32, obstacles: &[Solid], rng:
                 break;
             }
             let c: Vec3 = std::array::from_fn(|_| rng.random_range(lo..1.0 - lo));
-            let clear_of_groups = groups.iter().all(|o: &Group| {
-                let ob = match o.shape {
-                    GroupShape::Cube => half * 3f32.sqrt(),
-                    GroupShape::Sphere => half,
-                } + sc.jitter * dx;
-                norm(sub(c, o.centre)) > bound + ob + clear
-            });
+            let clear_of_groups = groups.iter().all(|o: &Group| norm(sub(c, o.centre)) > bound + radius(o.shape) + clear);
             // The distance is a lower bound outside an obstacle: far centres need no particle check.
             let clear_of_obstacles = clear_of_groups
                 && obstacles.iter().all(|s| {
@@ -188,6 +180,14 @@ fn place_groups(sc: &SceneConfig, dx: f32, clear: f32, obstacles: &[Solid], rng:
         groups.push(Group { shape, material, centre: c, velocity, particles: start..positions.len() });
     }
     Ok((groups, positions, velocities, materials))
+}
+
+/// Radius of the sphere around a group's centre that holds its lattice sites.
+fn bounding_radius(shape: GroupShape, size: f32) -> f32 {
+    match shape {
+        GroupShape::Cube => 0.5 * size * 3f32.sqrt(),
+        GroupShape::Sphere => 0.5 * size,
+    }
 }
 
 /// Particles of one group around the origin: a lattice of `per_cell` points per dx^3 cell,
