@@ -42,8 +42,11 @@ build: setup
 dataset: build
 	$(HARNESS) dataset --config configs/dataset/$(CONFIG).toml --jobs $(JOBS)
 
+# Ends with one "N passed, N failed" line over all test binaries (cargo's last line is often a
+# crate with no tests).
 test: build
-	cargo test --release --workspace
+	@set -o pipefail; cargo test --release --workspace --all-targets 2>&1 | tee $(TARGET_DIR)/test.log
+	@awk '/^test result:/ { p += $$4; f += $$6 } END { printf "tests: %d passed, %d failed\n", p, f }' $(TARGET_DIR)/test.log
 
 bench-generator: build
 	$(HARNESS) bench generator --out results/bench
