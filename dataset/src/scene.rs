@@ -95,11 +95,10 @@ impl Scene {
     fn write_to(&self, path: &Path) -> Result<()> {
         let h = &self.header;
         let file = hdf5::File::create(path).at(path, "create")?;
-        let frames = h.frames.max(1);
-        let chunk_particles = h.particles.max(1);
+        // One chunk per frame: readers stream a trajectory frame by frame.
         file.new_dataset::<f32>()
             .shape([h.frames, h.particles, 3])
-            .chunk([1.min(frames), chunk_particles, 3])
+            .chunk([1, h.particles.max(1), 3])
             .shuffle()
             .deflate(4)
             .create("positions")
