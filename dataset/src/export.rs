@@ -7,6 +7,7 @@ use std::path::Path;
 use serde_json::json;
 
 use crate::error::{io_at, Hdf5Context, Result};
+use crate::scene::write_trajectory;
 use crate::{Manifest, Scene, Split};
 
 pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path) -> Result<()> {
@@ -27,14 +28,7 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path) -> Result<()> {
                 hi[k] = hi[k].max(h.domain_max[k]);
             }
             let g = file.create_group(&format!("{i:05}")).at(&tmp, "create trajectory group")?;
-            g.new_dataset::<f32>()
-                .shape([h.frames, h.particles, 3])
-                .chunk([1, h.particles.max(1), 3])
-                .shuffle()
-                .deflate(4)
-                .create("position")
-                .and_then(|d| d.write_raw(&scene.positions))
-                .at(&tmp, "write position")?;
+            write_trajectory(&g, &tmp, "position", &scene.positions, h.frames, h.particles)?;
             let types: Vec<i32> = scene.particle_type.iter().map(|m| m.code() as i32).collect();
             g.new_dataset::<i32>()
                 .shape([h.particles])

@@ -31,7 +31,7 @@ impl Material {
 
 /// Constitutive parameters of one material, as the solver used them. SI units.
 /// Fields that a material does not use are zero (e.g. `friction_angle_deg` for water).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MaterialParams {
     pub density: f64,

@@ -61,6 +61,25 @@ impl Scene {
         &self.positions[t * n..(t + 1) * n]
     }
 
+    /// A few lines on what the scene holds, for `harness inspect`.
+    pub fn summary(&self) -> String {
+        let h = &self.header;
+        let mut s = format!("{} {} (seed {}), {} frames x {} particles\n", h.split, h.index, h.seed, h.frames, h.particles);
+        for m in Material::ALL {
+            let count = self.particle_type.iter().filter(|&&t| t == m).count();
+            if count > 0 {
+                s += &format!("  {:<6} {count} particles\n", m.name());
+            }
+        }
+        for o in &self.obstacles {
+            s += &format!("  obstacle {:<15} centre {:.3?} size {:.3?}\n", o.kind.name(), o.centre, o.size);
+        }
+        s += &format!("  normal grid: {} cells of {}\n", self.normal_grid.len(), self.normal_grid.cell_size);
+        let total: u32 = self.substeps.iter().sum();
+        s += &format!("  substeps: {total} in all, {:.1} per frame\n", total as f64 / (h.frames - 1).max(1) as f64);
+        s
+    }
+
     /// Writes to `<path>.tmp` and renames it into place, so a file at `path` is always complete.
     pub fn write(&self, path: &Path) -> Result<()> {
         self.check_shapes(path)?;
@@ -95,15 +114,7 @@ impl Scene {
     fn write_to(&self, path: &Path) -> Result<()> {
         let h = &self.header;
         let file = hdf5::File::create(path).at(path, "create")?;
-        // One chunk per frame: readers stream a trajectory frame by frame.
-        file.new_dataset::<f32>()
-            .shape([h.frames, h.particles, 3])
-            .chunk([1, h.particles.max(1), 3])
-            .shuffle()
-            .deflate(4)
-            .create("positions")
-            .and_then(|d| d.write_raw(&self.positions))
-            .at(path, "write /positions")?;
+        write_trajectory(&file, path, "positions", &self.positions, h.frames, h.particles)?;
         let types: Vec<u8> = self.particle_type.iter().map(|m| m.code()).collect();
         write_array(&file, path, "particle_type", &types, &[h.particles])?;
         write_array(&file, path, "substeps", &self.substeps, &[h.frames])?;
@@ -185,7 +196,7 @@ impl Scene {
         }
 
         let og = file.group("obstacles").map_err(|_| invalid(path, "missing group /obstacles".into()))?;
-        let kinds: Vec<u8> = read_array_any(&og, path, "obstacles/kind")?;
+        let kinds: Vec<u8> = read_array_any(&og, path, "kind")?;
         let k = kinds.len();
         let centres: Vec<f32> = read_array(&og, path, "centre", &[k, 3])?;
         let sizes: Vec<f32> = read_array(&og, path, "size", &[k, 3])?;
@@ -204,7 +215,7 @@ impl Scene {
             .collect::<Result<Vec<_>>>()?;
 
         let ng = file.group("obstacle_normals").map_err(|_| invalid(path, "missing group /obstacle_normals".into()))?;
-        let cells: Vec<i32> = read_array_any(&ng, path, "obstacle_normals/cells")?;
+        let cells: Vec<i32> = read_array_any(&ng, path, "cells")?;
         let c = cells.len() / 3;
         let normals: Vec<f32> = read_array(&ng, path, "normals", &[c, 3])?;
         let cell_size: f32 = read_scalar_attr(&ng, path, "cell_size")?;
@@ -249,6 +260,26 @@ fn read_header_of(file: &hdf5::File, path: &Path) -> Result<SceneHeader> {
     })
 }
 
+/// Positions `[frames, particles, 3]`: one chunk per frame (readers stream a trajectory frame
+/// by frame), shuffle + deflate so plain h5py reads them.
+pub(crate) fn write_trajectory(
+    g: &hdf5::Group,
+    path: &Path,
+    name: &str,
+    positions: &[f32],
+    frames: usize,
+    particles: usize,
+) -> Result<()> {
+    g.new_dataset::<f32>()
+        .shape([frames, particles, 3])
+        .chunk([1, particles.max(1), 3])
+        .shuffle()
+        .deflate(4)
+        .create(name)
+        .and_then(|d| d.write_raw(positions))
+        .at(path, &format!("write {}/{name}", g.name()))
+}
+
 fn write_array<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str, data: &[T], shape: &[usize]) -> Result<()> {
     g.new_dataset::<T>()
         .shape(shape)
@@ -265,11 +296,10 @@ fn read_array<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str, shape: 
     ds.read_raw().at(path, &format!("read {}/{name} (is the file truncated?)", g.name()))
 }
 
-/// Reads a dataset whose leading length defines the others' (obstacle and cell counts).
-fn read_array_any<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, full: &str) -> Result<Vec<T>> {
-    let name = full.rsplit('/').next().unwrap_or(full);
-    let ds = g.dataset(name).map_err(|_| invalid(path, format!("missing dataset /{full}")))?;
-    ds.read_raw().at(path, &format!("read /{full} (is the file truncated?)"))
+/// Reads a dataset of any length: the one whose length sets the others' (obstacle and cell counts).
+fn read_array_any<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str) -> Result<Vec<T>> {
+    let ds = g.dataset(name).map_err(|_| invalid(path, format!("missing dataset {}/{name}", g.name())))?;
+    ds.read_raw().at(path, &format!("read {}/{name} (is the file truncated?)", g.name()))
 }
 
 fn write_scalar_attr<T: hdf5::H5Type>(g: &hdf5::Location, path: &Path, name: &str, v: T) -> Result<()> {

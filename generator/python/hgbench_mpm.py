@@ -205,21 +205,11 @@ class Solver:
         self._export(self.n, out)
         return out
 
-    def velocities(self, out):
-        self._export_v(self.n, out)
-        return out
-
     @ti.kernel
     def _export(self, n: ti.i32, out: ti.types.ndarray()):
         for p in range(n):
             for d in ti.static(range(3)):
                 out[p, d] = self.x[p][d]
-
-    @ti.kernel
-    def _export_v(self, n: ti.i32, out: ti.types.ndarray()):
-        for p in range(n):
-            for d in ti.static(range(3)):
-                out[p, d] = self.v[p][d]
 
     @ti.kernel
     def grid_mass(self) -> ti.f64:
@@ -314,13 +304,11 @@ class Solver:
         # serial task (atomics demoted to plain adds), and local variables such as the particles'
         # bounding box carry across substeps.
         if n >= 0:
-            inv_dx = self.inv_dx
-            dx = self.dx
             top = self.nodes - 3
             lo = ti.Vector([top, top, top])
             hi = ti.Vector([0, 0, 0])
             for p in range(n):
-                base = ti.cast(self.x[p] * inv_dx + PAD - 0.5, ti.i32)
+                base = self.base_node(self.x[p])
                 lo = ti.min(lo, base)
                 hi = ti.max(hi, base)
             for s in range(substeps):
@@ -347,13 +335,17 @@ class Solver:
             self.measure_speeds(n)
 
     @ti.func
+    def base_node(self, xp):
+        """The lowest of the 3x3x3 grid nodes a particle at `xp` touches."""
+        return ti.cast(xp * self.inv_dx + PAD - 0.5, ti.i32)
+
+    @ti.func
     def base_and_weights(self, xp):
-        gx = xp * self.inv_dx + PAD
-        base = ti.cast(gx - 0.5, ti.i32)
+        base = self.base_node(xp)
         # A particle outside the padded grid has blown up; clamping keeps memory safe and the
         # driver's blow-up checks report it.
         base = ti.max(ti.min(base, self.nodes - 3), 0)
-        fx = gx - ti.cast(base, ti.f32)
+        fx = xp * self.inv_dx + PAD - ti.cast(base, ti.f32)
         w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
         return base, fx, w
 
@@ -466,5 +458,4 @@ class Solver:
         self.v[p] = new_v
         self.C[p] = new_C
         self.x[p] += dt * new_v
-        nb = ti.cast(self.x[p] * self.inv_dx + PAD - 0.5, ti.i32)
-        return nb
+        return self.base_node(self.x[p])

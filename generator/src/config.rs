@@ -124,15 +124,7 @@ pub struct Materials {
 
 impl Default for Materials {
     fn default() -> Self {
-        let base = MaterialParams {
-            density: 0.0,
-            youngs_modulus: 0.0,
-            poisson_ratio: 0.0,
-            friction_angle_deg: 0.0,
-            critical_compression: 0.0,
-            critical_stretch: 0.0,
-            hardening: 0.0,
-        };
+        let base = MaterialParams::default();
         Materials {
             // Bulk modulus K = E / (3 (1 - 2 nu)) = 1e5 Pa: sound speed 10 m/s, weakly compressible.
             water: MaterialParams { density: 1000.0, youngs_modulus: 1.8e5, poisson_ratio: 0.2, ..base },

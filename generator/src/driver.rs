@@ -51,7 +51,14 @@ struct Loaded {
     resolution: u32,
 }
 
-static SOLVER: Mutex<Option<Loaded>> = Mutex::new(None);
+/// What this process holds on the Python side: the solver module, imported once (paths added,
+/// Taichi initialised), and the solver built for the largest scene so far.
+struct Embedded {
+    module: Py<PyModule>,
+    solver: Option<Loaded>,
+}
+
+static EMBEDDED: Mutex<Option<Embedded>> = Mutex::new(None);
 
 /// Where the project lives, for the solver source and the Taichi kernel cache. Both may be
 /// moved with HGBENCH_PYTHON_DIR and HGBENCH_CACHE_DIR.
@@ -177,26 +184,41 @@ pub fn simulate(
     let n = spec.positions.len();
     let frames = config.frames;
     let solver_cfg: SolverConfig = config.solver;
-    let mut guard = SOLVER.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let mut guard = EMBEDDED.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     Python::attach(|py| -> Result<Trajectory, SolverError> {
         let e = |err| py_err(py, err);
-        let module = import_solver_module(py).map_err(e)?;
-        let np = py.import("numpy").map_err(e)?;
-        let reuse = guard.as_ref().is_some_and(|l| l.capacity >= n && l.resolution == solver_cfg.grid_resolution);
-        if !reuse {
-            let capacity = n.next_power_of_two().max(MIN_CAPACITY);
-            let solver = module
-                .getattr("Solver")
-                .and_then(|cls| cls.call1((capacity, solver_cfg.grid_resolution, materials_dict(py, config)?)))
-                .map_err(e)?;
-            *guard = Some(Loaded { solver: solver.unbind(), capacity, resolution: solver_cfg.grid_resolution });
+        if guard.is_none() {
+            let module = import_solver_module(py).map_err(e)?.unbind();
+            *guard = Some(Embedded { module, solver: None });
         }
-        let solver = guard.as_ref().expect("solver loaded").solver.bind(py).clone();
-        solver.call_method1("set_materials", (materials_dict(py, config).map_err(e)?,)).map_err(e)?;
+        let embedded = guard.as_mut().expect("module imported");
+        let np = py.import("numpy").map_err(e)?;
+        let materials = materials_dict(py, config).map_err(e)?;
+        let reuse = embedded
+            .solver
+            .as_ref()
+            .is_some_and(|l| l.capacity >= n && l.resolution == solver_cfg.grid_resolution);
+        let solver = if reuse {
+            let solver = embedded.solver.as_ref().expect("solver loaded").solver.bind(py).clone();
+            solver.call_method1("set_materials", (&materials,)).map_err(e)?;
+            solver
+        } else {
+            let capacity = n.next_power_of_two().max(MIN_CAPACITY);
+            let solver = embedded
+                .module
+                .bind(py)
+                .getattr("Solver")
+                .and_then(|cls| cls.call1((capacity, solver_cfg.grid_resolution, &materials)))
+                .map_err(e)?;
+            let resolution = solver_cfg.grid_resolution;
+            embedded.solver = Some(Loaded { solver: solver.clone().unbind(), capacity, resolution });
+            solver
+        };
 
-        let flat = |v: &[Vec3]| v.iter().flatten().copied().collect::<Vec<f32>>();
-        let x = numpy_array(py, &np, &flat(&spec.positions), "float32", &[n, 3]).map_err(e)?;
-        let v = numpy_array(py, &np, &flat(&spec.velocities), "float32", &[n, 3]).map_err(e)?;
+        let initial: Vec<f32> = spec.positions.iter().flatten().copied().collect();
+        let velocities: Vec<f32> = spec.velocities.iter().flatten().copied().collect();
+        let x = numpy_array(py, &np, &initial, "float32", &[n, 3]).map_err(e)?;
+        let v = numpy_array(py, &np, &velocities, "float32", &[n, 3]).map_err(e)?;
         let mats: Vec<i32> = spec.materials.iter().map(|m| m.code() as i32).collect();
         let m = numpy_array(py, &np, &mats, "int32", &[n]).map_err(e)?;
         let c = constraint_arrays(spec);
@@ -221,7 +243,7 @@ pub fn simulate(
         let mut substeps = vec![0u32; frames];
         let mut grid_mass = vec![0.0f64; frames];
         let particle_mass: f64 = solver.call_method1("particle_mass", (n,)).and_then(|m| m.extract()).map_err(e)?;
-        positions[..n * 3].copy_from_slice(&flat(&spec.positions));
+        positions[..n * 3].copy_from_slice(&initial);
         on_frame(0);
         for frame in 1..frames {
             let steps = solver

@@ -67,7 +67,10 @@ pub struct Summary {
     pub missing: usize,
     pub manifest_written: bool,
     pub cpu_seconds: f64,
+    /// Frames reported (the initial state of each scene included), for the progress rate.
     pub frames: usize,
+    /// Frames simulated (the initial state excluded), for CPU seconds per frame.
+    pub simulated_frames: usize,
     pub wall_seconds: f64,
 }
 
@@ -197,9 +200,11 @@ fn run_workers(opts: &PoolOptions, config: &DatasetConfig, out: &Path, todo: &[S
             Event::Report(k, Report::Done { id, frames, cpu_seconds }) => {
                 summary.generated += 1;
                 summary.cpu_seconds += cpu_seconds;
+                let simulated = frames.saturating_sub(1);
+                summary.simulated_frames += simulated;
                 let line = format!(
                     "scene {id}: {frames} frames, {:.3} CPU-s per frame",
-                    cpu_seconds / (frames.saturating_sub(1)).max(1) as f64
+                    cpu_seconds / simulated.max(1) as f64
                 );
                 if interactive {
                     bar.println(line);

@@ -111,7 +111,7 @@ fn run(cli: Cli) -> Result<()> {
                 s.generated,
                 s.already_done,
                 s.wall_seconds,
-                s.cpu_seconds / s.frames.max(1) as f64
+                s.cpu_seconds / s.simulated_frames.max(1) as f64
             );
             if s.manifest_written {
                 eprintln!("dataset complete: {}", s.out_dir.join(dataset::manifest::MANIFEST_FILE).display());
@@ -127,21 +127,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Inspect { scene } => {
-            let s = dataset::Scene::read(&scene)?;
-            let h = &s.header;
-            println!("{}: {} {} (seed {}), {} frames x {} particles", scene.display(), h.split, h.index, h.seed, h.frames, h.particles);
-            for m in dataset::Material::ALL {
-                let count = s.particle_type.iter().filter(|&&t| t == m).count();
-                if count > 0 {
-                    println!("  {:<6} {count} particles", m.name());
-                }
-            }
-            for o in &s.obstacles {
-                println!("  obstacle {:<15} centre {:.3?} size {:.3?}", o.kind.name(), o.centre, o.size);
-            }
-            println!("  normal grid: {} cells of {}", s.normal_grid.len(), s.normal_grid.cell_size);
-            let total: u32 = s.substeps.iter().sum();
-            println!("  substeps: {total} in all, {:.1} per frame", total as f64 / (h.frames - 1).max(1) as f64);
+            print!("{}: {}", scene.display(), dataset::Scene::read(&scene)?.summary());
             Ok(())
         }
         Command::Bench { which: Bench::Generator { config, scenes, frames, frames_large, out } } => {
