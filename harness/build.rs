@@ -1,8 +1,12 @@
-//! The generator embeds libpython; give the binary an rpath to the venv's copy so it runs
-//! without LD_LIBRARY_PATH. The directory comes from the generator's build script (`links`).
+//! The binary embeds libpython (generator) and links libtorch (models): give it rpaths to the
+//! venv's copies so it runs without LD_LIBRARY_PATH. The folders come from those crates' build
+//! scripts (`links`).
 fn main() {
-    if let Ok(dir) = std::env::var("DEP_HGBENCH_PYTHON_LIBDIR") {
-        // All of the package's link targets: the binary and its integration tests.
-        println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+    for var in ["DEP_HGBENCH_PYTHON_LIBDIR", "DEP_HGBENCH_TORCH_LIBDIR"] {
+        println!("cargo:rerun-if-env-changed={var}");
+        if let Ok(dir) = std::env::var(var) {
+            // All of the package's link targets: the binary and its integration tests.
+            println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+        }
     }
 }

@@ -16,8 +16,8 @@ pub use manifest::{Manifest, Split};
 pub use material::{Material, MaterialParams};
 pub use normal_grid::NormalGrid;
 pub use obstacle::{ObstacleKind, ObstacleRecord};
-pub use scene::{Scene, SceneHeader};
+pub use scene::{Scene, SceneHeader, SceneReader};
 pub use stats::{ComponentStats, NormalisationStats};
 
 /// Bumped whenever the layout of a scene file or the manifest changes.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;

@@ -11,6 +11,7 @@
 //! /obstacles/rotation   f32 [K, 3, 3]                row-major, local -> world
 //! /obstacle_normals/cells    i32 [C, 3]              sparse normal grid (attribute cell_size)
 //! /obstacle_normals/normals  f32 [C, 3]
+//! /obstacle_surface/points   f32 [S, 3]              surface samples dx/4 apart (GNS's ghost particles)
 //! attributes on /: schema_version, split, index, seed, dx, frame_dt, gravity, frames,
 //!                  particles, domain_min, domain_max, generator_version, config
 //! ```
@@ -52,6 +53,9 @@ pub struct Scene {
     pub materials: Vec<(Material, MaterialParams)>,
     pub obstacles: Vec<ObstacleRecord>,
     pub normal_grid: NormalGrid,
+    /// The obstacle surface samples the normal grid was built from, no two closer than dx / 4:
+    /// the static particles of the ghost-particle GNS baseline.
+    pub obstacle_surface: Vec<[f32; 3]>,
 }
 
 impl Scene {
@@ -148,6 +152,10 @@ impl Scene {
         write_array(&grid, path, "normals", &normals, &[c, 3])?;
         write_scalar_attr(&grid, path, "cell_size", self.normal_grid.cell_size)?;
 
+        let surface = file.create_group("obstacle_surface").at(path, "create /obstacle_surface")?;
+        let points: Vec<f32> = self.obstacle_surface.iter().flatten().copied().collect();
+        write_array(&surface, path, "points", &points, &[self.obstacle_surface.len(), 3])?;
+
         write_scalar_attr(&file, path, "schema_version", SCHEMA_VERSION)?;
         write_string_attr(&file, path, "split", &h.split)?;
         write_scalar_attr(&file, path, "index", h.index)?;
@@ -175,57 +183,101 @@ impl Scene {
         let header = read_header_of(&file, path)?;
         let (f, n) = (header.frames, header.particles);
         let positions: Vec<f32> = read_array(&file, path, "positions", &[f, n, 3])?;
-        let particle_type = read_array::<u8>(&file, path, "particle_type", &[n])?
-            .into_iter()
-            .map(|c| {
-                Material::from_code(c).ok_or_else(|| invalid(path, format!("/particle_type holds unknown code {c}")))
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let substeps = read_array(&file, path, "substeps", &[f])?;
-
-        let mut materials = Vec::new();
-        let group = file.group("materials").map_err(|_| invalid(path, "missing group /materials".into()))?;
-        for m in Material::ALL {
-            if let Ok(g) = group.group(m.name()) {
-                let mut a = [0.0; 7];
-                for (slot, name) in a.iter_mut().zip(MaterialParams::FIELDS) {
-                    *slot = read_scalar_attr(&g, path, name)?;
-                }
-                materials.push((m, MaterialParams::from_array(a)));
-            }
-        }
-
-        let og = file.group("obstacles").map_err(|_| invalid(path, "missing group /obstacles".into()))?;
-        let kinds: Vec<u8> = read_array_any(&og, path, "kind")?;
-        let k = kinds.len();
-        let centres: Vec<f32> = read_array(&og, path, "centre", &[k, 3])?;
-        let sizes: Vec<f32> = read_array(&og, path, "size", &[k, 3])?;
-        let rotations: Vec<f32> = read_array(&og, path, "rotation", &[k, 3, 3])?;
-        let obstacles = (0..k)
-            .map(|i| {
-                let kind = ObstacleKind::from_code(kinds[i])
-                    .ok_or_else(|| invalid(path, format!("/obstacles/kind holds unknown code {}", kinds[i])))?;
-                Ok(ObstacleRecord {
-                    kind,
-                    centre: std::array::from_fn(|j| centres[3 * i + j]),
-                    size: std::array::from_fn(|j| sizes[3 * i + j]),
-                    rotation: std::array::from_fn(|r| std::array::from_fn(|c| rotations[9 * i + 3 * r + c])),
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
-
-        let ng = file.group("obstacle_normals").map_err(|_| invalid(path, "missing group /obstacle_normals".into()))?;
-        let cells: Vec<i32> = read_array_any(&ng, path, "cells")?;
-        let c = cells.len() / 3;
-        let normals: Vec<f32> = read_array(&ng, path, "normals", &[c, 3])?;
-        let cell_size: f32 = read_scalar_attr(&ng, path, "cell_size")?;
-        let normal_grid = NormalGrid::from_cells(
-            cell_size,
-            cells.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-            normals.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-        );
-        Ok(Scene { header, particle_type, positions, substeps, materials, obstacles, normal_grid })
+        read_rest(&file, path, header, positions)
     }
+}
+
+/// A scene file opened for reading frames on demand: training reads a few frames a step, not
+/// whole trajectories. `scene` holds everything but the positions (`scene.positions` is empty).
+pub struct SceneReader {
+    pub path: std::path::PathBuf,
+    pub scene: Scene,
+    positions: hdf5::Dataset,
+}
+
+impl SceneReader {
+    pub fn open(path: &Path) -> Result<SceneReader> {
+        let file = open(path)?;
+        let header = read_header_of(&file, path)?;
+        let (f, n) = (header.frames, header.particles);
+        let positions = file.dataset("positions").map_err(|_| invalid(path, "missing dataset /positions".into()))?;
+        if positions.shape() != [f, n, 3] {
+            return Err(invalid(path, format!("/positions has shape {:?}, expected {:?}", positions.shape(), [f, n, 3])));
+        }
+        let scene = read_rest(&file, path, header, Vec::new())?;
+        Ok(SceneReader { path: path.to_path_buf(), scene, positions })
+    }
+
+    /// Positions of frames `start .. start + count`, frame-major, `count * particles * 3` values.
+    pub fn frames(&self, start: usize, count: usize) -> Result<Vec<f32>> {
+        let frames = self.scene.header.frames;
+        if start + count > frames {
+            return Err(invalid(&self.path, format!("frames {start}..{} asked of a {frames}-frame scene", start + count)));
+        }
+        let block: ndarray::Array3<f32> = self
+            .positions
+            .read_slice((start..start + count, .., ..))
+            .at(&self.path, "read /positions (is the file truncated?)")?;
+        Ok(block.iter().copied().collect())
+    }
+}
+
+/// Everything of a scene file but the positions.
+fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec<f32>) -> Result<Scene> {
+    let (f, n) = (header.frames, header.particles);
+    let particle_type = read_array::<u8>(&file, path, "particle_type", &[n])?
+        .into_iter()
+        .map(|c| {
+            Material::from_code(c).ok_or_else(|| invalid(path, format!("/particle_type holds unknown code {c}")))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let substeps = read_array(&file, path, "substeps", &[f])?;
+
+    let mut materials = Vec::new();
+    let group = file.group("materials").map_err(|_| invalid(path, "missing group /materials".into()))?;
+    for m in Material::ALL {
+        if let Ok(g) = group.group(m.name()) {
+            let mut a = [0.0; 7];
+            for (slot, name) in a.iter_mut().zip(MaterialParams::FIELDS) {
+                *slot = read_scalar_attr(&g, path, name)?;
+            }
+            materials.push((m, MaterialParams::from_array(a)));
+        }
+    }
+
+    let og = file.group("obstacles").map_err(|_| invalid(path, "missing group /obstacles".into()))?;
+    let kinds: Vec<u8> = read_array_any(&og, path, "kind")?;
+    let k = kinds.len();
+    let centres: Vec<f32> = read_array(&og, path, "centre", &[k, 3])?;
+    let sizes: Vec<f32> = read_array(&og, path, "size", &[k, 3])?;
+    let rotations: Vec<f32> = read_array(&og, path, "rotation", &[k, 3, 3])?;
+    let obstacles = (0..k)
+        .map(|i| {
+            let kind = ObstacleKind::from_code(kinds[i])
+                .ok_or_else(|| invalid(path, format!("/obstacles/kind holds unknown code {}", kinds[i])))?;
+            Ok(ObstacleRecord {
+                kind,
+                centre: std::array::from_fn(|j| centres[3 * i + j]),
+                size: std::array::from_fn(|j| sizes[3 * i + j]),
+                rotation: std::array::from_fn(|r| std::array::from_fn(|c| rotations[9 * i + 3 * r + c])),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+
+    let ng = file.group("obstacle_normals").map_err(|_| invalid(path, "missing group /obstacle_normals".into()))?;
+    let cells: Vec<i32> = read_array_any(&ng, path, "cells")?;
+    let c = cells.len() / 3;
+    let normals: Vec<f32> = read_array(&ng, path, "normals", &[c, 3])?;
+    let cell_size: f32 = read_scalar_attr(&ng, path, "cell_size")?;
+    let normal_grid = NormalGrid::from_cells(
+        cell_size,
+        cells.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        normals.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+    );
+    let sg = file.group("obstacle_surface").map_err(|_| invalid(path, "missing group /obstacle_surface".into()))?;
+    let points: Vec<f32> = read_array_any(&sg, path, "points")?;
+    let obstacle_surface = points.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    Ok(Scene { header, particle_type, positions, substeps, materials, obstacles, normal_grid, obstacle_surface })
 }
 
 fn invalid(path: &Path, what: String) -> DatasetError {

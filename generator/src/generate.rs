@@ -25,16 +25,16 @@ pub fn generate_scene(
 ) -> Result<Scene, GenerateError> {
     let mut rng = scene_rng(config.seed, id);
     let spec = sample_scene(config, id, &mut rng)?;
-    let normal_grid = obstacle_normal_grid(&spec.obstacles, config.solver.dx(), &mut rng);
+    let (normal_grid, obstacle_surface) = obstacle_normal_grid(&spec.obstacles, config.solver.dx(), &mut rng);
     let trajectory = simulate(config, &spec, on_frame).map_err(|source| GenerateError::Solver { id, source })?;
-    Ok(assemble(config, config_text, &spec, normal_grid, trajectory.positions, trajectory.substeps))
+    Ok(assemble(config, config_text, &spec, (normal_grid, obstacle_surface), trajectory.positions, trajectory.substeps))
 }
 
 pub fn assemble(
     config: &DatasetConfig,
     config_text: &str,
     spec: &SceneSpec,
-    normal_grid: dataset::NormalGrid,
+    (normal_grid, obstacle_surface): (dataset::NormalGrid, Vec<[f32; 3]>),
     positions: Vec<f32>,
     substeps: Vec<u32>,
 ) -> Scene {
@@ -74,5 +74,6 @@ pub fn assemble(
         materials,
         obstacles: spec.obstacles.iter().map(|s| s.record).collect(),
         normal_grid,
+        obstacle_surface,
     }
 }

@@ -55,10 +55,11 @@ pub fn sample_surfaces(solids: &[Solid], spacing: f32, rng: &mut impl Rng) -> Su
     SurfaceSamples { points, normals }
 }
 
-/// The paper's obstacle-normal grid of cell size `dx` from samples `dx / 4` apart.
-pub fn obstacle_normal_grid(solids: &[Solid], dx: f32, rng: &mut impl Rng) -> NormalGrid {
+/// The paper's obstacle-normal grid of cell size `dx` from samples `dx / 4` apart, and the
+/// sample points themselves (GNS's ghost particles).
+pub fn obstacle_normal_grid(solids: &[Solid], dx: f32, rng: &mut impl Rng) -> (NormalGrid, Vec<Vec3>) {
     let s = sample_surfaces(solids, dx / 4.0, rng);
-    NormalGrid::from_surface_samples(dx, &s.points, &s.normals)
+    (NormalGrid::from_surface_samples(dx, &s.points, &s.normals), s.points)
 }
 
 #[cfg(test)]
@@ -118,7 +119,7 @@ mod tests {
     fn normal_grid_normals_are_unit_and_point_toward_their_cell_centre_side() {
         let dx = 1.0 / 64.0;
         let solids = solids();
-        let grid = obstacle_normal_grid(&solids, dx, &mut ChaCha8Rng::seed_from_u64(7));
+        let (grid, _) = obstacle_normal_grid(&solids, dx, &mut ChaCha8Rng::seed_from_u64(7));
         assert!(grid.len() > 100);
         for (cell, n) in grid.cells.iter().zip(&grid.normals) {
             assert!((norm(*n) - 1.0).abs() < 1e-4);

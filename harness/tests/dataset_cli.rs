@@ -82,6 +82,7 @@ print(json.dumps({
     "types": f["particle_type"][...].tolist(), "substeps": f["substeps"][...].tolist(),
     "kinds": f["obstacles/kind"][...].tolist(), "rotation": f["obstacles/rotation"][...].ravel().tolist(),
     "cells": f["obstacle_normals/cells"][...].ravel().tolist(), "normals": f["obstacle_normals/normals"][...].ravel().tolist(),
+    "surface": f["obstacle_surface/points"][...].astype(np.float64).ravel().tolist(),
     "dx": float(f.attrs["dx"]), "split": str(f.attrs["split"]), "config": str(f.attrs["config"]),
     "water_density": float(f["materials"][list(f["materials"].keys())[0]].attrs["density"]),
 }))
@@ -101,6 +102,8 @@ print(json.dumps({
     assert_eq!(floats("rotation"), scene.obstacles.iter().flat_map(|o| o.rotation.into_iter().flatten()).collect::<Vec<_>>());
     assert_eq!(ints("cells"), scene.normal_grid.cells.iter().flatten().map(|&c| c as i64).collect::<Vec<_>>());
     assert_eq!(floats("normals"), scene.normal_grid.normals.iter().flatten().copied().collect::<Vec<_>>());
+    assert!(scene.obstacle_surface.len() > scene.normal_grid.len(), "several surface samples per normal cell");
+    assert_eq!(floats("surface"), scene.obstacle_surface.iter().flatten().copied().collect::<Vec<_>>());
     assert_eq!(v["dx"].as_f64().unwrap() as f32, scene.header.dx);
     assert_eq!(v["split"], "train");
     assert_eq!(v["config"].as_str().unwrap(), TINY);

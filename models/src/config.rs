@@ -1,0 +1,195 @@
+//! Model configs (`configs/model/*.toml`) and training budgets (`configs/train/*.toml`).
+//! Unknown keys are errors: a typo must never fall back silently to a default.
+
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Architecture {
+    /// The paper's hierarchical graph network.
+    Hgn,
+    /// Graph network simulator (Sanchez-Gonzalez et al. 2020) on a radius graph.
+    Gns,
+}
+
+/// How a model sees the obstacles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObstacleInput {
+    /// Not at all: the no-obstacle datasets.
+    None,
+    /// The obstacle normal of each particle's cell as a feature (the paper's way).
+    Normals,
+    /// Obstacle surface samples within `ghost_range` radii of a particle join the graph as
+    /// static nodes (GNS as published). GNS only.
+    GhostParticles,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    pub name: String,
+    pub architecture: Architecture,
+    /// Width of every latent vector and hidden layer.
+    #[serde(default = "defaults::latent")]
+    pub latent: i64,
+    /// HGN: levels of the hierarchy (L). Ignored by GNS.
+    #[serde(default = "defaults::levels")]
+    pub levels: usize,
+    /// HGN: message-passing iterations per level visit (M). GNS: interaction steps.
+    pub message_passing: usize,
+    pub obstacles: ObstacleInput,
+    #[serde(default = "defaults::type_embedding")]
+    pub type_embedding: i64,
+    /// Past velocities in the features (m).
+    #[serde(default = "defaults::history")]
+    pub history: usize,
+    /// HGN: finest cell size; GNS: connectivity radius (R).
+    #[serde(default = "defaults::radius")]
+    pub radius: f32,
+    /// Wall distances are clamped to `wall_clamp_radii * radius` and divided by it (dmax = 8R).
+    #[serde(default = "defaults::wall_clamp_radii")]
+    pub wall_clamp_radii: f32,
+    /// Ghost particles within this many radii of a simulated one join the graph (10 steps of R).
+    #[serde(default = "defaults::ghost_range_radii")]
+    pub ghost_range_radii: f32,
+}
+
+/// Particle types the embedding knows: the three materials and, for the ghost-particle GNS,
+/// static obstacle particles.
+pub const TYPES: i64 = 4;
+pub const OBSTACLE_TYPE: i64 = 3;
+
+mod defaults {
+    pub fn latent() -> i64 {
+        128
+    }
+    pub fn levels() -> usize {
+        4
+    }
+    pub fn type_embedding() -> i64 {
+        16
+    }
+    pub fn history() -> usize {
+        5
+    }
+    pub fn radius() -> f32 {
+        0.035
+    }
+    pub fn wall_clamp_radii() -> f32 {
+        8.0
+    }
+    pub fn ghost_range_radii() -> f32 {
+        10.0
+    }
+}
+
+impl ModelConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        let checks = [
+            (self.latent >= 1, "latent must be at least 1".to_string()),
+            (self.levels >= 1, "levels must be at least 1".into()),
+            (self.message_passing >= 1, "message_passing must be at least 1".into()),
+            (self.history >= 1, "history must be at least 1".into()),
+            (self.radius > 0.0, "radius must be positive".into()),
+            (self.wall_clamp_radii > 0.0, "wall_clamp_radii must be positive".into()),
+            (
+                !(self.architecture == Architecture::Hgn && self.obstacles == ObstacleInput::GhostParticles),
+                "obstacles = \"ghost-particles\" is a GNS baseline; HGN takes \"normals\" or \"none\"".into(),
+            ),
+        ];
+        checks.into_iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err(m))
+    }
+
+    /// Features per particle before the type embedding.
+    pub fn feature_width(&self) -> i64 {
+        let normal = if self.obstacles == ObstacleInput::Normals { 3 } else { 0 };
+        (3 * self.history + normal + 6) as i64
+    }
+
+    pub fn wall_clamp(&self) -> f32 {
+        self.wall_clamp_radii * self.radius
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub steps: u64,
+    /// Decayed exponentially from the first to the second over `steps`.
+    pub learning_rate: [f64; 2],
+    /// Std of the random-walk noise on input velocities, frame units (GNS's scheme).
+    pub noise_std: f32,
+    /// Steps between evaluations (one-step and rollout MSE on fixed scenes).
+    pub eval_every: u64,
+    /// Fixed training and validation scenes in each evaluation.
+    pub eval_scenes: usize,
+    /// Frames per evaluation rollout; 0 = the full horizon.
+    #[serde(default)]
+    pub eval_rollout_frames: usize,
+    /// Steps between checkpoints (and at every evaluation and on Ctrl-C).
+    pub checkpoint_every: u64,
+    pub seed: u64,
+    /// Largest training memory allowed, GiB; 0 = the machine's available memory.
+    #[serde(default)]
+    pub memory_limit_gib: f64,
+}
+
+impl TrainConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        let [a, b] = self.learning_rate;
+        let checks = [
+            (self.steps >= 1, "steps must be at least 1".to_string()),
+            (a > 0.0 && b > 0.0, format!("learning_rate must be two positive rates, got {:?}", self.learning_rate)),
+            (self.noise_std >= 0.0, "noise_std must not be negative".into()),
+            (self.eval_every >= 1, "eval_every must be at least 1".into()),
+            (self.checkpoint_every >= 1, "checkpoint_every must be at least 1".into()),
+            (self.eval_scenes >= 1, "eval_scenes must be at least 1".into()),
+        ];
+        checks.into_iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err(m))
+    }
+
+    /// Learning rate at `step`: lr0 * (lr1 / lr0)^(step / steps).
+    pub fn learning_rate_at(&self, step: u64) -> f64 {
+        let [a, b] = self.learning_rate;
+        a * (b / a).powf(step as f64 / self.steps as f64)
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+}
+
+pub trait Validated: DeserializeOwned {
+    fn check(&self) -> Result<(), String>;
+
+    /// Reads, parses (the message gives line, column and key) and validates a TOML file.
+    fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        let value: Self = toml::from_str(&text)
+            .map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string().trim_end().to_string() })?;
+        value.check().map_err(|message| ConfigError::Invalid { path: path.into(), message })?;
+        Ok(value)
+    }
+}
+
+impl Validated for ModelConfig {
+    fn check(&self) -> Result<(), String> {
+        self.validate()
+    }
+}
+
+impl Validated for TrainConfig {
+    fn check(&self) -> Result<(), String> {
+        self.validate()
+    }
+}

@@ -1,0 +1,21 @@
+//! The learned simulators of hgbench: features (paper section 3.1), the sparse hierarchical
+//! grid and HGN (3.2), the GNS baseline with a cell-list radius graph, training (3.3) and
+//! rollout (Algorithm 1). Graphs and features are built in plain Rust; networks run on tch.
+
+pub mod checkpoint;
+pub mod config;
+pub mod fcn;
+pub mod features;
+pub mod ghost;
+pub mod gns;
+pub mod grid;
+pub mod hgn;
+pub mod metrics;
+pub mod neighbours;
+pub mod rollout;
+pub mod simulator;
+pub mod train;
+
+pub use config::{Architecture, ModelConfig, ObstacleInput, TrainConfig};
+pub use features::{History, Normaliser, SceneStatics};
+pub use simulator::LearnedSimulator;

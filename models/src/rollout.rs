@@ -1,0 +1,136 @@
+//! Rollout (paper Algorithm 1): from the first m + 1 true frames, predict accelerations and
+//! integrate v[n+1] = v[n] + a, x[n+1] = x[n] + v[n+1], rebuilding the graph each frame. A NaN,
+//! particles far outside the domain or speeds beyond a bound stop the rollout with a report;
+//! the frames before the failure are kept.
+
+use std::time::Instant;
+
+use dataset::{Scene, SceneHeader};
+
+use crate::features::{History, SceneStatics};
+use crate::simulator::LearnedSimulator;
+
+/// When a rollout counts as blown up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlowUpLimits {
+    /// Distance outside the domain box, as a fraction of its largest side.
+    pub escape_fraction: f32,
+    /// Speed per frame, as a fraction of the domain's largest side.
+    pub speed_fraction: f32,
+}
+
+impl Default for BlowUpLimits {
+    fn default() -> Self {
+        // The solver keeps particles inside the box and moves them < 0.1 of it per frame; a
+        // particle half a domain out, or crossing half of it in one frame, is no physics.
+        BlowUpLimits { escape_fraction: 0.5, speed_fraction: 0.5 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BlowUp {
+    #[error("frame {frame}: {count} particles have non-finite positions (first: {first:?})")]
+    NonFinite { frame: usize, count: usize, first: Vec<usize> },
+    #[error("frame {frame}: {count} particles are more than {limit:.3} outside the domain (first: {first:?})")]
+    Escaped { frame: usize, count: usize, first: Vec<usize>, limit: f32 },
+    #[error("frame {frame}: {count} particles move faster than {limit:.3} per frame (first: {first:?}, fastest {fastest:.3})")]
+    TooFast { frame: usize, count: usize, first: Vec<usize>, limit: f32, fastest: f32 },
+}
+
+impl BlowUp {
+    pub fn frame(&self) -> usize {
+        match self {
+            BlowUp::NonFinite { frame, .. } | BlowUp::Escaped { frame, .. } | BlowUp::TooFast { frame, .. } => *frame,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Rollout {
+    /// `frames * particles * 3`, the m + 1 given frames first.
+    pub positions: Vec<f32>,
+    pub frames: usize,
+    pub particles: usize,
+    /// Wall seconds of each predicted frame: features, graph, network and update.
+    pub step_seconds: Vec<f64>,
+    /// Set when the rollout stopped early; `frames` counts the good frames before it.
+    pub blow_up: Option<BlowUp>,
+}
+
+impl Rollout {
+    pub fn frame(&self, t: usize) -> &[f32] {
+        let n = self.particles * 3;
+        &self.positions[t * n..(t + 1) * n]
+    }
+}
+
+/// Rolls out to `frames` frames in all, starting from `initial` (m + 1 frames, oldest first).
+pub fn rollout(
+    model: &LearnedSimulator,
+    statics: &SceneStatics,
+    initial: &[&[f32]],
+    frames: usize,
+    limits: BlowUpLimits,
+) -> Rollout {
+    let m = model.config.history;
+    assert_eq!(initial.len(), m + 1, "a rollout starts from m + 1 frames");
+    let particles = initial[0].len() / 3;
+    let mut positions: Vec<f32> = initial.iter().flat_map(|f| f.iter().copied()).collect();
+    let mut history = History::from_frames(initial);
+    let ghosts = model.ghost_selector(statics);
+    let extent = (0..3).map(|k| statics.domain_max[k] - statics.domain_min[k]).fold(0.0f32, f32::max).max(f32::EPSILON);
+    let mut step_seconds = Vec::new();
+    let mut blow_up = None;
+    let mut good = m + 1;
+    for frame in m + 1..frames {
+        let start = Instant::now();
+        let a = model.accelerations(statics, &history, ghosts.as_ref());
+        history.advance(&a);
+        step_seconds.push(start.elapsed().as_secs_f64());
+        if let Some(b) = check(&history, statics, frame, extent, limits) {
+            blow_up = Some(b);
+            break;
+        }
+        positions.extend(history.positions.iter().flatten());
+        good += 1;
+    }
+    Rollout { positions, frames: good, particles, step_seconds, blow_up }
+}
+
+fn check(h: &History, statics: &SceneStatics, frame: usize, extent: f32, limits: BlowUpLimits) -> Option<BlowUp> {
+    let first = |bad: &[usize]| bad.iter().take(5).copied().collect::<Vec<_>>();
+    let bad: Vec<usize> = (0..h.particles()).filter(|&i| h.positions[i].iter().any(|x| !x.is_finite())).collect();
+    if !bad.is_empty() {
+        return Some(BlowUp::NonFinite { frame, count: bad.len(), first: first(&bad) });
+    }
+    let limit = limits.escape_fraction * extent;
+    let outside = |p: [f32; 3]| (0..3).any(|k| p[k] < statics.domain_min[k] - limit || p[k] > statics.domain_max[k] + limit);
+    let bad: Vec<usize> = (0..h.particles()).filter(|&i| outside(h.positions[i])).collect();
+    if !bad.is_empty() {
+        return Some(BlowUp::Escaped { frame, count: bad.len(), first: first(&bad), limit });
+    }
+    let limit = limits.speed_fraction * extent;
+    let speed = |i: usize| h.velocity(i).iter().map(|v| v * v).sum::<f32>().sqrt();
+    let bad: Vec<usize> = (0..h.particles()).filter(|&i| speed(i) > limit).collect();
+    if !bad.is_empty() {
+        let fastest = bad.iter().map(|&i| speed(i)).fold(0.0, f32::max);
+        return Some(BlowUp::TooFast { frame, count: bad.len(), first: first(&bad), limit, fastest });
+    }
+    None
+}
+
+/// The rollout as a scene file in the dataset's layout, beside the ground truth it started
+/// from: the same tools read both.
+pub fn rollout_scene(truth: &Scene, rollout: &Rollout, model_name: &str) -> Scene {
+    let header = SceneHeader {
+        frames: rollout.frames,
+        generator_version: format!("hgbench-models {} rollout of {model_name}", env!("CARGO_PKG_VERSION")),
+        ..truth.header.clone()
+    };
+    Scene {
+        header,
+        positions: rollout.positions.clone(),
+        substeps: vec![0; rollout.frames],
+        ..truth.clone()
+    }
+}

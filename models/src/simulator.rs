@@ -1,0 +1,169 @@
+//! A learned simulator: a model config, its normalisation, its weights, and the two steps of a
+//! prediction: `prepare` (features and graph, plain Rust) and `forward` (the network, tch).
+
+use std::path::Path;
+
+use tch::nn::{self, Module};
+use tch::{Device, Kind, Tensor};
+
+use crate::checkpoint::{self, CheckpointError};
+use crate::config::{Architecture, ModelConfig, ObstacleInput, OBSTACLE_TYPE, TYPES};
+use crate::features::{particle_features, wall_distances, History, Normaliser, SceneStatics};
+use crate::ghost::GhostSelector;
+use crate::gns::{Gns, GnsGraph};
+use crate::grid::HierarchicalGrid;
+use crate::hgn::{Hgn, HgnGraph};
+use crate::neighbours::radius_graph;
+
+enum Network {
+    Hgn(Hgn),
+    Gns(Gns),
+}
+
+pub enum Graph {
+    Hgn(HgnGraph),
+    Gns(GnsGraph),
+}
+
+/// Everything the network reads for one frame, on the model's device.
+pub struct Prepared {
+    pub features: Tensor,
+    pub types: Tensor,
+    pub graph: Graph,
+    /// Particles that move (rows of the prediction).
+    pub simulated: usize,
+}
+
+impl Prepared {
+    /// Edges of the graph (all levels for HGN): the size that drives time and memory.
+    pub fn edges(&self) -> usize {
+        match &self.graph {
+            Graph::Hgn(g) => g.sizes().edges.iter().sum::<usize>() + g.sizes().pairs,
+            Graph::Gns(g) => g.edges,
+        }
+    }
+
+    /// Graph nodes (particles + cells for HGN, particles + ghosts for GNS).
+    pub fn nodes(&self) -> usize {
+        match &self.graph {
+            Graph::Hgn(g) => g.sizes().particles + g.sizes().cells.iter().sum::<usize>(),
+            Graph::Gns(g) => g.nodes as usize,
+        }
+    }
+}
+
+pub struct LearnedSimulator {
+    pub config: ModelConfig,
+    pub normaliser: Normaliser,
+    pub vs: nn::VarStore,
+    embedding: nn::Embedding,
+    network: Network,
+}
+
+impl LearnedSimulator {
+    pub fn new(config: ModelConfig, normaliser: Normaliser, device: Device) -> LearnedSimulator {
+        let vs = nn::VarStore::new(device);
+        let root = vs.root();
+        let embedding = nn::embedding(&root / "type_embedding", TYPES, config.type_embedding, Default::default());
+        let input = config.feature_width() + config.type_embedding;
+        let network = match config.architecture {
+            Architecture::Hgn => Network::Hgn(Hgn::new(&root / "hgn", input, config.latent, config.levels, config.message_passing)),
+            Architecture::Gns => Network::Gns(Gns::new(&root / "gns", input, config.latent, config.message_passing)),
+        };
+        LearnedSimulator { config, normaliser, vs, embedding, network }
+    }
+
+    /// Loads `<stem>.safetensors` with its config and statistics from `<stem>.json`.
+    pub fn load(stem: &Path, device: Device) -> Result<LearnedSimulator, CheckpointError> {
+        let meta = checkpoint::read_meta(stem)?;
+        let mut model = LearnedSimulator::new(meta.model, meta.normaliser, device);
+        checkpoint::load_weights(&mut model.vs, stem)?;
+        Ok(model)
+    }
+
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+
+    pub fn parameters(&self) -> i64 {
+        self.vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
+    }
+
+    /// Features and graph for the frame `history` ends at. `origin` places HGN's grid (the
+    /// training jitter); GNS ignores it.
+    pub fn prepare(&self, statics: &SceneStatics, history: &History, origin: [f64; 3], ghosts: Option<&GhostSelector>) -> Prepared {
+        let c = &self.config;
+        let device = self.device();
+        let n = history.particles();
+        let mut features = particle_features(c, &self.normaliser, statics, history);
+        let mut types = statics.types.clone();
+        let graph = match c.architecture {
+            Architecture::Hgn => {
+                let grid = HierarchicalGrid::build(&history.positions, c.radius as f64, c.levels, origin);
+                Graph::Hgn(HgnGraph::new(&grid, n, device))
+            }
+            Architecture::Gns => {
+                let mut nodes = history.positions.clone();
+                if c.obstacles == ObstacleInput::GhostParticles {
+                    let selector;
+                    let ghosts = match ghosts {
+                        Some(g) => g,
+                        None => {
+                            selector = GhostSelector::new(&statics.obstacle_surface, c.radius as f64);
+                            &selector
+                        }
+                    };
+                    let range = c.ghost_range_radii * c.radius;
+                    for i in ghosts.select(&statics.obstacle_surface, &history.positions, range) {
+                        let p = statics.obstacle_surface[i as usize];
+                        nodes.push(p);
+                        types.push(OBSTACLE_TYPE);
+                        // A static particle: zero velocities, normalised like the others.
+                        for _ in 0..c.history {
+                            features.extend((0..3).map(|k| -self.normaliser.velocity_mean[k] / self.normaliser.velocity_std[k]));
+                        }
+                        features.extend(wall_distances(p, statics, c.wall_clamp()));
+                    }
+                }
+                let (senders, receivers) = radius_graph(&nodes, c.radius);
+                Graph::Gns(GnsGraph::new(&nodes, n, &senders, &receivers, c.radius, device))
+            }
+        };
+        Prepared {
+            features: Tensor::from_slice(&features).view([types.len() as i64, c.feature_width()]).to(device),
+            types: Tensor::from_slice(&types).to(device),
+            graph,
+            simulated: n,
+        }
+    }
+
+    /// Normalised accelerations of the simulated particles, [simulated, 3].
+    pub fn forward(&self, p: &Prepared) -> Tensor {
+        if p.simulated == 0 {
+            return Tensor::zeros([0, 3], (Kind::Float, self.device()));
+        }
+        let nodes = Tensor::cat(&[p.features.shallow_clone(), self.embedding.forward(&p.types)], 1);
+        match (&self.network, &p.graph) {
+            (Network::Hgn(net), Graph::Hgn(g)) => net.forward(&nodes, g),
+            (Network::Gns(net), Graph::Gns(g)) => net.forward(&nodes, g),
+            _ => unreachable!("a graph is prepared by the same model"),
+        }
+    }
+
+    /// Denormalised accelerations (frame units) for the frame `history` ends at, no gradients.
+    pub fn accelerations(&self, statics: &SceneStatics, history: &History, ghosts: Option<&GhostSelector>) -> Vec<[f32; 3]> {
+        let prepared = self.prepare(statics, history, [0.0; 3], ghosts);
+        let out = tch::no_grad(|| self.forward(&prepared));
+        let flat: Vec<f32> = Vec::<f32>::try_from(out.to_kind(Kind::Float).to(Device::Cpu).flatten(0, -1)).expect("f32 output");
+        flat.chunks_exact(3).map(|a| self.normaliser.denormalise_acceleration([a[0], a[1], a[2]])).collect()
+    }
+
+    /// Forward FLOPs of the linear layers for a prepared frame.
+    pub fn flops(&self, p: &Prepared) -> f64 {
+        match (&self.network, &p.graph) {
+            (Network::Hgn(net), Graph::Hgn(g)) => net.flops(g.sizes()),
+            (Network::Gns(net), Graph::Gns(g)) => net.flops(g.nodes as usize, p.simulated, g.edges),
+            _ => unreachable!("a graph is prepared by the same model"),
+        }
+    }
+}

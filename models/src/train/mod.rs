@@ -1,0 +1,390 @@
+//! Training (paper section 3.3): one scene-frame per step, random-walk noise on the input
+//! velocities, one-step MSE of the normalised acceleration, Adam with an exponentially decayed
+//! learning rate; evaluations on fixed scenes every K steps into `log.csv`; the best validation
+//! checkpoint kept; resumable after a kill from `last/` with nothing lost.
+//!
+//! The initial weights come from the run's seed, and every step draws from its own random
+//! stream (seed, step), so a resumed run takes the same scenes, frames, noise and grid jitter as
+//! one that never stopped, and ends with the same weights.
+
+pub mod adam;
+pub mod memory;
+pub mod run_dir;
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use dataset::{DatasetError, Manifest, Scene, SceneReader};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::{Device, Kind, Tensor};
+
+use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT};
+use crate::config::{Architecture, ModelConfig, ObstacleInput, TrainConfig};
+use crate::features::{History, Normaliser, SceneStatics};
+use crate::ghost::GhostSelector;
+use crate::metrics::{one_step_mse, rollout_mse, true_accelerations, EvalScene};
+use crate::rollout::{rollout, BlowUpLimits};
+use crate::simulator::LearnedSimulator;
+use adam::Adam;
+use memory::MemoryEstimate;
+pub use run_dir::{RunDir, RunDirError, RunStamp, TrainState};
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    #[error(transparent)]
+    RunDir(#[from] RunDirError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error("{path}: {message}")]
+    Resume { path: PathBuf, message: String },
+    #[error("{dataset}: {message}")]
+    Data { dataset: PathBuf, message: String },
+    #[error(
+        "training {model} would need about {needed_gib:.1} GiB per step ({nodes} graph nodes, {edges} edges; fitted to \
+         {measured} measured smaller sizes), more than the {limit_gib:.1} GiB allowed: not started"
+    )]
+    WouldNotFit { model: String, needed_gib: f64, limit_gib: f64, nodes: usize, edges: usize, measured: usize },
+}
+
+pub struct TrainOptions {
+    pub device: Device,
+    pub progress: bool,
+    /// Stop (checkpointed) after this many steps in this session: for tests and time slots.
+    pub stop_after: Option<u64>,
+    /// Measure and check training memory before the first step.
+    pub check_memory: bool,
+}
+
+#[derive(Debug)]
+pub struct TrainOutcome {
+    pub state: TrainState,
+    pub finished: bool,
+    pub interrupted: bool,
+    pub memory: Option<MemoryEstimate>,
+    /// The model config as trained: obstacle inputs are dropped on a dataset without obstacles.
+    pub model: ModelConfig,
+}
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+static HANDLER: std::sync::Once = std::sync::Once::new();
+
+/// The config a dataset calls for: a set without obstacles gets no obstacle inputs ("model only
+/// what a scene requires").
+pub fn fit_to_dataset(mut model: ModelConfig, manifest: &Manifest) -> ModelConfig {
+    if !manifest.with_obstacles {
+        model.obstacles = ObstacleInput::None;
+    }
+    model
+}
+
+pub fn train(
+    model_config: ModelConfig,
+    budget: TrainConfig,
+    dataset_dir: &Path,
+    out: &Path,
+    opts: &TrainOptions,
+) -> Result<TrainOutcome, TrainError> {
+    let manifest = Manifest::read(dataset_dir)?;
+    let model_config = fit_to_dataset(model_config, &manifest);
+    let data_err = |message: String| TrainError::Data { dataset: dataset_dir.to_path_buf(), message };
+    if manifest.train.is_empty() || manifest.valid.is_empty() {
+        return Err(data_err("training needs at least one training and one validation scene".into()));
+    }
+    if manifest.frames < model_config.history + 2 {
+        return Err(data_err(format!(
+            "scenes of {} frames are too short for a history of {} (need {})",
+            manifest.frames,
+            model_config.history,
+            model_config.history + 2
+        )));
+    }
+    let stamp = RunStamp { model: model_config.clone(), train: budget.clone(), dataset: manifest.name.clone() };
+    let run = RunDir::open(out, &stamp)?;
+    let normaliser = Normaliser::from_stats(&manifest.stats);
+    // Initial weights from the run's seed (libtorch's generator is global to the process).
+    tch::manual_seed(budget.seed as i64);
+    let mut model = LearnedSimulator::new(model_config.clone(), normaliser, opts.device);
+    let mut adam = Adam::new(&model.vs);
+    let mut state = TrainState::default();
+    if let Some(saved) = run.last_state()? {
+        let last = run.checkpoint("last");
+        checkpoint::load_weights(&mut model.vs, &last.join("model"))?;
+        let optimiser = checkpoint::read_tensors(&last.join("optimizer.safetensors"))?;
+        adam.restore(&optimiser).map_err(|message| TrainError::Resume { path: last.clone(), message })?;
+        state = saved;
+    }
+    run.trim_log(state.step)?;
+
+    let load = |paths: &[PathBuf]| -> Result<Vec<EvalScene>, TrainError> {
+        paths.iter().take(budget.eval_scenes).map(|p| Ok(eval_scene(&Scene::read(&dataset_dir.join(p))?))).collect()
+    };
+    let (train_eval, valid_eval) = (load(&manifest.train)?, load(&manifest.valid)?);
+
+    let memory = if opts.check_memory && state.step == 0 && opts.device == Device::Cpu {
+        check_memory(&model, &train_eval, &budget)?
+    } else {
+        None
+    };
+
+    HANDLER.call_once(|| {
+        let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::SeqCst));
+    });
+    INTERRUPTED.store(false, Ordering::SeqCst);
+
+    let bar = progress_bar(budget.steps, state.step, opts.progress);
+    let ghost_cell = (model_config.obstacles == ObstacleInput::GhostParticles).then_some(model_config.radius as f64);
+    let mut readers = ReaderCache::new(dataset_dir, &manifest.train, 64, ghost_cell);
+    let meta = |step: u64| CheckpointMeta { format: FORMAT.into(), model: model_config.clone(), normaliser, step };
+    let first = state.step;
+    let session_start = Instant::now();
+    let mut interrupted = false;
+    for step in state.step + 1..=budget.steps {
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        let t0 = Instant::now();
+        let loss = train_step(&model, &mut adam, &mut readers, &budget, step)?;
+        state.train_seconds += t0.elapsed().as_secs_f64();
+        state.step = step;
+        if let Some(l) = loss {
+            state.loss_sum += l;
+            state.loss_count += 1;
+        }
+        bar.set_position(step);
+        if step % 10 == 0 || step == budget.steps {
+            let rate = (step - first) as f64 / session_start.elapsed().as_secs_f64().max(1e-9);
+            bar.set_message(format!("loss {:.3e}, {rate:.1} steps/s", loss.unwrap_or(f64::NAN)));
+        }
+        let last_step = step == budget.steps || opts.stop_after.is_some_and(|n| step - first >= n);
+        if step % budget.eval_every == 0 || step == budget.steps {
+            let e = evaluate(&model, &train_eval, &valid_eval, budget.eval_rollout_frames);
+            let train_loss = if state.loss_count > 0 { state.loss_sum / state.loss_count as f64 } else { f64::NAN };
+            let row = format!(
+                "{step},{:.6e},{train_loss:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.1},{:.3}",
+                budget.learning_rate_at(step),
+                e.one_step_train,
+                e.one_step_valid,
+                e.rollout_train,
+                e.rollout_valid,
+                e.blow_ups,
+                state.train_seconds,
+                step as f64 / state.train_seconds.max(1e-9),
+            );
+            run.append_log(&row)?;
+            let line = format!(
+                "step {step}: loss {train_loss:.3e}, one-step train {:.3e} valid {:.3e}, rollout train {:.3e} valid {:.3e}",
+                e.one_step_train, e.one_step_valid, e.rollout_train, e.rollout_valid
+            );
+            if bar.is_hidden() {
+                eprintln!("{line}");
+            } else {
+                bar.println(line);
+            }
+            (state.loss_sum, state.loss_count) = (0.0, 0);
+            if state.best_valid.is_none_or(|b| e.one_step_valid < b) {
+                state.best_valid = Some(e.one_step_valid);
+                state.best_step = Some(step);
+                run.save("best", &model.vs, &meta(step), None, None)?;
+            }
+            run.save("last", &model.vs, &meta(step), Some(&adam.state()), Some(&state))?;
+        } else if step % budget.checkpoint_every == 0 || last_step {
+            run.save("last", &model.vs, &meta(step), Some(&adam.state()), Some(&state))?;
+        }
+        if last_step {
+            break;
+        }
+    }
+    if interrupted {
+        run.save("last", &model.vs, &meta(state.step), Some(&adam.state()), Some(&state))?;
+    }
+    bar.finish_and_clear();
+    Ok(TrainOutcome { finished: state.step == budget.steps, state, interrupted, memory, model: model_config })
+}
+
+fn progress_bar(len: u64, pos: u64, visible: bool) -> ProgressBar {
+    if !visible {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(len).with_position(pos);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} steps, {msg}, ETA {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar
+}
+
+fn step_rng(seed: u64, step: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(step);
+    rng
+}
+
+/// One update. Returns the loss, or `None` for a frame without particles (no update).
+fn train_step(
+    model: &LearnedSimulator,
+    adam: &mut Adam,
+    readers: &mut ReaderCache,
+    budget: &TrainConfig,
+    step: u64,
+) -> Result<Option<f64>, TrainError> {
+    let c = &model.config;
+    let m = c.history;
+    let mut rng = step_rng(budget.seed, step);
+    let index = rng.random_range(0..readers.len());
+    let entry = readers.get(index)?;
+    let (frames, n) = (entry.reader.scene.header.frames, entry.reader.scene.header.particles);
+    // Predict frame t + 1 from frames t - m ..= t.
+    let t = rng.random_range(m..frames - 1);
+    let block = entry.reader.frames(t - m, m + 2)?;
+    if n == 0 {
+        return Ok(None);
+    }
+    let views: Vec<&[f32]> = block.chunks_exact(3 * n).collect();
+    let mut history = History::from_frames(&views[..=m]);
+    let mut target = true_accelerations(&block, n, m);
+    if budget.noise_std > 0.0 {
+        let noise = history.add_random_walk_noise(budget.noise_std, &mut rng);
+        for (a, e) in target.iter_mut().zip(noise) {
+            for k in 0..3 {
+                a[k] -= e[k];
+            }
+        }
+    }
+    let target: Vec<f32> = target.iter().flat_map(|a| model.normaliser.normalise_acceleration(*a)).collect();
+    let origin: [f64; 3] = match c.architecture {
+        // The paper's jitter of the sparse grid's origin, in [-R, 0]^3.
+        Architecture::Hgn => std::array::from_fn(|_| -rng.random::<f64>() * c.radius as f64),
+        Architecture::Gns => [0.0; 3],
+    };
+    let prepared = model.prepare(&entry.statics, &history, origin, entry.ghosts.as_ref());
+    let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
+    let loss = (model.forward(&prepared) - target).square().sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float);
+    adam.zero_grad();
+    loss.backward();
+    adam.step(budget.learning_rate_at(step - 1));
+    Ok(Some(loss.double_value(&[])))
+}
+
+struct CachedScene {
+    reader: SceneReader,
+    statics: SceneStatics,
+    ghosts: Option<GhostSelector>,
+}
+
+/// Open scene files, at most `capacity` at a time (the paper's 800 would exhaust file handles).
+struct ReaderCache<'a> {
+    dir: &'a Path,
+    paths: &'a [PathBuf],
+    open: VecDeque<(usize, CachedScene)>,
+    capacity: usize,
+    /// Bucket size of the ghost-particle selection, for models that use it.
+    ghost_cell: Option<f64>,
+}
+
+impl<'a> ReaderCache<'a> {
+    fn new(dir: &'a Path, paths: &'a [PathBuf], capacity: usize, ghost_cell: Option<f64>) -> Self {
+        ReaderCache { dir, paths, open: VecDeque::new(), capacity, ghost_cell }
+    }
+
+    fn len(&self) -> usize {
+        self.paths.len()
+    }
+
+    fn get(&mut self, index: usize) -> Result<&CachedScene, DatasetError> {
+        if let Some(pos) = self.open.iter().position(|(i, _)| *i == index) {
+            return Ok(&self.open[pos].1);
+        }
+        let reader = SceneReader::open(&self.dir.join(&self.paths[index]))?;
+        let statics = SceneStatics::of(&reader.scene);
+        let ghosts = self.ghost_cell.map(|cell| GhostSelector::new(&statics.obstacle_surface, cell));
+        if self.open.len() == self.capacity {
+            self.open.pop_front();
+        }
+        self.open.push_back((index, CachedScene { reader, statics, ghosts }));
+        Ok(&self.open.back().expect("just pushed").1)
+    }
+}
+
+pub fn eval_scene(scene: &Scene) -> EvalScene {
+    EvalScene {
+        name: format!("{}/{}", scene.header.split, scene.header.index),
+        statics: SceneStatics::of(scene),
+        positions: scene.positions.clone(),
+        frames: scene.header.frames,
+        particles: scene.header.particles,
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct Evaluation {
+    pub one_step_train: f64,
+    pub one_step_valid: f64,
+    pub rollout_train: f64,
+    pub rollout_valid: f64,
+    /// Evaluation rollouts that blew up.
+    pub blow_ups: usize,
+}
+
+/// One-step MSE over all frames and rollout MSE over `rollout_frames` (0: all) of each scene.
+pub fn evaluate(model: &LearnedSimulator, train: &[EvalScene], valid: &[EvalScene], rollout_frames: usize) -> Evaluation {
+    let m = model.config.history;
+    let mut blow_ups = 0;
+    let mut measure = |scenes: &[EvalScene]| -> (f64, f64) {
+        let (mut one, mut roll) = (0.0, 0.0);
+        for s in scenes {
+            one += one_step_mse(model, s);
+            let frames = if rollout_frames == 0 { s.frames } else { rollout_frames.min(s.frames) };
+            let r = rollout(model, &s.statics, &s.window(m, m), frames, BlowUpLimits::default());
+            blow_ups += r.blow_up.is_some() as usize;
+            roll += rollout_mse(&r, s, m + 1);
+        }
+        let k = scenes.len().max(1) as f64;
+        (one / k, roll / k)
+    };
+    let (one_step_train, rollout_train) = measure(train);
+    let (one_step_valid, rollout_valid) = measure(valid);
+    Evaluation { one_step_train, one_step_valid, rollout_train, rollout_valid, blow_ups }
+}
+
+/// Refuses a run whose training step would not fit: measured at smaller sizes on the densest of
+/// a few frames of the first evaluation scene.
+fn check_memory(model: &LearnedSimulator, scenes: &[EvalScene], budget: &TrainConfig) -> Result<Option<MemoryEstimate>, TrainError> {
+    let m = model.config.history;
+    let Some(scene) = scenes.first().filter(|s| s.particles > 0) else { return Ok(None) };
+    let candidates = [m, (m + scene.frames - 2) / 2, scene.frames - 2];
+    let densest = candidates
+        .iter()
+        .map(|&t| {
+            let h = History::from_frames(&scene.window(t, m));
+            let edges = model.prepare(&scene.statics, &h, [0.0; 3], None).edges();
+            (edges, h)
+        })
+        .max_by_key(|(e, _)| *e)
+        .map(|(_, h)| h)
+        .expect("three candidate frames");
+    let Some(estimate) = memory::estimate(model, &scene.statics, &densest, 256.0 * 1024.0 * 1024.0) else { return Ok(None) };
+    let limit = if budget.memory_limit_gib > 0.0 {
+        budget.memory_limit_gib
+    } else {
+        memory::available_memory().map_or(f64::INFINITY, |b| 0.9 * b as f64 / (1u64 << 30) as f64)
+    };
+    if estimate.predicted_gib() > limit {
+        return Err(TrainError::WouldNotFit {
+            model: model.config.name.clone(),
+            needed_gib: estimate.predicted_gib(),
+            limit_gib: limit,
+            nodes: estimate.nodes,
+            edges: estimate.edges,
+            measured: estimate.measured.len(),
+        });
+    }
+    Ok(Some(estimate))
+}

@@ -1,0 +1,189 @@
+//! Training, checkpoints, resumption and rollout on small synthetic datasets.
+
+mod common;
+
+use std::path::Path;
+
+use dataset::{Manifest, Scene};
+use models::checkpoint::{self, CheckpointError};
+use models::rollout::{rollout, BlowUpLimits};
+use models::train::{eval_scene, evaluate, train, TrainError, TrainOptions};
+use models::{Architecture, LearnedSimulator, Normaliser, SceneStatics};
+use tch::Device;
+
+/// libtorch's random generator is global and tests run on parallel threads: tests that create
+/// models take this lock so their initial weights do not depend on the others' timing.
+static TORCH_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn torch_rng() -> std::sync::MutexGuard<'static, ()> {
+    TORCH_RNG.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn opts() -> TrainOptions {
+    TrainOptions { device: Device::Cpu, progress: false, stop_after: None, check_memory: false }
+}
+
+/// One-step MSE over all frames of the (single) training scene.
+fn one_step_on_training_scene(model: &LearnedSimulator, data: &Path) -> f64 {
+    let m = Manifest::read(data).unwrap();
+    let scene = eval_scene(&Scene::read(&data.join(&m.train[0])).unwrap());
+    evaluate(model, std::slice::from_ref(&scene), &[], 12).one_step_train
+}
+
+#[test]
+fn training_on_a_tiny_scene_drives_the_one_step_loss_down_100x() {
+    let _rng = torch_rng();
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    common::damped_fall_dataset(&data, 1, 1, 150, 24);
+    for arch in [Architecture::Hgn, Architecture::Gns] {
+        let config = common::small_model(arch);
+        let stats = Manifest::read(&data).unwrap().stats;
+        let budget = common::budget(800);
+        tch::manual_seed(budget.seed as i64); // the initial weights train() starts from
+        let before = one_step_on_training_scene(&LearnedSimulator::new(config.clone(), Normaliser::from_stats(&stats), Device::Cpu), &data);
+        let out = tmp.path().join(format!("run-{arch:?}"));
+        let outcome = train(config, budget, &data, &out, &opts()).unwrap();
+        assert!(outcome.finished);
+        let best = LearnedSimulator::load(&out.join("best/model"), Device::Cpu).unwrap();
+        let after = one_step_on_training_scene(&best, &data);
+        eprintln!("{arch:?}: one-step MSE {before:.3e} -> {after:.3e} ({:.0}x)", before / after);
+        assert!(before / after >= 100.0, "{arch:?}: one-step MSE {before:.3e} -> {after:.3e}, only {:.1}x", before / after);
+        let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
+        assert_eq!(log.lines().count(), 2, "a header and the one evaluation: {log}");
+    }
+}
+
+#[test]
+fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stopped() {
+    let _rng = torch_rng();
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    common::damped_fall_dataset(&data, 2, 1, 80, 16);
+    let config = common::small_model(Architecture::Hgn);
+    let mut budget = common::budget(30);
+    budget.eval_every = 10;
+    budget.checkpoint_every = 7;
+    budget.noise_std = 3e-4;
+
+    let straight = tmp.path().join("straight");
+    tch::manual_seed(2);
+    train(config.clone(), budget.clone(), &data, &straight, &opts()).unwrap();
+
+    let resumed = tmp.path().join("resumed");
+    tch::manual_seed(2);
+    let first = train(config.clone(), budget.clone(), &data, &resumed, &TrainOptions { stop_after: Some(13), ..opts() }).unwrap();
+    assert!(!first.finished);
+    assert_eq!(first.state.step, 13);
+    tch::manual_seed(99); // what the process did before resuming must not matter
+    let second = train(config, budget, &data, &resumed, &opts()).unwrap();
+    assert!(second.finished);
+
+    let a = checkpoint::read_tensors(&straight.join("last/model.safetensors")).unwrap();
+    let b = checkpoint::read_tensors(&resumed.join("last/model.safetensors")).unwrap();
+    assert_eq!(a.len(), b.len());
+    let differ: Vec<&String> = a.keys().filter(|k| !a[*k].equal(&b[*k])).collect();
+    assert!(differ.is_empty(), "{} tensors differ after resumption: {differ:?}", differ.len());
+    // The logs agree on every column but the timings.
+    let cols = |p: &Path| -> Vec<String> {
+        std::fs::read_to_string(p.join("log.csv")).unwrap().lines().map(|l| l.split(',').take(8).collect::<Vec<_>>().join(",")).collect()
+    };
+    assert_eq!(cols(&straight), cols(&resumed));
+    assert_eq!(cols(&straight).len(), 4, "header + steps 10, 20, 30");
+}
+
+#[test]
+fn a_saved_and_reloaded_model_rolls_out_identically() {
+    let _rng = torch_rng();
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = common::damped_fall_scene(3, 120, 20, "valid");
+    for arch in [Architecture::Hgn, Architecture::Gns] {
+        tch::manual_seed(4);
+        let stats = {
+            let (v, a) = dataset::stats::scene_stats(&scene);
+            dataset::NormalisationStats { velocity: v.finish(), acceleration: a.finish() }
+        };
+        let model = LearnedSimulator::new(common::small_model(arch), Normaliser::from_stats(&stats), Device::Cpu);
+        let meta = checkpoint::CheckpointMeta {
+            format: checkpoint::FORMAT.into(),
+            model: model.config.clone(),
+            normaliser: model.normaliser,
+            step: 0,
+        };
+        let stem = tmp.path().join(format!("{arch:?}"));
+        checkpoint::save(&model.vs, &meta, &stem).unwrap();
+        let loaded = LearnedSimulator::load(&stem, Device::Cpu).unwrap();
+        let statics = SceneStatics::of(&scene);
+        let m = model.config.history;
+        let init: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
+        let a = rollout(&model, &statics, &init, 20, BlowUpLimits::default());
+        let b = rollout(&loaded, &statics, &init, 20, BlowUpLimits::default());
+        assert_eq!(a.frames, 20);
+        assert_eq!(a.positions, b.positions, "{arch:?}");
+    }
+}
+
+#[test]
+fn bad_checkpoints_and_mismatched_configs_give_clear_errors() {
+    let _rng = torch_rng();
+    let tmp = tempfile::tempdir().unwrap();
+    let model = LearnedSimulator::new(common::small_model(Architecture::Hgn), Normaliser::identity(), Device::Cpu);
+    let meta = checkpoint::CheckpointMeta { format: checkpoint::FORMAT.into(), model: model.config.clone(), normaliser: model.normaliser, step: 0 };
+    let stem = tmp.path().join("model");
+    checkpoint::save(&model.vs, &meta, &stem).unwrap();
+    let err = |stem: &Path| LearnedSimulator::load(stem, Device::Cpu).err().expect("load must fail");
+
+    let e = err(&tmp.path().join("nothing"));
+    assert!(matches!(e, CheckpointError::Missing { .. }) && e.to_string().contains("nothing.json"), "{e}");
+
+    // A config whose latent width differs from the weights'.
+    let mut other = meta.clone();
+    other.model.latent = 48;
+    std::fs::write(checkpoint::meta_path(&stem), serde_json::to_string(&other).unwrap()).unwrap();
+    let e = err(&stem);
+    assert!(matches!(e, CheckpointError::Mismatch { .. }), "{e}");
+    assert!(e.to_string().contains("do not match the model config") && e.to_string().contains("[48"), "{e}");
+
+    // A config of another architecture: other tensor names.
+    other.model = common::small_model(Architecture::Gns);
+    std::fs::write(checkpoint::meta_path(&stem), serde_json::to_string(&other).unwrap()).unwrap();
+    assert!(err(&stem).to_string().contains("tensors missing"), "{}", err(&stem));
+
+    // Not JSON, and truncated weights.
+    std::fs::write(checkpoint::meta_path(&stem), "{ not json").unwrap();
+    assert!(matches!(err(&stem), CheckpointError::Meta { .. }));
+    std::fs::write(checkpoint::meta_path(&stem), serde_json::to_string(&meta).unwrap()).unwrap();
+    let w = checkpoint::weights_path(&stem);
+    let bytes = std::fs::read(&w).unwrap();
+    std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
+    let e = err(&stem);
+    assert!(matches!(e, CheckpointError::Weights { .. }) && e.to_string().contains("model.safetensors"), "{e}");
+}
+
+#[test]
+fn a_run_folder_of_another_config_is_refused_and_an_oversized_run_never_starts() {
+    let _rng = torch_rng();
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    common::damped_fall_dataset(&data, 1, 1, 60, 12);
+    let out = tmp.path().join("run");
+    train(common::small_model(Architecture::Hgn), common::budget(5), &data, &out, &opts()).unwrap();
+    let mut other = common::small_model(Architecture::Hgn);
+    other.latent = 16;
+    let e = train(other, common::budget(5), &data, &out, &opts()).unwrap_err();
+    assert!(matches!(e, TrainError::RunDir(_)) && e.to_string().contains("another config"), "{e}");
+
+    let big = tmp.path().join("big");
+    common::damped_fall_dataset(&big, 1, 1, 3000, 8);
+    let mut tight = common::budget(5);
+    tight.memory_limit_gib = 1e-3;
+    let fresh = tmp.path().join("tight");
+    let e = train(common::small_model(Architecture::Gns), tight, &big, &fresh, &TrainOptions { check_memory: true, ..opts() }).unwrap_err();
+    match &e {
+        TrainError::WouldNotFit { needed_gib, measured, .. } => assert!(*needed_gib > 1e-3 && *measured >= 1, "{e}"),
+        other => panic!("expected WouldNotFit, got {other}"),
+    }
+    assert!(e.to_string().contains("not started"));
+    assert!(!fresh.join("last").exists(), "no step was taken");
+}
+
