@@ -51,11 +51,65 @@ enum Command {
     },
     /// Print what a scene file holds.
     Inspect { scene: PathBuf },
+    /// Train a learned simulator (HGN, HGN-small, GNS) on a dataset. Resumable: rerun the same
+    /// command after an interruption (Ctrl-C saves a checkpoint first).
+    Train {
+        /// Model config
+        #[arg(long, default_value = "configs/model/hgn.toml")]
+        config: PathBuf,
+        /// Training budget: steps, learning rates, evaluation cadence
+        #[arg(long, default_value = "configs/train/quick.toml")]
+        budget: PathBuf,
+        /// Dataset folder (with manifest.json)
+        #[arg(long, default_value = "data/quick")]
+        dataset: PathBuf,
+        /// Run folder [default: results/runs/<dataset name>/<model name>]
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        compute: Compute,
+        /// Stop (with a checkpoint) after this many steps in this session
+        #[arg(long)]
+        stop_after: Option<u64>,
+    },
+    /// Roll a trained model out on a scene (the paper's Algorithm 1), to a scene file.
+    Rollout {
+        /// Checkpoint folder (e.g. results/runs/quick/hgn/best) or stem of model.{json,safetensors}
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Ground-truth scene: its first m + 1 frames start the rollout
+        #[arg(long)]
+        scene: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Frames in all [default: the scene's]
+        #[arg(long)]
+        frames: Option<usize>,
+        #[command(flatten)]
+        compute: Compute,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
         which: Bench,
     },
+}
+
+#[derive(clap::Args, Clone)]
+struct Compute {
+    /// cpu, cuda, cuda:N or auto
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// Threads for libtorch and graph building [default: one per core]
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+impl Compute {
+    fn setup(&self) -> Result<models::Device> {
+        models::runtime::set_threads(self.threads.unwrap_or_else(cores));
+        models::runtime::parse_device(&self.device).map_err(anyhow::Error::msg)
+    }
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -129,6 +183,51 @@ fn run(cli: Cli) -> Result<()> {
         Command::Inspect { scene } => {
             print!("{}: {}", scene.display(), dataset::Scene::read(&scene)?.summary());
             Ok(())
+        }
+        Command::Train { config, budget, dataset, out, compute, stop_after } => {
+            let device = compute.setup()?;
+            let model = models::config::Validated::load(&config)?;
+            let budget = models::config::Validated::load(&budget)?;
+            let model: models::ModelConfig = model;
+            let name = dataset::Manifest::read(&dataset)?.name;
+            let out = out.unwrap_or_else(|| PathBuf::from("results/runs").join(name).join(&model.name));
+            let opts = models::train::TrainOptions { device, progress: true, stop_after, check_memory: true };
+            let outcome = models::train::train(model, budget, &dataset, &out, &opts)?;
+            let s = &outcome.state;
+            if let Some(m) = &outcome.memory {
+                eprintln!("training memory: about {:.2} GiB per step (measured at {} sizes)", m.predicted_gib(), m.measured.len());
+            }
+            let what = if outcome.finished { "finished" } else if outcome.interrupted { "interrupted" } else { "stopped" };
+            eprintln!(
+                "{what} at step {} ({:.1} steps/s); best validation one-step MSE {} at step {}; {}",
+                s.step,
+                s.step as f64 / s.train_seconds.max(1e-9),
+                s.best_valid.map_or("-".into(), |v| format!("{v:.4e}")),
+                s.best_step.map_or("-".into(), |v| v.to_string()),
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Rollout { checkpoint, scene, out, frames, compute } => {
+            let device = compute.setup()?;
+            let stem = if checkpoint.is_dir() { checkpoint.join("model") } else { checkpoint };
+            let model = models::LearnedSimulator::load(&stem, device)?;
+            let truth = dataset::Scene::read(&scene)?;
+            let m = model.config.history;
+            let frames = frames.unwrap_or(truth.header.frames);
+            anyhow::ensure!(truth.header.frames > m, "{}: {} frames, a rollout starts from {}", scene.display(), truth.header.frames, m + 1);
+            let statics = models::SceneStatics::of(&truth);
+            let initial: Vec<&[f32]> = (0..=m).map(|t| truth.frame(t)).collect();
+            let r = models::rollout::rollout(&model, &statics, &initial, frames, Default::default());
+            models::rollout::rollout_scene(&truth, &r, &model.config.name).write(&out)?;
+            let ms = 1e3 * r.step_seconds.iter().sum::<f64>() / r.step_seconds.len().max(1) as f64;
+            match &r.blow_up {
+                None => {
+                    eprintln!("{}: {} frames, {ms:.1} ms per frame", out.display(), r.frames);
+                    Ok(())
+                }
+                Some(b) => anyhow::bail!("rollout stopped: {b}; the {} good frames before it are in {}", r.frames, out.display()),
+            }
         }
         Command::Bench { which: Bench::Generator { config, scenes, frames, frames_large, out } } => {
             let (paper, _) = generator::DatasetConfig::load(&config)?;

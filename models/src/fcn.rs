@@ -1,8 +1,41 @@
 //! The paper's building block (its figure 4): Linear, LeakyReLU, Linear, then LayerNorm except
 //! on an output. Used by HGN and, with the same shape, by GNS's one-hidden-layer MLPs.
+//!
+//! Most inputs are concatenations of rows gathered from a smaller table (cell features gathered
+//! to edges, particle features to particle-cell pairs). The first layer is linear, so
+//! `W [a[i], b[j], c] = (W_a a)[i] + (W_b b)[j] + W_c c`: each table is multiplied once and the
+//! products gathered, which is the same function with 2-10x fewer multiply-adds.
+
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use tch::nn::{self, Module};
 use tch::Tensor;
+
+/// Multiply-add FLOPs done by every FCN of the process since the last `take_flops`.
+static FLOPS: AtomicU64 = AtomicU64::new(0);
+
+/// Returns and resets the FLOP count of the linear layers (forward passes only).
+pub fn take_flops() -> f64 {
+    FLOPS.swap(0, Ordering::Relaxed) as f64
+}
+
+fn count(rows: i64, input: i64, output: i64) {
+    FLOPS.fetch_add((2 * rows * input * output).max(0) as u64, Ordering::Relaxed);
+}
+
+/// One block of a concatenated input: a table of rows, optionally gathered by an index.
+pub struct Part<'a> {
+    pub rows: &'a Tensor,
+    pub gather: Option<&'a Tensor>,
+}
+
+pub fn rows(t: &Tensor) -> Part<'_> {
+    Part { rows: t, gather: None }
+}
+
+pub fn gathered<'a>(t: &'a Tensor, index: &'a Tensor) -> Part<'a> {
+    Part { rows: t, gather: Some(index) }
+}
 
 #[derive(Debug)]
 pub struct Fcn {
@@ -22,21 +55,47 @@ impl Fcn {
         }
     }
 
-    /// Multiply-add FLOPs of the two linear layers on `rows` rows (the LayerNorm and
-    /// activation are a few per value and left out).
-    pub fn flops(&self, rows: usize) -> f64 {
-        let [i, h, o] = self.dims;
-        2.0 * rows as f64 * (i * h + h * o) as f64
+    /// The FCN of the concatenation of `parts` (widths summing to the input width).
+    pub fn forward_parts(&self, parts: &[Part]) -> Tensor {
+        let [input, hidden, _] = self.dims;
+        let mut offset = 0;
+        let mut sum: Option<Tensor> = None;
+        for part in parts {
+            let width = part.rows.size()[1];
+            let w = self.hidden.ws.narrow(1, offset, width);
+            count(part.rows.size()[0], width, hidden);
+            let mut y = part.rows.matmul(&w.tr());
+            if let Some(index) = part.gather {
+                y = y.index_select(0, index);
+            }
+            sum = Some(match sum {
+                None => y,
+                Some(s) => s + y,
+            });
+            offset += width;
+        }
+        assert_eq!(offset, input, "parts must cover the FCN's input width");
+        let mut h = sum.expect("at least one part");
+        if let Some(b) = &self.hidden.bs {
+            h += b;
+        }
+        self.finish(&h)
+    }
+
+    fn finish(&self, hidden: &Tensor) -> Tensor {
+        let [_, h, o] = self.dims;
+        count(hidden.size()[0], h, o);
+        let y = self.output.forward(&hidden.leaky_relu());
+        match &self.norm {
+            Some(n) => n.forward(&y),
+            None => y,
+        }
     }
 }
 
 impl Module for Fcn {
     fn forward(&self, x: &Tensor) -> Tensor {
-        let y = self.output.forward(&self.hidden.forward(x).leaky_relu());
-        match &self.norm {
-            Some(n) => n.forward(&y),
-            None => y,
-        }
+        self.forward_parts(&[rows(x)])
     }
 }
 

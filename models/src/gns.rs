@@ -5,7 +5,7 @@
 use tch::nn::{self, Module};
 use tch::{Device, Tensor};
 
-use crate::fcn::{scatter_sum, Fcn};
+use crate::fcn::{gathered, rows, scatter_sum, Fcn};
 
 /// A radius graph as tensors; the first `simulated` nodes are the particles that move, any
 /// after them are static obstacle (ghost) particles.
@@ -64,18 +64,12 @@ impl Gns {
         let mut v = self.node_encoder.forward(nodes);
         let mut e = self.edge_encoder.forward(&g.edge_features);
         for (fe, fv) in self.edge_updates.iter().zip(&self.node_updates) {
-            let e_new = fe.forward(&Tensor::cat(&[&e, &v.index_select(0, &g.senders), &v.index_select(0, &g.receivers)], 1));
+            let e_new = fe.forward_parts(&[rows(&e), gathered(&v, &g.senders), gathered(&v, &g.receivers)]);
             let incoming = scatter_sum(&e_new, &g.receivers, g.nodes);
-            let v_new = fv.forward(&Tensor::cat(&[&v, &incoming], 1));
+            let v_new = fv.forward_parts(&[rows(&v), rows(&incoming)]);
             e = e + e_new;
             v = v + v_new;
         }
         self.decoder.forward(&v.narrow(0, 0, g.simulated))
-    }
-
-    pub fn flops(&self, nodes: usize, simulated: usize, edges: usize) -> f64 {
-        let steps: f64 = self.edge_updates.iter().map(|f| f.flops(edges)).sum::<f64>()
-            + self.node_updates.iter().map(|f| f.flops(nodes)).sum::<f64>();
-        self.node_encoder.flops(nodes) + self.edge_encoder.flops(edges) + steps + self.decoder.flops(simulated)
     }
 }

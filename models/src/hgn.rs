@@ -3,7 +3,7 @@
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
-use crate::fcn::{scatter_sum, Fcn};
+use crate::fcn::{gathered, rows, scatter_sum, Fcn};
 use crate::grid::HierarchicalGrid;
 
 /// A hierarchical grid as tensors on the model's device.
@@ -30,7 +30,7 @@ struct LinkTensors {
     offset: Tensor,
 }
 
-/// Row counts of every stage, for FLOP counts.
+/// Row counts of every stage: the sizes that drive time and memory.
 #[derive(Debug, Clone, Default)]
 pub struct GraphSizes {
     pub particles: usize,
@@ -108,16 +108,12 @@ impl MessagePassing {
         let mut c = cells.shallow_clone();
         let mut e = level.dir.shallow_clone();
         for (k, (fe, fc)) in self.edge.iter().zip(&self.node).enumerate() {
-            let msg = fe.forward(&Tensor::cat(&[c.index_select(0, &level.src), c.index_select(0, &level.dst), e.shallow_clone()], 1));
+            let msg = fe.forward_parts(&[gathered(&c, &level.src), gathered(&c, &level.dst), rows(&e)]);
             e = if k == 0 { msg.shallow_clone() } else { e + &msg };
             let incoming = scatter_sum(&msg, &level.dst, level.cells);
-            c = &c + fc.forward(&Tensor::cat(&[&c, &incoming], 1));
+            c = &c + fc.forward_parts(&[rows(&c), rows(&incoming)]);
         }
         c
-    }
-
-    fn flops(&self, cells: usize, edges: usize) -> f64 {
-        self.edge.iter().map(|f| f.flops(edges)).sum::<f64>() + self.node.iter().map(|f| f.flops(cells)).sum::<f64>()
     }
 }
 
@@ -152,47 +148,34 @@ impl Hgn {
         // Step 0: particle encoding.
         let fp = self.encoder.forward(nodes);
         // Step 1: particle -> finest cells, weighted by the trilinear weights.
-        let pair_in = Tensor::cat(&[fp.index_select(0, &g.pair_particle), g.pair_offset.shallow_clone()], 1);
-        let msg = self.particle_to_grid.forward(&pair_in) * &g.pair_weight;
+        let msg = self.particle_to_grid.forward_parts(&[gathered(&fp, &g.pair_particle), rows(&g.pair_offset)]) * &g.pair_weight;
         let mut cells = vec![scatter_sum(&msg, &g.pair_cell, g.levels[0].cells)];
         // Steps 2-6: message passing at each level on the way down, fine -> coarse between.
         cells[0] = self.down[0].forward(&cells[0], &g.levels[0]);
         for l in 1..g.levels.len() {
             let link = &g.links[l - 1];
-            let child = self.fine_to_coarse[l - 1].forward(&Tensor::cat(&[&cells[l - 1], &link.offset], 1));
+            let child = self.fine_to_coarse[l - 1].forward_parts(&[rows(&cells[l - 1]), rows(&link.offset)]);
             let coarse = scatter_sum(&child, &link.parent, g.levels[l].cells);
             cells.push(self.down[l].forward(&coarse, &g.levels[l]));
         }
         // Steps 7-10: coarse -> fine refinements, then message passing on the way back up.
         for l in (0..g.levels.len() - 1).rev() {
             let link = &g.links[l];
-            let parent = cells[l + 1].index_select(0, &link.parent);
-            let refine = self.coarse_to_fine[l].forward(&Tensor::cat(&[parent, cells[l].shallow_clone(), -&link.offset], 1));
+            let flipped = -&link.offset; // coarse centre -> fine centre
+            let refine =
+                self.coarse_to_fine[l].forward_parts(&[gathered(&cells[l + 1], &link.parent), rows(&cells[l]), rows(&flipped)]);
             let refined = &cells[l] + refine;
             cells[l] = self.up[l].forward(&refined, &g.levels[l]);
         }
         // Step 11: finest cells -> particles, weighted; step 12: decode the acceleration.
-        let back_in = Tensor::cat(
-            &[cells[0].index_select(0, &g.pair_cell), fp.index_select(0, &g.pair_particle), -&g.pair_offset],
-            1,
-        );
-        let back = self.grid_to_particle.forward(&back_in) * &g.pair_weight;
+        let flipped = -&g.pair_offset; // cell centre -> particle
+        let back = self.grid_to_particle.forward_parts(&[
+            gathered(&cells[0], &g.pair_cell),
+            gathered(&fp, &g.pair_particle),
+            rows(&flipped),
+        ]) * &g.pair_weight;
         let delta = Tensor::zeros([g.particles, fp.size()[1]], (Kind::Float, fp.device())).index_add(0, &g.pair_particle, &back);
         self.decoder.forward(&(fp + delta))
-    }
-
-    /// Forward FLOPs of the linear layers on a graph of these sizes.
-    pub fn flops(&self, s: &GraphSizes) -> f64 {
-        let mut f = self.encoder.flops(s.particles) + self.decoder.flops(s.particles);
-        f += self.particle_to_grid.flops(s.pairs) + self.grid_to_particle.flops(s.pairs);
-        for (l, mp) in self.down.iter().enumerate() {
-            f += mp.flops(s.cells[l], s.edges[l]);
-        }
-        for (l, mp) in self.up.iter().enumerate() {
-            f += mp.flops(s.cells[l], s.edges[l]);
-            f += self.fine_to_coarse[l].flops(s.cells[l]) + self.coarse_to_fine[l].flops(s.cells[l]);
-        }
-        f
     }
 }
 

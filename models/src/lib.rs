@@ -13,9 +13,11 @@ pub mod hgn;
 pub mod metrics;
 pub mod neighbours;
 pub mod rollout;
+pub mod runtime;
 pub mod simulator;
 pub mod train;
 
 pub use config::{Architecture, ModelConfig, ObstacleInput, TrainConfig};
 pub use features::{History, Normaliser, SceneStatics};
 pub use simulator::LearnedSimulator;
+pub use tch::Device;

@@ -157,13 +157,4 @@ impl LearnedSimulator {
         let flat: Vec<f32> = Vec::<f32>::try_from(out.to_kind(Kind::Float).to(Device::Cpu).flatten(0, -1)).expect("f32 output");
         flat.chunks_exact(3).map(|a| self.normaliser.denormalise_acceleration([a[0], a[1], a[2]])).collect()
     }
-
-    /// Forward FLOPs of the linear layers for a prepared frame.
-    pub fn flops(&self, p: &Prepared) -> f64 {
-        match (&self.network, &p.graph) {
-            (Network::Hgn(net), Graph::Hgn(g)) => net.flops(g.sizes()),
-            (Network::Gns(net), Graph::Gns(g)) => net.flops(g.nodes as usize, p.simulated, g.edges),
-            _ => unreachable!("a graph is prepared by the same model"),
-        }
-    }
 }
