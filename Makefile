@@ -8,6 +8,9 @@ REQ_HASH := $(shell sha256sum requirements.txt | cut -c1-16)
 STAMP := $(VENV)/.installed-$(REQ_HASH)
 CONFIG ?= quick
 JOBS ?= $(shell nproc)
+MODEL ?= hgn
+BUDGET ?= quick
+DATASET ?= quick
 
 # Build against the venv's Python (pyo3), its pip CMake (bundled HDF5) and its torch (tch).
 export PYO3_PYTHON := $(abspath $(PY))
@@ -17,16 +20,21 @@ export PATH := $(abspath $(VENV)/bin):$(PATH)
 # Where the harness finds the Taichi solver and keeps its compiled kernels.
 export HGBENCH_PYTHON_DIR := $(CURDIR)/generator/python
 export HGBENCH_CACHE_DIR ?= $(CURDIR)/.cache/taichi
+# Keep freed tensor memory in glibc's heap instead of returning it to the kernel every step
+# (see models/src/runtime.rs: GNS spent ~45% of its time re-faulting pages without this).
+export GLIBC_TUNABLES := glibc.malloc.mmap_threshold=4294967296:glibc.malloc.trim_threshold=68719476736
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 
-.PHONY: setup build dataset test bench bench-generator export clean-data help
+.PHONY: setup build dataset datasets test train bench bench-generator bench-models export help
 
 help:
 	@echo "make bench            the main job on the quick config"
 	@echo "make test             all tests (physics, files, errors, resumption)"
 	@echo "make dataset          generate data/\$$CONFIG (default quick; CONFIG=paper for the paper's)"
+	@echo "make train            train \$$MODEL (default hgn) on data/\$$DATASET with configs/train/\$$BUDGET.toml"
 	@echo "make bench-generator  MPM CPU seconds per frame at ~3.6k and ~40k particles"
+	@echo "make bench-models     HGN, HGN-small, GNS: inference/training ms, peak memory, GFLOP/s"
 
 setup: $(STAMP)
 
@@ -42,6 +50,14 @@ build: setup
 dataset: build
 	$(HARNESS) dataset --config configs/dataset/$(CONFIG).toml --jobs $(JOBS)
 
+# The two quick sets the model benchmark compares on (with and without obstacles).
+datasets: build
+	$(HARNESS) dataset --config configs/dataset/quick.toml --jobs $(JOBS)
+	$(HARNESS) dataset --config configs/dataset/quick-no-obstacles.toml --jobs $(JOBS)
+
+train: build
+	$(HARNESS) train --config configs/model/$(MODEL).toml --budget configs/train/$(BUDGET).toml --dataset data/$(DATASET)
+
 # Ends with one "N passed, N failed" line over all test binaries (cargo's last line is often a
 # crate with no tests).
 test: build
@@ -51,9 +67,12 @@ test: build
 bench-generator: build
 	$(HARNESS) bench generator --out results/bench
 
-# The main job. For now: the quick dataset and the generator benchmark; the learned simulators
-# and their report join as they land.
-bench: dataset bench-generator
+bench-models: datasets
+	$(HARNESS) bench models --no-obstacles data/quick-no-obstacles --obstacles data/quick --out results/bench
+
+# The main job. For now: the quick datasets and the generator and model benchmarks; training
+# and the full report join as they land.
+bench: datasets bench-generator bench-models
 
 export: build
 	$(HARNESS) export --dataset data/$(CONFIG) --out data/$(CONFIG)-lagrangebench

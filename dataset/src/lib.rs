@@ -2,6 +2,7 @@
 //! evaluation (which read it). One HDF5 file per scene, a JSON manifest per dataset.
 //! See the README's "Dataset files" section for the layout as h5py sees it.
 
+pub mod config_file;
 pub mod error;
 pub mod export;
 pub mod manifest;
@@ -10,6 +11,7 @@ pub mod normal_grid;
 pub mod obstacle;
 pub mod scene;
 pub mod stats;
+pub mod synthetic;
 
 pub use error::{DatasetError, Result};
 pub use manifest::{Manifest, Split};

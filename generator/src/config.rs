@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use dataset::config_file::{self, ConfigError, ConfigFile};
 use dataset::{MaterialParams, Split};
 use serde::{Deserialize, Serialize};
 
@@ -150,27 +151,20 @@ impl Default for Materials {
     }
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("{path}: cannot read: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {message}")]
-    Parse { path: PathBuf, message: String },
-    #[error("{path}: {message}")]
-    Invalid { path: PathBuf, message: String },
+impl ConfigFile for DatasetConfig {
+    fn check(&self) -> Result<(), String> {
+        self.validate()
+    }
 }
 
 impl DatasetConfig {
+    /// The config and its text (stored verbatim in every scene file).
     pub fn load(path: &Path) -> Result<(DatasetConfig, String), ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
-        let config = Self::parse(&text).map_err(|message| ConfigError::Parse { path: path.into(), message })?;
-        config.validate().map_err(|message| ConfigError::Invalid { path: path.into(), message })?;
-        Ok((config, text))
+        Self::load_with_text(path)
     }
 
-    /// Parses TOML; the message gives the line, column and offending key.
     pub fn parse(text: &str) -> Result<DatasetConfig, String> {
-        toml::from_str(text).map_err(|e| e.to_string().trim_end().to_string())
+        config_file::parse(text)
     }
 
     pub fn validate(&self) -> Result<(), String> {

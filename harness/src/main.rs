@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use dataset::config_file::ConfigFile;
 use generator::pool::{generate_dataset, PoolOptions, Shard, WorkerCommand};
 
 /// hgbench: learned 3D multi-material MPM, from dataset to benchmark.
@@ -88,6 +89,24 @@ enum Command {
         #[command(flatten)]
         compute: Compute,
     },
+    /// (internal) Time one model on one dataset, for `bench models`.
+    #[command(hide = true)]
+    BenchProbe {
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long)]
+        dataset: PathBuf,
+        #[arg(long)]
+        scenes: usize,
+        #[arg(long)]
+        stride: usize,
+        #[arg(long)]
+        seconds_per_phase: f64,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        compute: Compute,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -132,6 +151,32 @@ enum Bench {
         /// Where the JSON and markdown results go
         #[arg(long, default_value = "results/bench")]
         out: PathBuf,
+    },
+    /// HGN, HGN-small and GNS (and the ghost-particle GNS on obstacle scenes): inference and
+    /// training ms per frame, peak memory, achieved GFLOP/s against the machine's matmul.
+    Models {
+        /// Dataset without obstacles (HGN, HGN-small, GNS)
+        #[arg(long, default_value = "data/quick-no-obstacles")]
+        no_obstacles: PathBuf,
+        /// Dataset with obstacles (adds GNS with ghost particles)
+        #[arg(long, default_value = "data/quick")]
+        obstacles: PathBuf,
+        /// Folder of the model configs
+        #[arg(long, default_value = "configs/model")]
+        models: PathBuf,
+        /// Validation (inference) and training scenes per dataset
+        #[arg(long, default_value_t = 5)]
+        scenes: usize,
+        /// Time every N-th frame (from frame m)
+        #[arg(long, default_value_t = 25)]
+        stride: usize,
+        /// Stop timing a phase (inference, training) of a model after this long, once it has 3 frames
+        #[arg(long, default_value_t = 120.0)]
+        seconds_per_phase: f64,
+        #[arg(long, default_value = "results/bench")]
+        out: PathBuf,
+        #[command(flatten)]
+        compute: Compute,
     },
 }
 
@@ -186,9 +231,8 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Train { config, budget, dataset, out, compute, stop_after } => {
             let device = compute.setup()?;
-            let model = models::config::Validated::load(&config)?;
-            let budget = models::config::Validated::load(&budget)?;
-            let model: models::ModelConfig = model;
+            let model = models::ModelConfig::load(&config)?;
+            let budget = models::TrainConfig::load(&budget)?;
             let name = dataset::Manifest::read(&dataset)?.name;
             let out = out.unwrap_or_else(|| PathBuf::from("results/runs").join(name).join(&model.name));
             let opts = models::train::TrainOptions { device, progress: true, stop_after, check_memory: true };
@@ -218,6 +262,8 @@ fn run(cli: Cli) -> Result<()> {
             anyhow::ensure!(truth.header.frames > m, "{}: {} frames, a rollout starts from {}", scene.display(), truth.header.frames, m + 1);
             let statics = models::SceneStatics::of(&truth);
             let initial: Vec<&[f32]> = (0..=m).map(|t| truth.frame(t)).collect();
+            let start = models::History::from_frames(&initial);
+            models::memory::check_inference(&model, &statics, &start, None).map_err(anyhow::Error::msg)?;
             let r = models::rollout::rollout(&model, &statics, &initial, frames, Default::default());
             models::rollout::rollout_scene(&truth, &r, &model.config.name).write(&out)?;
             let ms = 1e3 * r.step_seconds.iter().sum::<f64>() / r.step_seconds.len().max(1) as f64;
@@ -228,6 +274,40 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 Some(b) => anyhow::bail!("rollout stopped: {b}; the {} good frames before it are in {}", r.frames, out.display()),
             }
+        }
+        Command::BenchProbe { model, dataset, scenes, stride, seconds_per_phase, out, compute } => {
+            let device = compute.setup()?;
+            let config = models::ModelConfig::load(&model)?;
+            let threads = compute.threads.unwrap_or_else(cores);
+            let opts = eval::probe::ProbeOptions { scenes, stride, device, threads, train: true, seconds_per_phase };
+            let result = eval::probe::probe(config, &dataset, &opts)?;
+            std::fs::write(&out, serde_json::to_string_pretty(&result)?).with_context(|| format!("{}", out.display()))?;
+            Ok(())
+        }
+        Command::Bench { which: Bench::Models { no_obstacles, obstacles, models: dir, scenes, stride, seconds_per_phase, out, compute } } => {
+            let device = compute.setup()?;
+            let threads = compute.threads.unwrap_or_else(cores);
+            let mut cases = Vec::new();
+            for (data, names) in [(&no_obstacles, &["hgn", "hgn-small", "gns"][..]), (&obstacles, &["hgn", "hgn-small", "gns", "gns-ghost"][..])] {
+                dataset::Manifest::read(data)?; // a missing dataset fails here, before any timing
+                cases.extend(names.iter().map(|n| eval::bench_models::Case { dataset: data.clone(), model: dir.join(format!("{n}.toml")) }));
+            }
+            let gflops = eval::matmul::matmul_gflops(2048, 5, device);
+            eprintln!("matmul 2048^3 on {threads} threads: {gflops:.0} GFLOP/s");
+            let opts = eval::bench_models::BenchOptions {
+                cases,
+                scenes,
+                stride,
+                seconds_per_phase,
+                threads,
+                device: compute.device.clone(),
+                exe: std::env::current_exe().context("cannot find the harness executable")?,
+                out_dir: out.join("probes"),
+            };
+            let bench = eval::bench_models::run(&opts, gflops, |l| eprintln!("{l}"));
+            eval::bench_models::write(&bench, &out)?;
+            println!("{}", bench.markdown());
+            Ok(())
         }
         Command::Bench { which: Bench::Generator { config, scenes, frames, frames_large, out } } => {
             let (paper, _) = generator::DatasetConfig::load(&config)?;

@@ -1,9 +1,7 @@
-//! Model configs (`configs/model/*.toml`) and training budgets (`configs/train/*.toml`).
-//! Unknown keys are errors: a typo must never fall back silently to a default.
+//! Model configs (`configs/model/*.toml`) and training budgets (`configs/train/*.toml`), read
+//! as `dataset::config_file` reads every config: unknown keys are errors.
 
-use std::path::{Path, PathBuf};
-
-use serde::de::DeserializeOwned;
+use dataset::config_file::ConfigFile;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -159,36 +157,13 @@ impl TrainConfig {
     }
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("{path}: cannot read: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {message}")]
-    Parse { path: PathBuf, message: String },
-    #[error("{path}: {message}")]
-    Invalid { path: PathBuf, message: String },
-}
-
-pub trait Validated: DeserializeOwned {
-    fn check(&self) -> Result<(), String>;
-
-    /// Reads, parses (the message gives line, column and key) and validates a TOML file.
-    fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
-        let value: Self = toml::from_str(&text)
-            .map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string().trim_end().to_string() })?;
-        value.check().map_err(|message| ConfigError::Invalid { path: path.into(), message })?;
-        Ok(value)
-    }
-}
-
-impl Validated for ModelConfig {
+impl ConfigFile for ModelConfig {
     fn check(&self) -> Result<(), String> {
         self.validate()
     }
 }
 
-impl Validated for TrainConfig {
+impl ConfigFile for TrainConfig {
     fn check(&self) -> Result<(), String> {
         self.validate()
     }

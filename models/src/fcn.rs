@@ -79,13 +79,14 @@ impl Fcn {
         if let Some(b) = &self.hidden.bs {
             h += b;
         }
-        self.finish(&h)
+        self.finish(h)
     }
 
-    fn finish(&self, hidden: &Tensor) -> Tensor {
+    fn finish(&self, mut hidden: Tensor) -> Tensor {
         let [_, h, o] = self.dims;
         count(hidden.size()[0], h, o);
-        let y = self.output.forward(&hidden.leaky_relu());
+        // In place: autograd keeps one hidden-sized tensor per FCN instead of two.
+        let y = self.output.forward(&hidden.leaky_relu_());
         match &self.norm {
             Some(n) => n.forward(&y),
             None => y,

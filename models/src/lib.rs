@@ -10,6 +10,7 @@ pub mod ghost;
 pub mod gns;
 pub mod grid;
 pub mod hgn;
+pub mod memory;
 pub mod metrics;
 pub mod neighbours;
 pub mod rollout;

@@ -37,3 +37,12 @@ pub fn device_name(device: Device) -> String {
         other => format!("{other:?}").to_lowercase(),
     }
 }
+
+/// glibc returns every large freed block to the kernel (mmap above 128 KiB-32 MiB, trimming
+/// above 128 KiB), and a graph network frees and re-allocates the same GiBs every step: GNS
+/// spent ~45% of its time re-faulting pages here. These settings keep freed heap cached, so
+/// peak RSS counts what the process really holds. They must be in the environment at exec
+/// (`mallopt` takes an int and cannot set a trim threshold above 2 GiB), so the bench sets
+/// them on its child processes and the Makefile exports them.
+pub const ALLOCATOR_TUNABLES: (&str, &str) =
+    ("GLIBC_TUNABLES", "glibc.malloc.mmap_threshold=4294967296:glibc.malloc.trim_threshold=68719476736");

@@ -187,3 +187,27 @@ fn a_run_folder_of_another_config_is_refused_and_an_oversized_run_never_starts()
     assert!(!fresh.join("last").exists(), "no step was taken");
 }
 
+
+#[test]
+fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
+    let _rng = torch_rng();
+    let scene = common::damped_fall_scene(5, 60, 30, "valid");
+    let statics = SceneStatics::of(&scene);
+    let m = common::small_model(Architecture::Hgn).history;
+    let init: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
+    // Denormalised accelerations of ~1e3 domains per frame: out of the box at once.
+    let huge = Normaliser { acceleration_mean: [5e2; 3], acceleration_std: [1e3; 3], ..Normaliser::identity() };
+    tch::manual_seed(6);
+    let model = LearnedSimulator::new(common::small_model(Architecture::Hgn), huge, Device::Cpu);
+    let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
+    let b = r.blow_up.expect("a blow-up is reported");
+    assert_eq!(b.frame(), m + 1);
+    assert_eq!(r.frames, m + 1, "only the given frames are kept");
+    let text = b.to_string();
+    assert!(text.contains(&format!("frame {}", m + 1)) && text.contains("60 particles") && text.contains("first: [0, 1, 2, 3, 4]"), "{text}");
+
+    let nan = Normaliser { acceleration_mean: [f32::NAN; 3], ..Normaliser::identity() };
+    let model = LearnedSimulator::new(common::small_model(Architecture::Gns), nan, Device::Cpu);
+    let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
+    assert!(matches!(r.blow_up, Some(models::rollout::BlowUp::NonFinite { count: 60, .. })), "{:?}", r.blow_up);
+}

@@ -8,7 +8,6 @@
 //! one that never stopped, and ends with the same weights.
 
 pub mod adam;
-pub mod memory;
 pub mod run_dir;
 
 use std::collections::VecDeque;
@@ -28,9 +27,9 @@ use crate::features::{History, Normaliser, SceneStatics};
 use crate::ghost::GhostSelector;
 use crate::metrics::{one_step_mse, rollout_mse, true_accelerations, EvalScene};
 use crate::rollout::{rollout, BlowUpLimits};
+use crate::memory::{self, MemoryEstimate};
 use crate::simulator::LearnedSimulator;
 use adam::Adam;
-use memory::MemoryEstimate;
 pub use run_dir::{RunDir, RunDirError, RunStamp, TrainState};
 
 #[derive(Debug, thiserror::Error)]
@@ -149,6 +148,9 @@ pub fn train(
             interrupted = true;
             break;
         }
+        // Return the last step's freed blocks: with the allocator caching them (the Makefile's
+        // GLIBC_TUNABLES), frames of other sizes would otherwise pile up fragments.
+        memory::trim_heap();
         let t0 = Instant::now();
         let loss = train_step(&model, &mut adam, &mut readers, &budget, step)?;
         state.train_seconds += t0.elapsed().as_secs_f64();
@@ -258,19 +260,37 @@ fn train_step(
             }
         }
     }
-    let target: Vec<f32> = target.iter().flat_map(|a| model.normaliser.normalise_acceleration(*a)).collect();
     let origin: [f64; 3] = match c.architecture {
         // The paper's jitter of the sparse grid's origin, in [-R, 0]^3.
         Architecture::Hgn => std::array::from_fn(|_| -rng.random::<f64>() * c.radius as f64),
         Architecture::Gns => [0.0; 3],
     };
-    let prepared = model.prepare(&entry.statics, &history, origin, entry.ghosts.as_ref());
+    let lr = budget.learning_rate_at(step - 1);
+    Ok(Some(update(model, adam, &entry.statics, entry.ghosts.as_ref(), &history, &target, origin, lr)))
+}
+
+/// One Adam update towards the accelerations `target` (frame units) of the frame `history`
+/// ends at; returns the loss, the mean over particles of the squared normalised error.
+#[allow(clippy::too_many_arguments)]
+pub fn update(
+    model: &LearnedSimulator,
+    adam: &mut Adam,
+    statics: &SceneStatics,
+    ghosts: Option<&GhostSelector>,
+    history: &History,
+    target: &[[f32; 3]],
+    origin: [f64; 3],
+    lr: f64,
+) -> f64 {
+    let n = history.particles();
+    let target: Vec<f32> = target.iter().flat_map(|a| model.normaliser.normalise_acceleration(*a)).collect();
+    let prepared = model.prepare(statics, history, origin, ghosts);
     let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
     let loss = (model.forward(&prepared) - target).square().sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float);
     adam.zero_grad();
     loss.backward();
-    adam.step(budget.learning_rate_at(step - 1));
-    Ok(Some(loss.double_value(&[])))
+    adam.step(lr);
+    loss.double_value(&[])
 }
 
 struct CachedScene {
@@ -354,28 +374,11 @@ pub fn evaluate(model: &LearnedSimulator, train: &[EvalScene], valid: &[EvalScen
     Evaluation { one_step_train, one_step_valid, rollout_train, rollout_valid, blow_ups }
 }
 
-/// Refuses a run whose training step would not fit: measured at smaller sizes on the densest of
-/// a few frames of the first evaluation scene.
+/// Refuses a run whose training step would not fit (measured on the densest of a few frames
+/// of the first evaluation scene, at smaller sizes).
 fn check_memory(model: &LearnedSimulator, scenes: &[EvalScene], budget: &TrainConfig) -> Result<Option<MemoryEstimate>, TrainError> {
-    let m = model.config.history;
-    let Some(scene) = scenes.first().filter(|s| s.particles > 0) else { return Ok(None) };
-    let candidates = [m, (m + scene.frames - 2) / 2, scene.frames - 2];
-    let densest = candidates
-        .iter()
-        .map(|&t| {
-            let h = History::from_frames(&scene.window(t, m));
-            let edges = model.prepare(&scene.statics, &h, [0.0; 3], None).edges();
-            (edges, h)
-        })
-        .max_by_key(|(e, _)| *e)
-        .map(|(_, h)| h)
-        .expect("three candidate frames");
-    let Some(estimate) = memory::estimate(model, &scene.statics, &densest, 256.0 * 1024.0 * 1024.0) else { return Ok(None) };
-    let limit = if budget.memory_limit_gib > 0.0 {
-        budget.memory_limit_gib
-    } else {
-        memory::available_memory().map_or(f64::INFINITY, |b| 0.9 * b as f64 / (1u64 << 30) as f64)
-    };
+    let Some(estimate) = scenes.first().and_then(|s| memory::estimate_densest_frame(model, s, memory::Pass::Training)) else { return Ok(None) };
+    let limit = if budget.memory_limit_gib > 0.0 { budget.memory_limit_gib } else { memory::default_limit_gib() };
     if estimate.predicted_gib() > limit {
         return Err(TrainError::WouldNotFit {
             model: model.config.name.clone(),

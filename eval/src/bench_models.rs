@@ -1,0 +1,301 @@
+//! `harness bench models`: HGN, HGN-small and GNS timed in one run on the same machine, each
+//! in its own child process (`harness bench-probe`), beside the machine's matmul ceiling; the
+//! paper's ratios computed from them.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde::{Deserialize, Serialize};
+
+use crate::probe::ProbeResult;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Case {
+    pub dataset: PathBuf,
+    pub model: PathBuf,
+}
+
+pub struct BenchOptions {
+    pub cases: Vec<Case>,
+    pub scenes: usize,
+    pub stride: usize,
+    pub seconds_per_phase: f64,
+    pub threads: usize,
+    pub device: String,
+    /// The harness executable, whose `bench-probe` subcommand measures one case.
+    pub exe: PathBuf,
+    /// Child logs go here.
+    pub out_dir: PathBuf,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Failure {
+    pub case: Case,
+    pub message: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ModelsBench {
+    pub device: String,
+    pub threads: usize,
+    pub matmul_gflops: f64,
+    pub scenes: usize,
+    pub stride: usize,
+    pub seconds_per_phase: f64,
+    pub results: Vec<ProbeResult>,
+    pub failures: Vec<Failure>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Ratio {
+    pub what: String,
+    /// None where one side could not be measured (the reason is in `note`).
+    pub value: Option<f64>,
+    pub paper: f64,
+    /// The target: at least (speed-ups) or at most (memory fractions) this.
+    pub target: f64,
+    pub at_least: bool,
+    pub note: String,
+}
+
+impl Ratio {
+    pub fn met(&self) -> Option<bool> {
+        self.value.map(|v| if self.at_least { v >= self.target } else { v <= self.target })
+    }
+}
+
+pub fn run(opts: &BenchOptions, matmul_gflops: f64, log: impl Fn(&str)) -> ModelsBench {
+    std::fs::create_dir_all(&opts.out_dir).ok();
+    let mut results = Vec::new();
+    let mut failures = Vec::new();
+    for (i, case) in opts.cases.iter().enumerate() {
+        log(&format!("[{}/{}] {} on {}", i + 1, opts.cases.len(), case.model.display(), case.dataset.display()));
+        match run_case(opts, case, i) {
+            Ok(r) => {
+                log(&format!(
+                    "    inference {:.1} ms/frame, training {}",
+                    r.inference.ms_per_frame,
+                    r.training.as_ref().map_or_else(|| r.training_skipped.clone().unwrap_or("-".into()), |t| format!("{:.1} ms/step", t.ms_per_frame))
+                ));
+                results.push(r)
+            }
+            Err(message) => {
+                log(&format!("    failed: {message}"));
+                failures.push(Failure { case: case.clone(), message })
+            }
+        }
+    }
+    ModelsBench {
+        device: opts.device.clone(),
+        threads: opts.threads,
+        matmul_gflops,
+        scenes: opts.scenes,
+        stride: opts.stride,
+        seconds_per_phase: opts.seconds_per_phase,
+        results,
+        failures,
+    }
+}
+
+fn run_case(opts: &BenchOptions, case: &Case, i: usize) -> Result<ProbeResult, String> {
+    let json = opts.out_dir.join(format!("probe-{i}.json"));
+    let log = opts.out_dir.join(format!("probe-{i}.log"));
+    let stderr = std::fs::File::create(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+    let status = Command::new(&opts.exe)
+        .arg("bench-probe")
+        .arg("--model")
+        .arg(&case.model)
+        .arg("--dataset")
+        .arg(&case.dataset)
+        .args(["--scenes", &opts.scenes.to_string(), "--stride", &opts.stride.to_string()])
+        .args(["--seconds-per-phase", &opts.seconds_per_phase.to_string()])
+        .args(["--threads", &opts.threads.to_string(), "--device", &opts.device])
+        .arg("--out")
+        .arg(&json)
+        .env(models::runtime::ALLOCATOR_TUNABLES.0, models::runtime::ALLOCATOR_TUNABLES.1)
+        .stderr(stderr)
+        .status()
+        .map_err(|e| format!("cannot start {}: {e}", opts.exe.display()))?;
+    if !status.success() {
+        let tail: String = std::fs::read_to_string(&log).unwrap_or_default().lines().rev().take(3).collect::<Vec<_>>().join(" | ");
+        return Err(format!("probe exited with {status} ({}): {tail}", log.display()));
+    }
+    let text = std::fs::read_to_string(&json).map_err(|e| format!("{}: {e}", json.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", json.display()))
+}
+
+impl ModelsBench {
+    fn find(&self, dataset: &str, model: &str) -> Option<&ProbeResult> {
+        self.results.iter().find(|r| r.dataset == dataset && r.model == model)
+    }
+
+    fn datasets(&self) -> Vec<String> {
+        let mut d: Vec<String> = self.results.iter().map(|r| r.dataset.clone()).collect();
+        d.dedup();
+        d
+    }
+
+    /// The paper's comparisons (section 4). Targets are the paper's own ratios; comparisons the
+    /// paper reports without a claim to meet carry target 0.
+    pub fn ratios(&self) -> Vec<Ratio> {
+        let mut out = Vec::new();
+        for dataset in self.datasets() {
+            let Some(hgn) = self.find(&dataset, "hgn") else { continue };
+            let with_obstacles = self.find(&dataset, "gns-ghost").is_some();
+            // (baseline, paper inference, paper training, whether they are targets)
+            let comparisons: &[(&str, f64, f64, bool)] = if with_obstacles {
+                &[("gns-ghost", 11.26, 7.04, true), ("gns", 4.41, 2.96, false)]
+            } else {
+                &[("gns", 4.31, 2.84, true)]
+            };
+            for &(other, paper_inference, paper_training, is_target) in comparisons {
+                let Some(base) = self.find(&dataset, other) else { continue };
+                let target = |paper: f64| if is_target { paper } else { 0.0 };
+                out.push(Ratio {
+                    what: format!("{dataset}: inference, {other} / hgn"),
+                    value: Some(base.inference.ms_per_frame / hgn.inference.ms_per_frame),
+                    paper: paper_inference,
+                    target: target(paper_inference),
+                    at_least: true,
+                    note: String::new(),
+                });
+                let skipped = || base.training_skipped.clone().or(hgn.training_skipped.clone()).unwrap_or_default();
+                if base.training.is_none() && other == "gns-ghost" {
+                    // Not measurable: estimate it the way the paper did (its section 4), from
+                    // GNS's cost scaled by graph size, here per edge (the cost driver).
+                    let gns = self.find(&dataset, "gns").and_then(|g| Some((g, g.training.as_ref()?)));
+                    if let (Some((g, gt)), Some(h)) = (gns, hgn.training.as_ref()) {
+                        out.push(Ratio {
+                            what: format!("{dataset}: training, {other} / hgn, estimated"),
+                            value: Some(gt.ms_per_frame / g.edges_mean * base.edges_mean / h.ms_per_frame),
+                            paper: paper_training,
+                            target: target(paper_training),
+                            at_least: true,
+                            note: "gns's training ms per graph edge x gns-ghost's edges".into(),
+                        });
+                    }
+                }
+                let partial = base.training_skipped.as_ref().map_or(String::new(), |_| {
+                    format!("{other} timed only on the frames that fit (the sparser ones): a lower bound")
+                });
+                out.push(Ratio {
+                    what: format!("{dataset}: training, {other} / hgn"),
+                    value: base.training.as_ref().zip(hgn.training.as_ref()).map(|(b, h)| b.ms_per_frame / h.ms_per_frame),
+                    paper: paper_training,
+                    target: target(paper_training),
+                    at_least: true,
+                    note: if base.training.is_some() { partial.clone() } else { skipped() },
+                });
+                if other == "gns" {
+                    // The paper's memory figures: 0.93 GB for HGN against 14.04 GB for GNS.
+                    let peak = |r: &ProbeResult| r.training.as_ref().and_then(|t| t.peak_mib);
+                    out.push(Ratio {
+                        what: format!("{dataset}: training peak memory, hgn / {other}"),
+                        value: peak(hgn).zip(peak(base)).map(|(h, b)| h / b),
+                        paper: 0.93 / 14.04,
+                        target: 1.0 / 15.0,
+                        at_least: false,
+                        note: skipped(),
+                    });
+                }
+            }
+            if let Some(small) = self.find(&dataset, "hgn-small") {
+                out.push(Ratio {
+                    what: format!("{dataset}: inference, hgn / hgn-small"),
+                    value: Some(hgn.inference.ms_per_frame / small.inference.ms_per_frame),
+                    paper: 1.35,
+                    target: 0.0,
+                    at_least: true,
+                    note: String::new(),
+                });
+                out.push(Ratio {
+                    what: format!("{dataset}: training, hgn / hgn-small"),
+                    value: hgn.training.as_ref().zip(small.training.as_ref()).map(|(h, s)| h.ms_per_frame / s.ms_per_frame),
+                    paper: 1.41,
+                    target: 0.0,
+                    at_least: true,
+                    note: String::new(),
+                });
+            }
+        }
+        out
+    }
+
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "# Model benchmark\n\n{} thread(s) on {}; plain 2048^3 f32 matmul: **{:.0} GFLOP/s**. Up to {} validation \
+             (inference) and {} training scenes per dataset, every {}th frame, taken round the scenes until a phase has \
+             spent {:.0} s. Untrained weights: time and memory do not depend on them.\n\n",
+            self.threads, self.device, self.matmul_gflops, self.scenes, self.scenes, self.stride, self.seconds_per_phase
+        );
+        s += "| dataset | model | particles | graph nodes | graph edges | inference frames | ms/frame | GFLOP/s | peak MiB | training frames | ms/step | GFLOP/s | peak MiB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
+        for r in &self.results {
+            let (tframes, tms, tgf, tmem) = match &r.training {
+                Some(t) => (
+                    t.frames.to_string(),
+                    format!("{:.1} ± {:.1}", t.ms_per_frame, t.ms_std),
+                    format!("{:.0}", t.achieved_gflops),
+                    opt(t.peak_mib, 0),
+                ),
+                None => (
+                    "0".into(),
+                    r.training_estimate_gib.map_or("-".into(), |g| format!("would need {g:.1} GiB")),
+                    "-".into(),
+                    "-".into(),
+                ),
+            };
+            s += &format!(
+                "| {} | {} | {:.0} | {:.0} | {:.0} | {} | {:.1} ± {:.1} | {:.0} | {} | {tframes} | {} | {} | {} |\n",
+                r.dataset,
+                r.model,
+                r.particles_mean,
+                r.nodes_mean,
+                r.edges_mean,
+                r.inference.frames,
+                r.inference.ms_per_frame,
+                r.inference.ms_std,
+                r.inference.achieved_gflops,
+                opt(r.inference.peak_mib, 0),
+                tms,
+                tgf,
+                tmem
+            );
+        }
+        s += "\n| ratio | here | paper | target | met |\n|---|---|---|---|---|\n";
+        for r in self.ratios() {
+            let target = if r.target == 0.0 { "-".into() } else { format!("{} {:.3}", if r.at_least { ">=" } else { "<=" }, r.target) };
+            let met = match r.met() {
+                None => format!("n/a: {}", r.note),
+                _ if r.target == 0.0 => "-".to_string(),
+                Some(true) if r.note.is_empty() => "yes".into(),
+                Some(true) => format!("yes ({})", r.note),
+                Some(false) => "**no**".into(),
+            };
+            s += &format!("| {} | {} | {:.3} | {target} | {met} |\n", r.what, opt(r.value, 3), r.paper);
+        }
+        let notes: Vec<String> = self
+            .results
+            .iter()
+            .flat_map(|r| {
+                [("inference", &r.inference_skipped), ("training", &r.training_skipped)]
+                    .into_iter()
+                    .filter_map(move |(phase, n)| n.as_ref().map(|n| format!("- {} on {}, {phase}: {n}\n", r.model, r.dataset)))
+            })
+            .collect();
+        if !notes.is_empty() {
+            s += "\n";
+            s += &notes.concat();
+        }
+        for f in &self.failures {
+            s += &format!("\n- {} on {}: {}\n", f.case.model.display(), f.case.dataset.display(), f.message);
+        }
+        s
+    }
+}
+
+pub fn write(bench: &ModelsBench, out_dir: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(out_dir)?;
+    std::fs::write(out_dir.join("models.json"), serde_json::to_string_pretty(bench).expect("serialises"))?;
+    std::fs::write(out_dir.join("models.md"), bench.markdown())
+}

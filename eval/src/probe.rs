@@ -1,0 +1,275 @@
+//! Timing and memory of one model on one dataset, measured the paper's way (section 4):
+//! inference ms per frame of Algorithm 1 (features, graph, network, update) over validation
+//! scenes, and training ms per iteration over frames of fixed training scenes, each with the
+//! process's peak memory above its baseline. Run in a child process per model, so peaks and
+//! caches of one model never colour another's.
+
+use std::path::Path;
+use std::time::Instant;
+
+use dataset::{Manifest, Scene};
+use models::metrics::true_accelerations;
+use models::train::adam::Adam;
+use models::memory::{self, Pass};
+use models::train::{eval_scene, fit_to_dataset, update};
+use models::{Device, History, LearnedSimulator, ModelConfig, Normaliser};
+use serde::{Deserialize, Serialize};
+
+use crate::matmul::sync;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Phase {
+    pub frames: usize,
+    pub ms_per_frame: f64,
+    /// Standard deviation of the per-frame times.
+    pub ms_std: f64,
+    /// Linear-layer FLOPs per frame (training: 3x the forward's, the usual backward estimate).
+    pub gflop_per_frame: f64,
+    pub achieved_gflops: f64,
+    /// Peak resident memory above the process's baseline during the phase (CPU only).
+    pub peak_mib: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ProbeResult {
+    pub model: String,
+    pub dataset: String,
+    pub device: String,
+    pub threads: usize,
+    pub parameters: i64,
+    pub particles_mean: f64,
+    /// Graph nodes and edges per frame, means over the inference frames.
+    pub nodes_mean: f64,
+    pub edges_mean: f64,
+    pub inference: Phase,
+    /// Frames not timed because they would not fit in memory, with what they would need.
+    pub inference_skipped: Option<String>,
+    pub training: Option<Phase>,
+    /// Why training was not measured (it would not fit), with the memory it would need.
+    pub training_skipped: Option<String>,
+    pub training_estimate_gib: Option<f64>,
+}
+
+pub struct ProbeOptions {
+    pub scenes: usize,
+    /// Every `stride`-th frame is timed.
+    pub stride: usize,
+    pub device: Device,
+    pub threads: usize,
+    pub train: bool,
+    /// A phase stops taking frames once it has spent this long (and timed at least 3): frames
+    /// go round the scenes, so a cut keeps every scene in the sample.
+    pub seconds_per_phase: f64,
+}
+
+/// (scene, frame) pairs to time: every `stride`-th predictable frame of each scene, taken
+/// round the scenes (each scene's first frame, then each one's second, ...).
+fn schedule(scenes: &[models::metrics::EvalScene], m: usize, stride: usize) -> Vec<(usize, usize)> {
+    let per_scene: Vec<Vec<usize>> =
+        scenes.iter().map(|s| (m..s.frames.saturating_sub(1)).step_by(stride.max(1)).collect()).collect();
+    let rounds = per_scene.iter().map(Vec::len).max().unwrap_or(0);
+    (0..rounds).flat_map(|r| per_scene.iter().enumerate().filter_map(move |(i, f)| f.get(r).map(|&t| (i, t)))).collect()
+}
+
+fn out_of_time(spent_ms: &[f64], opts: &ProbeOptions) -> bool {
+    spent_ms.len() >= 3 && spent_ms.iter().sum::<f64>() / 1e3 > opts.seconds_per_phase
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProbeError {
+    #[error(transparent)]
+    Dataset(#[from] dataset::DatasetError),
+    #[error("{0}: no validation scenes to time on")]
+    NoScenes(String),
+}
+
+impl Phase {
+    /// From per-frame milliseconds and the FLOPs of all of them.
+    fn of(times: &[f64], flops: f64, meter: &PeakMeter) -> Phase {
+        let k = times.len().max(1) as f64;
+        let (ms, ms_std) = mean_std(times);
+        Phase {
+            frames: times.len(),
+            ms_per_frame: ms,
+            ms_std,
+            gflop_per_frame: flops / k / 1e9,
+            achieved_gflops: flops / k / 1e9 / (ms / 1e3),
+            peak_mib: meter.mib(),
+        }
+    }
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    (mean, (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt())
+}
+
+struct PeakMeter {
+    baseline: Option<u64>,
+}
+
+impl PeakMeter {
+    fn start(device: Device) -> PeakMeter {
+        memory::trim_heap();
+        let ok = device == Device::Cpu && memory::reset_peak();
+        PeakMeter { baseline: if ok { memory::current_rss() } else { None } }
+    }
+
+    fn mib(&self) -> Option<f64> {
+        Some((memory::peak_rss()?.saturating_sub(self.baseline?)) as f64 / (1u64 << 20) as f64)
+    }
+}
+
+pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Result<ProbeResult, ProbeError> {
+    let manifest = Manifest::read(dataset_dir)?;
+    let config = fit_to_dataset(config, &manifest);
+    let load = |paths: &[std::path::PathBuf]| -> Result<Vec<_>, ProbeError> {
+        paths.iter().take(opts.scenes).map(|p| Ok(eval_scene(&Scene::read(&dataset_dir.join(p))?))).collect()
+    };
+    let (valid, train) = (load(&manifest.valid)?, load(&manifest.train)?);
+    if valid.is_empty() {
+        return Err(ProbeError::NoScenes(dataset_dir.display().to_string()));
+    }
+    tch::manual_seed(0);
+    let model = LearnedSimulator::new(config.clone(), Normaliser::from_stats(&manifest.stats), opts.device);
+    let m = config.history;
+
+    let limit = memory::default_limit_gib();
+    let on_cpu = opts.device == Device::Cpu;
+    let inference_estimate = if on_cpu { memory::estimate_densest_frame(&model, &valid[0], Pass::Inference) } else { None };
+    let mut inference_skipped = Skipped { count: 0, largest_gib: 0.0 };
+    let mut warmed_up = false;
+    let meter = PeakMeter::start(opts.device);
+    let (mut times, mut particles, mut nodes, mut edges) = (Vec::new(), 0.0, 0.0, 0.0);
+    let ghosts: Vec<_> = valid.iter().map(|s| model.ghost_selector(&s.statics)).collect();
+    for (i, t) in schedule(&valid, m, opts.stride) {
+        let (scene, ghosts) = (&valid[i], &ghosts[i]);
+        if out_of_time(&times, opts) {
+            break;
+        }
+        {
+            let mut history = History::from_frames(&scene.window(t, m));
+            let p = model.prepare(&scene.statics, &history, [0.0; 3], ghosts.as_ref());
+            if !inference_skipped.admits(inference_estimate.as_ref(), &p, limit) {
+                continue;
+            }
+            (particles, nodes, edges) = (particles + scene.particles as f64, nodes + p.nodes() as f64, edges + p.edges() as f64);
+            drop(p);
+            memory::trim_heap(); // as in training, below
+            if !warmed_up {
+                // First allocations and kernel choices stay out of the timings.
+                let _ = model.accelerations(&scene.statics, &history, ghosts.as_ref());
+                models::fcn::take_flops();
+                warmed_up = true;
+            }
+            let start = Instant::now();
+            let a = model.accelerations(&scene.statics, &history, ghosts.as_ref());
+            history.advance(&a);
+            sync(opts.device);
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let inference = Phase::of(&times, models::fcn::take_flops(), &meter);
+    let k = times.len().max(1) as f64;
+    let inference_note = inference_skipped.note(times.len(), limit);
+
+    let (mut training, mut training_skipped, mut training_estimate_gib) = (None, None, None);
+    if opts.train && !train.is_empty() {
+        let estimate = if opts.device == Device::Cpu { memory::estimate_densest_frame(&model, &train[0], Pass::Training) } else { None };
+        training_estimate_gib = estimate.as_ref().map(|e| e.predicted_gib());
+        let (phase, skipped) = time_training(&model, &train, opts, estimate.as_ref(), limit);
+        training_skipped = skipped.note(phase.as_ref().map_or(0, |p| p.frames), limit);
+        training = phase;
+    }
+    Ok(ProbeResult {
+        model: config.name.clone(),
+        dataset: manifest.name.clone(),
+        device: models::runtime::device_name(opts.device),
+        threads: opts.threads,
+        parameters: model.parameters(),
+        particles_mean: particles / k,
+        nodes_mean: nodes / k,
+        edges_mean: edges / k,
+        inference,
+        inference_skipped: inference_note,
+        training,
+        training_skipped,
+        training_estimate_gib,
+    })
+}
+
+/// Frames left out because their pass would not fit in memory.
+struct Skipped {
+    count: usize,
+    largest_gib: f64,
+}
+
+impl Skipped {
+    /// Whether the frame prepared as `p` fits `limit_gib` by the estimate (always, without one);
+    /// counts it when not.
+    fn admits(&mut self, estimate: Option<&memory::MemoryEstimate>, p: &models::simulator::Prepared, limit_gib: f64) -> bool {
+        let Some(e) = estimate else { return true };
+        let gib = e.gib_at(p.nodes(), p.edges());
+        if gib <= limit_gib {
+            return true;
+        }
+        self.count += 1;
+        self.largest_gib = self.largest_gib.max(gib);
+        false
+    }
+
+    fn note(&self, timed: usize, limit_gib: f64) -> Option<String> {
+        (self.count > 0).then(|| {
+            format!(
+                "{} of {} frames not timed: they would need up to {:.1} GiB, more than the {limit_gib:.1} GiB available",
+                self.count,
+                self.count + timed,
+                self.largest_gib
+            )
+        })
+    }
+}
+
+/// Times training steps on the frames whose predicted memory fits `limit_gib` (all of them
+/// where there is no estimate); `None` when none fits.
+fn time_training(
+    model: &LearnedSimulator,
+    scenes: &[models::metrics::EvalScene],
+    opts: &ProbeOptions,
+    estimate: Option<&memory::MemoryEstimate>,
+    limit_gib: f64,
+) -> (Option<Phase>, Skipped) {
+    let m = model.config.history;
+    let mut adam = Adam::new(&model.vs);
+    let mut skipped = Skipped { count: 0, largest_gib: 0.0 };
+    models::fcn::take_flops();
+    let meter = PeakMeter::start(opts.device);
+    let mut times = Vec::new();
+    let ghosts: Vec<_> = scenes.iter().map(|s| model.ghost_selector(&s.statics)).collect();
+    for (i, t) in schedule(scenes, m, opts.stride) {
+        let (scene, ghosts) = (&scenes[i], &ghosts[i]);
+        if out_of_time(&times, opts) {
+            break;
+        }
+        {
+            let history = History::from_frames(&scene.window(t, m));
+            if estimate.is_some() {
+                let p = model.prepare(&scene.statics, &history, [0.0; 3], ghosts.as_ref());
+                if !skipped.admits(estimate, &p, limit_gib) {
+                    continue;
+                }
+            }
+            let target = true_accelerations(&scene.positions, scene.particles, t);
+            // Freed blocks of the last frame go back first: the allocator keeps what it frees
+            // (see models::runtime), and blocks of other sizes would otherwise pile up.
+            memory::trim_heap();
+            let start = Instant::now();
+            update(model, &mut adam, &scene.statics, ghosts.as_ref(), &history, &target, [0.0; 3], 1e-4);
+            sync(opts.device);
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let flops = 3.0 * models::fcn::take_flops();
+    ((!times.is_empty()).then(|| Phase::of(&times, flops, &meter)), skipped)
+}

@@ -1,0 +1,259 @@
+//! Will a training step or an inference fit? Peak memory is measured on random subsets of a
+//! real frame, a line is fitted to it in the graph's nodes and edges, and the full frame is
+//! predicted from it, so a run that cannot fit is refused before it starts instead of being
+//! killed by the kernel. Measured from the process's peak resident size (Linux, CPU).
+
+use rand::seq::index::sample;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::features::{History, SceneStatics};
+use crate::metrics::EvalScene;
+use crate::simulator::LearnedSimulator;
+
+/// What a run may use when its budget names no limit: 80% of the machine's available memory
+/// (the fit is measured at smaller sizes; keep a margin for the allocator's caching).
+pub fn default_limit_gib() -> f64 {
+    available_memory().map_or(f64::INFINITY, |b| 0.8 * b as f64 / (1u64 << 30) as f64)
+}
+
+/// Refuses an inference on `history`'s frame that would not fit `limit_gib` (default: 80% of
+/// the available memory), with the figure; `Ok(None)` where it cannot be measured.
+pub fn check_inference(
+    model: &LearnedSimulator,
+    statics: &SceneStatics,
+    history: &History,
+    limit_gib: Option<f64>,
+) -> Result<Option<MemoryEstimate>, String> {
+    if model.device() != tch::Device::Cpu || history.particles() == 0 {
+        return Ok(None);
+    }
+    let Some(e) = estimate(model, statics, history, 256.0 * 1024.0 * 1024.0, Pass::Inference) else { return Ok(None) };
+    let limit = limit_gib.unwrap_or_else(default_limit_gib);
+    if e.predicted_gib() > limit {
+        return Err(format!(
+            "{} would need about {:.1} GiB per frame ({} graph nodes, {} edges; fitted to {} measured smaller sizes), \
+             more than the {limit:.1} GiB allowed: not started",
+            model.config.name,
+            e.predicted_gib(),
+            e.nodes,
+            e.edges,
+            e.measured.len()
+        ));
+    }
+    Ok(Some(e))
+}
+
+/// The estimate for the frame with the most graph edges among the first, middle and last
+/// frames of `scene` (packed frames at the start have the most neighbours).
+pub fn estimate_densest_frame(model: &LearnedSimulator, scene: &EvalScene, pass: Pass) -> Option<MemoryEstimate> {
+    let m = model.config.history;
+    if scene.particles == 0 || scene.frames < m + 2 {
+        return None;
+    }
+    let densest = [m, (m + scene.frames - 2) / 2, scene.frames - 2]
+        .iter()
+        .map(|&t| {
+            let h = History::from_frames(&scene.window(t, m));
+            (model.prepare(&scene.statics, &h, [0.0; 3], None).edges(), h)
+        })
+        .max_by_key(|(e, _)| *e)
+        .map(|(_, h)| h)?;
+    estimate(model, &scene.statics, &densest, 256.0 * 1024.0 * 1024.0, pass)
+}
+
+/// Peak resident memory of this process since the last `reset_peak`, bytes (Linux).
+pub fn peak_rss() -> Option<u64> {
+    status_kib("VmHWM:").map(|k| k * 1024)
+}
+
+pub fn current_rss() -> Option<u64> {
+    status_kib("VmRSS:").map(|k| k * 1024)
+}
+
+/// Resets the peak to the current resident size (Linux's clear_refs 5).
+pub fn reset_peak() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+/// Hands freed heap back to the kernel, so the next allocations show in the resident size
+/// instead of reusing pages it already counts.
+pub fn trim_heap() {
+    // SAFETY: malloc_trim only releases free memory of glibc's allocator.
+    unsafe { libc::malloc_trim(0) };
+}
+
+/// MemAvailable of the machine, bytes.
+pub fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    text.lines().find(|l| l.starts_with("MemAvailable:"))?.split_whitespace().nth(1)?.parse::<u64>().ok().map(|k| k * 1024)
+}
+
+fn status_kib(key: &str) -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/self/status").ok()?;
+    text.lines().find(|l| l.starts_with(key))?.split_whitespace().nth(1)?.parse().ok()
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MemoryEstimate {
+    /// (graph nodes, graph edges, measured step bytes) at each measured size.
+    pub measured: Vec<(usize, usize, f64)>,
+    pub nodes: usize,
+    pub edges: usize,
+    /// Predicted extra bytes of one training step on the full frame.
+    pub predicted_bytes: f64,
+    /// bytes = fit[0] + fit[1] * nodes + fit[2] * edges.
+    pub fit: [f64; 3],
+}
+
+impl MemoryEstimate {
+    pub fn predicted_gib(&self) -> f64 {
+        self.predicted_bytes / (1u64 << 30) as f64
+    }
+
+    /// Predicted GiB of a training step on a graph of this size.
+    pub fn gib_at(&self, nodes: usize, edges: usize) -> f64 {
+        let f = self.fit;
+        (f[0] + f[1] * nodes as f64 + f[2] * edges as f64).max(0.0) / (1u64 << 30) as f64
+    }
+}
+
+/// What is measured: a training step (forward and backward) or an inference (forward only).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pass {
+    Training,
+    Inference,
+}
+
+/// Bytes one pass adds to the process at its peak.
+pub fn measure_step(model: &LearnedSimulator, statics: &SceneStatics, history: &History, pass: Pass) -> Option<f64> {
+    let prepared = model.prepare(statics, history, [0.0; 3], None);
+    trim_heap();
+    let before = current_rss()?;
+    if !reset_peak() {
+        return None;
+    }
+    match pass {
+        Pass::Training => model.forward(&prepared).square().sum(tch::Kind::Float).backward(),
+        Pass::Inference => drop(tch::no_grad(|| model.forward(&prepared))),
+    }
+    let peak = peak_rss()?;
+    for v in model.vs.trainable_variables() {
+        let mut v = v;
+        v.zero_grad();
+    }
+    Some(peak.saturating_sub(before) as f64)
+}
+
+/// The particles `keep`, and the same fraction of the obstacle surface (the ghost-particle
+/// graph would otherwise stay near full size around any subset of particles).
+fn subset(statics: &SceneStatics, history: &History, keep: &[usize], rng: &mut ChaCha8Rng) -> (SceneStatics, History) {
+    let m = history.steps;
+    let surface = &statics.obstacle_surface;
+    let fraction = keep.len() as f64 / history.particles().max(1) as f64;
+    let k = (surface.len() as f64 * fraction).round() as usize;
+    let mut chosen = sample(rng, surface.len(), k.min(surface.len())).into_vec();
+    chosen.sort_unstable();
+    let statics = SceneStatics {
+        types: keep.iter().map(|&i| statics.types[i]).collect(),
+        obstacle_surface: chosen.iter().map(|&i| surface[i]).collect(),
+        ..statics.clone()
+    };
+    let history = History {
+        positions: keep.iter().map(|&i| history.positions[i]).collect(),
+        velocities: keep.iter().flat_map(|&i| history.velocities[i * m..(i + 1) * m].iter().copied()).collect(),
+        steps: m,
+    };
+    (statics, history)
+}
+
+/// Measures the memory of a pass on growing random subsets of the frame (until one takes
+/// `probe_bytes` or the whole frame is measured) and predicts the full frame's by least squares
+/// on bytes = a + b * nodes + c * edges. `None` where the platform gives no peak RSS.
+pub fn estimate(
+    model: &LearnedSimulator,
+    statics: &SceneStatics,
+    history: &History,
+    probe_bytes: f64,
+    pass: Pass,
+) -> Option<MemoryEstimate> {
+    let full = model.prepare(statics, history, [0.0; 3], None);
+    let (nodes, edges) = (full.nodes(), full.edges());
+    drop(full);
+    let n = history.particles();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut measured = Vec::new();
+    let mut fraction = 1.0 / 16.0;
+    loop {
+        let k = ((n as f64 * fraction).ceil() as usize).clamp(1.min(n), n);
+        let mut keep = sample(&mut rng, n, k).into_vec();
+        keep.sort_unstable();
+        let (s, h) = subset(statics, history, &keep, &mut rng);
+        let p = model.prepare(&s, &h, [0.0; 3], None);
+        let (pn, pe) = (p.nodes(), p.edges());
+        drop(p);
+        let bytes = measure_step(model, &s, &h, pass)?;
+        measured.push((pn, pe, bytes));
+        if k == n {
+            let fit = fit(&measured);
+            return Some(MemoryEstimate { measured, nodes, edges, predicted_bytes: bytes, fit });
+        }
+        if measured.len() >= 3 && bytes > probe_bytes {
+            break;
+        }
+        fraction *= 2.0;
+    }
+    let fit = fit(&measured);
+    let at_full = fit[0] + fit[1] * nodes as f64 + fit[2] * edges as f64;
+    // A fit must not predict less than the largest measurement.
+    let predicted_bytes = at_full.max(measured.last().map_or(0.0, |p| p.2));
+    Some(MemoryEstimate { predicted_bytes, measured, nodes, edges, fit })
+}
+
+/// Least squares of bytes on (1, nodes, edges); a line through the origin in edges (the
+/// largest per-edge cost seen) where the system is degenerate.
+fn fit(points: &[(usize, usize, f64)]) -> [f64; 3] {
+    // Normal equations, 3x3, solved by Cramer's rule.
+    let mut a = [[0.0f64; 3]; 3];
+    let mut b = [0.0f64; 3];
+    for &(n, e, y) in points {
+        let x = [1.0, n as f64, e as f64];
+        for i in 0..3 {
+            for j in 0..3 {
+                a[i][j] += x[i] * x[j];
+            }
+            b[i] += x[i] * y;
+        }
+    }
+    let det = |m: [[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(a);
+    if d.abs() < 1e-9 * a[1][1].max(1.0) * a[2][2].max(1.0) {
+        let per_edge = points.iter().map(|p| p.2 / (p.1.max(1) as f64)).fold(0.0, f64::max);
+        return [0.0, 0.0, per_edge];
+    }
+    std::array::from_fn(|k| {
+        let mut m = a;
+        for i in 0..3 {
+            m[i][k] = b[i];
+        }
+        det(m) / d
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fit_recovers_a_linear_cost() {
+        let cost = |n: usize, e: usize| 1e6 + 300.0 * n as f64 + 2000.0 * e as f64;
+        let pts: Vec<_> = [(100, 3000), (200, 11000), (400, 45000)].iter().map(|&(n, e)| (n, e, cost(n, e))).collect();
+        let f = fit(&pts);
+        let p = f[0] + f[1] * 3200.0 + f[2] * 2_900_000.0;
+        assert!((p / cost(3200, 2_900_000) - 1.0).abs() < 1e-6, "{p}");
+    }
+}
