@@ -11,7 +11,7 @@ use dataset::{Manifest, Scene};
 use models::metrics::true_accelerations;
 use models::train::adam::Adam;
 use models::memory::{self, Pass};
-use models::train::{eval_scene, fit_to_dataset, update};
+use models::train::{eval_scene, fit_to_dataset, update, UpdateSettings};
 use models::{Device, History, LearnedSimulator, ModelConfig, Normaliser};
 use serde::{Deserialize, Serialize};
 
@@ -176,7 +176,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
 
     let (mut training, mut training_skipped, mut training_estimate_gib) = (None, None, None);
     if opts.train && !train.is_empty() {
-        let estimate = if opts.device == Device::Cpu { memory::estimate_densest_frame(&model, &train[0], Pass::Training) } else { None };
+        let estimate = if opts.device == Device::Cpu { memory::estimate_densest_frame(&model, &train[0], Pass::Training { checkpoint: false }) } else { None };
         training_estimate_gib = estimate.as_ref().map(|e| e.predicted_gib());
         let (phase, skipped) = time_training(&model, &train, opts, estimate.as_ref(), limit);
         training_skipped = skipped.note(phase.as_ref().map_or(0, |p| p.frames), limit);
@@ -265,7 +265,8 @@ fn time_training(
             // (see models::runtime), and blocks of other sizes would otherwise pile up.
             memory::trim_heap();
             let start = Instant::now();
-            update(model, &mut adam, &scene.statics, ghosts.as_ref(), &history, &target, [0.0; 3], 1e-4);
+            let settings = UpdateSettings { origin: [0.0; 3], learning_rate: 1e-4, checkpoint: false };
+            update(model, &mut adam, &scene.statics, ghosts.as_ref(), &history, &target, settings);
             sync(opts.device);
             times.push(start.elapsed().as_secs_f64() * 1e3);
         }

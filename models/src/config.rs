@@ -83,6 +83,9 @@ mod defaults {
     pub fn ghost_range_radii() -> f32 {
         10.0
     }
+    pub fn eval_frame_stride() -> usize {
+        1
+    }
 }
 
 impl ModelConfig {
@@ -125,12 +128,19 @@ pub struct TrainConfig {
     pub eval_every: u64,
     /// Fixed training and validation scenes in each evaluation.
     pub eval_scenes: usize,
-    /// Frames per evaluation rollout; 0 = the full horizon.
+    /// Frames per evaluation rollout; 0 = the full horizon (the paper's).
     #[serde(default)]
     pub eval_rollout_frames: usize,
+    /// One-step evaluation over every N-th frame; 1 = all frames (the paper's).
+    #[serde(default = "defaults::eval_frame_stride")]
+    pub eval_frame_stride: usize,
     /// Steps between checkpoints (and at every evaluation and on Ctrl-C).
     pub checkpoint_every: u64,
     pub seed: u64,
+    /// GNS: keep only each interaction step's inputs and recompute in the backward pass
+    /// (~one more forward of time, a fraction of the memory). HGN ignores it.
+    #[serde(default)]
+    pub checkpoint_activations: bool,
     /// Largest training memory allowed, GiB; 0 = the machine's available memory.
     #[serde(default)]
     pub memory_limit_gib: f64,
@@ -146,6 +156,7 @@ impl TrainConfig {
             (self.eval_every >= 1, "eval_every must be at least 1".into()),
             (self.checkpoint_every >= 1, "checkpoint_every must be at least 1".into()),
             (self.eval_scenes >= 1, "eval_scenes must be at least 1".into()),
+            (self.eval_frame_stride >= 1, "eval_frame_stride must be at least 1".into()),
         ];
         checks.into_iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err(m))
     }

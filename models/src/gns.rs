@@ -3,7 +3,7 @@
 //! layer per MLP.
 
 use tch::nn::{self, Module};
-use tch::{Device, Tensor};
+use tch::{Device, Kind, Tensor};
 
 use crate::fcn::{gathered, rows, scatter_sum, Fcn};
 
@@ -61,15 +61,93 @@ impl Gns {
 
     /// `nodes`: [nodes, input]. Returns the accelerations of the simulated nodes, [simulated, 3].
     pub fn forward(&self, nodes: &Tensor, g: &GnsGraph) -> Tensor {
-        let mut v = self.node_encoder.forward(nodes);
-        let mut e = self.edge_encoder.forward(&g.edge_features);
-        for (fe, fv) in self.edge_updates.iter().zip(&self.node_updates) {
-            let e_new = fe.forward_parts(&[rows(&e), gathered(&v, &g.senders), gathered(&v, &g.receivers)]);
-            let incoming = scatter_sum(&e_new, &g.receivers, g.nodes);
-            let v_new = fv.forward_parts(&[rows(&v), rows(&incoming)]);
-            e = e + e_new;
-            v = v + v_new;
+        let (mut v, mut e) = self.encode(nodes, g);
+        for k in 0..self.edge_updates.len() {
+            (v, e) = self.interact(k, &v, &e, g);
         }
         self.decoder.forward(&v.narrow(0, 0, g.simulated))
+    }
+
+    fn encode(&self, nodes: &Tensor, g: &GnsGraph) -> (Tensor, Tensor) {
+        (self.node_encoder.forward(nodes), self.edge_encoder.forward(&g.edge_features))
+    }
+
+    /// Interaction step `k`, with residuals on nodes and edges.
+    fn interact(&self, k: usize, v: &Tensor, e: &Tensor, g: &GnsGraph) -> (Tensor, Tensor) {
+        let e_new = self.edge_updates[k].forward_parts(&[rows(e), gathered(v, &g.senders), gathered(v, &g.receivers)]);
+        let incoming = scatter_sum(&e_new, &g.receivers, g.nodes);
+        let v_new = self.node_updates[k].forward_parts(&[rows(v), rows(&incoming)]);
+        (v + v_new, e + e_new)
+    }
+
+    /// A training pass with activation checkpointing: the forward keeps only each interaction
+    /// step's inputs, and the backward recomputes one step at a time from them. The same
+    /// gradients as `loss(forward).backward()` (tested) for about one more forward of time and
+    /// a fraction of the memory (GNS on packed frames needs ~20 GiB without it). Returns the loss.
+    pub fn backward_checkpointed(&self, nodes: &Tensor, g: &GnsGraph, loss_of: &dyn Fn(&Tensor) -> Tensor) -> Tensor {
+        let steps = self.edge_updates.len();
+        let mut states = Vec::with_capacity(steps + 1);
+        tch::no_grad(|| {
+            states.push(self.encode(nodes, g));
+            for k in 0..steps {
+                let (v, e) = &states[k];
+                let next = self.interact(k, v, e, g);
+                states.push(next);
+            }
+        });
+        let (v_last, e_last) = states.pop().expect("the last state");
+        let v_leaf = v_last.set_requires_grad(true);
+        let loss = loss_of(&self.decoder.forward(&v_leaf.narrow(0, 0, g.simulated)));
+        loss.backward();
+        // The decoder reads nodes only: the last edge state gets no gradient.
+        let (mut grad_v, mut grad_e) = (v_leaf.grad(), e_last.zeros_like());
+        for k in (0..steps).rev() {
+            let (v, e) = states.pop().expect("one state per step");
+            let (v_in, e_in) = (v.set_requires_grad(true), e.set_requires_grad(true));
+            let (v_out, e_out) = self.interact(k, &v_in, &e_in, g);
+            ((v_out * &grad_v).sum(Kind::Float) + (e_out * &grad_e).sum(Kind::Float)).backward();
+            (grad_v, grad_e) = (v_in.grad(), e_in.grad());
+        }
+        let (v0, e0) = self.encode(nodes, g);
+        ((v0 * &grad_v).sum(Kind::Float) + (e0 * &grad_e).sum(Kind::Float)).backward();
+        loss
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::nn::VarStore;
+
+    #[test]
+    fn checkpointed_training_gives_the_gradients_of_the_plain_backward_pass() {
+        tch::manual_seed(8);
+        let vs = VarStore::new(Device::Cpu);
+        let gns = Gns::new(vs.root() / "gns", 5, 16, 3);
+        let positions: Vec<[f32; 3]> = (0..30).map(|i| [0.01 * i as f32, 0.005 * (i % 7) as f32, 0.0]).collect();
+        let (senders, receivers) = crate::neighbours::radius_graph(&positions, 0.035);
+        let g = GnsGraph::new(&positions, 24, &senders, &receivers, 0.035, Device::Cpu);
+        let nodes = Tensor::randn([30, 5], (Kind::Float, Device::Cpu));
+        let target = Tensor::randn([24, 3], (Kind::Float, Device::Cpu));
+        let loss_of = |a: &Tensor| (a - &target).square().mean(Kind::Float);
+        let grads = || -> Vec<Tensor> {
+            let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+            vars.sort_by(|a, b| a.0.cmp(&b.0));
+            vars.iter().map(|(_, v)| v.grad().copy()).collect()
+        };
+        let zero = || vs.trainable_variables().into_iter().for_each(|mut v| v.zero_grad());
+
+        let plain = loss_of(&gns.forward(&nodes, &g));
+        plain.backward();
+        let a = grads();
+        zero();
+        let checkpointed = gns.backward_checkpointed(&nodes, &g, &loss_of);
+        let b = grads();
+        assert!((plain.double_value(&[]) - checkpointed.double_value(&[])).abs() < 1e-6);
+        for (x, y) in a.iter().zip(&b) {
+            let scale = x.abs().max().double_value(&[]).max(1e-6);
+            let diff = (x - y).abs().max().double_value(&[]);
+            assert!(diff <= 1e-4 * scale, "gradient differs by {diff} (scale {scale})");
+        }
     }
 }

@@ -12,10 +12,10 @@ use crate::features::{History, SceneStatics};
 use crate::metrics::EvalScene;
 use crate::simulator::LearnedSimulator;
 
-/// What a run may use when its budget names no limit: 80% of the machine's available memory
-/// (the fit is measured at smaller sizes; keep a margin for the allocator's caching).
+/// What a run may use when its budget names no limit: 70% of the machine's available memory
+/// (the fit, measured at smaller sizes, ran ~15% low at 20 GiB here; keep a margin).
 pub fn default_limit_gib() -> f64 {
-    available_memory().map_or(f64::INFINITY, |b| 0.8 * b as f64 / (1u64 << 30) as f64)
+    available_memory().map_or(f64::INFINITY, |b| 0.7 * b as f64 / (1u64 << 30) as f64)
 }
 
 /// Refuses an inference on `history`'s frame that would not fit `limit_gib` (default: 80% of
@@ -119,10 +119,11 @@ impl MemoryEstimate {
     }
 }
 
-/// What is measured: a training step (forward and backward) or an inference (forward only).
+/// What is measured: a training step (forward and backward, GNS optionally checkpointed) or
+/// an inference (forward only).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Pass {
-    Training,
+    Training { checkpoint: bool },
     Inference,
 }
 
@@ -135,7 +136,7 @@ pub fn measure_step(model: &LearnedSimulator, statics: &SceneStatics, history: &
         return None;
     }
     match pass {
-        Pass::Training => model.forward(&prepared).square().sum(tch::Kind::Float).backward(),
+        Pass::Training { checkpoint } => drop(model.backward(&prepared, checkpoint, &|a| a.square().sum(tch::Kind::Float))),
         Pass::Inference => drop(tch::no_grad(|| model.forward(&prepared))),
     }
     let peak = peak_rss()?;

@@ -44,11 +44,12 @@ impl EvalScene {
     }
 }
 
-/// One-step MSE of the normalised acceleration over every frame the model can predict.
-pub fn one_step_mse(model: &LearnedSimulator, scene: &EvalScene) -> f64 {
+/// One-step MSE of the normalised acceleration over every `stride`-th frame the model can
+/// predict (the paper's: every frame, stride 1).
+pub fn one_step_mse(model: &LearnedSimulator, scene: &EvalScene, stride: usize) -> f64 {
     let m = model.config.history;
     let ghosts = model.ghost_selector(&scene.statics);
-    let frames: Vec<usize> = (m..scene.frames.saturating_sub(1)).collect();
+    let frames: Vec<usize> = (m..scene.frames.saturating_sub(1)).step_by(stride.max(1)).collect();
     if frames.is_empty() {
         return 0.0;
     }

@@ -137,12 +137,32 @@ impl LearnedSimulator {
         }
     }
 
+    fn node_inputs(&self, p: &Prepared) -> Tensor {
+        Tensor::cat(&[p.features.shallow_clone(), self.embedding.forward(&p.types)], 1)
+    }
+
+    /// Forward and backward of `loss_of(normalised accelerations)`: gradients accumulate into
+    /// the weights. With `checkpoint`, GNS keeps only each interaction step's inputs and
+    /// recomputes the rest in the backward pass (HGN has no use for it). Returns the loss.
+    pub fn backward(&self, p: &Prepared, checkpoint: bool, loss_of: &dyn Fn(&Tensor) -> Tensor) -> Tensor {
+        match (&self.network, &p.graph) {
+            (Network::Gns(net), Graph::Gns(g)) if checkpoint && p.simulated > 0 => {
+                net.backward_checkpointed(&self.node_inputs(p), g, loss_of)
+            }
+            _ => {
+                let loss = loss_of(&self.forward(p));
+                loss.backward();
+                loss
+            }
+        }
+    }
+
     /// Normalised accelerations of the simulated particles, [simulated, 3].
     pub fn forward(&self, p: &Prepared) -> Tensor {
         if p.simulated == 0 {
             return Tensor::zeros([0, 3], (Kind::Float, self.device()));
         }
-        let nodes = Tensor::cat(&[p.features.shallow_clone(), self.embedding.forward(&p.types)], 1);
+        let nodes = self.node_inputs(p);
         match (&self.network, &p.graph) {
             (Network::Hgn(net), Graph::Hgn(g)) => net.forward(&nodes, g),
             (Network::Gns(net), Graph::Gns(g)) => net.forward(&nodes, g),

@@ -46,9 +46,9 @@ pub enum TrainError {
     Data { dataset: PathBuf, message: String },
     #[error(
         "training {model} would need about {needed_gib:.1} GiB per step ({nodes} graph nodes, {edges} edges; fitted to \
-         {measured} measured smaller sizes), more than the {limit_gib:.1} GiB allowed: not started"
+         {measured} measured smaller sizes), more than the {limit_gib:.1} GiB allowed: not started{hint}"
     )]
-    WouldNotFit { model: String, needed_gib: f64, limit_gib: f64, nodes: usize, edges: usize, measured: usize },
+    WouldNotFit { model: String, needed_gib: f64, limit_gib: f64, nodes: usize, edges: usize, measured: usize, hint: String },
 }
 
 pub struct TrainOptions {
@@ -166,7 +166,7 @@ pub fn train(
         }
         let last_step = step == budget.steps || opts.stop_after.is_some_and(|n| step - first >= n);
         if step % budget.eval_every == 0 || step == budget.steps {
-            let e = evaluate(&model, &train_eval, &valid_eval, budget.eval_rollout_frames);
+            let e = evaluate(&model, &train_eval, &valid_eval, EvalPlan::of(&budget));
             let train_loss = if state.loss_count > 0 { state.loss_sum / state.loss_count as f64 } else { f64::NAN };
             let row = format!(
                 "{step},{:.6e},{train_loss:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.1},{:.3}",
@@ -265,13 +265,21 @@ fn train_step(
         Architecture::Hgn => std::array::from_fn(|_| -rng.random::<f64>() * c.radius as f64),
         Architecture::Gns => [0.0; 3],
     };
-    let lr = budget.learning_rate_at(step - 1);
-    Ok(Some(update(model, adam, &entry.statics, entry.ghosts.as_ref(), &history, &target, origin, lr)))
+    let settings = UpdateSettings { origin, learning_rate: budget.learning_rate_at(step - 1), checkpoint: budget.checkpoint_activations };
+    Ok(Some(update(model, adam, &entry.statics, entry.ghosts.as_ref(), &history, &target, settings)))
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct UpdateSettings {
+    /// Origin of HGN's grid (the training jitter).
+    pub origin: [f64; 3],
+    pub learning_rate: f64,
+    /// GNS's activation checkpointing (`TrainConfig::checkpoint_activations`).
+    pub checkpoint: bool,
 }
 
 /// One Adam update towards the accelerations `target` (frame units) of the frame `history`
 /// ends at; returns the loss, the mean over particles of the squared normalised error.
-#[allow(clippy::too_many_arguments)]
 pub fn update(
     model: &LearnedSimulator,
     adam: &mut Adam,
@@ -279,17 +287,17 @@ pub fn update(
     ghosts: Option<&GhostSelector>,
     history: &History,
     target: &[[f32; 3]],
-    origin: [f64; 3],
-    lr: f64,
+    settings: UpdateSettings,
 ) -> f64 {
     let n = history.particles();
     let target: Vec<f32> = target.iter().flat_map(|a| model.normaliser.normalise_acceleration(*a)).collect();
-    let prepared = model.prepare(statics, history, origin, ghosts);
+    let prepared = model.prepare(statics, history, settings.origin, ghosts);
     let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
-    let loss = (model.forward(&prepared) - target).square().sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float);
     adam.zero_grad();
-    loss.backward();
-    adam.step(lr);
+    let loss = model.backward(&prepared, settings.checkpoint, &|pred| {
+        (pred - &target).square().sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float)
+    });
+    adam.step(settings.learning_rate);
     loss.double_value(&[])
 }
 
@@ -353,14 +361,32 @@ pub struct Evaluation {
     pub blow_ups: usize,
 }
 
-/// One-step MSE over all frames and rollout MSE over `rollout_frames` (0: all) of each scene.
-pub fn evaluate(model: &LearnedSimulator, train: &[EvalScene], valid: &[EvalScene], rollout_frames: usize) -> Evaluation {
+/// Which frames an evaluation reads. The paper's: every frame and the full horizon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EvalPlan {
+    /// One-step MSE over every `frame_stride`-th frame.
+    pub frame_stride: usize,
+    /// Frames per rollout; 0 = the full horizon.
+    pub rollout_frames: usize,
+}
+
+impl EvalPlan {
+    pub const FULL: EvalPlan = EvalPlan { frame_stride: 1, rollout_frames: 0 };
+
+    pub fn of(budget: &TrainConfig) -> EvalPlan {
+        EvalPlan { frame_stride: budget.eval_frame_stride, rollout_frames: budget.eval_rollout_frames }
+    }
+}
+
+/// One-step MSE and rollout MSE of each scene, averaged over the scenes of each set.
+pub fn evaluate(model: &LearnedSimulator, train: &[EvalScene], valid: &[EvalScene], plan: EvalPlan) -> Evaluation {
+    let rollout_frames = plan.rollout_frames;
     let m = model.config.history;
     let mut blow_ups = 0;
     let mut measure = |scenes: &[EvalScene]| -> (f64, f64) {
         let (mut one, mut roll) = (0.0, 0.0);
         for s in scenes {
-            one += one_step_mse(model, s);
+            one += one_step_mse(model, s, plan.frame_stride);
             let frames = if rollout_frames == 0 { s.frames } else { rollout_frames.min(s.frames) };
             let r = rollout(model, &s.statics, &s.window(m, m), frames, BlowUpLimits::default());
             blow_ups += r.blow_up.is_some() as usize;
@@ -377,7 +403,7 @@ pub fn evaluate(model: &LearnedSimulator, train: &[EvalScene], valid: &[EvalScen
 /// Refuses a run whose training step would not fit (measured on the densest of a few frames
 /// of the first evaluation scene, at smaller sizes).
 fn check_memory(model: &LearnedSimulator, scenes: &[EvalScene], budget: &TrainConfig) -> Result<Option<MemoryEstimate>, TrainError> {
-    let Some(estimate) = scenes.first().and_then(|s| memory::estimate_densest_frame(model, s, memory::Pass::Training)) else { return Ok(None) };
+    let Some(estimate) = scenes.first().and_then(|s| memory::estimate_densest_frame(model, s, memory::Pass::Training { checkpoint: budget.checkpoint_activations })) else { return Ok(None) };
     let limit = if budget.memory_limit_gib > 0.0 { budget.memory_limit_gib } else { memory::default_limit_gib() };
     if estimate.predicted_gib() > limit {
         return Err(TrainError::WouldNotFit {
@@ -387,6 +413,11 @@ fn check_memory(model: &LearnedSimulator, scenes: &[EvalScene], budget: &TrainCo
             nodes: estimate.nodes,
             edges: estimate.edges,
             measured: estimate.measured.len(),
+            hint: if model.config.architecture == Architecture::Gns && !budget.checkpoint_activations {
+                " (checkpoint_activations = true in the budget keeps only each interaction step's inputs)".into()
+            } else {
+                String::new()
+            },
         });
     }
     Ok(Some(estimate))

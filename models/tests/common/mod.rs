@@ -34,6 +34,8 @@ pub fn budget(steps: u64) -> TrainConfig {
         eval_every: steps,
         eval_scenes: 1,
         eval_rollout_frames: 0,
+        eval_frame_stride: 1,
+        checkpoint_activations: false,
         checkpoint_every: 10,
         seed: 3,
         memory_limit_gib: 0.0,
