@@ -162,7 +162,12 @@ pub fn train(
         bar.set_position(step);
         if step % 10 == 0 || step == budget.steps {
             let rate = (step - first) as f64 / session_start.elapsed().as_secs_f64().max(1e-9);
-            bar.set_message(format!("loss {:.3e}, {rate:.1} steps/s", loss.unwrap_or(f64::NAN)));
+            let message = format!("loss {:.3e}, {rate:.1} steps/s", loss.unwrap_or(f64::NAN));
+            // Without a terminal (a log file, a batch job) a plain line every 5% of the run.
+            if bar.is_hidden() && step % (budget.steps / 20).max(1) < 10 {
+                eprintln!("step {step}/{}: {message}", budget.steps);
+            }
+            bar.set_message(message);
         }
         let last_step = step == budget.steps || opts.stop_after.is_some_and(|n| step - first >= n);
         if step % budget.eval_every == 0 || step == budget.steps {
