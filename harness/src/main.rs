@@ -1,6 +1,6 @@
 //! The `harness` command line: parses and dispatches only; the work lives in the crates.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -89,6 +89,28 @@ enum Command {
         #[command(flatten)]
         compute: Compute,
     },
+    /// Accuracy of a trained model on a split: one-step and rollout MSE, MSE at horizons 1-100,
+    /// Sinkhorn divergence, kinetic-energy error, and whether each rollout survived.
+    Evaluate {
+        /// Checkpoint folder (e.g. results/runs/quick/hgn/best) or stem of model.{json,safetensors}
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(long, default_value = "data/quick")]
+        dataset: PathBuf,
+        #[arg(long, value_enum, default_value = "valid")]
+        split: SplitArg,
+        /// At most this many scenes
+        #[arg(long, default_value_t = 5)]
+        scenes: usize,
+        /// One-step MSE over every N-th frame
+        #[arg(long, default_value_t = 1)]
+        frame_stride: usize,
+        /// Where the JSON and markdown go [default: beside the checkpoint]
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        compute: Compute,
+    },
     /// (internal) Time one model on one dataset, for `bench models`.
     #[command(hide = true)]
     BenchProbe {
@@ -128,6 +150,23 @@ impl Compute {
     fn setup(&self) -> Result<models::Device> {
         models::runtime::set_threads(self.threads.unwrap_or_else(cores));
         models::runtime::parse_device(&self.device).map_err(anyhow::Error::msg)
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum SplitArg {
+    Train,
+    Valid,
+    Test,
+}
+
+impl SplitArg {
+    fn split(self) -> dataset::Split {
+        match self {
+            SplitArg::Train => dataset::Split::Train,
+            SplitArg::Valid => dataset::Split::Valid,
+            SplitArg::Test => dataset::Split::Test,
+        }
     }
 }
 
@@ -274,6 +313,21 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 Some(b) => anyhow::bail!("rollout stopped: {b}; the {} good frames before it are in {}", r.frames, out.display()),
             }
+        }
+        Command::Evaluate { checkpoint, dataset, split, scenes, frame_stride, out, compute } => {
+            let device = compute.setup()?;
+            let stem = if checkpoint.is_dir() { checkpoint.join("model") } else { checkpoint.clone() };
+            let model = models::LearnedSimulator::load(&stem, device)?;
+            let opts = eval::accuracy::AccuracyOptions { split: split.split(), scenes, frame_stride, ..Default::default() };
+            let result = eval::accuracy::accuracy(&model, &dataset, &opts)?;
+            let out = out.unwrap_or_else(|| stem.parent().unwrap_or(Path::new(".")).to_path_buf());
+            std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+            let name = format!("accuracy-{}-{}", result.dataset, result.split);
+            std::fs::write(out.join(format!("{name}.json")), serde_json::to_string_pretty(&result)?)?;
+            let md = result.markdown();
+            std::fs::write(out.join(format!("{name}.md")), &md)?;
+            println!("{md}");
+            Ok(())
         }
         Command::BenchProbe { model, dataset, scenes, stride, seconds_per_phase, out, compute } => {
             let device = compute.setup()?;
