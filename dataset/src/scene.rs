@@ -225,13 +225,13 @@ impl SceneReader {
 /// Everything of a scene file but the positions.
 fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec<f32>) -> Result<Scene> {
     let (f, n) = (header.frames, header.particles);
-    let particle_type = read_array::<u8>(&file, path, "particle_type", &[n])?
+    let particle_type = read_array::<u8>(file, path, "particle_type", &[n])?
         .into_iter()
         .map(|c| {
             Material::from_code(c).ok_or_else(|| invalid(path, format!("/particle_type holds unknown code {c}")))
         })
         .collect::<Result<Vec<_>>>()?;
-    let substeps = read_array(&file, path, "substeps", &[f])?;
+    let substeps = read_array(file, path, "substeps", &[f])?;
 
     let mut materials = Vec::new();
     let group = file.group("materials").map_err(|_| invalid(path, "missing group /materials".into()))?;

@@ -5,9 +5,8 @@
 use std::path::Path;
 
 use dataset::{Manifest, Scene, Split};
-use models::metrics::{one_step_mse, rollout_mse};
+use models::metrics::{one_step_mse, rollout_mse, EvalScene};
 use models::rollout::{rollout, BlowUpLimits};
-use models::train::eval_scene;
 use models::LearnedSimulator;
 use serde::{Deserialize, Serialize};
 
@@ -65,7 +64,7 @@ pub fn accuracy(model: &LearnedSimulator, dataset_dir: &Path, opts: &AccuracyOpt
     let m = model.config.history;
     let mut scenes = Vec::new();
     for rel in manifest.split(opts.split).iter().take(opts.scenes) {
-        let s = eval_scene(&Scene::read(&dataset_dir.join(rel))?);
+        let s = EvalScene::of(&Scene::read(&dataset_dir.join(rel))?);
         if s.frames < m + 2 {
             continue;
         }

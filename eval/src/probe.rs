@@ -11,7 +11,8 @@ use dataset::{Manifest, Scene};
 use models::metrics::true_accelerations;
 use models::train::adam::Adam;
 use models::memory::{self, Pass};
-use models::train::{eval_scene, fit_to_dataset, update, UpdateSettings};
+use models::metrics::EvalScene;
+use models::train::{fit_to_dataset, update, UpdateSettings};
 use models::{Device, History, LearnedSimulator, ModelConfig, Normaliser};
 use serde::{Deserialize, Serialize};
 
@@ -64,7 +65,7 @@ pub struct ProbeOptions {
 
 /// (scene, frame) pairs to time: every `stride`-th predictable frame of each scene, taken
 /// round the scenes (each scene's first frame, then each one's second, ...).
-fn schedule(scenes: &[models::metrics::EvalScene], m: usize, stride: usize) -> Vec<(usize, usize)> {
+fn schedule(scenes: &[EvalScene], m: usize, stride: usize) -> Vec<(usize, usize)> {
     let per_scene: Vec<Vec<usize>> =
         scenes.iter().map(|s| (m..s.frames.saturating_sub(1)).step_by(stride.max(1)).collect()).collect();
     let rounds = per_scene.iter().map(Vec::len).max().unwrap_or(0);
@@ -125,7 +126,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
     let manifest = Manifest::read(dataset_dir)?;
     let config = fit_to_dataset(config, &manifest);
     let load = |paths: &[std::path::PathBuf]| -> Result<Vec<_>, ProbeError> {
-        paths.iter().take(opts.scenes).map(|p| Ok(eval_scene(&Scene::read(&dataset_dir.join(p))?))).collect()
+        paths.iter().take(opts.scenes).map(|p| Ok(EvalScene::of(&Scene::read(&dataset_dir.join(p))?))).collect()
     };
     let (valid, train) = (load(&manifest.valid)?, load(&manifest.train)?);
     if valid.is_empty() {
@@ -235,7 +236,7 @@ impl Skipped {
 /// where there is no estimate); `None` when none fits.
 fn time_training(
     model: &LearnedSimulator,
-    scenes: &[models::metrics::EvalScene],
+    scenes: &[EvalScene],
     opts: &ProbeOptions,
     estimate: Option<&memory::MemoryEstimate>,
     limit_gib: f64,

@@ -118,7 +118,7 @@ fn trilinear_pairs(p: [f32; 3], radius: f64, origin: [f64; 3]) -> impl Iterator<
             w *= if bit(k) == 1 { frac[k] } else { 1.0 - frac[k] };
         }
         (w > 0.0).then(|| {
-            let cell = std::array::from_fn(|k| base[k] as i32 + bit(k) as i32);
+            let cell = std::array::from_fn(|k| base[k] as i32 + bit(k));
             let offset = std::array::from_fn(|k| (bit(k) as f64 - frac[k]) as f32);
             (cell, w as f32, offset)
         })

@@ -2,6 +2,8 @@
 //! normalised acceleration, and the position MSE of a rollout, both as the mean over particles
 //! of the squared vector error.
 
+use dataset::Scene;
+
 use crate::features::{History, SceneStatics};
 use crate::ghost::GhostSelector;
 use crate::rollout::Rollout;
@@ -33,6 +35,16 @@ pub struct EvalScene {
 }
 
 impl EvalScene {
+    pub fn of(scene: &Scene) -> EvalScene {
+        EvalScene {
+            name: format!("{}/{}", scene.header.split, scene.header.index),
+            statics: SceneStatics::of(scene),
+            positions: scene.positions.clone(),
+            frames: scene.header.frames,
+            particles: scene.header.particles,
+        }
+    }
+
     pub fn frame(&self, t: usize) -> &[f32] {
         let n = self.particles * 3;
         &self.positions[t * n..(t + 1) * n]

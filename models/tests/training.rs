@@ -7,7 +7,8 @@ use std::path::Path;
 use dataset::{Manifest, Scene};
 use models::checkpoint::{self, CheckpointError};
 use models::rollout::{rollout, BlowUpLimits};
-use models::train::{eval_scene, evaluate, train, EvalPlan, TrainError, TrainOptions};
+use models::metrics::EvalScene;
+use models::train::{evaluate, train, EvalPlan, TrainError, TrainOptions};
 use models::{Architecture, LearnedSimulator, Normaliser, SceneStatics};
 use tch::Device;
 
@@ -26,7 +27,7 @@ fn opts() -> TrainOptions {
 /// One-step MSE over all frames of the (single) training scene.
 fn one_step_on_training_scene(model: &LearnedSimulator, data: &Path) -> f64 {
     let m = Manifest::read(data).unwrap();
-    let scene = eval_scene(&Scene::read(&data.join(&m.train[0])).unwrap());
+    let scene = EvalScene::of(&Scene::read(&data.join(&m.train[0])).unwrap());
     evaluate(model, std::slice::from_ref(&scene), &[], EvalPlan { frame_stride: 1, rollout_frames: 12 }).one_step_train
 }
 

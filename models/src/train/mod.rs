@@ -121,7 +121,7 @@ pub fn train(
     run.trim_log(state.step)?;
 
     let load = |paths: &[PathBuf]| -> Result<Vec<EvalScene>, TrainError> {
-        paths.iter().take(budget.eval_scenes).map(|p| Ok(eval_scene(&Scene::read(&dataset_dir.join(p))?))).collect()
+        paths.iter().take(budget.eval_scenes).map(|p| Ok(EvalScene::of(&Scene::read(&dataset_dir.join(p))?))).collect()
     };
     let (train_eval, valid_eval) = (load(&manifest.train)?, load(&manifest.valid)?);
 
@@ -343,16 +343,6 @@ impl<'a> ReaderCache<'a> {
         }
         self.open.push_back((index, CachedScene { reader, statics, ghosts }));
         Ok(&self.open.back().expect("just pushed").1)
-    }
-}
-
-pub fn eval_scene(scene: &Scene) -> EvalScene {
-    EvalScene {
-        name: format!("{}/{}", scene.header.split, scene.header.index),
-        statics: SceneStatics::of(scene),
-        positions: scene.positions.clone(),
-        frames: scene.header.frames,
-        particles: scene.header.particles,
     }
 }
 
