@@ -12,6 +12,7 @@ pub mod obstacle;
 pub mod scene;
 pub mod stats;
 pub mod synthetic;
+pub mod vtk;
 
 pub use error::{DatasetError, Result};
 pub use manifest::{Manifest, Split};

@@ -284,11 +284,17 @@ fn invalid(path: &Path, what: String) -> DatasetError {
     DatasetError::Invalid { path: path.to_path_buf(), what }
 }
 
+/// Opens a scene file read-only without HDF5's file lock. A scene file is complete once it has
+/// been renamed into place, so readers need no lock; and the lock (flock) fails on some cluster
+/// filesystems, and here with EAGAIN when a child process inherited the descriptor of a file
+/// another thread was writing (HDF5 opens without O_CLOEXEC) and so still held its lock.
 fn open(path: &Path) -> Result<hdf5::File> {
     if !path.exists() {
         return Err(invalid(path, "no such scene file".into()));
     }
-    hdf5::File::open(path).map_err(|source| DatasetError::Open { path: path.to_path_buf(), source })
+    let mut options = hdf5::File::with_options();
+    options.fapl().file_locking(false);
+    options.open(path).map_err(|source| DatasetError::Open { path: path.to_path_buf(), source })
 }
 
 fn read_header_of(file: &hdf5::File, path: &Path) -> Result<SceneHeader> {

@@ -40,15 +40,22 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Export a dataset to another tool's layout.
+    /// Export a dataset to another tool's layout (lagrangebench), or one scene or rollout file
+    /// as a VTK time series that ParaView opens (vtk).
     Export {
-        /// Dataset folder (with manifest.json)
-        #[arg(long)]
-        dataset: PathBuf,
+        /// Dataset folder (with manifest.json), for lagrangebench
+        #[arg(long, required_if_eq("format", "lagrangebench"))]
+        dataset: Option<PathBuf>,
+        /// Scene or rollout file, for vtk
+        #[arg(long, required_if_eq("format", "vtk"))]
+        scene: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
         #[arg(long, value_enum, default_value = "lagrangebench")]
         format: ExportFormat,
+        /// vtk: every N-th frame
+        #[arg(long, default_value_t = 1)]
+        every: usize,
     },
     /// Print what a scene file holds.
     Inspect { scene: PathBuf },
@@ -173,6 +180,7 @@ impl SplitArg {
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum ExportFormat {
     Lagrangebench,
+    Vtk,
 }
 
 #[derive(Subcommand)]
@@ -259,8 +267,19 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::DatasetWorker { config, out } => Ok(generator::worker::run_worker(&config, &out)?),
-        Command::Export { dataset, out, format: ExportFormat::Lagrangebench } => {
-            dataset::export::export_lagrangebench(&dataset, &out)?;
+        Command::Export { dataset, scene, out, format, every } => {
+            match format {
+                ExportFormat::Lagrangebench => {
+                    let dataset = dataset.context("--dataset is required for lagrangebench")?;
+                    dataset::export::export_lagrangebench(&dataset, &out)?;
+                }
+                ExportFormat::Vtk => {
+                    let path = scene.context("--scene is required for vtk")?;
+                    let name = path.file_stem().map_or("scene".into(), |s| s.to_string_lossy().to_string());
+                    let files = dataset::vtk::export_vtk(&dataset::Scene::read(&path)?, &name, &out, every)?;
+                    eprintln!("{} files", files.len());
+                }
+            }
             eprintln!("wrote {}", out.display());
             Ok(())
         }

@@ -97,7 +97,8 @@ pub fn read_tensors(path: &Path) -> Result<BTreeMap<String, Tensor>, CheckpointE
 pub fn load_weights(vs: &mut VarStore, stem: &Path) -> Result<(), CheckpointError> {
     let path = weights_path(stem);
     let file = read_tensors(&path)?;
-    let vars = vs.variables();
+    // Sorted, so the first mismatch named is the same every time.
+    let vars: BTreeMap<String, Tensor> = vs.variables().into_iter().collect();
     let mismatch = |message: String| CheckpointError::Mismatch { path: path.clone(), message };
     let missing: Vec<&String> = vars.keys().filter(|k| !file.contains_key(*k)).collect();
     if !missing.is_empty() {

@@ -143,7 +143,7 @@ fn bad_checkpoints_and_mismatched_configs_give_clear_errors() {
     std::fs::write(checkpoint::meta_path(&stem), serde_json::to_string(&other).unwrap()).unwrap();
     let e = err(&stem);
     assert!(matches!(e, CheckpointError::Mismatch { .. }), "{e}");
-    assert!(e.to_string().contains("do not match the model config") && e.to_string().contains("[48"), "{e}");
+    assert!(e.to_string().contains("do not match the model config") && e.to_string().contains("48]"), "{e}");
 
     // A config of another architecture: other tensor names.
     other.model = common::small_model(Architecture::Gns);
