@@ -24,3 +24,8 @@ pub use stats::{ComponentStats, NormalisationStats};
 
 /// Bumped whenever the layout of a scene file or the manifest changes.
 pub const SCHEMA_VERSION: u32 = 2;
+
+/// Flat `[x0, y0, z0, x1, ...]` values (how HDF5 and tensors hold them) as rows of three.
+pub fn triples<T: Copy>(flat: &[T]) -> Vec<[T; 3]> {
+    flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}

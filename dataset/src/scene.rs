@@ -271,12 +271,12 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
     let cell_size: f32 = read_scalar_attr(&ng, path, "cell_size")?;
     let normal_grid = NormalGrid::from_cells(
         cell_size,
-        cells.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-        normals.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        crate::triples(&cells),
+        crate::triples(&normals),
     );
     let sg = file.group("obstacle_surface").map_err(|_| invalid(path, "missing group /obstacle_surface".into()))?;
     let points: Vec<f32> = read_array_any(&sg, path, "points")?;
-    let obstacle_surface = points.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let obstacle_surface = crate::triples(&points);
     Ok(Scene { header, particle_type, positions, substeps, materials, obstacles, normal_grid, obstacle_surface })
 }
 

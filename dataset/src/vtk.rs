@@ -45,7 +45,7 @@ pub fn export_vtk(scene: &Scene, name: &str, out_dir: &Path, every: usize) -> Re
     let material: Vec<i32> = scene.particle_type.iter().map(|m| m.code() as i32).collect();
     let mut written = Vec::new();
     for t in (0..scene.header.frames).step_by(every.max(1)) {
-        let points: Vec<[f32; 3]> = scene.frame(t).chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+        let points = crate::triples(scene.frame(t));
         let path = out_dir.join(format!("{name}_{t:04}.vtk"));
         points_file(&path, &points, Some(("material", &material)), &format!("{name} frame {t} (0 water, 1 sand, 2 snow)"))?;
         written.push(path);

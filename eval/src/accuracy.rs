@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use dataset::{Manifest, Scene, Split};
-use models::metrics::{one_step_mse, rollout_mse, EvalScene};
+use dataset::{triples, Manifest, Scene, Split};
+use models::metrics::{mean, one_step_mse, position_errors, EvalScene};
 use models::rollout::{rollout, BlowUpLimits};
 use models::LearnedSimulator;
 use serde::{Deserialize, Serialize};
@@ -64,20 +64,20 @@ pub fn accuracy(model: &LearnedSimulator, dataset_dir: &Path, opts: &AccuracyOpt
     let m = model.config.history;
     let mut scenes = Vec::new();
     for rel in manifest.split(opts.split).iter().take(opts.scenes) {
-        let s = EvalScene::of(&Scene::read(&dataset_dir.join(rel))?);
+        let s = EvalScene::of(Scene::read(&dataset_dir.join(rel))?);
         if s.frames < m + 2 {
             continue;
         }
         let r = rollout(model, &s.statics, &s.window(m, m), s.frames, BlowUpLimits::default());
         let last = r.frames - 1;
-        let rows = |f: &[f32]| f.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<[f32; 3]>>();
+        let errors = position_errors(&r, &s, m + 1);
         scenes.push(SceneAccuracy {
             scene: s.name.clone(),
             particles: s.particles,
             one_step_mse: one_step_mse(model, &s, opts.frame_stride),
-            rollout_mse: rollout_mse(&r, &s, m + 1),
-            horizon_mse: HORIZONS.iter().copied().zip(horizon_mse(&r, &s, m + 1, &HORIZONS)).collect(),
-            sinkhorn_last: sinkhorn_divergence(&rows(r.frame(last)), &rows(s.frame(last)), opts.sinkhorn_epsilon, opts.sinkhorn_points),
+            rollout_mse: mean(&errors),
+            horizon_mse: HORIZONS.iter().copied().zip(horizon_mse(&errors, &HORIZONS)).collect(),
+            sinkhorn_last: sinkhorn_divergence(&triples(r.frame(last)), &triples(s.frame(last)), opts.sinkhorn_epsilon, opts.sinkhorn_points),
             kinetic_energy_error: kinetic_energy_error(&r, &s, m + 1),
             frames: s.frames,
             frames_reached: r.frames,

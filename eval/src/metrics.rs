@@ -3,25 +3,14 @@
 //! clouds, and the error of the kinetic energy. The one-step and full-rollout MSE are
 //! `models::metrics` (defined once, used in training too).
 
-use models::metrics::{mean_squared_error, EvalScene};
+use models::metrics::EvalScene;
 use models::rollout::Rollout;
 use rayon::prelude::*;
 
-fn rows(frame: &[f32]) -> Vec<[f32; 3]> {
-    frame.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
-}
-
-/// Position MSE averaged over the first `h` predicted frames (those after the `given` ones),
-/// for each `h`; `None` where the rollout stopped before `h` frames.
-pub fn horizon_mse(rollout: &Rollout, truth: &EvalScene, given: usize, horizons: &[usize]) -> Vec<Option<f64>> {
-    let predicted = rollout.frames.saturating_sub(given);
-    let per_frame: Vec<f64> = (given..rollout.frames)
-        .map(|t| mean_squared_error(&rows(rollout.frame(t)), &rows(truth.frame(t))))
-        .collect();
-    horizons
-        .iter()
-        .map(|&h| (h >= 1 && h <= predicted).then(|| per_frame[..h].iter().sum::<f64>() / h as f64))
-        .collect()
+/// Position MSE averaged over the first `h` predicted frames, for each `h`, from the per-frame
+/// errors (`models::metrics::position_errors`); `None` where the rollout stopped before `h`.
+pub fn horizon_mse(errors: &[f64], horizons: &[usize]) -> Vec<Option<f64>> {
+    horizons.iter().map(|&h| (h >= 1 && h <= errors.len()).then(|| models::metrics::mean(&errors[..h]))).collect()
 }
 
 /// Kinetic energy per particle, 0.5 |x[t] - x[t-1]|^2 averaged over particles (unit masses,
@@ -34,19 +23,14 @@ fn kinetic_energy(now: &[f32], before: &[f32]) -> f64 {
 /// Mean over the predicted frames of the squared difference between predicted and true
 /// kinetic energy.
 pub fn kinetic_energy_error(rollout: &Rollout, truth: &EvalScene, given: usize) -> f64 {
-    let frames: Vec<usize> = (given.max(1)..rollout.frames).collect();
-    if frames.is_empty() {
-        return 0.0;
-    }
-    frames
-        .iter()
-        .map(|&t| {
+    let squared: Vec<f64> = (given.max(1)..rollout.frames)
+        .map(|t| {
             let p = kinetic_energy(rollout.frame(t), rollout.frame(t - 1));
             let q = kinetic_energy(truth.frame(t), truth.frame(t - 1));
             (p - q).powi(2)
         })
-        .sum::<f64>()
-        / frames.len() as f64
+        .collect();
+    models::metrics::mean(&squared)
 }
 
 /// Entropic optimal-transport cost between uniform point clouds with squared-distance cost,
@@ -147,7 +131,7 @@ mod tests {
             .collect();
         let p = scene(pred);
         let r = Rollout { positions: p.positions.clone(), frames: 6, particles: 2, step_seconds: vec![], blow_up: None };
-        let h = horizon_mse(&r, &truth, 2, &[1, 2, 4, 5]);
+        let h = horizon_mse(&models::metrics::position_errors(&r, &truth, 2), &[1, 2, 4, 5]);
         let e = |k: f64| (0.01 * k).powi(2);
         assert!((h[0].unwrap() - e(1.0)).abs() < 1e-9);
         assert!((h[1].unwrap() - (e(1.0) + e(2.0)) / 2.0).abs() < 1e-9);

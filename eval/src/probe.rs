@@ -10,7 +10,7 @@ use std::time::Instant;
 use dataset::{Manifest, Scene};
 use models::metrics::true_accelerations;
 use models::train::adam::Adam;
-use models::memory::{self, Pass};
+use models::memory::{self, Pass, PeakMeter};
 use models::metrics::EvalScene;
 use models::train::{fit_to_dataset, update, UpdateSettings};
 use models::{Device, History, LearnedSimulator, ModelConfig, Normaliser};
@@ -86,7 +86,7 @@ pub enum ProbeError {
 
 impl Phase {
     /// From per-frame milliseconds and the FLOPs of all of them.
-    fn of(times: &[f64], flops: f64, meter: &PeakMeter) -> Phase {
+    fn of(times: &[f64], flops: f64, meter: &Option<PeakMeter>) -> Phase {
         let k = times.len().max(1) as f64;
         let (ms, ms_std) = mean_std(times);
         Phase {
@@ -95,7 +95,7 @@ impl Phase {
             ms_std,
             gflop_per_frame: flops / k / 1e9,
             achieved_gflops: flops / k / 1e9 / (ms / 1e3),
-            peak_mib: meter.mib(),
+            peak_mib: mib(meter),
         }
     }
 }
@@ -106,27 +106,20 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (mean, (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt())
 }
 
-struct PeakMeter {
-    baseline: Option<u64>,
+/// Resident memory says nothing of a GPU's: measured on the CPU only.
+fn peak_meter(device: Device) -> Option<PeakMeter> {
+    (device == Device::Cpu).then(PeakMeter::start)
 }
 
-impl PeakMeter {
-    fn start(device: Device) -> PeakMeter {
-        memory::trim_heap();
-        let ok = device == Device::Cpu && memory::reset_peak();
-        PeakMeter { baseline: if ok { memory::current_rss() } else { None } }
-    }
-
-    fn mib(&self) -> Option<f64> {
-        Some((memory::peak_rss()?.saturating_sub(self.baseline?)) as f64 / (1u64 << 20) as f64)
-    }
+fn mib(meter: &Option<PeakMeter>) -> Option<f64> {
+    Some(meter.as_ref()?.bytes()? as f64 / (1u64 << 20) as f64)
 }
 
 pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Result<ProbeResult, ProbeError> {
     let manifest = Manifest::read(dataset_dir)?;
     let config = fit_to_dataset(config, &manifest);
     let load = |paths: &[std::path::PathBuf]| -> Result<Vec<_>, ProbeError> {
-        paths.iter().take(opts.scenes).map(|p| Ok(EvalScene::of(&Scene::read(&dataset_dir.join(p))?))).collect()
+        paths.iter().take(opts.scenes).map(|p| Ok(EvalScene::of(Scene::read(&dataset_dir.join(p))?))).collect()
     };
     let (valid, train) = (load(&manifest.valid)?, load(&manifest.train)?);
     if valid.is_empty() {
@@ -141,7 +134,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
     let inference_estimate = if on_cpu { memory::estimate_densest_frame(&model, &valid[0], Pass::Inference) } else { None };
     let mut inference_skipped = Skipped { count: 0, largest_gib: 0.0 };
     let mut warmed_up = false;
-    let meter = PeakMeter::start(opts.device);
+    let meter = peak_meter(opts.device);
     let (mut times, mut particles, mut nodes, mut edges) = (Vec::new(), 0.0, 0.0, 0.0);
     let ghosts: Vec<_> = valid.iter().map(|s| model.ghost_selector(&s.statics)).collect();
     for (i, t) in schedule(&valid, m, opts.stride) {
@@ -245,7 +238,7 @@ fn time_training(
     let mut adam = Adam::new(&model.vs);
     let mut skipped = Skipped { count: 0, largest_gib: 0.0 };
     models::fcn::take_flops();
-    let meter = PeakMeter::start(opts.device);
+    let meter = peak_meter(opts.device);
     let mut times = Vec::new();
     let ghosts: Vec<_> = scenes.iter().map(|s| model.ghost_selector(&s.statics)).collect();
     for (i, t) in schedule(scenes, m, opts.stride) {

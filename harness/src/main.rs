@@ -312,8 +312,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Rollout { checkpoint, scene, out, frames, compute } => {
             let device = compute.setup()?;
-            let stem = if checkpoint.is_dir() { checkpoint.join("model") } else { checkpoint };
-            let model = models::LearnedSimulator::load(&stem, device)?;
+            let model = models::LearnedSimulator::load(&checkpoint, device)?;
             let truth = dataset::Scene::read(&scene)?;
             let m = model.config.history;
             let frames = frames.unwrap_or(truth.header.frames);
@@ -335,11 +334,11 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Evaluate { checkpoint, dataset, split, scenes, frame_stride, out, compute } => {
             let device = compute.setup()?;
-            let stem = if checkpoint.is_dir() { checkpoint.join("model") } else { checkpoint.clone() };
-            let model = models::LearnedSimulator::load(&stem, device)?;
+            let model = models::LearnedSimulator::load(&checkpoint, device)?;
             let opts = eval::accuracy::AccuracyOptions { split: split.split(), scenes, frame_stride, ..Default::default() };
             let result = eval::accuracy::accuracy(&model, &dataset, &opts)?;
-            let out = out.unwrap_or_else(|| stem.parent().unwrap_or(Path::new(".")).to_path_buf());
+            let beside = if checkpoint.is_dir() { checkpoint.clone() } else { checkpoint.parent().unwrap_or(Path::new(".")).to_path_buf() };
+            let out = out.unwrap_or(beside);
             std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
             let name = format!("accuracy-{}-{}", result.dataset, result.split);
             std::fs::write(out.join(format!("{name}.json")), serde_json::to_string_pretty(&result)?)?;

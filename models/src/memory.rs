@@ -127,24 +127,39 @@ pub enum Pass {
     Inference,
 }
 
+/// Peak resident memory above a baseline, from `start` on (Linux; `None` elsewhere).
+pub struct PeakMeter {
+    baseline: Option<u64>,
+}
+
+impl PeakMeter {
+    /// Returns freed heap to the kernel, takes the resident size as the baseline and resets
+    /// the peak to it.
+    pub fn start() -> PeakMeter {
+        trim_heap();
+        let baseline = current_rss().filter(|_| reset_peak());
+        PeakMeter { baseline }
+    }
+
+    pub fn bytes(&self) -> Option<u64> {
+        Some(peak_rss()?.saturating_sub(self.baseline?))
+    }
+}
+
 /// Bytes one pass adds to the process at its peak.
 pub fn measure_step(model: &LearnedSimulator, statics: &SceneStatics, history: &History, pass: Pass) -> Option<f64> {
     let prepared = model.prepare(statics, history, [0.0; 3], None);
-    trim_heap();
-    let before = current_rss()?;
-    if !reset_peak() {
-        return None;
-    }
+    let meter = PeakMeter::start();
     match pass {
         Pass::Training { checkpoint } => drop(model.backward(&prepared, checkpoint, &|a| a.square().sum(tch::Kind::Float))),
         Pass::Inference => drop(tch::no_grad(|| model.forward(&prepared))),
     }
-    let peak = peak_rss()?;
+    let bytes = meter.bytes()?;
     for v in model.vs.trainable_variables() {
         let mut v = v;
         v.zero_grad();
     }
-    Some(peak.saturating_sub(before) as f64)
+    Some(bytes as f64)
 }
 
 /// The particles `keep`, and the same fraction of the obstacle surface (the ghost-particle

@@ -2,10 +2,9 @@
 //! normalised acceleration, and the position MSE of a rollout, both as the mean over particles
 //! of the squared vector error.
 
-use dataset::Scene;
+use dataset::{triples, Scene};
 
 use crate::features::{History, SceneStatics};
-use crate::ghost::GhostSelector;
 use crate::rollout::Rollout;
 use crate::simulator::LearnedSimulator;
 
@@ -35,13 +34,14 @@ pub struct EvalScene {
 }
 
 impl EvalScene {
-    pub fn of(scene: &Scene) -> EvalScene {
+    /// Takes the scene's positions over (no copy of the trajectory).
+    pub fn of(scene: Scene) -> EvalScene {
         EvalScene {
             name: format!("{}/{}", scene.header.split, scene.header.index),
-            statics: SceneStatics::of(scene),
-            positions: scene.positions.clone(),
+            statics: SceneStatics::of(&scene),
             frames: scene.header.frames,
             particles: scene.header.particles,
+            positions: scene.positions,
         }
     }
 
@@ -61,13 +61,9 @@ impl EvalScene {
 pub fn one_step_mse(model: &LearnedSimulator, scene: &EvalScene, stride: usize) -> f64 {
     let m = model.config.history;
     let ghosts = model.ghost_selector(&scene.statics);
-    let frames: Vec<usize> = (m..scene.frames.saturating_sub(1)).step_by(stride.max(1)).collect();
-    if frames.is_empty() {
-        return 0.0;
-    }
-    let total: f64 = frames
-        .iter()
-        .map(|&t| {
+    let per_frame: Vec<f64> = (m..scene.frames.saturating_sub(1))
+        .step_by(stride.max(1))
+        .map(|t| {
             let history = History::from_frames(&scene.window(t, m));
             let predicted = model.accelerations(&scene.statics, &history, ghosts.as_ref());
             let n = &model.normaliser;
@@ -76,26 +72,23 @@ pub fn one_step_mse(model: &LearnedSimulator, scene: &EvalScene, stride: usize) 
                 true_accelerations(&scene.positions, scene.particles, t).iter().map(|a| n.normalise_acceleration(*a)).collect();
             mean_squared_error(&pred, &truth)
         })
-        .sum();
-    total / frames.len() as f64
+        .collect();
+    mean(&per_frame)
+}
+
+/// Position MSE of each predicted frame of a rollout (those after the `given` ones) that it
+/// reached.
+pub fn position_errors(rollout: &Rollout, scene: &EvalScene, given: usize) -> Vec<f64> {
+    (given..rollout.frames).map(|t| mean_squared_error(&triples(rollout.frame(t)), &triples(scene.frame(t)))).collect()
 }
 
 /// Position MSE of a rollout over its predicted frames (after the m + 1 given ones), averaged
 /// over frames. A rollout that blew up is measured over the frames it reached.
 pub fn rollout_mse(rollout: &Rollout, scene: &EvalScene, given: usize) -> f64 {
-    let rows = |f: &[f32]| f.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<[f32; 3]>>();
-    let frames: Vec<usize> = (given..rollout.frames).collect();
-    if frames.is_empty() {
-        return 0.0;
-    }
-    frames.iter().map(|&t| mean_squared_error(&rows(rollout.frame(t)), &rows(scene.frame(t)))).sum::<f64>()
-        / frames.len() as f64
+    mean(&position_errors(rollout, scene, given))
 }
 
-impl LearnedSimulator {
-    /// The ghost-particle bucketing of a scene, for models that use it.
-    pub fn ghost_selector(&self, statics: &SceneStatics) -> Option<GhostSelector> {
-        (self.config.obstacles == crate::ObstacleInput::GhostParticles)
-            .then(|| GhostSelector::new(&statics.obstacle_surface, self.config.radius as f64))
-    }
+/// The mean, 0 for no values.
+pub fn mean(values: &[f64]) -> f64 {
+    if values.is_empty() { 0.0 } else { values.iter().sum::<f64>() / values.len() as f64 }
 }

@@ -127,10 +127,15 @@ pub fn rollout_scene(truth: &Scene, rollout: &Rollout, model_name: &str) -> Scen
         generator_version: format!("hgbench-models {} rollout of {model_name}", env!("CARGO_PKG_VERSION")),
         ..truth.header.clone()
     };
+    // Field by field: `..truth.clone()` would copy the true trajectory only to drop it.
     Scene {
         header,
+        particle_type: truth.particle_type.clone(),
         positions: rollout.positions.clone(),
         substeps: vec![0; rollout.frames],
-        ..truth.clone()
+        materials: truth.materials.clone(),
+        obstacles: truth.obstacles.clone(),
+        normal_grid: truth.normal_grid.clone(),
+        obstacle_surface: truth.obstacle_surface.clone(),
     }
 }

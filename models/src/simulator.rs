@@ -73,8 +73,16 @@ impl LearnedSimulator {
         LearnedSimulator { config, normaliser, vs, embedding, network }
     }
 
-    /// Loads `<stem>.safetensors` with its config and statistics from `<stem>.json`.
-    pub fn load(stem: &Path, device: Device) -> Result<LearnedSimulator, CheckpointError> {
+    /// Loads `<stem>.safetensors` with its config and statistics from `<stem>.json`; a
+    /// checkpoint folder (`best/`, `last/`) stands for its `model` stem.
+    pub fn load(path: &Path, device: Device) -> Result<LearnedSimulator, CheckpointError> {
+        let folder_stem;
+        let stem = if path.is_dir() {
+            folder_stem = path.join("model");
+            &folder_stem
+        } else {
+            path
+        };
         let meta = checkpoint::read_meta(stem)?;
         let mut model = LearnedSimulator::new(meta.model, meta.normaliser, device);
         checkpoint::load_weights(&mut model.vs, stem)?;
@@ -109,7 +117,7 @@ impl LearnedSimulator {
                     let ghosts = match ghosts {
                         Some(g) => g,
                         None => {
-                            selector = GhostSelector::new(&statics.obstacle_surface, c.radius as f64);
+                            selector = self.ghost_selector(statics).expect("a ghost-particle model");
                             &selector
                         }
                     };
@@ -135,6 +143,13 @@ impl LearnedSimulator {
             graph,
             simulated: n,
         }
+    }
+
+    /// The ghost-particle bucketing of a scene, for models that use it: built once per scene
+    /// and passed to `prepare` for every frame.
+    pub fn ghost_selector(&self, statics: &SceneStatics) -> Option<GhostSelector> {
+        (self.config.obstacles == ObstacleInput::GhostParticles)
+            .then(|| GhostSelector::new(&statics.obstacle_surface, self.config.radius as f64))
     }
 
     fn node_inputs(&self, p: &Prepared) -> Tensor {

@@ -27,7 +27,7 @@ fn opts() -> TrainOptions {
 /// One-step MSE over all frames of the (single) training scene.
 fn one_step_on_training_scene(model: &LearnedSimulator, data: &Path) -> f64 {
     let m = Manifest::read(data).unwrap();
-    let scene = EvalScene::of(&Scene::read(&data.join(&m.train[0])).unwrap());
+    let scene = EvalScene::of(Scene::read(&data.join(&m.train[0])).unwrap());
     evaluate(model, std::slice::from_ref(&scene), &[], EvalPlan { frame_stride: 1, rollout_frames: 12 }).one_step_train
 }
 

@@ -121,7 +121,7 @@ pub fn train(
     run.trim_log(state.step)?;
 
     let load = |paths: &[PathBuf]| -> Result<Vec<EvalScene>, TrainError> {
-        paths.iter().take(budget.eval_scenes).map(|p| Ok(EvalScene::of(&Scene::read(&dataset_dir.join(p))?))).collect()
+        paths.iter().take(budget.eval_scenes).map(|p| Ok(EvalScene::of(Scene::read(&dataset_dir.join(p))?))).collect()
     };
     let (train_eval, valid_eval) = (load(&manifest.train)?, load(&manifest.valid)?);
 
@@ -137,8 +137,7 @@ pub fn train(
     INTERRUPTED.store(false, Ordering::SeqCst);
 
     let bar = progress_bar(budget.steps, state.step, opts.progress);
-    let ghost_cell = (model_config.obstacles == ObstacleInput::GhostParticles).then_some(model_config.radius as f64);
-    let mut readers = ReaderCache::new(dataset_dir, &manifest.train, 64, ghost_cell);
+    let mut readers = ReaderCache::new(dataset_dir, &manifest.train, 64);
     let meta = |step: u64| CheckpointMeta { format: FORMAT.into(), model: model_config.clone(), normaliser, step };
     let first = state.step;
     let session_start = Instant::now();
@@ -246,7 +245,7 @@ fn train_step(
     let m = c.history;
     let mut rng = step_rng(budget.seed, step);
     let index = rng.random_range(0..readers.len());
-    let entry = readers.get(index)?;
+    let entry = readers.get(index, model)?;
     let (frames, n) = (entry.reader.scene.header.frames, entry.reader.scene.header.particles);
     // Predict frame t + 1 from frames t - m ..= t.
     let t = rng.random_range(m..frames - 1);
@@ -318,26 +317,24 @@ struct ReaderCache<'a> {
     paths: &'a [PathBuf],
     open: VecDeque<(usize, CachedScene)>,
     capacity: usize,
-    /// Bucket size of the ghost-particle selection, for models that use it.
-    ghost_cell: Option<f64>,
 }
 
 impl<'a> ReaderCache<'a> {
-    fn new(dir: &'a Path, paths: &'a [PathBuf], capacity: usize, ghost_cell: Option<f64>) -> Self {
-        ReaderCache { dir, paths, open: VecDeque::new(), capacity, ghost_cell }
+    fn new(dir: &'a Path, paths: &'a [PathBuf], capacity: usize) -> Self {
+        ReaderCache { dir, paths, open: VecDeque::new(), capacity }
     }
 
     fn len(&self) -> usize {
         self.paths.len()
     }
 
-    fn get(&mut self, index: usize) -> Result<&CachedScene, DatasetError> {
+    fn get(&mut self, index: usize, model: &LearnedSimulator) -> Result<&CachedScene, DatasetError> {
         if let Some(pos) = self.open.iter().position(|(i, _)| *i == index) {
             return Ok(&self.open[pos].1);
         }
         let reader = SceneReader::open(&self.dir.join(&self.paths[index]))?;
         let statics = SceneStatics::of(&reader.scene);
-        let ghosts = self.ghost_cell.map(|cell| GhostSelector::new(&statics.obstacle_surface, cell));
+        let ghosts = model.ghost_selector(&statics);
         if self.open.len() == self.capacity {
             self.open.pop_front();
         }
