@@ -11,6 +11,7 @@ JOBS ?= $(shell nproc)
 MODEL ?= hgn
 BUDGET ?= quick
 DATASET ?= quick
+BENCH ?= quick
 
 # Build against the venv's Python (pyo3), its pip CMake (bundled HDF5) and its torch (tch).
 export PYO3_PYTHON := $(abspath $(PY))
@@ -26,10 +27,11 @@ export GLIBC_TUNABLES := glibc.malloc.mmap_threshold=4294967296:glibc.malloc.tri
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 
-.PHONY: setup build dataset datasets test train bench bench-generator bench-models export help
+.PHONY: setup build dataset datasets test train bench figures bench-generator bench-models export help
 
 help:
-	@echo "make bench            the main job on the quick config"
+	@echo "make bench            the whole study on configs/bench/\$$BENCH.toml (default quick): results/\$$BENCH/REPORT.md"
+	@echo "make figures          redraw results/\$$BENCH's figures and report from its saved results"
 	@echo "make test             all tests (physics, files, errors, resumption)"
 	@echo "make dataset          generate data/\$$CONFIG (default quick; CONFIG=paper for the paper's)"
 	@echo "make train            train \$$MODEL (default hgn) on data/\$$DATASET with configs/train/\$$BUDGET.toml"
@@ -70,9 +72,12 @@ bench-generator: build
 bench-models: datasets
 	$(HARNESS) bench models --no-obstacles data/quick-no-obstacles --obstacles data/quick --out results/bench
 
-# The main job. For now: the quick datasets and the generator and model benchmarks; training
-# and the full report join as they land.
-bench: datasets bench-generator bench-models
+# The main job: datasets, training, every measurement and the report (resumable: rerun it).
+bench: build
+	$(HARNESS) bench run --config configs/bench/$(BENCH).toml --jobs $(JOBS)
+
+figures: build
+	$(HARNESS) bench figures --results results/$(BENCH)
 
 export: build
 	$(HARNESS) export --dataset data/$(CONFIG) --out data/$(CONFIG)-lagrangebench

@@ -40,6 +40,10 @@ pub struct SceneHeader {
     pub generator_version: String,
     /// The dataset config (TOML) that produced the scene, verbatim.
     pub config: String,
+    /// CPU seconds the solver spent per frame (one worker), over the frames after the first
+    /// (whose time includes compiling the kernels); None where no solver ran (rollouts,
+    /// synthetic scenes, files written before it was recorded).
+    pub solver_cpu_seconds_per_frame: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -169,6 +173,9 @@ impl Scene {
         write_vec_attr(&file, path, "domain_max", &h.domain_max)?;
         write_string_attr(&file, path, "generator_version", &h.generator_version)?;
         write_string_attr(&file, path, "config", &h.config)?;
+        if let Some(cpu) = h.solver_cpu_seconds_per_frame {
+            write_scalar_attr(&file, path, "solver_cpu_seconds_per_frame", cpu)?;
+        }
         file.close().at(path, "close")
     }
 
@@ -315,6 +322,7 @@ fn read_header_of(file: &hdf5::File, path: &Path) -> Result<SceneHeader> {
         domain_max: read_vec_attr(file, path, "domain_max")?,
         generator_version: read_string_attr(file, path, "generator_version")?,
         config: read_string_attr(file, path, "config")?,
+        solver_cpu_seconds_per_frame: file.attr("solver_cpu_seconds_per_frame").is_ok().then(|| read_scalar_attr(file, path, "solver_cpu_seconds_per_frame")).transpose()?,
     })
 }
 

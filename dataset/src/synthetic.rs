@@ -49,6 +49,7 @@ pub fn damped_fall_scene(index: u32, particles: usize, frames: usize, split: &st
             domain_max: [1.0; 3],
             generator_version: "synthetic damped fall".into(),
             config: String::new(),
+            solver_cpu_seconds_per_frame: None,
         },
         particle_type: (0..particles).map(|i| Material::ALL[i % 3]).collect(),
         positions,

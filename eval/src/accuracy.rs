@@ -39,6 +39,9 @@ pub struct Accuracy {
     pub dataset: String,
     pub split: String,
     pub scenes: Vec<SceneAccuracy>,
+    /// The rollouts of the first `keep_rollouts` scenes, with their scene names (not saved).
+    #[serde(skip)]
+    pub rollouts: Vec<(String, models::rollout::Rollout)>,
 }
 
 pub struct AccuracyOptions {
@@ -50,25 +53,38 @@ pub struct AccuracyOptions {
     /// Sinkhorn entropic regularisation (squared length units) and point budget.
     pub sinkhorn_epsilon: f64,
     pub sinkhorn_points: usize,
+    /// Frames of each rollout, the given ones included (None: the scene's full horizon).
+    pub rollout_frames: Option<usize>,
+    /// Keep the rollouts of this many scenes in the result (for renders).
+    pub keep_rollouts: usize,
 }
 
 impl Default for AccuracyOptions {
     fn default() -> Self {
         // epsilon = (dx / 2)^2: finer than a particle spacing, so the divergence sees shapes.
-        AccuracyOptions { split: Split::Valid, scenes: 5, frame_stride: 1, sinkhorn_epsilon: (1.0 / 128.0f64).powi(2), sinkhorn_points: 1000 }
+        AccuracyOptions {
+            split: Split::Valid,
+            scenes: 5,
+            frame_stride: 1,
+            sinkhorn_epsilon: (1.0 / 128.0f64).powi(2),
+            sinkhorn_points: 1000,
+            rollout_frames: None,
+            keep_rollouts: 0,
+        }
     }
 }
 
 pub fn accuracy(model: &LearnedSimulator, dataset_dir: &Path, opts: &AccuracyOptions) -> Result<Accuracy, dataset::DatasetError> {
     let manifest = Manifest::read(dataset_dir)?;
     let m = model.config.history;
-    let mut scenes = Vec::new();
+    let (mut scenes, mut rollouts) = (Vec::new(), Vec::new());
     for rel in manifest.split(opts.split).iter().take(opts.scenes) {
         let s = EvalScene::of(Scene::read(&dataset_dir.join(rel))?);
         if s.frames < m + 2 {
             continue;
         }
-        let r = rollout(model, &s.statics, &s.window(m, m), s.frames, BlowUpLimits::default());
+        let frames = opts.rollout_frames.map_or(s.frames, |f| f.clamp(m + 2, s.frames));
+        let r = rollout(model, &s.statics, &s.window(m, m), frames, BlowUpLimits::default());
         let last = r.frames - 1;
         let errors = position_errors(&r, &s, m + 1);
         scenes.push(SceneAccuracy {
@@ -79,13 +95,16 @@ pub fn accuracy(model: &LearnedSimulator, dataset_dir: &Path, opts: &AccuracyOpt
             horizon_mse: HORIZONS.iter().copied().zip(horizon_mse(&errors, &HORIZONS)).collect(),
             sinkhorn_last: sinkhorn_divergence(&triples(r.frame(last)), &triples(s.frame(last)), opts.sinkhorn_epsilon, opts.sinkhorn_points),
             kinetic_energy_error: kinetic_energy_error(&r, &s, m + 1),
-            frames: s.frames,
+            frames,
             frames_reached: r.frames,
             blow_up: r.blow_up.as_ref().map(|b| b.to_string()),
             ms_per_frame: 1e3 * r.step_seconds.iter().sum::<f64>() / r.step_seconds.len().max(1) as f64,
         });
+        if rollouts.len() < opts.keep_rollouts {
+            rollouts.push((s.name.clone(), r));
+        }
     }
-    Ok(Accuracy { model: model.config.name.clone(), dataset: manifest.name, split: opts.split.name().into(), scenes })
+    Ok(Accuracy { model: model.config.name.clone(), dataset: manifest.name, split: opts.split.name().into(), scenes, rollouts })
 }
 
 impl Accuracy {

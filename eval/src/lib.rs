@@ -6,3 +6,8 @@ pub mod bench_models;
 pub mod matmul;
 pub mod metrics;
 pub mod probe;
+pub mod figures;
+pub mod study;
+pub mod tables;
+pub mod stability;
+pub mod scaling;

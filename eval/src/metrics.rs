@@ -15,7 +15,7 @@ pub fn horizon_mse(errors: &[f64], horizons: &[usize]) -> Vec<Option<f64>> {
 
 /// Kinetic energy per particle, 0.5 |x[t] - x[t-1]|^2 averaged over particles (unit masses,
 /// frame units).
-fn kinetic_energy(now: &[f32], before: &[f32]) -> f64 {
+pub fn kinetic_energy(now: &[f32], before: &[f32]) -> f64 {
     let n = (now.len() / 3).max(1) as f64;
     0.5 * now.iter().zip(before).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / n
 }

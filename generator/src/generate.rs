@@ -26,8 +26,18 @@ pub fn generate_scene(
     let mut rng = scene_rng(config.seed, id);
     let spec = sample_scene(config, id, &mut rng)?;
     let (normal_grid, obstacle_surface) = obstacle_normal_grid(&spec.obstacles, config.solver.dx(), &mut rng);
-    let trajectory = simulate(config, &spec, on_frame).map_err(|source| GenerateError::Solver { id, source })?;
-    Ok(assemble(config, config_text, &spec, (normal_grid, obstacle_surface), trajectory.positions, trajectory.substeps))
+    // CPU time at each reported frame: the steady cost per frame leaves out the first interval,
+    // which holds the kernels' compilation in a fresh process.
+    let (mut on_frame, mut marks) = (on_frame, Vec::new());
+    let trajectory = simulate(config, &spec, |f| {
+        marks.push(crate::worker::process_cpu_seconds());
+        on_frame(f)
+    })
+    .map_err(|source| GenerateError::Solver { id, source })?;
+    let mut scene = assemble(config, config_text, &spec, (normal_grid, obstacle_surface), trajectory.positions, trajectory.substeps);
+    let n = marks.len();
+    scene.header.solver_cpu_seconds_per_frame = (n >= 3).then(|| (marks[n - 1] - marks[1]) / (n - 2) as f64);
+    Ok(scene)
 }
 
 pub fn assemble(
@@ -67,6 +77,7 @@ pub fn assemble(
             domain_max: [1.0; 3],
             generator_version: GENERATOR_VERSION.to_string(),
             config: config_text.to_string(),
+            solver_cpu_seconds_per_frame: None,
         },
         particle_type: spec.materials.clone(),
         positions,

@@ -185,6 +185,30 @@ enum ExportFormat {
 
 #[derive(Subcommand)]
 enum Bench {
+    /// The whole study from a bench config: datasets, training, accuracy, timing, the solver
+    /// comparison, the speed/accuracy sweep, scaling, stability, then results/<name>/REPORT.md.
+    /// Resumable: rerun the same command after an interruption.
+    Run {
+        #[arg(long, default_value = "configs/bench/quick.toml")]
+        config: PathBuf,
+        /// Results root: the study writes <results>/<config name>/
+        #[arg(long, default_value = "results")]
+        results: PathBuf,
+        /// Datasets root: each dataset goes to <data>/<dataset name>/
+        #[arg(long, default_value = "data")]
+        data: PathBuf,
+        /// Dataset worker processes [default: one per core]
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[command(flatten)]
+        compute: Compute,
+    },
+    /// Redraw a study's figures and REPORT.md from its saved stage results (no recomputing).
+    Figures {
+        /// The study's folder, e.g. results/quick
+        #[arg(long, default_value = "results/quick")]
+        results: PathBuf,
+    },
     /// MPM CPU seconds per frame (one worker) at ~3.6k and ~40k particles.
     Generator {
         #[arg(long, default_value = "configs/dataset/paper.toml")]
@@ -379,6 +403,28 @@ fn run(cli: Cli) -> Result<()> {
             let bench = eval::bench_models::run(&opts, gflops, |l| eprintln!("{l}"));
             eval::bench_models::write(&bench, &out)?;
             println!("{}", bench.markdown());
+            Ok(())
+        }
+        Command::Bench { which: Bench::Run { config, results, data, jobs, compute } } => {
+            let device = compute.setup()?;
+            let opts = eval::study::StudyOptions {
+                config,
+                results_root: results,
+                data_root: data,
+                exe: std::env::current_exe().context("cannot find the harness executable")?,
+                threads: compute.threads.unwrap_or_else(cores),
+                jobs: jobs.unwrap_or_else(cores),
+                device,
+                device_arg: compute.device.clone(),
+            };
+            let report = eval::study::run(opts)?;
+            println!("{}", report.display());
+            Ok(())
+        }
+        Command::Bench { which: Bench::Figures { results } } => {
+            anyhow::ensure!(results.join("stages").is_dir(), "{}: no stage results here (run `make bench` first)", results.display());
+            let report = eval::study::report::write(&results)?;
+            println!("{}", report.display());
             Ok(())
         }
         Command::Bench { which: Bench::Generator { config, scenes, frames, frames_large, out } } => {

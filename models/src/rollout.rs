@@ -125,6 +125,7 @@ pub fn rollout_scene(truth: &Scene, rollout: &Rollout, model_name: &str) -> Scen
     let header = SceneHeader {
         frames: rollout.frames,
         generator_version: format!("hgbench-models {} rollout of {model_name}", env!("CARGO_PKG_VERSION")),
+        solver_cpu_seconds_per_frame: None,
         ..truth.header.clone()
     };
     // Field by field: `..truth.clone()` would copy the true trajectory only to drop it.

@@ -1,0 +1,156 @@
+//! Line and scatter plots on linear or log axes: training curves, scaling, the Pareto front.
+
+use plotters::coord::ranged1d::{Ranged, ValueFormatter};
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::{colour, Figure, FONT};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Style {
+    Line,
+    Points,
+    LineAndPoints,
+    /// A dashed line, for a second quantity of the same series (training beside validation).
+    Dashed,
+}
+
+#[derive(Debug, Clone)]
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub style: Style,
+    /// Text beside each point (empty: none).
+    pub names: Vec<String>,
+}
+
+#[derive(Debug, Clone)]
+pub struct LinePlot {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub log_x: bool,
+    pub log_y: bool,
+    pub series: Vec<Series>,
+}
+
+fn bounds(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite() && (!log || *v > 0.0)) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return if log { (0.1, 10.0) } else { (0.0, 1.0) };
+    }
+    if log {
+        (lo / 1.5, hi * 1.5)
+    } else {
+        let pad = ((hi - lo) * 0.08).max(1e-12 + hi.abs() * 0.05);
+        (lo - pad, hi + pad)
+    }
+}
+
+/// Short tick labels: 0.05, 120, 1e-5 (never 9.999999e-6).
+fn tick(v: &f64) -> String {
+    let a = v.abs();
+    if *v == 0.0 {
+        "0".into()
+    } else if (0.01..1e4).contains(&a) {
+        let s = format!("{v:.2}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        format!("{v:.0e}")
+    }
+}
+
+impl Figure for LinePlot {
+    fn size(&self) -> (u32, u32) {
+        (900, 600)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let points = || self.series.iter().flat_map(|s| s.points.iter().copied());
+        let (x0, x1) = bounds(points().map(|p| p.0), self.log_x);
+        let (y0, y1) = bounds(points().map(|p| p.1), self.log_y);
+        match (self.log_x, self.log_y) {
+            (false, false) => self.chart(root, RangedCoordf64::from(x0..x1), RangedCoordf64::from(y0..y1)),
+            (true, false) => self.chart(root, LogCoord::from((x0..x1).log_scale()), RangedCoordf64::from(y0..y1)),
+            (false, true) => self.chart(root, RangedCoordf64::from(x0..x1), LogCoord::from((y0..y1).log_scale())),
+            (true, true) => self.chart(root, LogCoord::from((x0..x1).log_scale()), LogCoord::from((y0..y1).log_scale())),
+        }
+    }
+}
+
+impl LinePlot {
+    fn chart<DB, X, Y>(&self, root: &DrawingArea<DB, Shift>, x: X, y: Y) -> Result<(), String>
+    where
+        DB: DrawingBackend,
+        X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        let mut chart = ChartBuilder::on(root)
+            .caption(&self.title, (FONT, 22))
+            .margin(14)
+            .x_label_area_size(45)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x, y)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .x_desc(&self.x_label)
+            .y_desc(&self.y_label)
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 16))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(e)?;
+        let mut labelled = false;
+        for (k, s) in self.series.iter().enumerate() {
+            let c = colour(k);
+            let shown = |a: f64, b: f64| a.is_finite() && b.is_finite() && (!self.log_x || a > 0.0) && (!self.log_y || b > 0.0);
+            let kept: Vec<usize> = (0..s.points.len()).filter(|&i| shown(s.points[i].0, s.points[i].1)).collect();
+            let finite: Vec<(f64, f64)> = kept.iter().map(|&i| s.points[i]).collect();
+            let legend = |c: RGBColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2));
+            match s.style {
+                Style::Line | Style::LineAndPoints => {
+                    chart.draw_series(LineSeries::new(finite.clone(), c.stroke_width(2))).map_err(e)?.label(&s.label).legend(legend(c));
+                    if s.style == Style::LineAndPoints {
+                        chart.draw_series(finite.iter().map(|&p| Circle::new(p, 4, c.filled()))).map_err(e)?;
+                    }
+                }
+                Style::Dashed => {
+                    chart.draw_series(DashedLineSeries::new(finite.clone(), 6, 4, c.stroke_width(2))).map_err(e)?.label(&s.label).legend(legend(c));
+                }
+                Style::Points => {
+                    chart
+                        .draw_series(finite.iter().map(|&p| Circle::new(p, 5, c.filled())))
+                        .map_err(e)?
+                        .label(&s.label)
+                        .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+                }
+            }
+            labelled |= !s.label.is_empty();
+            for &i in &kept {
+                if let Some(name) = s.names.get(i).filter(|n| !n.is_empty()) {
+                    chart.draw_series(std::iter::once(Text::new(name.clone(), s.points[i], (FONT, 13).into_font().color(&BLACK)))).map_err(e)?;
+                }
+            }
+        }
+        if labelled {
+            chart
+                .configure_series_labels()
+                .label_font((FONT, 14))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(e)?;
+        }
+        Ok(())
+    }
+}

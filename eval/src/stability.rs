@@ -1,0 +1,249 @@
+//! Stability at the extremes: a trained model rolled out on scenes it never saw the like of
+//! (10x its horizon, 10x its particles, packed against walls and obstacles, fast, a single
+//! particle, none at all, far from the origin). Each case ends as survived or diverged at frame
+//! N, with the drift of kinetic energy and of the cloud's extent; none may crash the harness.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use dataset::triples;
+use models::features::SceneStatics;
+use models::metrics::EvalScene;
+use models::rollout::{rollout, BlowUpLimits};
+use models::LearnedSimulator;
+use serde::{Deserialize, Serialize};
+
+use crate::metrics::kinetic_energy;
+
+/// A start state: the scene's statics and its m + 1 first frames, frame-major.
+pub struct Case {
+    pub name: String,
+    pub statics: SceneStatics,
+    pub initial: Vec<Vec<f32>>,
+    pub frames: usize,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Outcome {
+    pub case: String,
+    pub model: String,
+    pub particles: usize,
+    pub frames: usize,
+    pub frames_reached: usize,
+    /// None: survived every frame.
+    pub diverged_at: Option<usize>,
+    pub reason: Option<String>,
+    /// (last - first) / first kinetic energy per particle over the predicted frames.
+    pub kinetic_energy_drift: Option<f64>,
+    /// Last / first diagonal of the cloud's bounding box, minus 1.
+    pub extent_drift: Option<f64>,
+    pub ms_per_frame: f64,
+}
+
+impl Outcome {
+    pub fn verdict(&self) -> String {
+        match (self.diverged_at, &self.reason) {
+            (None, None) => "survived".into(),
+            (Some(f), _) => format!("diverged at frame {f}"),
+            (None, Some(r)) => format!("failed: {r}"),
+        }
+    }
+}
+
+fn diagonal(frame: &[f32]) -> Option<f64> {
+    let p = triples(frame);
+    if p.is_empty() {
+        return None;
+    }
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for q in &p {
+        for k in 0..3 {
+            lo[k] = lo[k].min(q[k]);
+            hi[k] = hi[k].max(q[k]);
+        }
+    }
+    Some((0..3).map(|k| ((hi[k] - lo[k]) as f64).powi(2)).sum::<f64>().sqrt())
+}
+
+fn relative(last: Option<f64>, first: Option<f64>) -> Option<f64> {
+    let (a, b) = (last?, first?);
+    (b > 1e-12).then(|| a / b - 1.0)
+}
+
+/// Rolls `model` out on `case`. A panic inside (a bug, not physics) is reported as the case's
+/// failure instead of taking the harness down.
+pub fn run_case(model: &LearnedSimulator, case: &Case) -> Outcome {
+    let particles = case.initial.first().map_or(0, |f| f.len() / 3);
+    let base = Outcome {
+        case: case.name.clone(),
+        model: model.config.name.clone(),
+        particles,
+        frames: case.frames,
+        frames_reached: 0,
+        diverged_at: None,
+        reason: None,
+        kinetic_energy_drift: None,
+        extent_drift: None,
+        ms_per_frame: 0.0,
+    };
+    let initial: Vec<&[f32]> = case.initial.iter().map(|f| f.as_slice()).collect();
+    let r = match catch_unwind(AssertUnwindSafe(|| rollout(model, &case.statics, &initial, case.frames, BlowUpLimits::default()))) {
+        Ok(r) => r,
+        Err(panic) => {
+            let message = panic.downcast_ref::<String>().cloned().or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()));
+            return Outcome { reason: Some(format!("panicked: {}", message.unwrap_or_default())), ..base };
+        }
+    };
+    let given = initial.len();
+    let (first, last) = (given.min(r.frames - 1), r.frames - 1);
+    let ke = |t: usize| (particles > 0 && t >= 1).then(|| kinetic_energy(r.frame(t), r.frame(t - 1)));
+    Outcome {
+        frames_reached: r.frames,
+        diverged_at: r.blow_up.as_ref().map(|b| b.frame()),
+        reason: r.blow_up.as_ref().map(|b| b.to_string()),
+        kinetic_energy_drift: relative(ke(last), ke(first)),
+        extent_drift: relative(diagonal(r.frame(last)), diagonal(r.frame(first))),
+        ms_per_frame: 1e3 * r.step_seconds.iter().sum::<f64>() / r.step_seconds.len().max(1) as f64,
+        ..base
+    }
+}
+
+fn window(scene: &EvalScene, m: usize) -> Vec<Vec<f32>> {
+    (0..=m).map(|t| scene.frame(t).to_vec()).collect()
+}
+
+fn map_points(frames: &mut [Vec<f32>], f: impl Fn(usize, usize, &mut [f32])) {
+    for (t, frame) in frames.iter_mut().enumerate() {
+        for (i, p) in frame.chunks_exact_mut(3).enumerate() {
+            f(t, i, p);
+        }
+    }
+}
+
+fn bounds(frame: &[f32]) -> ([f32; 3], [f32; 3]) {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in frame.chunks_exact(3) {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (lo, hi)
+}
+
+/// The suite's cases built from one validation scene (and optionally a 10x-particle one):
+/// `frames` frames each, the long rollout `long_frames`.
+pub fn cases(scene: &EvalScene, large: Option<&EvalScene>, m: usize, frames: usize, long_frames: usize) -> Vec<Case> {
+    let start = window(scene, m);
+    let statics = || scene.statics.clone();
+    let mut out = vec![Case { name: format!("long rollout ({long_frames} frames)"), statics: statics(), initial: start.clone(), frames: long_frames }];
+    if let Some(large) = large {
+        out.push(Case {
+            name: format!("10x particles ({})", large.particles),
+            statics: large.statics.clone(),
+            initial: window(large, m),
+            frames,
+        });
+    }
+    // Against the walls: the cloud moved to touch the floor and the x = min wall.
+    let (lo, _) = bounds(&start[m]);
+    let (dmin, eps) = (scene.statics.domain_min, 1e-4);
+    let mut walls = start.clone();
+    map_points(&mut walls, |_, _, p| {
+        p[0] += dmin[0] + eps - lo[0];
+        p[1] += dmin[1] + eps - lo[1];
+    });
+    out.push(Case { name: "packed against walls".into(), statics: statics(), initial: walls, frames });
+    // On an obstacle: the cloud's lowest point set on the highest upward-facing obstacle cell.
+    let top = scene
+        .statics
+        .normal_grid
+        .cells
+        .iter()
+        .zip(&scene.statics.normal_grid.normals)
+        .filter(|(_, n)| n[1] > 0.7)
+        .max_by_key(|(c, _)| c[1])
+        .map(|(c, _)| c.map(|v| (v as f32 + 0.5) * scene.statics.normal_grid.cell_size));
+    if let Some(top) = top {
+        let (lo, hi) = bounds(&start[m]);
+        let centre = [(lo[0] + hi[0]) / 2.0, (lo[2] + hi[2]) / 2.0];
+        let mut on = start.clone();
+        map_points(&mut on, |_, _, p| {
+            p[0] += top[0] - centre[0];
+            p[1] += top[1] + eps - lo[1];
+            p[2] += top[2] - centre[1];
+        });
+        out.push(Case { name: "packed on an obstacle".into(), statics: statics(), initial: on, frames });
+    }
+    // Fast: 0.03 of the domain per frame sideways (~1.8 m/s) on top of the motion, 5x the
+    // quick set's typical speed.
+    let mut fast = start.clone();
+    map_points(&mut fast, |t, _, p| {
+        let dt = t as f32 - m as f32;
+        p[0] += 0.03 * dt;
+        p[2] -= 0.02 * dt;
+    });
+    out.push(Case { name: "high initial speed".into(), statics: statics(), initial: fast, frames });
+    let mut single_statics = statics();
+    single_statics.types.truncate(1);
+    out.push(Case { name: "single particle".into(), statics: single_statics, initial: start.iter().map(|f| f[..3].to_vec()).collect(), frames });
+    let mut empty_statics = statics();
+    empty_statics.types.clear();
+    out.push(Case { name: "empty scene".into(), statics: empty_statics, initial: vec![Vec::new(); m + 1], frames });
+    // Far away: everything moved by a whole number of MPM cells (the normal grid's too).
+    let shift_cells = [6400i32, -3200, 12800];
+    let cell = scene.statics.normal_grid.cell_size;
+    let shift = shift_cells.map(|c| c as f32 * cell);
+    let mut far_statics = statics();
+    far_statics.domain_min = std::array::from_fn(|k| far_statics.domain_min[k] + shift[k]);
+    far_statics.domain_max = std::array::from_fn(|k| far_statics.domain_max[k] + shift[k]);
+    far_statics.normal_grid = dataset::NormalGrid::from_cells(
+        cell,
+        scene.statics.normal_grid.cells.iter().map(|c| std::array::from_fn(|k| c[k] + shift_cells[k])).collect(),
+        scene.statics.normal_grid.normals.clone(),
+    );
+    far_statics.obstacle_surface = scene.statics.obstacle_surface.iter().map(|p| std::array::from_fn(|k| p[k] + shift[k])).collect();
+    let mut far = start.clone();
+    map_points(&mut far, |_, _, p| (0..3).for_each(|k| p[k] += shift[k]));
+    out.push(Case { name: format!("far from the origin (+{shift:?})"), statics: far_statics, initial: far, frames });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use models::{Architecture, Device, ModelConfig, Normaliser, ObstacleInput};
+
+    #[test]
+    fn every_extreme_case_ends_with_a_verdict_and_none_crashes() {
+        let tmp = tempfile::tempdir().unwrap();
+        let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 1, 1, 300, 12).unwrap();
+        let scene = dataset::Scene::read(&tmp.path().join(&manifest.valid[0])).unwrap();
+        let config = ModelConfig {
+            name: "tiny".into(),
+            architecture: Architecture::Hgn,
+            latent: 8,
+            levels: 2,
+            message_passing: 1,
+            obstacles: ObstacleInput::None,
+            type_embedding: 2,
+            history: 3,
+            radius: 0.05,
+            wall_clamp_radii: 8.0,
+            ghost_range_radii: 10.0,
+        };
+        tch::manual_seed(0);
+        let model = LearnedSimulator::new(config, Normaliser::from_stats(&manifest.stats), Device::Cpu);
+        let s = EvalScene::of(scene);
+        let cases = cases(&s, None, 3, 8, 20);
+        let names: Vec<&str> = cases.iter().map(|c| c.name.as_str()).collect();
+        assert!(names.contains(&"empty scene") && names.contains(&"single particle"), "{names:?}");
+        for c in &cases {
+            let o = run_case(&model, c);
+            assert!(o.reason.is_none() || o.diverged_at.is_some(), "{}: {}", c.name, o.verdict());
+            assert!(o.frames_reached >= 4, "{}: the given frames are kept", c.name);
+            if c.name == "empty scene" {
+                assert_eq!((o.particles, o.verdict().as_str()), (0, "survived"));
+            }
+        }
+    }
+}

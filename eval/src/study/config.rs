@@ -1,0 +1,211 @@
+//! The bench config (`configs/bench/*.toml`): which datasets, which models with which training
+//! budgets, and how much of each measurement the study makes. `quick` is `make bench`; `paper`
+//! is the same study at the paper's size.
+
+use std::path::PathBuf;
+
+use dataset::config_file::ConfigFile;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BenchConfig {
+    /// Names the results folder (`results/<name>`).
+    pub name: String,
+    pub datasets: Datasets,
+    /// The datasets the models train on: "obstacles", "no-obstacles" or both.
+    pub train_on: Vec<DatasetKind>,
+    pub models: Vec<ModelEntry>,
+    pub accuracy: AccuracyPlan,
+    pub timing: TimingPlan,
+    pub solver: SolverPlan,
+    pub sweep: SweepPlan,
+    pub scaling: ScalingPlan,
+    pub stability: StabilityPlan,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DatasetKind {
+    Obstacles,
+    NoObstacles,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Datasets {
+    pub obstacles: PathBuf,
+    pub no_obstacles: PathBuf,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelEntry {
+    /// Model config (configs/model/*.toml).
+    pub config: PathBuf,
+    /// Training budget (configs/train/*.toml).
+    pub budget: PathBuf,
+    /// Accuracy: at most this many scenes per split (default: `accuracy.scenes`).
+    #[serde(default)]
+    pub eval_scenes: Option<usize>,
+    /// Accuracy: frames of each rollout, the given ones included (default: the full horizon).
+    #[serde(default)]
+    pub eval_frames: Option<usize>,
+    /// Whether the stability suite runs this model (a model seconds a frame would take hours).
+    #[serde(default = "yes")]
+    pub stability: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AccuracyPlan {
+    pub splits: Vec<String>,
+    pub scenes: usize,
+    /// One-step MSE over every N-th frame.
+    pub frame_stride: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingPlan {
+    pub scenes: usize,
+    /// Every N-th frame of those scenes.
+    pub stride: usize,
+    pub seconds_per_phase: f64,
+    /// Model configs timed on each dataset; the ghost-particle GNS only where obstacles are.
+    pub models: Vec<PathBuf>,
+}
+
+/// The MPM against HGN on scenes with `groups_factor` times the particle groups.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverPlan {
+    pub groups_factor: usize,
+    pub scenes: u32,
+    pub frames: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepPlan {
+    /// Training budget of every sweep point (the trained models are on the plot too).
+    pub budget: PathBuf,
+    /// Variants of the first model: a name and the settings that differ.
+    pub variants: Vec<SweepVariant>,
+    /// The MPM at coarser settings, against the dataset's own.
+    pub mpm: Vec<MpmVariant>,
+    /// Validation scenes the sweep's errors are taken on, and rollout frames.
+    pub scenes: usize,
+    pub rollout_frames: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepVariant {
+    pub name: String,
+    #[serde(default)]
+    pub message_passing: Option<usize>,
+    #[serde(default)]
+    pub levels: Option<usize>,
+    #[serde(default)]
+    pub latent: Option<i64>,
+}
+
+/// The solver with a larger CFL number (fewer substeps) and/or a coarser grid; particles stay
+/// where they were (the particles per cell follow the grid).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpmVariant {
+    pub name: String,
+    #[serde(default)]
+    pub cfl: Option<f32>,
+    #[serde(default)]
+    pub grid_resolution: Option<u32>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScalingPlan {
+    /// Particle counts (in the unit domain).
+    pub particles: Vec<usize>,
+    /// Domain sides at `extent_particles` particles.
+    pub extents: Vec<f32>,
+    pub extent_particles: usize,
+    /// Obstacles per scene (each a small dataset generated for it).
+    pub obstacles: Vec<usize>,
+    /// Timed frames per point.
+    pub frames: usize,
+    /// A point whose previous size predicts more than this many seconds a frame is skipped.
+    pub max_seconds_per_frame: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StabilityPlan {
+    /// The long rollout is this many times the dataset's horizon.
+    pub long_factor: usize,
+    /// Frames of every other case.
+    pub frames: usize,
+}
+
+impl ConfigFile for BenchConfig {
+    fn check(&self) -> Result<(), String> {
+        if self.name.is_empty() || self.name.contains(['/', '\\']) {
+            return Err(format!("name {:?} must be a plain folder name", self.name));
+        }
+        if self.models.is_empty() {
+            return Err("models: at least one model".into());
+        }
+        if self.train_on.is_empty() {
+            return Err("train_on: at least one dataset".into());
+        }
+        for s in &self.accuracy.splits {
+            if dataset::Split::parse(s).is_none() {
+                return Err(format!("accuracy.splits: {s:?} is not train, valid or test"));
+            }
+        }
+        for (what, v) in [
+            ("accuracy.scenes", self.accuracy.scenes),
+            ("accuracy.frame_stride", self.accuracy.frame_stride),
+            ("timing.scenes", self.timing.scenes),
+            ("timing.stride", self.timing.stride),
+            ("solver.groups_factor", self.solver.groups_factor),
+            ("solver.frames", self.solver.frames),
+            ("sweep.scenes", self.sweep.scenes),
+            ("scaling.frames", self.scaling.frames),
+            ("stability.long_factor", self.stability.long_factor),
+            ("stability.frames", self.stability.frames),
+        ] {
+            if v == 0 {
+                return Err(format!("{what} must be at least 1"));
+            }
+        }
+        if self.solver.scenes == 0 {
+            return Err("solver.scenes must be at least 1".into());
+        }
+        if self.scaling.particles.is_empty() || self.scaling.particles.contains(&0) {
+            return Err("scaling.particles: one or more counts above 0".into());
+        }
+        if self.scaling.extents.iter().any(|&e| !(e >= 1.0)) {
+            return Err("scaling.extents: sides of at least 1 (the unit domain)".into());
+        }
+        for v in &self.sweep.mpm {
+            if v.cfl.is_some_and(|c| !(c > 0.0 && c <= 1.0)) {
+                return Err(format!("sweep.mpm {:?}: cfl must be in (0, 1]", v.name));
+            }
+            if v.grid_resolution.is_some_and(|g| ![32, 64].contains(&g)) {
+                return Err(format!("sweep.mpm {:?}: grid_resolution must be 32 or 64 (the particles must stay put)", v.name));
+            }
+        }
+        let mut names: Vec<&str> = self.sweep.variants.iter().map(|v| v.name.as_str()).chain(self.sweep.mpm.iter().map(|v| v.name.as_str())).collect();
+        names.sort();
+        if names.windows(2).any(|w| w[0] == w[1]) {
+            return Err("sweep: variant names must differ".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,441 @@
+//! The study's measurement stages: accuracy, timing, the solver comparison, the sweep, scaling
+//! and stability. Each returns the record its stage stores.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use dataset::config_file::ConfigFile;
+use dataset::{triples, Manifest, Scene, Split};
+use models::metrics::{mean, mean_squared_error, EvalScene};
+use models::rollout::{rollout, rollout_scene, BlowUpLimits};
+use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, ObstacleInput};
+use serde::{Deserialize, Serialize};
+
+use super::derive::{self, derived, get_int, set, validation_only};
+use super::{DatasetKind, Study, TrainedRun};
+use crate::accuracy::{accuracy, Accuracy, AccuracyOptions};
+use crate::bench_models::{self, ModelsBench};
+use crate::scaling::{self, cloud, time_point};
+use crate::stability::{self, Outcome};
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AccuracyRecord {
+    pub dataset_kind: DatasetKind,
+    pub accuracy: Accuracy,
+    /// The first scene's rollout, written as a scene file (for renders and VTK export).
+    pub rollout_file: Option<PathBuf>,
+    pub truth_file: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SolverScene {
+    pub scene: String,
+    pub particles: usize,
+    pub frames: usize,
+    /// One worker, one Taichi thread.
+    pub mpm_cpu_seconds_per_frame: Option<f64>,
+    pub mpm_substeps_per_frame: f64,
+    pub model_ms_per_frame: f64,
+    pub model_frames_reached: usize,
+    pub model_rollout_mse: f64,
+    pub blow_up: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SolverRecord {
+    pub groups_factor: usize,
+    pub model: String,
+    pub model_threads: usize,
+    pub dataset_dir: PathBuf,
+    pub scenes: Vec<SolverScene>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SweepPoint {
+    pub name: String,
+    /// "learned" or "mpm".
+    pub family: String,
+    pub settings: String,
+    pub ms_per_frame: Option<f64>,
+    /// Position MSE against the reference MPM over the same frames.
+    pub rollout_mse: Option<f64>,
+    pub one_step_mse: Option<f64>,
+    pub note: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SweepRecord {
+    pub scenes: usize,
+    pub rollout_frames: usize,
+    pub points: Vec<SweepPoint>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ScalingRecord {
+    pub points: Vec<scaling::Point>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StabilityRecord {
+    pub outcomes: Vec<Outcome>,
+}
+
+fn load_run(run: &TrainedRun, device: tch::Device) -> Result<LearnedSimulator> {
+    let best = run.run_dir.join("best");
+    let dir = if best.is_dir() { best } else { run.run_dir.join("last") };
+    Ok(LearnedSimulator::load(&dir, device)?)
+}
+
+impl Study {
+    /// The model the single-model stages use: the first trained on obstacles (else the first).
+    fn main_run<'a>(&self, runs: &'a [TrainedRun]) -> &'a TrainedRun {
+        runs.iter().find(|r| r.dataset_kind == DatasetKind::Obstacles).unwrap_or(&runs[0])
+    }
+
+    fn reference_dir(&self) -> Result<PathBuf> {
+        self.dataset_dir(DatasetKind::Obstacles)
+    }
+
+    pub(super) fn accuracy(&self, runs: &[TrainedRun]) -> Result<Vec<AccuracyRecord>> {
+        let mut out = Vec::new();
+        for run in runs {
+            let entry = self.cfg.models.iter().find(|m| m.config == run.config).expect("a run of a configured model");
+            for split in &self.cfg.accuracy.splits {
+                let key = format!("accuracy-{}-{}-{split}", run.dataset_kind.label(), run.model);
+                out.push(self.stage(&key, || {
+                    let model = load_run(run, self.opts.device)?;
+                    let split = Split::parse(split).expect("checked with the config");
+                    let opts = AccuracyOptions {
+                        split,
+                        scenes: entry.eval_scenes.unwrap_or(self.cfg.accuracy.scenes),
+                        frame_stride: self.cfg.accuracy.frame_stride,
+                        rollout_frames: entry.eval_frames,
+                        keep_rollouts: 1,
+                        ..Default::default()
+                    };
+                    let mut a = accuracy(&model, &run.dataset_dir, &opts)?;
+                    let (mut rollout_file, mut truth_file) = (None, None);
+                    if let Some((name, r)) = a.rollouts.pop() {
+                        let manifest = Manifest::read(&run.dataset_dir)?;
+                        let index: usize = name.rsplit('/').next().and_then(|i| i.parse().ok()).unwrap_or(0);
+                        let truth_path = run.dataset_dir.join(&manifest.split(split)[index]);
+                        let truth = Scene::read(&truth_path)?;
+                        let file = self.dir.join("rollouts").join(format!("{}-{}-{}.h5", run.dataset_kind.label(), run.model, name.replace('/', "-")));
+                        std::fs::create_dir_all(file.parent().expect("a folder"))?;
+                        rollout_scene(&truth, &r, &run.model).write(&file)?;
+                        (rollout_file, truth_file) = (Some(file), Some(truth_path));
+                    }
+                    for s in &a.scenes {
+                        self.log(&format!("  {} {}: one-step {:.3e}, rollout {:.3e} ({}/{} frames)", run.model, s.scene, s.one_step_mse, s.rollout_mse, s.frames_reached, s.frames));
+                    }
+                    Ok(AccuracyRecord { dataset_kind: run.dataset_kind, accuracy: a, rollout_file, truth_file })
+                })?);
+            }
+        }
+        Ok(out)
+    }
+
+    pub(super) fn timing(&self) -> Result<ModelsBench> {
+        self.stage("timing", || {
+            let mut cases = Vec::new();
+            for kind in [DatasetKind::NoObstacles, DatasetKind::Obstacles] {
+                let data = self.dataset_dir(kind)?;
+                for path in &self.cfg.timing.models {
+                    let c = ModelConfig::load(path)?;
+                    let wants_obstacles = c.obstacles == ObstacleInput::GhostParticles;
+                    if !wants_obstacles || kind == DatasetKind::Obstacles {
+                        cases.push(bench_models::Case { dataset: data.clone(), model: path.clone() });
+                    }
+                }
+            }
+            let gflops = crate::matmul::matmul_gflops(2048, 5, self.opts.device);
+            self.log(&format!("matmul 2048^3 on {} threads: {gflops:.0} GFLOP/s", self.opts.threads));
+            let opts = bench_models::BenchOptions {
+                cases,
+                scenes: self.cfg.timing.scenes,
+                stride: self.cfg.timing.stride,
+                seconds_per_phase: self.cfg.timing.seconds_per_phase,
+                threads: self.opts.threads,
+                device: self.opts.device_arg.clone(),
+                exe: self.opts.exe.clone(),
+                out_dir: self.dir.join("timing"),
+            };
+            Ok(bench_models::run(&opts, gflops, |l| self.log(l)))
+        })
+    }
+
+    /// The MPM against the main model on scenes with `groups_factor` times the groups. Returns
+    /// that dataset's folder for the stability suite.
+    pub(super) fn solver(&self, runs: &[TrainedRun]) -> Result<Option<PathBuf>> {
+        let plan = &self.cfg.solver;
+        let record = self.stage("solver", || {
+            let base = &self.cfg.datasets.obstacles;
+            let groups = derive::read_table(base).map(|t| get_int(&t, "scene.groups").unwrap_or(4))?;
+            let name = format!("{}-{}x-groups", derive::dataset_name(base)?, plan.groups_factor);
+            let config = derived(base, &self.dir.join("configs"), &name, |t| {
+                validation_only(t, plan.scenes, plan.frames);
+                set(t, "scene.groups", groups * plan.groups_factor as i64);
+            })?;
+            let data = self.generate(&config)?;
+            let run = self.main_run(runs);
+            let model = load_run(run, self.opts.device)?;
+            let m = model.config.history;
+            let manifest = Manifest::read(&data)?;
+            let mut scenes = Vec::new();
+            for rel in manifest.split(Split::Valid) {
+                let scene = Scene::read(&data.join(rel))?;
+                let cpu = scene.header.solver_cpu_seconds_per_frame;
+                let substeps = scene.substeps.iter().skip(1).map(|&s| s as f64).sum::<f64>() / (scene.header.frames - 1) as f64;
+                let s = EvalScene::of(scene);
+                let r = rollout(&model, &s.statics, &s.window(m, m), s.frames, BlowUpLimits::default());
+                let errors = models::metrics::position_errors(&r, &s, m + 1);
+                let ms = 1e3 * mean(&r.step_seconds);
+                self.log(&format!("  {}: {} particles, MPM {:.2} CPU-s/frame, {} {ms:.0} ms/frame", s.name, s.particles, cpu.unwrap_or(f64::NAN), run.model));
+                scenes.push(SolverScene {
+                    scene: s.name.clone(),
+                    particles: s.particles,
+                    frames: s.frames,
+                    mpm_cpu_seconds_per_frame: cpu,
+                    mpm_substeps_per_frame: substeps,
+                    model_ms_per_frame: ms,
+                    model_frames_reached: r.frames,
+                    model_rollout_mse: mean(&errors),
+                    blow_up: r.blow_up.map(|b| b.to_string()),
+                });
+            }
+            Ok(SolverRecord { groups_factor: plan.groups_factor, model: run.model.clone(), model_threads: self.opts.threads, dataset_dir: data, scenes })
+        })?;
+        Ok(Some(record.dataset_dir))
+    }
+
+    pub(super) fn sweep(&self, runs: &[TrainedRun]) -> Result<SweepRecord> {
+        let plan = &self.cfg.sweep;
+        let main = self.main_run(runs);
+        let reference = self.reference_dir()?;
+        let eval_opts = AccuracyOptions {
+            split: Split::Valid,
+            scenes: plan.scenes,
+            frame_stride: self.cfg.accuracy.frame_stride,
+            rollout_frames: Some(plan.rollout_frames),
+            ..Default::default()
+        };
+        let learned = |name: &str, settings: String, model: &LearnedSimulator| -> Result<SweepPoint> {
+            let a = accuracy(model, &reference, &eval_opts)?;
+            let blown = a.scenes.iter().filter(|s| s.blow_up.is_some()).count();
+            Ok(SweepPoint {
+                name: name.into(),
+                family: "learned".into(),
+                settings,
+                ms_per_frame: Some(mean(&a.scenes.iter().map(|s| s.ms_per_frame).collect::<Vec<_>>())),
+                rollout_mse: Some(mean(&a.scenes.iter().map(|s| s.rollout_mse).collect::<Vec<_>>())),
+                one_step_mse: Some(mean(&a.scenes.iter().map(|s| s.one_step_mse).collect::<Vec<_>>())),
+                note: (blown > 0).then(|| format!("{blown} of {} rollouts blew up (measured up to it)", a.scenes.len())),
+            })
+        };
+        let describe = |c: &ModelConfig| format!("M={} L={} width={}", c.message_passing, c.levels, c.latent);
+        let mut points = Vec::new();
+        // The trained models first, on the same frames.
+        for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind) {
+            points.push(self.stage(&format!("sweep-trained-{}", run.model), || {
+                let model = load_run(run, self.opts.device)?;
+                let settings = match model.config.architecture {
+                    Architecture::Hgn => describe(&model.config),
+                    Architecture::Gns => format!("GNS, {} steps, width {}", model.config.message_passing, model.config.latent),
+                };
+                learned(&run.model, format!("{settings} (trained budget)"), &model)
+            })?);
+        }
+        let base_config = &main.config;
+        for v in &plan.variants {
+            points.push(self.stage(&format!("sweep-{}", v.name), || {
+                let config = derived(base_config, &self.dir.join("configs"), &v.name, |t| {
+                    if let Some(x) = v.message_passing {
+                        set(t, "message_passing", x as i64);
+                    }
+                    if let Some(x) = v.levels {
+                        set(t, "levels", x as i64);
+                    }
+                    if let Some(x) = v.latent {
+                        set(t, "latent", x);
+                    }
+                })?;
+                let run_dir = self.dir.join("runs").join("sweep").join(&v.name);
+                self.train(&config, &plan.budget, &main.dataset_dir, &run_dir)?;
+                let run = TrainedRun { run_dir, config, model: v.name.clone(), ..main.clone() };
+                let model = load_run(&run, self.opts.device)?;
+                learned(&v.name, format!("{} (sweep budget)", describe(&model.config)), &model)
+            })?);
+        }
+        let base = &self.cfg.datasets.obstacles;
+        let base_name = derive::dataset_name(base)?;
+        let ref_manifest = Manifest::read(&reference)?;
+        points.push(self.stage("sweep-mpm-reference", || {
+            let cpu: Vec<f64> = ref_manifest
+                .split(Split::Valid)
+                .iter()
+                .take(plan.scenes)
+                .map(|rel| Scene::read_header(&reference.join(rel)).map(|h| h.solver_cpu_seconds_per_frame))
+                .collect::<Result<Vec<_>, _>>()?
+                .into_iter()
+                .flatten()
+                .collect();
+            Ok(SweepPoint {
+                name: "mpm (reference)".into(),
+                family: "mpm".into(),
+                settings: "the dataset's solver settings".into(),
+                ms_per_frame: (!cpu.is_empty()).then(|| 1e3 * mean(&cpu)),
+                // (The reference scenes' own solver time, from their files.)
+                rollout_mse: Some(0.0),
+                one_step_mse: None,
+                note: Some("the ground truth: zero error by definition".into()),
+            })
+        })?);
+        for v in &plan.mpm {
+            points.push(self.stage(&format!("sweep-mpm-{}", v.name), || {
+                let name = format!("{base_name}-mpm-{}", v.name);
+                let base_table = derive::read_table(base)?;
+                let config = derived(base, &self.dir.join("configs"), &name, |t| {
+                    validation_only(t, plan.scenes as u32, plan.rollout_frames);
+                    if let Some(c) = v.cfl {
+                        set(t, "solver.cfl", c as f64);
+                    }
+                    if let Some(g) = v.grid_resolution {
+                        // The same particles: per-cell count and clearance follow the cell size.
+                        let ratio = 64 / g as i64;
+                        let ppc = get_int(&base_table, "scene.particles_per_cell").unwrap_or(8);
+                        set(t, "solver.grid_resolution", g as i64);
+                        set(t, "scene.particles_per_cell", ppc * ratio.pow(3));
+                        set(t, "scene.clearance_cells", 1.0 / ratio as f64);
+                    }
+                })?;
+                let settings = format!("cfl {}, grid {}^3", v.cfl.map_or("as dataset".into(), |c| c.to_string()), v.grid_resolution.unwrap_or(64));
+                let point = |ms, mse, note| SweepPoint { name: v.name.clone(), family: "mpm".into(), settings: settings.clone(), ms_per_frame: ms, rollout_mse: mse, one_step_mse: None, note };
+                let data = match self.generate(&config) {
+                    Ok(d) => d,
+                    Err(e) => return Ok(point(None, None, Some(format!("diverged or failed: {e:#}")))),
+                };
+                let manifest = Manifest::read(&data)?;
+                let (mut errors, mut cpu) = (Vec::new(), Vec::new());
+                for (rel, ref_rel) in manifest.split(Split::Valid).iter().zip(ref_manifest.split(Split::Valid)) {
+                    let (a, b) = (Scene::read(&data.join(rel))?, Scene::read(&reference.join(ref_rel))?);
+                    if a.header.particles != b.header.particles || a.frame(0).iter().zip(b.frame(0)).any(|(x, y)| (x - y).abs() > 1e-6) {
+                        return Ok(point(None, None, Some(format!("{}: other initial particles than the reference; not comparable", rel.display()))));
+                    }
+                    let m = main_history(runs);
+                    for t in m + 1..a.header.frames.min(b.header.frames) {
+                        errors.push(mean_squared_error(&triples(a.frame(t)), &triples(b.frame(t))));
+                    }
+                    cpu.extend(a.header.solver_cpu_seconds_per_frame.map(|c| 1e3 * c));
+                }
+                Ok(point((!cpu.is_empty()).then(|| mean(&cpu)), Some(mean(&errors)), None))
+            })?);
+        }
+        Ok(SweepRecord { scenes: plan.scenes, rollout_frames: plan.rollout_frames, points })
+    }
+
+    pub(super) fn scaling(&self, runs: &[TrainedRun]) -> Result<ScalingRecord> {
+        let plan = &self.cfg.scaling;
+        let main = self.main_run(runs);
+        let mut points = Vec::new();
+        let mut learned: Vec<&TrainedRun> = vec![main];
+        learned.extend(runs.iter().filter(|r| r.dataset_kind == main.dataset_kind && r.model != main.model && ModelConfig::load(&r.config).is_ok_and(|c| c.architecture == Architecture::Gns)).take(1));
+        for run in learned {
+            points.extend(self.stage(&format!("scaling-{}", run.model), || {
+                let model = load_run(run, self.opts.device)?;
+                let m = model.config.history;
+                let mut out = Vec::new();
+                let mut last: Option<(usize, f64)> = None;
+                for &n in &plan.particles {
+                    let (statics, frames) = cloud(n, 1.0, m, 11);
+                    let predicted = last.map(|(n0, ms)| ms / 1e3 * n as f64 / n0 as f64);
+                    let p = time_point(&model, &statics, &frames, plan.frames, ("particles", n as f64), predicted, plan.max_seconds_per_frame);
+                    self.log(&format!("  {} at {n} particles: {}", run.model, p.ms_per_frame.map_or_else(|| p.note.clone().unwrap_or_default(), |ms| format!("{ms:.0} ms/frame"))));
+                    if let Some(ms) = p.ms_per_frame {
+                        last = Some((n, ms));
+                    }
+                    out.push(p);
+                }
+                let n = plan.extent_particles;
+                for &e in &plan.extents {
+                    let (statics, frames) = cloud(n, e, m, 12);
+                    let p = time_point(&model, &statics, &frames, plan.frames, ("extent", e as f64), None, plan.max_seconds_per_frame);
+                    self.log(&format!("  {} at extent {e}: {:?} ms/frame", run.model, p.ms_per_frame.map(|v| v.round())));
+                    out.push(p);
+                }
+                Ok(out)
+            })?);
+        }
+        // Obstacle count: a one-scene dataset each; HGN against the ghost-particle GNS.
+        let ghost = self.cfg.timing.models.iter().find(|p| ModelConfig::load(p).is_ok_and(|c| c.obstacles == ObstacleInput::GhostParticles)).cloned();
+        let base = &self.cfg.datasets.obstacles;
+        let base_name = derive::dataset_name(base)?;
+        for &k in &plan.obstacles {
+            points.extend(self.stage(&format!("scaling-obstacles-{k}"), || {
+                let m = main_history(runs);
+                let name = format!("{base_name}-{k}-obstacles");
+                let config = derived(base, &self.dir.join("configs"), &name, |t| {
+                    validation_only(t, 1, m + 2);
+                    set(t, "scene.obstacles", k as i64);
+                })?;
+                let data = self.generate(&config)?;
+                let manifest = Manifest::read(&data)?;
+                let s = EvalScene::of(Scene::read(&data.join(&manifest.valid[0]))?);
+                let frames: Vec<Vec<f32>> = s.window(m, m).into_iter().map(|f| f.to_vec()).collect();
+                let mut out = Vec::new();
+                let mut models = vec![load_run(main, self.opts.device)?];
+                if let Some(path) = &ghost {
+                    let config = ModelConfig::load(path)?;
+                    tch::manual_seed(0);
+                    models.push(LearnedSimulator::new(config, Normaliser::from_stats(&manifest.stats), self.opts.device));
+                }
+                for model in &models {
+                    let frames_timed = if model.config.obstacles == ObstacleInput::GhostParticles { 1 } else { plan.frames };
+                    let p = time_point(model, &s.statics, &frames, frames_timed, ("obstacles", k as f64), None, plan.max_seconds_per_frame);
+                    self.log(&format!("  {} with {k} obstacles: {:?} ms/frame, {} nodes", model.config.name, p.ms_per_frame.map(|v| v.round()), p.nodes));
+                    out.push(p);
+                }
+                Ok(out)
+            })?);
+        }
+        Ok(ScalingRecord { points })
+    }
+
+    pub(super) fn stability(&self, runs: &[TrainedRun], large: Option<&Path>) -> Result<StabilityRecord> {
+        let plan = &self.cfg.stability;
+        let main = self.main_run(runs);
+        let mut outcomes = Vec::new();
+        for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind) {
+            let entry = self.cfg.models.iter().find(|m| m.config == run.config).expect("a configured model");
+            if !entry.stability {
+                continue;
+            }
+            outcomes.extend(self.stage(&format!("stability-{}", run.model), || {
+                let model = load_run(run, self.opts.device)?;
+                let m = model.config.history;
+                let manifest = Manifest::read(&run.dataset_dir)?;
+                let scene = EvalScene::of(Scene::read(&run.dataset_dir.join(&manifest.valid[0])).context("the stability suite starts from valid/0")?);
+                let large_scene = match large {
+                    Some(dir) => {
+                        let lm = Manifest::read(dir)?;
+                        Some(EvalScene::of(Scene::read(&dir.join(&lm.valid[0]))?))
+                    }
+                    None => None,
+                };
+                let cases = stability::cases(&scene, large_scene.as_ref(), m, plan.frames, plan.long_factor * scene.frames);
+                let mut out = Vec::new();
+                for c in &cases {
+                    let o = stability::run_case(&model, c);
+                    self.log(&format!("  {} / {}: {}", run.model, c.name, o.verdict()));
+                    out.push(o);
+                }
+                Ok(out)
+            })?);
+        }
+        Ok(StabilityRecord { outcomes })
+    }
+}
+
+/// The history length every configured model shares (the paper's m = 5).
+fn main_history(runs: &[TrainedRun]) -> usize {
+    runs.first().and_then(|r| ModelConfig::load(&r.config).ok()).map_or(5, |c| c.history)
+}

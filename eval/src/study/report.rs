@@ -1,0 +1,454 @@
+//! `results/<name>/REPORT.md` with its tables (CSV, Parquet, markdown) and figures (PNG, SVG),
+//! from the stage results alone: `make figures` calls this without recomputing anything.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use dataset::{triples, Scene};
+use serde::de::DeserializeOwned;
+
+use super::measure::{AccuracyRecord, SolverRecord, SweepPoint};
+use super::TrainedRun;
+use crate::accuracy::HORIZONS;
+use crate::bench_models::ModelsBench;
+use crate::figures::{self, LinePlot, Panel, Render, Series, Style};
+use crate::scaling::{log_log_slope, Point};
+use crate::stability::Outcome;
+use crate::tables::{self, Cell, TableBuilder};
+
+fn read<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a stage result of this build", path.display()))
+}
+
+/// Stage results whose key starts with `prefix`, in key order.
+fn stages<T: DeserializeOwned>(dir: &Path, prefix: &str) -> Result<Vec<T>> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir.join("stages"))
+        .with_context(|| format!("{}: no stage results (run `make bench` first)", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "json") && p.file_stem().is_some_and(|s| s.to_string_lossy().starts_with(prefix)))
+        .collect();
+    paths.sort();
+    paths.iter().map(|p| read(p)).collect()
+}
+
+fn flatten<T>(v: Vec<Vec<T>>) -> Vec<T> {
+    v.into_iter().flatten().collect()
+}
+
+struct Writer {
+    dir: PathBuf,
+    md: String,
+}
+
+impl Writer {
+    fn table(&mut self, t: TableBuilder, name: &str) -> Result<()> {
+        if t.is_empty() {
+            self.md += "_No results yet for this section._\n\n";
+            return Ok(());
+        }
+        let md = tables::write(t.build()?, &self.dir.join("tables"), name)?;
+        let _ = write!(self.md, "{md}\n(`tables/{name}.csv`, `.parquet`)\n\n");
+        Ok(())
+    }
+
+    fn figure(&mut self, f: &impl figures::Figure, stem: &str, caption: &str) -> Result<()> {
+        figures::save(f, &self.dir.join("figures"), stem).map_err(anyhow::Error::msg)?;
+        let _ = write!(self.md, "![{caption}](figures/{stem}.png)\n\n_{caption}_ (`figures/{stem}.svg`)\n\n");
+        Ok(())
+    }
+}
+
+/// Rows of a run's log.csv: (step, one_step_train, one_step_valid, rollout_train, rollout_valid).
+fn curves(run: &TrainedRun) -> Vec<[f64; 5]> {
+    let Ok(text) = std::fs::read_to_string(run.run_dir.join("log.csv")) else { return Vec::new() };
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let cols = ["step", "one_step_train", "one_step_valid", "rollout_train", "rollout_valid"].map(col);
+    lines
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let v = cols.map(|c| c.and_then(|c| f.get(c)).and_then(|s| s.parse::<f64>().ok()).unwrap_or(f64::NAN));
+            v[0].is_finite().then_some(v)
+        })
+        .collect()
+}
+
+pub fn write(dir: &Path) -> Result<PathBuf> {
+    let mut w = Writer { dir: dir.to_path_buf(), md: String::new() };
+    let name = dir.file_name().map_or("bench".into(), |n| n.to_string_lossy().into_owned());
+    let times = std::fs::read_to_string(dir.join("stages").join("times.csv")).unwrap_or_default();
+    let total: f64 = times.lines().filter_map(|l| l.rsplit(',').next()?.parse::<f64>().ok()).sum();
+    let _ = write!(
+        w.md,
+        "# hgbench report: `{name}`\n\nMade by `make bench` from `{}`; `make figures` redraws it from `stages/`. \
+         The stages took {:.0} min of measured work in all (`stages/times.csv`; the build and stages kept from an \
+         earlier run are not in it).\n\n",
+        dir.join(super::CONFIG_STAMP).display(),
+        total / 60.0
+    );
+    let runs: Vec<TrainedRun> = stages(dir, "train-")?;
+    accuracy_section(&mut w, dir, &runs)?;
+    timing_section(&mut w, dir)?;
+    solver_section(&mut w, dir)?;
+    sweep_section(&mut w, dir)?;
+    scaling_section(&mut w, dir)?;
+    stability_section(&mut w, dir)?;
+    renders_section(&mut w, dir)?;
+    let path = dir.join("REPORT.md");
+    std::fs::write(&path, &w.md).with_context(|| format!("{}", path.display()))?;
+    Ok(path)
+}
+
+fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
+    w.md += "## Accuracy\n\nOne-step MSE of the normalised acceleration and position MSE of the rollouts (the paper's), with \
+             LagrangeBench's position MSE over the first h predicted frames, the debiased Sinkhorn divergence at the last \
+             frame and the kinetic-energy error. Means over the scenes of each split.\n\n";
+    let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
+    let mut cols = vec!["dataset", "model", "split", "scenes", "frames", "one-step MSE", "rollout MSE"];
+    let horizon_names: Vec<String> = HORIZONS.iter().map(|h| format!("MSE@{h}")).collect();
+    cols.extend(horizon_names.iter().map(|s| s.as_str()));
+    cols.extend(["Sinkhorn", "KE error", "survived", "ms/frame"]);
+    let mut t = TableBuilder::new(&cols);
+    let mut per_scene = TableBuilder::new(&["dataset", "model", "split", "scene", "particles", "one-step MSE", "rollout MSE", "frames reached", "frames", "blow-up"]);
+    for r in &records {
+        let a = &r.accuracy;
+        let avg = |f: &dyn Fn(&crate::accuracy::SceneAccuracy) -> Option<f64>| -> Option<f64> {
+            let v: Vec<f64> = a.scenes.iter().filter_map(f).collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        };
+        let mut row: Vec<Cell> = vec![
+            r.dataset_kind.label().into(),
+            a.model.clone().into(),
+            a.split.clone().into(),
+            a.scenes.len().into(),
+            a.scenes.first().map(|s| s.frames).into(),
+            avg(&|s| Some(s.one_step_mse)).into(),
+            avg(&|s| Some(s.rollout_mse)).into(),
+        ];
+        for k in 0..HORIZONS.len() {
+            row.push(avg(&|s| s.horizon_mse.get(k).and_then(|h| h.1)).into());
+        }
+        let survived = a.scenes.iter().filter(|s| s.blow_up.is_none()).count();
+        row.extend([
+            avg(&|s| Some(s.sinkhorn_last)).into(),
+            avg(&|s| Some(s.kinetic_energy_error)).into(),
+            format!("{survived}/{}", a.scenes.len()).into(),
+            avg(&|s| Some(s.ms_per_frame)).into(),
+        ]);
+        t.row(row);
+        for s in &a.scenes {
+            per_scene.row(vec![
+                r.dataset_kind.label().into(),
+                a.model.clone().into(),
+                a.split.clone().into(),
+                s.scene.clone().into(),
+                s.particles.into(),
+                s.one_step_mse.into(),
+                s.rollout_mse.into(),
+                s.frames_reached.into(),
+                s.frames.into(),
+                s.blow_up.clone().unwrap_or_default().into(),
+            ]);
+        }
+    }
+    w.table(t, "accuracy")?;
+    w.md += "Per scene:\n\n";
+    w.table(per_scene, "accuracy-scenes")?;
+    w.md += "### Training curves (paper figures 6, 7, 9, 10)\n\nSolid: the fixed validation scenes; dashed: the fixed training scenes (the budget's `eval_scenes` of each).\n\n";
+    let mut kinds: Vec<_> = runs.iter().map(|r| r.dataset_kind).collect();
+    kinds.dedup();
+    for kind in kinds {
+        for (metric, cols, y) in [("one-step", (1, 2), "one-step MSE (normalised acceleration)"), ("rollout", (3, 4), "rollout position MSE")] {
+            let mut series = Vec::new();
+            for run in runs.iter().filter(|r| r.dataset_kind == kind) {
+                let rows = curves(run);
+                series.push(Series { label: format!("{} valid", run.model), points: rows.iter().map(|r| (r[0], r[cols.1])).collect(), style: Style::LineAndPoints, names: vec![] });
+                series.push(Series { label: format!("{} train", run.model), points: rows.iter().map(|r| (r[0], r[cols.0])).collect(), style: Style::Dashed, names: vec![] });
+            }
+            // Same colour for a model's two lines: pair them.
+            let plot = LinePlot {
+                title: format!("{metric} MSE during training, {} dataset", kind.label()),
+                x_label: "training step".into(),
+                y_label: y.into(),
+                log_x: false,
+                log_y: true,
+                series,
+            };
+            w.figure(&plot, &format!("curves-{}-{metric}", kind.label()), &format!("{metric} MSE against training step, {}", kind.label()))?;
+        }
+    }
+    Ok(())
+}
+
+fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
+    w.md += "## Timing and memory\n\n";
+    let path = dir.join("stages").join("timing.json");
+    if !path.exists() {
+        w.md += "_Not measured yet._\n\n";
+        return Ok(());
+    }
+    let bench: ModelsBench = read(&path)?;
+    let _ = write!(
+        w.md,
+        "Each model in its own process on {} thread(s), {}; plain 2048^3 matmul {:.0} GFLOP/s. Inference: every {}th frame \
+         of up to {} validation scenes, graph building included; training: the same on training scenes, one step per frame. \
+         Peak memory: the resident set above the process's baseline.\n\n",
+        bench.threads, bench.device, bench.matmul_gflops, bench.stride, bench.scenes
+    );
+    let mut t = TableBuilder::new(&[
+        "dataset", "model", "particles", "edges", "inference ms/frame", "inference GFLOP/s", "inference peak MiB", "training ms/step", "training GFLOP/s", "training peak MiB", "note",
+    ]);
+    for r in &bench.results {
+        let tr = r.training.as_ref();
+        t.row(vec![
+            r.dataset.clone().into(),
+            r.model.clone().into(),
+            r.particles_mean.into(),
+            r.edges_mean.into(),
+            r.inference.ms_per_frame.into(),
+            r.inference.achieved_gflops.into(),
+            r.inference.peak_mib.into(),
+            tr.map(|t| t.ms_per_frame).into(),
+            tr.map(|t| t.achieved_gflops).into(),
+            tr.and_then(|t| t.peak_mib).into(),
+            r.training_skipped.clone().or(r.inference_skipped.clone()).unwrap_or_default().into(),
+        ]);
+    }
+    w.table(t, "timing")?;
+    let mut t = TableBuilder::new(&["ratio", "here", "paper", "target", "met"]);
+    for r in bench.ratios() {
+        let target = if r.target == 0.0 { "-".to_string() } else { format!("{} {}", if r.at_least { ">=" } else { "<=" }, tables::number(r.target)) };
+        let met = match r.met() {
+            None => format!("n/a: {}", r.note),
+            Some(_) if r.target == 0.0 => "-".into(),
+            Some(true) => "yes".into(),
+            Some(false) => "no".into(),
+        };
+        t.row(vec![r.what.clone().into(), r.value.into(), r.paper.into(), target.into(), met.into()]);
+    }
+    w.table(t, "ratios")?;
+    for f in &bench.failures {
+        let _ = writeln!(w.md, "- {} on {}: {}", f.case.model.display(), f.case.dataset.display(), f.message);
+    }
+    Ok(())
+}
+
+fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
+    w.md += "## Against the solver\n\n";
+    let path = dir.join("stages").join("solver.json");
+    if !path.exists() {
+        w.md += "_Not measured yet._\n\n";
+        return Ok(());
+    }
+    let s: SolverRecord = read(&path)?;
+    let _ = write!(
+        w.md,
+        "Validation scenes with {}x the particle groups (the paper's comparison with Taichi Elements at ~40k particles). \
+         The MPM: CPU seconds per frame of one worker with one Taichi thread; {}: wall ms per frame on {} thread(s), graph \
+         building included, rolled out from the MPM's first frames.\n\n",
+        s.groups_factor, s.model, s.model_threads
+    );
+    let mut t = TableBuilder::new(&["scene", "particles", "frames", "MPM s/frame", "MPM substeps/frame", "model ms/frame", "MPM / model", "model rollout MSE", "frames reached"]);
+    for c in &s.scenes {
+        t.row(vec![
+            c.scene.clone().into(),
+            c.particles.into(),
+            c.frames.into(),
+            c.mpm_cpu_seconds_per_frame.into(),
+            c.mpm_substeps_per_frame.into(),
+            c.model_ms_per_frame.into(),
+            c.mpm_cpu_seconds_per_frame.map(|m| 1e3 * m / c.model_ms_per_frame).into(),
+            c.model_rollout_mse.into(),
+            c.model_frames_reached.into(),
+        ]);
+    }
+    w.table(t, "solver")
+}
+
+/// Points not beaten on both time and error by another.
+pub fn pareto(points: &[(f64, f64)]) -> Vec<bool> {
+    points.iter().map(|&(t, e)| !points.iter().any(|&(t2, e2)| t2 <= t && e2 <= e && (t2 < t || e2 < e))).collect()
+}
+
+fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
+    w.md += "## The speed/accuracy trade\n\nEvery point rolled out (or simulated) on the same validation scenes and frames; error: \
+             position MSE against the reference MPM; time: ms per frame (learned: wall time on all threads; MPM: CPU time of one \
+             worker). The Pareto front is the points no other beats on both.\n\n";
+    let points: Vec<SweepPoint> = stages(dir, "sweep-")?;
+    let xy: Vec<(f64, f64)> = points.iter().map(|p| (p.ms_per_frame.unwrap_or(f64::NAN), p.rollout_mse.unwrap_or(f64::NAN))).collect();
+    let valid: Vec<(f64, f64)> = xy.iter().copied().filter(|(a, b)| a.is_finite() && b.is_finite()).collect();
+    let front: Vec<bool> = xy.iter().map(|&p| p.0.is_finite() && p.1.is_finite() && pareto(&valid)[valid.iter().position(|&q| q == p).expect("kept")]).collect();
+    let mut t = TableBuilder::new(&["point", "family", "settings", "ms/frame", "rollout MSE", "one-step MSE", "Pareto front", "note"]);
+    for (p, &f) in points.iter().zip(&front) {
+        t.row(vec![
+            p.name.clone().into(),
+            p.family.clone().into(),
+            p.settings.clone().into(),
+            p.ms_per_frame.into(),
+            p.rollout_mse.into(),
+            p.one_step_mse.into(),
+            (if f { "yes" } else { "" }).into(),
+            p.note.clone().unwrap_or_default().into(),
+        ]);
+    }
+    w.table(t, "sweep")?;
+    let series_of = |family: &str, on_front: bool| -> Series {
+        let chosen: Vec<(&SweepPoint, (f64, f64))> = points.iter().zip(&xy).zip(&front).filter(|((p, _), f)| p.family == family && **f == on_front).map(|((p, &q), _)| (p, q)).collect();
+        Series {
+            label: format!("{family}{}", if on_front { ", on the front" } else { "" }),
+            points: chosen.iter().map(|c| c.1).collect(),
+            style: Style::Points,
+            names: chosen.iter().map(|c| format!("  {}", c.0.name)).collect(),
+        }
+    };
+    let mut front_line: Vec<(f64, f64)> = xy.iter().zip(&front).filter(|(q, f)| **f && q.1 > 0.0).map(|(q, _)| *q).collect();
+    front_line.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let plot = LinePlot {
+        title: "error against time per frame".into(),
+        x_label: "ms per frame".into(),
+        y_label: "rollout position MSE".into(),
+        log_x: true,
+        log_y: true,
+        series: vec![
+            series_of("learned", true),
+            series_of("learned", false),
+            series_of("mpm", true),
+            series_of("mpm", false),
+            Series { label: "Pareto front".into(), points: front_line, style: Style::Dashed, names: vec![] },
+        ],
+    };
+    w.figure(&plot, "pareto", "error against ms per frame; the reference MPM (zero error) is off the log axis")
+}
+
+fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
+    w.md += "## Scaling\n\nSynthetic clouds (cubes of particles at the datasets' spacing) for particle count and domain extent; \
+             generated one-scene datasets for obstacle count. Inference, graph building included, median of the timed frames.\n\n";
+    let points: Vec<Point> = flatten(stages(dir, "scaling-")?);
+    let mut t = TableBuilder::new(&["model", "axis", "value", "particles", "graph nodes", "graph edges", "ms/frame", "peak MiB", "note"]);
+    for p in &points {
+        t.row(vec![
+            p.model.clone().into(),
+            p.axis.clone().into(),
+            p.x.into(),
+            p.particles.into(),
+            p.nodes.into(),
+            p.edges.into(),
+            p.ms_per_frame.into(),
+            p.peak_mib.into(),
+            p.note.clone().unwrap_or_default().into(),
+        ]);
+    }
+    w.table(t, "scaling")?;
+    let mut model_names: Vec<String> = points.iter().map(|p| p.model.clone()).collect();
+    model_names.sort();
+    model_names.dedup();
+    for (axis, x_label, log_x) in [("particles", "particles", true), ("extent", "domain side (particles fixed)", true), ("obstacles", "obstacles in the scene", false)] {
+        let mut time = Vec::new();
+        let mut memory = Vec::new();
+        let mut slopes = Vec::new();
+        for m in &model_names {
+            let of: Vec<&Point> = points.iter().filter(|p| &p.model == m && p.axis == axis).collect();
+            if of.is_empty() {
+                continue;
+            }
+            let tp: Vec<(f64, f64)> = of.iter().filter_map(|p| Some((p.x, p.ms_per_frame?))).collect();
+            let mp: Vec<(f64, f64)> = of.iter().filter_map(|p| Some((p.x, p.peak_mib?))).collect();
+            let slope = if axis == "obstacles" { None } else { log_log_slope(&tp) };
+            if let Some(s) = slope {
+                slopes.push(format!("{m}: time ~ {axis}^{s:.2}"));
+            }
+            let label = match slope {
+                Some(s) => format!("{m} (slope {s:.2})"),
+                None => m.clone(),
+            };
+            time.push(Series { label: label.clone(), points: tp, style: Style::LineAndPoints, names: vec![] });
+            memory.push(Series { label: m.clone(), points: mp, style: Style::LineAndPoints, names: vec![] });
+        }
+        if time.is_empty() {
+            continue;
+        }
+        if !slopes.is_empty() {
+            let _ = writeln!(w.md, "Fitted log-log slopes against {axis}: {}.\n", slopes.join("; "));
+        }
+        let plot = LinePlot { title: format!("inference time against {axis}"), x_label: x_label.into(), y_label: "ms per frame".into(), log_x, log_y: true, series: time };
+        w.figure(&plot, &format!("scaling-{axis}-time"), &format!("inference ms per frame against {axis}"))?;
+        let plot = LinePlot { title: format!("inference peak memory against {axis}"), x_label: x_label.into(), y_label: "peak MiB above baseline".into(), log_x, log_y: true, series: memory };
+        w.figure(&plot, &format!("scaling-{axis}-memory"), &format!("inference peak memory against {axis}"))?;
+    }
+    Ok(())
+}
+
+fn stability_section(w: &mut Writer, dir: &Path) -> Result<()> {
+    w.md += "## Stability at the extremes\n\nEach case starts from a validation scene changed as named; a rollout stops where \
+             particles turn non-finite, leave the domain by half its size or cross half of it in a frame. Drifts compare the \
+             last frame reached with the first predicted one.\n\n";
+    let outcomes: Vec<Outcome> = flatten(stages(dir, "stability-")?);
+    let mut t = TableBuilder::new(&["model", "case", "particles", "frames", "verdict", "KE drift", "extent drift", "ms/frame"]);
+    for o in &outcomes {
+        t.row(vec![
+            o.model.clone().into(),
+            o.case.clone().into(),
+            o.particles.into(),
+            format!("{}/{}", o.frames_reached, o.frames).into(),
+            o.verdict().into(),
+            o.kinetic_energy_drift.into(),
+            o.extent_drift.into(),
+            o.ms_per_frame.into(),
+        ]);
+    }
+    w.table(t, "stability")
+}
+
+fn renders_section(w: &mut Writer, dir: &Path) -> Result<()> {
+    w.md += "## Renders (paper figures 1 and 8)\n\nThe first test scene: ground truth above each model's rollout, side view \
+             (x across, y up), water blue, sand ochre, snow pale cyan, obstacle surfaces grey. `harness export --format vtk \
+             --scene <file>` writes any of these files for ParaView (`rollouts/`).\n\n";
+    let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
+    let tests: Vec<&AccuracyRecord> = records.iter().filter(|r| r.accuracy.split == "test" && r.rollout_file.is_some()).collect();
+    let mut kinds: Vec<_> = tests.iter().map(|r| r.dataset_kind).collect();
+    kinds.dedup();
+    for kind in kinds {
+        let of: Vec<&&AccuracyRecord> = tests.iter().filter(|r| r.dataset_kind == kind).collect();
+        let Some(truth_path) = of[0].truth_file.as_ref() else { continue };
+        let truth = Scene::read(truth_path)?;
+        let rollouts: Vec<(String, Scene)> = of
+            .iter()
+            .filter_map(|r| Some((r.accuracy.model.clone(), Scene::read(r.rollout_file.as_ref()?).ok()?)))
+            .collect();
+        let reached = rollouts.iter().map(|r| r.1.header.frames).min().unwrap_or(truth.header.frames).min(truth.header.frames);
+        let frames: Vec<usize> = (0..4).map(|k| k * (reached - 1) / 3).collect();
+        let materials: Vec<u8> = truth.particle_type.iter().map(|m| m.code()).collect();
+        let mut panels = Vec::new();
+        for (label, scene) in std::iter::once(("ground truth".to_string(), &truth)).chain(rollouts.iter().map(|(n, s)| (n.clone(), s))) {
+            for &f in &frames {
+                panels.push(Panel { label: format!("{label}, frame {f}"), points: triples(scene.frame(f)), materials: materials.clone() });
+            }
+        }
+        // A few thousand surface samples are enough to show the shapes.
+        let step = (truth.obstacle_surface.len() / 3000).max(1);
+        let render = Render {
+            title: format!("{}/{} ({} dataset)", truth.header.split, truth.header.index, kind.label()),
+            domain_min: truth.header.domain_min,
+            domain_max: truth.header.domain_max,
+            obstacles: truth.obstacle_surface.iter().step_by(step).copied().collect(),
+            panels,
+            columns: frames.len(),
+        };
+        w.figure(&render, &format!("render-{}", kind.label()), &format!("ground truth and rollouts, {} dataset", kind.label()))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::pareto;
+
+    #[test]
+    fn the_pareto_front_keeps_only_points_nothing_beats_on_both_axes() {
+        let p = [(1.0, 5.0), (2.0, 3.0), (3.0, 4.0), (4.0, 1.0), (2.0, 3.0)];
+        assert_eq!(pareto(&p), vec![true, true, false, true, true]);
+    }
+}

@@ -1,0 +1,10 @@
+//! The checks embed libpython (generator) and link libtorch (models): rpaths to the venv's
+//! copies, passed on by those crates' build scripts (`links`).
+fn main() {
+    for var in ["DEP_HGBENCH_PYTHON_LIBDIR", "DEP_HGBENCH_TORCH_LIBDIR"] {
+        println!("cargo:rerun-if-env-changed={var}");
+        if let Ok(dir) = std::env::var(var) {
+            println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+        }
+    }
+}

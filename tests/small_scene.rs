@@ -1,0 +1,102 @@
+//! Small-scene regression checks: a tiny fixed dataset is simulated, a tiny HGN is measured
+//! untrained and trained on it, and the numbers are compared with `reference/small_scene.csv`
+//! within each row's tolerance. The MPM is bit-reproducible on one thread, so its rows are
+//! tight; training compounds float differences between CPUs, so its rows are looser. A change
+//! that breaks the physics, the features or the networks moves these numbers.
+
+use std::path::{Path, PathBuf};
+
+use dataset::config_file::ConfigFile;
+use dataset::manifest::compute_stats;
+use dataset::{Manifest, Scene, Split, SCHEMA_VERSION};
+use generator::config::{DatasetConfig, SceneId};
+use models::metrics::{one_step_mse, rollout_mse, EvalScene};
+use models::rollout::{rollout, BlowUpLimits};
+use models::{LearnedSimulator, ModelConfig, Normaliser, TrainConfig};
+use regression::{compare, read_reference, write_reference, Quantity};
+
+fn here(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+fn q(name: &str, value: f64, rel_tolerance: f64) -> Quantity {
+    Quantity { name: name.into(), value, rel_tolerance }
+}
+
+fn last_frame_numbers(scene: &Scene) -> (f64, f64) {
+    let n = scene.header.particles;
+    let (last, before) = (scene.frame(scene.header.frames - 1), scene.frame(scene.header.frames - 2));
+    let centroid_y = last.chunks_exact(3).map(|p| p[1] as f64).sum::<f64>() / n as f64;
+    let speed = last.chunks_exact(3).zip(before.chunks_exact(3)).map(|(a, b)| (0..3).map(|k| ((a[k] - b[k]) as f64).powi(2)).sum::<f64>().sqrt()).sum::<f64>() / n as f64;
+    (centroid_y, speed)
+}
+
+#[test]
+fn the_tiny_scene_and_model_reproduce_the_reference_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let (config, text) = DatasetConfig::load(&here("configs/tiny-dataset.toml")).unwrap();
+    let ids = [SceneId { split: Split::Train, index: 0 }, SceneId { split: Split::Valid, index: 0 }];
+    let mut measured = Vec::new();
+    for id in ids {
+        let scene = generator::generate::generate_scene(&config, &text, id, |_| {}).unwrap();
+        let (centroid_y, speed) = last_frame_numbers(&scene);
+        let name = format!("{}{}", id.split.name(), id.index);
+        measured.push(q(&format!("dataset.{name}.particles"), scene.header.particles as f64, 0.0));
+        measured.push(q(&format!("dataset.{name}.substeps"), scene.substeps.iter().map(|&s| s as f64).sum(), 0.0));
+        measured.push(q(&format!("dataset.{name}.last_centroid_y"), centroid_y, 1e-5));
+        measured.push(q(&format!("dataset.{name}.last_mean_speed"), speed, 1e-4));
+        scene.write(&data.join(id.relative_path())).unwrap();
+    }
+    let train: Vec<PathBuf> = vec![Split::Train.scene_path(0)];
+    let manifest = Manifest {
+        schema_version: SCHEMA_VERSION,
+        name: config.name.clone(),
+        with_obstacles: config.scene.obstacles > 0,
+        dx: config.solver.dx(),
+        frame_dt: config.solver.frame_dt,
+        frames: config.frames,
+        stats: compute_stats(&data, &train).unwrap(),
+        train,
+        valid: vec![Split::Valid.scene_path(0)],
+        test: vec![],
+        config: text.clone(),
+    };
+    manifest.write(&data).unwrap();
+    measured.push(q("dataset.stats.velocity_std_y", manifest.stats.velocity.std[1], 1e-4));
+
+    models::runtime::set_threads(1);
+    let model_config = ModelConfig::load(&here("configs/tiny-model.toml")).unwrap();
+    let budget = TrainConfig::load(&here("configs/tiny-train.toml")).unwrap();
+    let valid = EvalScene::of(Scene::read(&data.join(&manifest.valid[0])).unwrap());
+    let m = model_config.history;
+    tch::manual_seed(0);
+    let untrained = LearnedSimulator::new(model_config.clone(), Normaliser::from_stats(&manifest.stats), models::Device::Cpu);
+    measured.push(q("model.untrained.one_step_mse", one_step_mse(&untrained, &valid, 1), 1e-3));
+
+    let run = dir.path().join("run");
+    let opts = models::train::TrainOptions { device: models::Device::Cpu, progress: false, stop_after: None, check_memory: false };
+    models::train::train(model_config, budget, &data, &run, &opts).unwrap();
+    let trained = LearnedSimulator::load(&run.join("last"), models::Device::Cpu).unwrap();
+    measured.push(q("model.trained.one_step_mse", one_step_mse(&trained, &valid, 1), 0.05));
+    let r = rollout(&trained, &valid.statics, &valid.window(m, m), valid.frames, BlowUpLimits::default());
+    assert!(r.blow_up.is_none(), "the tiny rollout blew up: {:?}", r.blow_up);
+    measured.push(q("model.trained.rollout_mse", rollout_mse(&r, &valid, m + 1), 0.2));
+
+    let reference_path = here("reference/small_scene.csv");
+    if std::env::var_os("HGBENCH_BLESS").is_some() {
+        write_reference(&reference_path, &measured).unwrap();
+        eprintln!("wrote {} (HGBENCH_BLESS)", reference_path.display());
+        return;
+    }
+    let reference = read_reference(&reference_path).unwrap();
+    let bad = compare(&measured, &reference);
+    assert!(
+        bad.is_empty(),
+        "{} of {} quantities moved from {} (rerun with HGBENCH_BLESS=1 only for a deliberate change):\n{}",
+        bad.len(),
+        measured.len(),
+        reference_path.display(),
+        bad.join("\n")
+    );
+}
