@@ -142,27 +142,12 @@ impl Accuracy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use models::{Architecture, Device, ModelConfig, Normaliser, ObstacleInput};
 
     #[test]
     fn every_scene_of_the_split_gets_every_metric_and_a_survival_record() {
         let tmp = tempfile::tempdir().unwrap();
         let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 1, 2, 50, 14).unwrap();
-        let config = ModelConfig {
-            name: "tiny".into(),
-            architecture: Architecture::Hgn,
-            latent: 8,
-            levels: 2,
-            message_passing: 1,
-            obstacles: ObstacleInput::None,
-            type_embedding: 2,
-            history: 3,
-            radius: 0.05,
-            wall_clamp_radii: 8.0,
-            ghost_range_radii: 10.0,
-        };
-        tch::manual_seed(0);
-        let model = LearnedSimulator::new(config, Normaliser::from_stats(&manifest.stats), Device::Cpu);
+        let model = crate::test_models::tiny_hgn(&manifest.stats);
         let a = accuracy(&model, tmp.path(), &AccuracyOptions { scenes: 5, ..Default::default() }).unwrap();
         assert_eq!(a.scenes.len(), 2, "both validation scenes");
         for s in &a.scenes {

@@ -15,6 +15,22 @@ pub struct Case {
     pub model: PathBuf,
 }
 
+/// Every model on both datasets, except a ghost-particle model (which needs obstacles) on the
+/// set without them.
+pub fn cases(no_obstacles: &Path, obstacles: &Path, models: &[PathBuf]) -> Result<Vec<Case>, dataset::config_file::ConfigError> {
+    use dataset::config_file::ConfigFile;
+    let mut cases = Vec::new();
+    for (data, with_obstacles) in [(no_obstacles, false), (obstacles, true)] {
+        for path in models {
+            let ghost = models::ModelConfig::load(path)?.obstacles == models::ObstacleInput::GhostParticles;
+            if with_obstacles || !ghost {
+                cases.push(Case { dataset: data.to_path_buf(), model: path.clone() });
+            }
+        }
+    }
+    Ok(cases)
+}
+
 pub struct BenchOptions {
     pub cases: Vec<Case>,
     pub scenes: usize,

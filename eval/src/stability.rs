@@ -211,28 +211,13 @@ pub fn cases(scene: &EvalScene, large: Option<&EvalScene>, m: usize, frames: usi
 #[cfg(test)]
 mod tests {
     use super::*;
-    use models::{Architecture, Device, ModelConfig, Normaliser, ObstacleInput};
 
     #[test]
     fn every_extreme_case_ends_with_a_verdict_and_none_crashes() {
         let tmp = tempfile::tempdir().unwrap();
         let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 1, 1, 300, 12).unwrap();
         let scene = dataset::Scene::read(&tmp.path().join(&manifest.valid[0])).unwrap();
-        let config = ModelConfig {
-            name: "tiny".into(),
-            architecture: Architecture::Hgn,
-            latent: 8,
-            levels: 2,
-            message_passing: 1,
-            obstacles: ObstacleInput::None,
-            type_embedding: 2,
-            history: 3,
-            radius: 0.05,
-            wall_clamp_radii: 8.0,
-            ghost_range_radii: 10.0,
-        };
-        tch::manual_seed(0);
-        let model = LearnedSimulator::new(config, Normaliser::from_stats(&manifest.stats), Device::Cpu);
+        let model = crate::test_models::tiny_hgn(&manifest.stats);
         let s = EvalScene::of(scene);
         let cases = cases(&s, None, 3, 8, 20);
         let names: Vec<&str> = cases.iter().map(|c| c.name.as_str()).collect();

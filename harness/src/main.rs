@@ -383,11 +383,11 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench { which: Bench::Models { no_obstacles, obstacles, models: dir, scenes, stride, seconds_per_phase, out, compute } } => {
             let device = compute.setup()?;
             let threads = compute.threads.unwrap_or_else(cores);
-            let mut cases = Vec::new();
-            for (data, names) in [(&no_obstacles, &["hgn", "hgn-small", "gns"][..]), (&obstacles, &["hgn", "hgn-small", "gns", "gns-ghost"][..])] {
+            for data in [&no_obstacles, &obstacles] {
                 dataset::Manifest::read(data)?; // a missing dataset fails here, before any timing
-                cases.extend(names.iter().map(|n| eval::bench_models::Case { dataset: data.clone(), model: dir.join(format!("{n}.toml")) }));
             }
+            let configs: Vec<PathBuf> = ["hgn", "hgn-small", "gns", "gns-ghost"].iter().map(|n| dir.join(format!("{n}.toml"))).collect();
+            let cases = eval::bench_models::cases(&no_obstacles, &obstacles, &configs)?;
             let gflops = eval::matmul::matmul_gflops(2048, 5, device);
             eprintln!("matmul 2048^3 on {threads} threads: {gflops:.0} GFLOP/s");
             let opts = eval::bench_models::BenchOptions {

@@ -51,9 +51,17 @@ fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).to_string()
 }
 
+/// The scenes of a dataset, less the solver's CPU time (a measurement of the machine, which
+/// no two runs share).
 fn scenes_of(dir: &Path) -> Vec<Scene> {
     let m = Manifest::read(dir).unwrap();
-    [m.train, m.valid, m.test].concat().iter().map(|rel| Scene::read(&dir.join(rel)).unwrap()).collect()
+    let read = |rel: &PathBuf| {
+        let mut s = Scene::read(&dir.join(rel)).unwrap();
+        assert!(s.header.solver_cpu_seconds_per_frame.is_some_and(|c| c > 0.0), "{}: solver time recorded", rel.display());
+        s.header.solver_cpu_seconds_per_frame = None;
+        s
+    };
+    [m.train, m.valid, m.test].concat().iter().map(read).collect()
 }
 
 #[test]

@@ -51,6 +51,9 @@ pub struct ModelEntry {
     /// Accuracy: frames of each rollout, the given ones included (default: the full horizon).
     #[serde(default)]
     pub eval_frames: Option<usize>,
+    /// Accuracy: one-step MSE over every N-th frame (default: `accuracy.frame_stride`).
+    #[serde(default)]
+    pub eval_frame_stride: Option<usize>,
     /// Whether the stability suite runs this model (a model seconds a frame would take hours).
     #[serde(default = "yes")]
     pub stability: bool,
@@ -115,16 +118,13 @@ pub struct SweepVariant {
     pub latent: Option<i64>,
 }
 
-/// The solver with a larger CFL number (fewer substeps) and/or a coarser grid; particles stay
-/// where they were (the particles per cell follow the grid).
+/// The solver with a larger CFL number (fewer, longer substeps) on the same scenes. (A coarser
+/// grid would move the particles: the sampler's clearances follow the cell size.)
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MpmVariant {
     pub name: String,
-    #[serde(default)]
-    pub cfl: Option<f32>,
-    #[serde(default)]
-    pub grid_resolution: Option<u32>,
+    pub cfl: f32,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -194,11 +194,8 @@ impl ConfigFile for BenchConfig {
             return Err("scaling.extents: sides of at least 1 (the unit domain)".into());
         }
         for v in &self.sweep.mpm {
-            if v.cfl.is_some_and(|c| !(c > 0.0 && c <= 1.0)) {
-                return Err(format!("sweep.mpm {:?}: cfl must be in (0, 1]", v.name));
-            }
-            if v.grid_resolution.is_some_and(|g| ![32, 64].contains(&g)) {
-                return Err(format!("sweep.mpm {:?}: grid_resolution must be 32 or 64 (the particles must stay put)", v.name));
+            if !(v.cfl > 0.0 && v.cfl <= 1.0) {
+                return Err(format!("sweep.mpm {:?}: cfl must be in (0, 1], the solver's stability bound", v.name));
             }
         }
         let mut names: Vec<&str> = self.sweep.variants.iter().map(|v| v.name.as_str()).chain(self.sweep.mpm.iter().map(|v| v.name.as_str())).collect();

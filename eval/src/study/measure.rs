@@ -108,7 +108,7 @@ impl Study {
                     let opts = AccuracyOptions {
                         split,
                         scenes: entry.eval_scenes.unwrap_or(self.cfg.accuracy.scenes),
-                        frame_stride: self.cfg.accuracy.frame_stride,
+                        frame_stride: entry.eval_frame_stride.unwrap_or(self.cfg.accuracy.frame_stride),
                         rollout_frames: entry.eval_frames,
                         keep_rollouts: 1,
                         ..Default::default()
@@ -137,17 +137,8 @@ impl Study {
 
     pub(super) fn timing(&self) -> Result<ModelsBench> {
         self.stage("timing", || {
-            let mut cases = Vec::new();
-            for kind in [DatasetKind::NoObstacles, DatasetKind::Obstacles] {
-                let data = self.dataset_dir(kind)?;
-                for path in &self.cfg.timing.models {
-                    let c = ModelConfig::load(path)?;
-                    let wants_obstacles = c.obstacles == ObstacleInput::GhostParticles;
-                    if !wants_obstacles || kind == DatasetKind::Obstacles {
-                        cases.push(bench_models::Case { dataset: data.clone(), model: path.clone() });
-                    }
-                }
-            }
+            let (no_obstacles, obstacles) = (self.dataset_dir(DatasetKind::NoObstacles)?, self.dataset_dir(DatasetKind::Obstacles)?);
+            let cases = bench_models::cases(&no_obstacles, &obstacles, &self.cfg.timing.models)?;
             let gflops = crate::matmul::matmul_gflops(2048, 5, self.opts.device);
             self.log(&format!("matmul 2048^3 on {} threads: {gflops:.0} GFLOP/s", self.opts.threads));
             let opts = bench_models::BenchOptions {
@@ -234,8 +225,11 @@ impl Study {
         };
         let describe = |c: &ModelConfig| format!("M={} L={} width={}", c.message_passing, c.levels, c.latent);
         let mut points = Vec::new();
-        // The trained models first, on the same frames.
-        for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind) {
+        // The trained HGNs first, on the same frames. (GNS is left out: at seconds a frame its
+        // rollouts over the sweep's frames would cost more than the rest of the study; its time
+        // and memory are in the timing stage.)
+        let is_hgn = |r: &TrainedRun| ModelConfig::load(&r.config).is_ok_and(|c| c.architecture == Architecture::Hgn);
+        for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind && is_hgn(r)) {
             points.push(self.stage(&format!("sweep-trained-{}", run.model), || {
                 let model = load_run(run, self.opts.device)?;
                 let settings = match model.config.architecture {
@@ -282,7 +276,10 @@ impl Study {
             Ok(SweepPoint {
                 name: "mpm (reference)".into(),
                 family: "mpm".into(),
-                settings: "the dataset's solver settings".into(),
+                settings: derive::read_table(base)
+                    .ok()
+                    .and_then(|t| t.get("solver")?.get("cfl")?.as_float())
+                    .map_or("the dataset's solver settings (default cfl)".into(), |c| format!("cfl {c} (the dataset's)")),
                 ms_per_frame: (!cpu.is_empty()).then(|| 1e3 * mean(&cpu)),
                 // (The reference scenes' own solver time, from their files.)
                 rollout_mse: Some(0.0),
@@ -293,22 +290,11 @@ impl Study {
         for v in &plan.mpm {
             points.push(self.stage(&format!("sweep-mpm-{}", v.name), || {
                 let name = format!("{base_name}-mpm-{}", v.name);
-                let base_table = derive::read_table(base)?;
                 let config = derived(base, &self.dir.join("configs"), &name, |t| {
                     validation_only(t, plan.scenes as u32, plan.rollout_frames);
-                    if let Some(c) = v.cfl {
-                        set(t, "solver.cfl", c as f64);
-                    }
-                    if let Some(g) = v.grid_resolution {
-                        // The same particles: per-cell count and clearance follow the cell size.
-                        let ratio = 64 / g as i64;
-                        let ppc = get_int(&base_table, "scene.particles_per_cell").unwrap_or(8);
-                        set(t, "solver.grid_resolution", g as i64);
-                        set(t, "scene.particles_per_cell", ppc * ratio.pow(3));
-                        set(t, "scene.clearance_cells", 1.0 / ratio as f64);
-                    }
+                    set(t, "solver.cfl", v.cfl as f64);
                 })?;
-                let settings = format!("cfl {}, grid {}^3", v.cfl.map_or("as dataset".into(), |c| c.to_string()), v.grid_resolution.unwrap_or(64));
+                let settings = format!("cfl {}", v.cfl);
                 let point = |ms, mse, note| SweepPoint { name: v.name.clone(), family: "mpm".into(), settings: settings.clone(), ms_per_frame: ms, rollout_mse: mse, one_step_mse: None, note };
                 let data = match self.generate(&config) {
                     Ok(d) => d,

@@ -38,6 +38,9 @@ pub struct StudyOptions {
 
 /// The bench config a results folder was made with, kept in it.
 pub const CONFIG_STAMP: &str = "bench.toml";
+/// The bench config and every config file it names, verbatim: a results folder belongs to
+/// exactly these inputs (a model config edited after training would not match its weights).
+pub const INPUTS_STAMP: &str = "inputs.txt";
 
 pub struct Study {
     pub cfg: BenchConfig,
@@ -78,10 +81,13 @@ impl Study {
         for t in &cfg.timing.models {
             inputs.push(("timing.models", t));
         }
+        let mut inputs_text = format!("# {}\n{text}", opts.config.display());
         for (key, path) in inputs {
             if !path.is_file() {
                 bail!("{}: {key} names {}, which does not exist", opts.config.display(), path.display());
             }
+            let body = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+            inputs_text += &format!("\n# {key} = {}\n{body}", path.display());
         }
         for m in &cfg.models {
             models::ModelConfig::load(&m.config)?;
@@ -89,16 +95,19 @@ impl Study {
         }
         let dir = opts.results_root.join(&cfg.name);
         std::fs::create_dir_all(dir.join("stages")).with_context(|| format!("{}: cannot create", dir.display()))?;
-        let stamp = dir.join(CONFIG_STAMP);
+        let stamp = dir.join(INPUTS_STAMP);
         match std::fs::read_to_string(&stamp) {
-            Ok(old) if old != text => bail!(
-                "{}: this results folder was made with another bench config (its copy is {}); \
-                 remove the folder or give the config another name",
+            Ok(old) if old != inputs_text => bail!(
+                "{}: this results folder was made with another bench config or other model, training or dataset \
+                 configs (the ones it used are in {}); remove the folder or give the bench config another name",
                 dir.display(),
                 stamp.display()
             ),
             Ok(_) => {}
-            Err(_) => std::fs::write(&stamp, &text).with_context(|| format!("{}", stamp.display()))?,
+            Err(_) => {
+                std::fs::write(&stamp, &inputs_text).with_context(|| format!("{}", stamp.display()))?;
+                std::fs::write(dir.join(CONFIG_STAMP), &text).with_context(|| format!("{}", dir.display()))?;
+            }
         }
         Ok(Study { cfg, dir, opts, started: Instant::now() })
     }
@@ -119,7 +128,11 @@ impl Study {
         }
         self.log(&format!("{key}: starting"));
         let t0 = Instant::now();
-        let value = f().with_context(|| format!("bench stage {key}"))?;
+        let value = f().with_context(|| format!("bench stage {key}"));
+        // The allocator keeps freed tensors (GLIBC_TUNABLES): give them back, or the next
+        // stage's child processes find gigabytes held here.
+        models::memory::trim_heap();
+        let value = value?;
         write_atomic(&path, &serde_json::to_string_pretty(&value)?)?;
         let seconds = t0.elapsed().as_secs_f64();
         let times = self.dir.join("stages").join("times.csv");
@@ -132,6 +145,7 @@ impl Study {
     /// Runs `harness <args>` with the terminal, so its progress shows; fails on a non-zero exit.
     fn harness(&self, args: Vec<OsString>) -> Result<()> {
         let shown: Vec<String> = args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
+        models::memory::trim_heap();
         let status = Command::new(&self.opts.exe)
             .args(&args)
             .env(models::runtime::ALLOCATOR_TUNABLES.0, models::runtime::ALLOCATOR_TUNABLES.1)
@@ -220,4 +234,94 @@ pub fn run(opts: StudyOptions) -> Result<PathBuf> {
     let report = report::write(&study.dir)?;
     study.log(&format!("report: {}", report.display()));
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::Cell;
+
+    /// A bench config naming small model, budget and dataset files in `dir`.
+    fn config_in(dir: &Path, extra_model: &str) -> PathBuf {
+        let p = |n: &str| dir.join(n).display().to_string();
+        std::fs::write(dir.join("m.toml"), format!("name = \"m\"\narchitecture = \"hgn\"\nmessage_passing = 1\nobstacles = \"normals\"\n{extra_model}")).unwrap();
+        std::fs::write(dir.join("b.toml"), "steps = 2\nlearning_rate = [1e-3, 1e-4]\nnoise_std = 0.0\neval_every = 1\neval_scenes = 1\neval_frame_stride = 1\neval_rollout_frames = 8\ncheckpoint_every = 1\nseed = 1\n").unwrap();
+        std::fs::write(dir.join("d.toml"), "name = \"d\"\n").unwrap();
+        let text = format!(
+            "name = \"t\"\ntrain_on = [\"obstacles\"]\n[datasets]\nobstacles = \"{d}\"\nno_obstacles = \"{d}\"\n[[models]]\nconfig = \"{m}\"\nbudget = \"{b}\"\n\
+             [accuracy]\nsplits = [\"valid\"]\nscenes = 1\nframe_stride = 1\n[timing]\nscenes = 1\nstride = 1\nseconds_per_phase = 1\nmodels = [\"{m}\"]\n\
+             [solver]\ngroups_factor = 2\nscenes = 1\nframes = 8\n[sweep]\nbudget = \"{b}\"\nscenes = 1\nrollout_frames = 8\nvariants = []\nmpm = []\n\
+             [scaling]\nparticles = [100]\nextents = [1]\nextent_particles = 100\nobstacles = []\nframes = 1\nmax_seconds_per_frame = 1\n\
+             [stability]\nlong_factor = 2\nframes = 8\n",
+            d = p("d.toml"),
+            m = p("m.toml"),
+            b = p("b.toml")
+        );
+        let path = dir.join("bench.toml");
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    fn options(config: PathBuf, root: &Path) -> StudyOptions {
+        StudyOptions {
+            config,
+            results_root: root.join("results"),
+            data_root: root.join("data"),
+            exe: PathBuf::from("/nonexistent/harness"),
+            threads: 1,
+            jobs: 1,
+            device: tch::Device::Cpu,
+            device_arg: "cpu".into(),
+        }
+    }
+
+    #[test]
+    fn a_finished_stage_is_kept_a_failed_one_reruns_and_a_folder_of_another_config_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config_in(dir.path(), "");
+        let runs = Cell::new(0);
+        let study = Study::open(options(config.clone(), dir.path())).unwrap();
+        let failed: Result<u32> = study.stage("s", || {
+            runs.set(runs.get() + 1);
+            bail!("killed half way")
+        });
+        assert!(failed.is_err());
+        assert!(!study.dir.join("stages/s.json").exists(), "a failed stage leaves no result");
+        // Reopened (as a rerun would): the stage runs again, then is kept.
+        let study = Study::open(options(config.clone(), dir.path())).unwrap();
+        for _ in 0..2 {
+            let v: u32 = study
+                .stage("s", || {
+                    runs.set(runs.get() + 1);
+                    Ok(7)
+                })
+                .unwrap();
+            assert_eq!(v, 7);
+        }
+        assert_eq!(runs.get(), 2, "the second call read the stored result");
+        // The same folder with another config: refused, naming the folder.
+        let text = std::fs::read_to_string(&config).unwrap().replace("frames = 8\n[sweep]", "frames = 9\n[sweep]");
+        std::fs::write(&config, text).unwrap();
+        let err = Study::open(options(config, dir.path())).err().expect("another config is refused").to_string();
+        assert!(err.contains("another bench config") && err.contains("results/t"), "{err}");
+        // So is the same bench config after one of its model configs changed.
+        let dir = tempfile::tempdir().unwrap();
+        let config = config_in(dir.path(), "");
+        Study::open(options(config.clone(), dir.path())).unwrap();
+        config_in(dir.path(), "latent = 64\n");
+        assert!(Study::open(options(config, dir.path())).is_err(), "an edited model config is another study");
+    }
+
+    #[test]
+    fn a_missing_input_or_a_bad_model_config_is_named_before_anything_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = config_in(dir.path(), "");
+        std::fs::remove_file(dir.path().join("d.toml")).unwrap();
+        let err = Study::open(options(config, dir.path())).err().unwrap().to_string();
+        assert!(err.contains("datasets.obstacles") && err.contains("d.toml") && err.contains("does not exist"), "{err}");
+        let dir = tempfile::tempdir().unwrap();
+        let config = config_in(dir.path(), "widht = 3\n");
+        let err = format!("{:#}", Study::open(options(config, dir.path())).err().unwrap());
+        assert!(err.contains("m.toml") && err.contains("widht"), "{err}");
+    }
 }
