@@ -92,25 +92,26 @@ pub fn time_point(
 ) -> Point {
     let refs: Vec<&[f32]> = initial.iter().map(|f| f.as_slice()).collect();
     let history = History::from_frames(&refs);
-    let ghosts = model.ghost_selector(statics);
-    let prepared = model.prepare(statics, &history, [0.0; 3], ghosts.as_ref());
-    let (nodes, edges) = (prepared.nodes(), prepared.edges());
-    drop(prepared);
     let mut point = Point {
         model: model.config.name.clone(),
         axis: axis.into(),
         x,
         particles: history.particles(),
-        nodes,
-        edges,
+        nodes: 0,
+        edges: 0,
         ms_per_frame: None,
         peak_mib: None,
         note: None,
     };
+    // Before building the graph: a skipped size may not even fit in memory.
     if let Some(s) = predicted_seconds.filter(|&s| s > max_seconds) {
         point.note = Some(format!("skipped: the last size predicts {s:.0} s a frame, over the {max_seconds:.0} s budget"));
         return point;
     }
+    let ghosts = model.ghost_selector(statics);
+    let prepared = model.prepare(statics, &history, [0.0; 3], ghosts.as_ref());
+    (point.nodes, point.edges) = (prepared.nodes(), prepared.edges());
+    drop(prepared);
     if let Err(e) = check_inference(model, statics, &history, None) {
         point.note = Some(e);
         return point;
