@@ -7,8 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use dataset::config_file::ConfigFile;
-use dataset::manifest::compute_stats;
-use dataset::{Manifest, Scene, Split, SCHEMA_VERSION};
+use dataset::{Scene, Split};
 use generator::config::{DatasetConfig, SceneId};
 use models::metrics::{one_step_mse, rollout_mse, EvalScene};
 use models::rollout::{rollout, BlowUpLimits};
@@ -48,20 +47,7 @@ fn the_tiny_scene_and_model_reproduce_the_reference_table() {
         measured.push(q(&format!("dataset.{name}.last_mean_speed"), speed, 1e-4));
         scene.write(&data.join(id.relative_path())).unwrap();
     }
-    let train: Vec<PathBuf> = vec![Split::Train.scene_path(0)];
-    let manifest = Manifest {
-        schema_version: SCHEMA_VERSION,
-        name: config.name.clone(),
-        with_obstacles: config.scene.obstacles > 0,
-        dx: config.solver.dx(),
-        frame_dt: config.solver.frame_dt,
-        frames: config.frames,
-        stats: compute_stats(&data, &train).unwrap(),
-        train,
-        valid: vec![Split::Valid.scene_path(0)],
-        test: vec![],
-        config: text.clone(),
-    };
+    let manifest = generator::pool::manifest_of(&config, &text, &data, vec![Split::Train.scene_path(0)], vec![Split::Valid.scene_path(0)], vec![]).unwrap();
     manifest.write(&data).unwrap();
     measured.push(q("dataset.stats.velocity_std_y", manifest.stats.velocity.std[1], 1e-4));
 

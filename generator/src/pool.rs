@@ -267,22 +267,7 @@ fn write_manifest(config: &DatasetConfig, text: &str, out: &Path) -> Result<()> 
     if existing.as_ref().is_some_and(|m| m.config == text) {
         return Ok(());
     }
-    // Statistics come from the training split; a dataset with none uses all its scenes.
-    let stat_scenes = if train.is_empty() { [valid.clone(), test.clone()].concat() } else { train.clone() };
-    let stats = compute_stats(out, &stat_scenes).with_context(|| format!("{}: normalisation statistics", out.display()))?;
-    let manifest = Manifest {
-        schema_version: SCHEMA_VERSION,
-        name: config.name.clone(),
-        with_obstacles: config.scene.obstacles > 0,
-        dx: config.solver.dx(),
-        frame_dt: config.solver.frame_dt,
-        frames: config.frames,
-        train,
-        valid,
-        test,
-        stats,
-        config: text.to_string(),
-    };
+    let manifest = manifest_of(config, text, out, train, valid, test)?;
     manifest.write(out).with_context(|| format!("{}: cannot write {MANIFEST_FILE}", out.display()))
 }
 
@@ -297,4 +282,24 @@ mod tests {
             assert!(bad.parse::<Shard>().is_err(), "{bad}");
         }
     }
+}
+
+/// The manifest of the scenes in `out`, split as given, with its normalisation statistics:
+/// from the training split, or from all scenes where it has none.
+pub fn manifest_of(config: &DatasetConfig, text: &str, out: &Path, train: Vec<PathBuf>, valid: Vec<PathBuf>, test: Vec<PathBuf>) -> Result<Manifest> {
+    let stat_scenes = if train.is_empty() { [valid.clone(), test.clone()].concat() } else { train.clone() };
+    let stats = compute_stats(out, &stat_scenes).with_context(|| format!("{}: normalisation statistics", out.display()))?;
+    Ok(Manifest {
+        schema_version: SCHEMA_VERSION,
+        name: config.name.clone(),
+        with_obstacles: config.scene.obstacles > 0,
+        dx: config.solver.dx(),
+        frame_dt: config.solver.frame_dt,
+        frames: config.frames,
+        train,
+        valid,
+        test,
+        stats,
+        config: text.to_string(),
+    })
 }
