@@ -83,8 +83,8 @@ class Solver:
         self.Jp = ti.field(ti.f32, capacity)
         self.material = ti.field(ti.i32, capacity)
 
-        self.grid_v = ti.Vector.field(3, ti.f32, (nodes, nodes, nodes))
-        self.grid_m = ti.field(ti.f32, (nodes, nodes, nodes))
+        # Per node (momentum, then velocity; mass) side by side: one cache line per scatter.
+        self.grid = ti.Vector.field(4, ti.f32, (nodes, nodes, nodes))
 
         # Per material (indexed by WATER, SAND, SNOW).
         self.rho = ti.field(ti.f32, 3)
@@ -112,9 +112,10 @@ class Solver:
 
         # max |v| and max material wave speed after the last frame, for the next CFL bound.
         self.speed = ti.Vector.field(2, ti.f32, ())
-        # Grid nodes the last substep cleared and filled (only the particles' bounding box is).
-        self.box_lo = ti.Vector.field(3, ti.i32, ())
-        self.box_hi = ti.Vector.field(3, ti.i32, ())
+        # The nodes the last substep gave mass, in the order it did: only they are updated and
+        # cleared (a scene's groups are far apart, so their bounding box is mostly empty grid).
+        self.touched = ti.Vector.field(3, ti.i32, nodes**3)
+        self.n_touched = ti.field(ti.i32, ())
         self.n = 0
 
     def set_materials(self, m):
@@ -215,12 +216,9 @@ class Solver:
     def grid_mass(self) -> ti.f64:
         """Mass on the grid after the last substep's particle-to-grid transfer."""
         total = ti.cast(0.0, ti.f64)
-        lo, hi = self.box_lo[None], self.box_hi[None]
         ti.loop_config(serialize=True)
-        for i in range(lo[0], hi[0]):
-            for j in range(lo[1], hi[1]):
-                for k in range(lo[2], hi[2]):
-                    total += ti.cast(self.grid_m[i, j, k], ti.f64)
+        for t in range(self.n_touched[None]):
+            total += ti.cast(self.grid[self.touched[t]][3], ti.f64)
         return total
 
     @ti.kernel
@@ -301,37 +299,19 @@ class Solver:
     @ti.kernel
     def _advance(self, n: ti.i32, substeps: ti.i32, dt: ti.f32):
         # Inside an `if`, no loop is at the kernel's outermost scope: the whole frame becomes one
-        # serial task (atomics demoted to plain adds), and local variables such as the particles'
-        # bounding box carry across substeps.
+        # serial task (atomics demoted to plain adds), so the touched-node list needs no locks.
         if n >= 0:
-            top = self.nodes - 3
-            lo = ti.Vector([top, top, top])
-            hi = ti.Vector([0, 0, 0])
-            for p in range(n):
-                base = self.base_node(self.x[p])
-                lo = ti.min(lo, base)
-                hi = ti.max(hi, base)
             for s in range(substeps):
-                lo = ti.max(ti.min(lo, top), 0)
-                hi = ti.max(ti.min(hi, top), 0)
-                for i in range(lo[0], hi[0] + 3):
-                    for j in range(lo[1], hi[1] + 3):
-                        for k in range(lo[2], hi[2] + 3):
-                            self.grid_v[i, j, k] = [0.0, 0.0, 0.0]
-                            self.grid_m[i, j, k] = 0.0
+                # Every other node is still zero: only touched nodes are ever written.
+                for t in range(self.n_touched[None]):
+                    self.grid[self.touched[t]] = [0.0, 0.0, 0.0, 0.0]
+                self.n_touched[None] = 0
                 self.p2g(n, dt)
-                self.box_lo[None] = lo
-                self.box_hi[None] = hi + 3
-                for i in range(lo[0], hi[0] + 3):
-                    for j in range(lo[1], hi[1] + 3):
-                        for k in range(lo[2], hi[2] + 3):
-                            self.grid_update(i, j, k, dt)
-                lo = ti.Vector([top, top, top])
-                hi = ti.Vector([0, 0, 0])
+                # Each node's update reads only that node, so the order does not matter.
+                for t in range(self.n_touched[None]):
+                    self.grid_update(self.touched[t], dt)
                 for p in range(n):
-                    base = self.g2p(p, dt)
-                    lo = ti.min(lo, base)
-                    hi = ti.max(hi, base)
+                    self.g2p(p, dt)
             self.measure_speeds(n)
 
     @ti.func
@@ -413,16 +393,23 @@ class Solver:
                 weight = w[i][0] * w[j][1] * w[k][2]
                 # Read-modify-write, not `+=`: the loop is serial and Taichi's `+=` is atomic.
                 node = base + offset
-                self.grid_v[node] = self.grid_v[node] + weight * (mv + affine @ dpos)
-                self.grid_m[node] = self.grid_m[node] + weight * mass
+                g = self.grid[node]
+                momentum = weight * (mv + affine @ dpos)
+                new_m = g[3] + weight * mass
+                self.grid[node] = [g[0] + momentum[0], g[1] + momentum[1], g[2] + momentum[2], new_m]
+                # Listed when it first gets mass (a zero weight leaves it unlisted, and zero).
+                if g[3] == 0.0 and new_m > 0.0:
+                    self.touched[self.n_touched[None]] = node
+                    self.n_touched[None] += 1
 
     @ti.func
-    def grid_update(self, i, j, k, dt):
-        m = self.grid_m[i, j, k]
+    def grid_update(self, idx, dt):
+        g = self.grid[idx]
+        m = g[3]
         if m > 0.0:
-            v = self.grid_v[i, j, k] / m
+            v = ti.Vector([g[0], g[1], g[2]]) / m
             v[1] -= dt * self.gravity[None]
-            pos = (ti.Vector([i, j, k]).cast(ti.f32) - PAD) * self.dx
+            pos = (idx.cast(ti.f32) - PAD) * self.dx
             phi, nrm = self.obstacle_sdf(pos)
             if phi < 0.0:
                 # Separating slip with Coulomb friction on the obstacle surface.
@@ -435,13 +422,12 @@ class Solver:
                         scale = ti.max(0.0, 1.0 + self.friction[None] * vn / vt_norm)
                     v = vt * scale
             # Domain walls on the faces of the unit cube: separating slip.
-            idx = ti.Vector([i, j, k])
             for d in ti.static(range(3)):
                 if idx[d] <= PAD + 1 and v[d] < 0.0:
                     v[d] = 0.0
                 if idx[d] >= self.nodes - 2 - PAD and v[d] > 0.0:
                     v[d] = 0.0
-            self.grid_v[i, j, k] = v
+            self.grid[idx] = [v[0], v[1], v[2], m]
 
     @ti.func
     def g2p(self, p, dt):
@@ -452,10 +438,10 @@ class Solver:
             offset = ti.Vector([i, j, k])
             dpos = ti.cast(offset, ti.f32) - fx
             weight = w[i][0] * w[j][1] * w[k][2]
-            g_v = self.grid_v[base + offset]
+            g = self.grid[base + offset]
+            g_v = ti.Vector([g[0], g[1], g[2]])
             new_v += weight * g_v
             new_C += 4.0 * self.inv_dx * weight * g_v.outer_product(dpos)
         self.v[p] = new_v
         self.C[p] = new_C
         self.x[p] += dt * new_v
-        return self.base_node(self.x[p])

@@ -302,12 +302,12 @@ impl Study {
                 };
                 let manifest = Manifest::read(&data)?;
                 let (mut errors, mut cpu) = (Vec::new(), Vec::new());
+                let m = main_history(runs);
                 for (rel, ref_rel) in manifest.split(Split::Valid).iter().zip(ref_manifest.split(Split::Valid)) {
                     let (a, b) = (Scene::read(&data.join(rel))?, Scene::read(&reference.join(ref_rel))?);
                     if a.header.particles != b.header.particles || a.frame(0).iter().zip(b.frame(0)).any(|(x, y)| (x - y).abs() > 1e-6) {
                         return Ok(point(None, None, Some(format!("{}: other initial particles than the reference; not comparable", rel.display()))));
                     }
-                    let m = main_history(runs);
                     for t in m + 1..a.header.frames.min(b.header.frames) {
                         errors.push(mean_squared_error(&triples(a.frame(t)), &triples(b.frame(t))));
                     }
