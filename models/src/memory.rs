@@ -18,7 +18,7 @@ pub fn default_limit_gib() -> f64 {
     available_memory().map_or(f64::INFINITY, |b| 0.7 * b as f64 / (1u64 << 30) as f64)
 }
 
-/// Refuses an inference on `history`'s frame that would not fit `limit_gib` (default: 80% of
+/// Refuses an inference on `history`'s frame that would not fit `limit_gib` (default: 70% of
 /// the available memory), with the figure; `Ok(None)` where it cannot be measured.
 pub fn check_inference(
     model: &LearnedSimulator,
@@ -29,8 +29,11 @@ pub fn check_inference(
     if model.device() != tch::Device::Cpu || history.particles() == 0 {
         return Ok(None);
     }
-    let Some(e) = estimate(model, statics, history, 256.0 * 1024.0 * 1024.0, Pass::Inference) else { return Ok(None) };
     let limit = limit_gib.unwrap_or_else(default_limit_gib);
+    // Probes up to 1/16 of the limit: fitted from 256 MiB probes alone, the ghost-particle GNS
+    // at 2 obstacles was predicted 18 GiB, while the larger 5-obstacle frame measured 14.
+    let probe_bytes = (limit * (1u64 << 30) as f64 / 16.0).clamp(256.0 * 1024.0 * 1024.0, 4.0 * (1u64 << 30) as f64);
+    let Some(e) = estimate(model, statics, history, probe_bytes, Pass::Inference) else { return Ok(None) };
     if e.predicted_gib() > limit {
         return Err(format!(
             "{} would need about {:.1} GiB per frame ({} graph nodes, {} edges; fitted to {} measured smaller sizes), \
