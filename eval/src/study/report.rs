@@ -80,7 +80,10 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     let mut w = Writer { dir: dir.to_path_buf(), md: String::new() };
     let name = dir.file_name().map_or("bench".into(), |n| n.to_string_lossy().into_owned());
     let times = std::fs::read_to_string(dir.join("stages").join("times.csv")).unwrap_or_default();
-    let total: f64 = times.lines().filter_map(|l| l.rsplit(',').next()?.parse::<f64>().ok()).sum();
+    // A stage redone (its result deleted, the bench rerun) counts with its latest time only.
+    let latest: std::collections::BTreeMap<&str, f64> =
+        times.lines().filter_map(|l| l.rsplit_once(',').and_then(|(k, v)| Some((k, v.parse::<f64>().ok()?)))).collect();
+    let total: f64 = latest.values().sum();
     let _ = write!(
         w.md,
         "# hgbench report: `{name}`\n\nMade by `make bench` from `{}`; `make figures` redraws it from `stages/`. \
