@@ -35,6 +35,15 @@ pub struct LinePlot {
     pub series: Vec<Series>,
 }
 
+/// The first downward offset, in steps of `h`, at which a `w` x `h` box at `at` overlaps no
+/// placed box (at most 8 steps); the box is added to `placed`.
+fn free_offset(placed: &mut Vec<[i32; 4]>, at: (i32, i32), w: i32, h: i32) -> i32 {
+    let overlaps = |dy: i32| placed.iter().any(|b| at.0 < b[2] && at.0 + w > b[0] && at.1 + dy < b[3] && at.1 + dy + h > b[1]);
+    let dy = (0..=8).map(|k| k * h).find(|&dy| !overlaps(dy)).unwrap_or(8 * h);
+    placed.push([at.0, at.1 + dy, at.0 + w, at.1 + dy + h]);
+    dy
+}
+
 fn bounds(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values.filter(|v| v.is_finite() && (!log || *v > 0.0)) {
@@ -110,9 +119,18 @@ impl LinePlot {
             .draw()
             .map_err(e)?;
         let mut labelled = false;
+        let shown = |a: f64, b: f64| a.is_finite() && b.is_finite() && (!self.log_x || a > 0.0) && (!self.log_y || b > 0.0);
+        // Pixel boxes of the point markers and of the names drawn so far: a name that would
+        // cover one moves down.
+        let mut placed: Vec<[i32; 4]> = Vec::new();
+        for s in self.series.iter().filter(|s| matches!(s.style, Style::Points | Style::LineAndPoints)) {
+            for &(a, b) in s.points.iter().filter(|p| shown(p.0, p.1)) {
+                let (x, y) = chart.backend_coord(&(a, b));
+                placed.push([x - 5, y - 5, x + 6, y + 6]);
+            }
+        }
         for (k, s) in self.series.iter().enumerate() {
             let c = colour(k);
-            let shown = |a: f64, b: f64| a.is_finite() && b.is_finite() && (!self.log_x || a > 0.0) && (!self.log_y || b > 0.0);
             let kept: Vec<usize> = (0..s.points.len()).filter(|&i| shown(s.points[i].0, s.points[i].1)).collect();
             let finite: Vec<(f64, f64)> = kept.iter().map(|&i| s.points[i]).collect();
             let legend = |c: RGBColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2));
@@ -137,7 +155,12 @@ impl LinePlot {
             labelled |= !s.label.is_empty();
             for &i in &kept {
                 if let Some(name) = s.names.get(i).filter(|n| !n.is_empty()) {
-                    chart.draw_series(std::iter::once(Text::new(name.clone(), s.points[i], (FONT, 13).into_font().color(&BLACK)))).map_err(e)?;
+                    // Right of the marker, centred on it.
+                    let (x, y) = chart.backend_coord(&s.points[i]);
+                    let (dx, dy0) = (7, -7);
+                    let dy = dy0 + free_offset(&mut placed, (x + dx, y + dy0), 7 * name.chars().count() as i32, 15);
+                    let text = Text::new(name.clone(), (dx, dy), (FONT, 13).into_font().color(&BLACK));
+                    chart.draw_series(std::iter::once(EmptyElement::at(s.points[i]) + text)).map_err(e)?;
                 }
             }
         }
@@ -152,5 +175,22 @@ impl LinePlot {
                 .map_err(e)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::free_offset;
+
+    #[test]
+    fn a_point_name_that_would_cover_another_moves_below_it_and_a_clear_one_stays() {
+        let mut placed = Vec::new();
+        assert_eq!(free_offset(&mut placed, (100, 50), 42, 15), 0);
+        // Three pixels to the right of the first: it would overlap, so it goes one line down.
+        assert_eq!(free_offset(&mut placed, (103, 50), 42, 15), 15);
+        // A third in the same place clears both.
+        assert_eq!(free_offset(&mut placed, (100, 50), 42, 15), 30);
+        // Far away: no offset.
+        assert_eq!(free_offset(&mut placed, (400, 300), 42, 15), 0);
     }
 }
