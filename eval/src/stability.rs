@@ -95,15 +95,19 @@ pub fn run_case(model: &LearnedSimulator, case: &Case) -> Outcome {
     };
     let given = initial.len();
     let (first, last) = (given.min(r.frames - 1), r.frames - 1);
+    let ke = |t: usize| (particles > 0 && t >= 1).then(|| kinetic_energy(r.frame(t), r.frame(t - 1)));
     // No drift without a predicted frame after the first one (a blow-up at once).
-    let ke = |t: usize| (particles > 0 && t >= 1 && last > first).then(|| kinetic_energy(r.frame(t), r.frame(t - 1)));
-    let diagonal = |t: usize| diagonal(r.frame(t)).filter(|_| last > first);
+    let (kinetic_energy_drift, extent_drift) = if last > first {
+        (relative(ke(last), ke(first)), relative(diagonal(r.frame(last)), diagonal(r.frame(first))))
+    } else {
+        (None, None)
+    };
     Outcome {
         frames_reached: r.frames,
         diverged_at: r.blow_up.as_ref().map(|b| b.frame()),
         reason: r.blow_up.as_ref().map(|b| b.to_string()),
-        kinetic_energy_drift: relative(ke(last), ke(first)),
-        extent_drift: relative(diagonal(last), diagonal(first)),
+        kinetic_energy_drift,
+        extent_drift,
         ms_per_frame: 1e3 * r.step_seconds.iter().sum::<f64>() / r.step_seconds.len().max(1) as f64,
         ..base
     }

@@ -31,12 +31,17 @@ pub fn set(table: &mut Table, key: &str, value: impl Into<Value>) {
     t.insert(last.to_string(), value.into());
 }
 
-pub fn get_int(table: &Table, key: &str) -> Option<i64> {
+/// The value at `dotted.key`, if every table on the way is there.
+pub fn lookup<'a>(table: &'a Table, key: &str) -> Option<&'a Value> {
     let mut v: &Value = table.get(key.split('.').next()?)?;
     for p in key.split('.').skip(1) {
         v = v.as_table()?.get(p)?;
     }
-    v.as_integer()
+    Some(v)
+}
+
+pub fn get_int(table: &Table, key: &str) -> Option<i64> {
+    lookup(table, key)?.as_integer()
 }
 
 /// Writes `base` with `edit` applied, named `name`, to `dir/<name>.toml`.

@@ -232,11 +232,7 @@ impl Study {
         for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind && is_hgn(r)) {
             points.push(self.stage(&format!("sweep-trained-{}", run.model), || {
                 let model = load_run(run, self.opts.device)?;
-                let settings = match model.config.architecture {
-                    Architecture::Hgn => describe(&model.config),
-                    Architecture::Gns => format!("GNS, {} steps, width {}", model.config.message_passing, model.config.latent),
-                };
-                learned(&run.model, format!("{settings} (trained budget)"), &model)
+                learned(&run.model, format!("{} (trained budget)", describe(&model.config)), &model)
             })?);
         }
         let base_config = &main.config;
@@ -278,7 +274,7 @@ impl Study {
                 family: "mpm".into(),
                 settings: derive::read_table(base)
                     .ok()
-                    .and_then(|t| t.get("solver")?.get("cfl")?.as_float())
+                    .and_then(|t| derive::lookup(&t, "solver.cfl")?.as_float())
                     .map_or("the dataset's solver settings (default cfl)".into(), |c| format!("cfl {c} (the dataset's)")),
                 ms_per_frame: (!cpu.is_empty()).then(|| 1e3 * mean(&cpu)),
                 // (The reference scenes' own solver time, from their files.)
