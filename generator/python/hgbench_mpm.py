@@ -27,10 +27,14 @@ import os
 os.environ["ENABLE_TAICHI_HEADER_PRINT"] = "0"  # before the import, which prints the banner
 import taichi as ti  # noqa: E402
 
+from hgbench_svd import svd3  # noqa: E402
+
 WATER, SAND, SNOW = 0, 1, 2
 PLANE, SPHERE, CONE = 0, 1, 2
 # Grid nodes outside the unit cube on each side: the walls sit exactly on the domain faces.
 PAD = 3
+# Cap on the SVD's Jacobi sweeps; it stops at f32 resolution, after two or three for an MPM F.
+SVD_MAX_SWEEPS = 6
 
 _initialised = False
 
@@ -341,7 +345,7 @@ class Solver:
             stress = self.la0[WATER] * J * (J - 1.0) * eye
         else:
             F = (eye + dt * self.C[p]) @ self.F[p]
-            U, sig, V = ti.svd(F)
+            U, sig, V = svd3(F, eye, SVD_MAX_SWEEPS)
             if m == SNOW:
                 theta = self.snow_theta[None]
                 jp = self.Jp[p]

@@ -174,6 +174,57 @@ fn constraint_arrays(spec: &SceneSpec) -> ConstraintArrays {
     c
 }
 
+/// Runs `f` on this process's embedded solver module, importing it (and initialising Taichi)
+/// on the first call; one caller at a time.
+fn with_embedded<T>(f: impl FnOnce(Python<'_>, &mut Embedded) -> Result<T, SolverError>) -> Result<T, SolverError> {
+    let mut guard = EMBEDDED.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    Python::attach(|py| {
+        if guard.is_none() {
+            let module = import_solver_module(py).map_err(|err| py_err(py, err))?.unbind();
+            *guard = Some(Embedded { module, solver: None });
+        }
+        f(py, guard.as_mut().expect("module imported"))
+    })
+}
+
+/// Worst errors of the solver's 3x3 SVD (`python/hgbench_svd.py`) on one kind of F.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SvdErrors {
+    /// |U S V^T - F| / max(|F|, 1).
+    pub reconstruction: f32,
+    /// |U^T U - I| + |V^T V - I|.
+    pub orthogonality: f32,
+    /// |det U - 1| + |det V - 1|.
+    pub determinant: f32,
+    /// How far the singular values are from s0 >= s1 >= |s2|; 0 when sorted.
+    pub unsorted: f32,
+}
+
+/// The SVD's worst errors over `samples` random F of each kind `hgbench_svd.ACCURACY_CASES`
+/// lists (near the identity, at snow's plastic limits, repeated, inverted, degenerate), by name.
+pub fn svd_accuracy(samples: usize) -> Result<Vec<(String, SvdErrors)>, SolverError> {
+    with_embedded(|py, _| {
+        let e = |err| py_err(py, err);
+        let svd = py.import("hgbench_svd").map_err(e)?;
+        let cases = svd.call_method1("accuracy", (samples,)).map_err(e)?;
+        let cases = cases.cast::<PyDict>().map_err(|err| SolverError::Python(err.to_string()))?;
+        let mut out = Vec::new();
+        for (name, errors) in cases.iter() {
+            let get = |key: &str| errors.get_item(key).and_then(|v| v.extract::<f32>()).map_err(e);
+            out.push((
+                name.extract::<String>().map_err(e)?,
+                SvdErrors {
+                    reconstruction: get("reconstruction")?,
+                    orthogonality: get("orthogonality")?,
+                    determinant: get("determinant")?,
+                    unsorted: get("unsorted")?,
+                },
+            ));
+        }
+        Ok(out)
+    })
+}
+
 /// Simulates `frames` frames of `spec`; `on_frame(frame)` after each. Rejects NaN and
 /// particles leaving the domain instead of writing garbage.
 pub fn simulate(
@@ -184,14 +235,8 @@ pub fn simulate(
     let n = spec.positions.len();
     let frames = config.frames;
     let solver_cfg: SolverConfig = config.solver;
-    let mut guard = EMBEDDED.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-    Python::attach(|py| -> Result<Trajectory, SolverError> {
+    with_embedded(|py, embedded| {
         let e = |err| py_err(py, err);
-        if guard.is_none() {
-            let module = import_solver_module(py).map_err(e)?.unbind();
-            *guard = Some(Embedded { module, solver: None });
-        }
-        let embedded = guard.as_mut().expect("module imported");
         let np = py.import("numpy").map_err(e)?;
         let materials = materials_dict(py, config).map_err(e)?;
         let reuse = embedded
