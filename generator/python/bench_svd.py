@@ -18,7 +18,7 @@ os.environ["ENABLE_TAICHI_HEADER_PRINT"] = "0"
 import taichi as ti  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from hgbench_svd import svd3  # noqa: E402
+from hgbench_svd import svd3, svd3_pair  # noqa: E402
 
 N, REPS, TRAJECTORY = 4096, 30, 20000
 
@@ -43,31 +43,45 @@ def main():
             F[p] = (eye + step * ti.Matrix([[ti.random() - 0.5 for _ in range(3)] for _ in range(3)])) @ last
 
     def kernel(method, sweeps):
+        @ti.func
+        def errors(F, U, S, V, e, o):
+            eye = ti.Matrix.identity(ti.f32, 3)
+            e = ti.max(e, (U @ S @ V.transpose() - F).norm())
+            o = ti.max(o, (V.transpose() @ V - eye).norm() + (U.transpose() @ U - eye).norm())
+            return e, o
+
         @ti.kernel
         def run(reps: ti.i32):
             if reps >= 0:  # serial, like the solver's frame kernel
                 acc, e, o = 0.0, 0.0, 0.0
                 eye = ti.Matrix.identity(ti.f32, 3)
                 for _ in range(reps):
-                    for p in range(N):
-                        U, S, V = ti.Matrix.zero(ti.f32, 3, 3), ti.Matrix.zero(ti.f32, 3, 3), ti.Matrix.zero(ti.f32, 3, 3)
-                        if ti.static(method == "ti.svd"):
-                            U, S, V = _svd3d(F[p], ti.f32, sweeps)
-                        elif ti.static(method == "exact, cold"):
-                            U, S, V = svd3(F[p], ti.Matrix.identity(ti.f32, 3), sweeps)
-                        else:
-                            U, S, V = svd3(F[p], V_prev[p], sweeps)
-                        acc += S[0, 0] + U[0, 1] + V[2, 2]
-                        if reps == 1:  # the error pass; the timed passes measure the SVD alone
-                            e = ti.max(e, (U @ S @ V.transpose() - F[p]).norm())
-                            o = ti.max(o, (V.transpose() @ V - eye).norm() + (U.transpose() @ U - eye).norm())
+                    if ti.static(method == "exact, pairs"):
+                        for q in range(N // 2):
+                            U, S, V, U1, S1, V1 = svd3_pair(F[2 * q], F[2 * q + 1], sweeps)
+                            acc += S[0, 0] + U[0, 1] + V[2, 2] + S1[0, 0] + U1[0, 1] + V1[2, 2]
+                            if reps == 1:  # the error pass; the timed passes measure the SVD alone
+                                e, o = errors(F[2 * q], U, S, V, e, o)
+                                e, o = errors(F[2 * q + 1], U1, S1, V1, e, o)
+                    else:
+                        for p in range(N):
+                            U, S, V = ti.Matrix.zero(ti.f32, 3, 3), ti.Matrix.zero(ti.f32, 3, 3), ti.Matrix.zero(ti.f32, 3, 3)
+                            if ti.static(method == "ti.svd"):
+                                U, S, V = _svd3d(F[p], ti.f32, sweeps)
+                            elif ti.static(method == "exact, cold"):
+                                U, S, V = svd3(F[p], eye, sweeps)
+                            else:
+                                U, S, V = svd3(F[p], V_prev[p], sweeps)
+                            acc += S[0, 0] + U[0, 1] + V[2, 2]
+                            if reps == 1:
+                                e, o = errors(F[p], U, S, V, e, o)
                 checksum[None] = acc
                 if reps == 1:
                     worst[None] = [e, o]
 
         return run
 
-    methods = [("ti.svd", s) for s in (5, 4)] + [("exact, cold", s) for s in (3, 5)] + [("exact, warm", s) for s in (1, 2, 5)]
+    methods = [("ti.svd", s) for s in (5, 4)] + [("exact, cold", s) for s in (3, 6)] + [("exact, warm", s) for s in (2, 6)] + [("exact, pairs", 6)]
     for spread, step in ((0.05, 1e-3), (1e-4, 1e-3), (0.5, 1e-2)):
         fill(spread, step)
         print(f"F = (I + {step:g} noise)(I + {spread:g} noise):")

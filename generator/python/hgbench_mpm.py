@@ -27,7 +27,7 @@ import os
 os.environ["ENABLE_TAICHI_HEADER_PRINT"] = "0"  # before the import, which prints the banner
 import taichi as ti  # noqa: E402
 
-from hgbench_svd import svd3  # noqa: E402
+from hgbench_svd import svd3_pair  # noqa: E402
 
 WATER, SAND, SNOW = 0, 1, 2
 PLANE, SPHERE, CONE = 0, 1, 2
@@ -83,6 +83,7 @@ class Solver:
         self.v = ti.Vector.field(3, ti.f32, capacity)
         self.C = ti.Matrix.field(3, 3, ti.f32, capacity)
         self.F = ti.Matrix.field(3, 3, ti.f32, capacity)
+        self.stress = ti.Matrix.field(3, 3, ti.f32, capacity)  # Kirchhoff, of this substep
         # water: volume ratio J; snow: plastic volume J_p; sand: unused (1).
         self.Jp = ti.field(ti.f32, capacity)
         self.material = ti.field(ti.i32, capacity)
@@ -310,6 +311,7 @@ class Solver:
                 for t in range(self.n_touched[None]):
                     self.grid[self.touched[t]] = [0.0, 0.0, 0.0, 0.0]
                 self.n_touched[None] = 0
+                self.constitutive_update(n, dt)
                 self.p2g(n, dt)
                 # Each node's update reads only that node, so the order does not matter.
                 for t in range(self.n_touched[None]):
@@ -334,8 +336,28 @@ class Solver:
         return base, fx, w
 
     @ti.func
-    def kirchhoff_stress(self, p, dt):
-        """Updates the particle's deformation for this substep; returns its Kirchhoff stress."""
+    def constitutive_update(self, n, dt):
+        """Every particle's deformation and Kirchhoff stress for this substep, two at a time: the
+        SVDs sand and snow need are chains of square roots, and two run side by side in the time
+        of ~1.5 (`svd3_pair`; measured in bench_svd.py). Particles of a group are contiguous, so a
+        pair rarely mixes water (which needs no SVD) with another material."""
+        eye = ti.Matrix.identity(ti.f32, 3)
+        for q in range((n + 1) // 2):
+            p0 = 2 * q
+            p1 = ti.min(p0 + 1, n - 1)  # p0 itself at the end of an odd count
+            F0 = (eye + dt * self.C[p0]) @ self.F[p0]
+            F1 = (eye + dt * self.C[p1]) @ self.F[p1]
+            U0, S0, V0, U1, S1, V1 = eye, eye, eye, eye, eye, eye
+            if self.material[p0] != WATER or self.material[p1] != WATER:
+                U0, S0, V0, U1, S1, V1 = svd3_pair(F0, F1, SVD_MAX_SWEEPS)
+            self.update_particle(p0, dt, F0, U0, S0, V0)
+            if p1 != p0:
+                self.update_particle(p1, dt, F1, U1, S1, V1)
+
+    @ti.func
+    def update_particle(self, p, dt, F, U, sig, V):
+        """Particle p's new deformation and stress, from F = (I + dt C) F_old and its SVD (both
+        unused for water)."""
         m = self.material[p]
         eye = ti.Matrix.identity(ti.f32, 3)
         stress = ti.Matrix.zero(ti.f32, 3, 3)
@@ -344,8 +366,6 @@ class Solver:
             self.Jp[p] = J
             stress = self.la0[WATER] * J * (J - 1.0) * eye
         else:
-            F = (eye + dt * self.C[p]) @ self.F[p]
-            U, sig, V = svd3(F, eye, SVD_MAX_SWEEPS)
             if m == SNOW:
                 theta = self.snow_theta[None]
                 jp = self.Jp[p]
@@ -381,30 +401,37 @@ class Solver:
                 F = U @ sig_new @ V.transpose()
                 stress = U @ tau_diag @ U.transpose()
             self.F[p] = F
-        return stress
+        self.stress[p] = stress
 
     @ti.func
     def p2g(self, n, dt):
         for p in range(n):
             base, fx, w = self.base_and_weights(self.x[p])
             mass = self.p_vol * self.rho[self.material[p]]
-            stress = self.kirchhoff_stress(p, dt)
-            affine = (-dt * self.p_vol * 4.0 * self.inv_dx * self.inv_dx) * stress + mass * self.C[p]
-            mv = mass * self.v[p]
-            for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
-                offset = ti.Vector([i, j, k])
-                dpos = (ti.cast(offset, ti.f32) - fx) * self.dx
-                weight = w[i][0] * w[j][1] * w[k][2]
-                # Read-modify-write, not `+=`: the loop is serial and Taichi's `+=` is atomic.
-                node = base + offset
-                g = self.grid[node]
-                momentum = weight * (mv + affine @ dpos)
-                new_m = g[3] + weight * mass
-                self.grid[node] = [g[0] + momentum[0], g[1] + momentum[1], g[2] + momentum[2], new_m]
-                # Listed when it first gets mass (a zero weight leaves it unlisted, and zero).
-                if g[3] == 0.0 and new_m > 0.0:
-                    self.touched[self.n_touched[None]] = node
-                    self.n_touched[None] += 1
+            affine = (-dt * self.p_vol * 4.0 * self.inv_dx * self.inv_dx) * self.stress[p] + mass * self.C[p]
+            # Node base + o gets weight * (mass v + affine (o - fx) dx). With Q = affine dx that is
+            # (mass v - Q fx) + o_0 Q_0 + o_1 Q_1 + o_2 Q_2 (Q_d its columns): built up axis by axis,
+            # three adds a node instead of a matrix-vector product.
+            Q = affine * self.dx
+            rest = mass * self.v[p] - Q @ fx
+            col = [ti.Vector([Q[0, d], Q[1, d], Q[2, d]]) for d in ti.static(range(3))]
+            for i in ti.static(range(3)):
+                mv_i = rest + float(i) * col[0]
+                for j in ti.static(range(3)):
+                    mv_ij = mv_i + float(j) * col[1]
+                    w_ij = w[i][0] * w[j][1]
+                    for k in ti.static(range(3)):
+                        weight = w_ij * w[k][2]
+                        momentum = weight * (mv_ij + float(k) * col[2])
+                        # Read-modify-write, not `+=`: the loop is serial and Taichi's `+=` is atomic.
+                        node = base + ti.Vector([i, j, k])
+                        g = self.grid[node]
+                        new_m = g[3] + weight * mass
+                        self.grid[node] = [g[0] + momentum[0], g[1] + momentum[1], g[2] + momentum[2], new_m]
+                        # Listed when it first gets mass (a zero weight leaves it unlisted, and zero).
+                        if g[3] == 0.0 and new_m > 0.0:
+                            self.touched[self.n_touched[None]] = node
+                            self.n_touched[None] += 1
 
     @ti.func
     def grid_update(self, idx, dt):
@@ -436,16 +463,22 @@ class Solver:
     @ti.func
     def g2p(self, p, dt):
         base, fx, w = self.base_and_weights(self.x[p])
-        new_v = ti.Vector.zero(ti.f32, 3)
-        new_C = ti.Matrix.zero(ti.f32, 3, 3)
+        # C = 4 / dx sum_o w_o v_o (o - fx)^T = 4 / dx (sum_o w_o v_o o^T - v fx^T). The first
+        # term's column d sums w v over the nodes by their offset along axis d (o_d = 1 counts
+        # once, 2 twice): per node three adds per axis instead of an outer product.
+        by_offset = [ti.Matrix.zero(ti.f32, 3, 3) for _ in ti.static(range(3))]  # [axis][component, o_d]
         for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
-            offset = ti.Vector([i, j, k])
-            dpos = ti.cast(offset, ti.f32) - fx
-            weight = w[i][0] * w[j][1] * w[k][2]
-            g = self.grid[base + offset]
-            g_v = ti.Vector([g[0], g[1], g[2]])
-            new_v += weight * g_v
-            new_C += 4.0 * self.inv_dx * weight * g_v.outer_product(dpos)
+            g = self.grid[base + ti.Vector([i, j, k])]
+            wv = (w[i][0] * w[j][1] * w[k][2]) * ti.Vector([g[0], g[1], g[2]])
+            for c in ti.static(range(3)):
+                by_offset[0][c, i] += wv[c]
+                by_offset[1][c, j] += wv[c]
+                by_offset[2][c, k] += wv[c]
+        s = by_offset[0]
+        new_v = ti.Vector([s[c, 0] + s[c, 1] + s[c, 2] for c in ti.static(range(3))])
+        moment = ti.Matrix.cols(
+            [ti.Vector([by_offset[d][c, 1] + 2.0 * by_offset[d][c, 2] for c in ti.static(range(3))]) for d in ti.static(range(3))]
+        )
         self.v[p] = new_v
-        self.C[p] = new_C
+        self.C[p] = (4.0 * self.inv_dx) * (moment - new_v.outer_product(fx))
         self.x[p] += dt * new_v

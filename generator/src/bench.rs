@@ -53,11 +53,21 @@ pub fn bench_generator(paper: &DatasetConfig, opts: &BenchOptions, mut log: impl
             let spec = sample_scene(&config, id, &mut scene_rng(config.seed, id))?;
             let (c0, t0) = (process_cpu_seconds(), std::time::Instant::now());
             let traj = simulate(&config, &spec, |_| {})?;
-            cpu += process_cpu_seconds() - c0;
+            let scene_cpu = process_cpu_seconds() - c0;
+            cpu += scene_cpu;
             wall += t0.elapsed().as_secs_f64();
             particles += spec.positions.len();
-            substeps += traj.substeps.iter().map(|&s| s as u64).sum::<u64>();
-            log(&format!("{name}: scene {} of {} done ({} particles)", index + 1, opts.scenes, spec.positions.len()));
+            let scene_substeps = traj.substeps.iter().map(|&s| s as u64).sum::<u64>();
+            substeps += scene_substeps;
+            let steps = (frames - 1) as f64;
+            log(&format!(
+                "{name}: scene {} of {} done ({} particles, {:.3} CPU-s and {:.1} substeps a frame)",
+                index + 1,
+                opts.scenes,
+                spec.positions.len(),
+                scene_cpu / steps,
+                scene_substeps as f64 / steps
+            ));
         }
         let steps = (opts.scenes * (frames - 1)) as f64;
         cases.push(BenchCase {
