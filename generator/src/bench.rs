@@ -1,6 +1,7 @@
 //! `harness bench generator`: CPU seconds per frame of the MPM on one core, for a paper-size
-//! scene (4 groups, ~3.6k particles) and one with 10x the groups (~40k, the paper's comparison
-//! against Taichi Elements), and the wall time that implies for the paper-size datasets.
+//! scene (4 groups, ~3.6k particles) and one with 10x the groups (~31k; the paper's comparison
+//! against Taichi Elements is at ~40k: `--large-factor 13`), the CPU time per particle and
+//! substep that carries over to other sizes, and the wall time implied for the paper datasets.
 
 use anyhow::Result;
 use serde::Serialize;
@@ -20,6 +21,8 @@ pub struct BenchCase {
     pub cpu_seconds_per_frame: f64,
     pub wall_seconds_per_frame: f64,
     pub mean_substeps: f64,
+    /// CPU time over particles x substeps: what carries over to other scene sizes.
+    pub microseconds_per_particle_substep: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -36,6 +39,8 @@ pub struct BenchOptions {
     pub scenes: usize,
     pub frames_small: usize,
     pub frames_large: usize,
+    /// The large case's groups, as a multiple of the paper's.
+    pub large_factor: usize,
     pub workers: usize,
 }
 
@@ -43,11 +48,13 @@ pub fn bench_generator(paper: &DatasetConfig, opts: &BenchOptions, mut log: impl
     // Compile (or load from the offline cache) before timing anything.
     warm_up(paper)?;
     let mut cases = Vec::new();
-    for (name, factor, frames) in [("paper-size", 1, opts.frames_small), ("10x groups", 10, opts.frames_large)] {
+    let large = format!("{}x groups", opts.large_factor);
+    for (name, factor, frames) in [("paper-size", 1, opts.frames_small), (large.as_str(), opts.large_factor, opts.frames_large)] {
         let mut config = paper.clone();
         config.scene.groups *= factor;
         config.frames = frames;
         let (mut cpu, mut wall, mut particles, mut substeps) = (0.0, 0.0, 0usize, 0u64);
+        let mut particle_substeps = 0.0;
         for index in 0..opts.scenes as u32 {
             let id = SceneId { split: dataset::Split::Test, index: 1000 + index };
             let spec = sample_scene(&config, id, &mut scene_rng(config.seed, id))?;
@@ -59,6 +66,7 @@ pub fn bench_generator(paper: &DatasetConfig, opts: &BenchOptions, mut log: impl
             particles += spec.positions.len();
             let scene_substeps = traj.substeps.iter().map(|&s| s as u64).sum::<u64>();
             substeps += scene_substeps;
+            particle_substeps += scene_substeps as f64 * spec.positions.len() as f64;
             let steps = (frames - 1) as f64;
             log(&format!(
                 "{name}: scene {} of {} done ({} particles, {:.3} CPU-s and {:.1} substeps a frame)",
@@ -79,6 +87,7 @@ pub fn bench_generator(paper: &DatasetConfig, opts: &BenchOptions, mut log: impl
             cpu_seconds_per_frame: cpu / steps,
             wall_seconds_per_frame: wall / steps,
             mean_substeps: substeps as f64 / steps,
+            microseconds_per_particle_substep: 1e6 * cpu / particle_substeps,
         });
     }
     let paper_scenes = paper.total_scenes();
@@ -105,17 +114,17 @@ fn warm_up(config: &DatasetConfig) -> Result<()> {
 impl GeneratorBench {
     pub fn markdown(&self) -> String {
         let mut s = String::from(
-            "| case | groups | particles | frames | CPU-s / frame | wall-s / frame | substeps / frame |\n|---|---|---|---|---|---|---|\n",
+            "| case | groups | particles | frames | CPU-s / frame | wall-s / frame | substeps / frame | CPU-us / particle-substep |\n|---|---|---|---|---|---|---|---|\n",
         );
         for c in &self.cases {
             s += &format!(
-                "| {} | {} | {:.0} | {} x {} | {:.3} | {:.3} | {:.1} |\n",
+                "| {} | {} | {:.0} | {} x {} | {:.3} | {:.3} | {:.1} | {:.3} |\n",
                 c.name, c.groups, c.mean_particles, c.scenes, c.frames_per_scene, c.cpu_seconds_per_frame,
-                c.wall_seconds_per_frame, c.mean_substeps
+                c.wall_seconds_per_frame, c.mean_substeps, c.microseconds_per_particle_substep
             );
         }
         s += &format!(
-            "\nPaper-size dataset ({} scenes x {} frames) with {} workers: about {:.1} h (the same again without obstacles).\n",
+            "\nPaper-size dataset ({} scenes x {} frames) with {} worker processes: about {:.1} h (the same again without obstacles).\n",
             self.paper_scenes, self.paper_frames, self.workers, self.estimated_paper_hours_per_dataset
         );
         s

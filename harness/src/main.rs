@@ -209,7 +209,7 @@ enum Bench {
         #[arg(long, default_value = "results/quick")]
         results: PathBuf,
     },
-    /// MPM CPU seconds per frame (one worker) at ~3.6k and ~40k particles.
+    /// MPM CPU seconds per frame (one worker) at ~3.6k particles and at 10x the groups.
     Generator {
         #[arg(long, default_value = "configs/dataset/paper.toml")]
         config: PathBuf,
@@ -219,6 +219,9 @@ enum Bench {
         frames: usize,
         #[arg(long, default_value_t = 60)]
         frames_large: usize,
+        /// The large case has this many times the paper's groups (10: ~31k particles)
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=100))]
+        large_factor: u32,
         /// Where the JSON and markdown results go
         #[arg(long, default_value = "results/bench")]
         out: PathBuf,
@@ -427,9 +430,15 @@ fn run(cli: Cli) -> Result<()> {
             println!("{}", report.display());
             Ok(())
         }
-        Command::Bench { which: Bench::Generator { config, scenes, frames, frames_large, out } } => {
+        Command::Bench { which: Bench::Generator { config, scenes, frames, frames_large, large_factor, out } } => {
             let (paper, _) = generator::DatasetConfig::load(&config)?;
-            let opts = generator::bench::BenchOptions { scenes, frames_small: frames, frames_large, workers: cores() };
+            let opts = generator::bench::BenchOptions {
+                scenes,
+                frames_small: frames,
+                frames_large,
+                large_factor: large_factor as usize,
+                workers: cores(),
+            };
             let result = generator::bench::bench_generator(&paper, &opts, |line| eprintln!("{line}"))?;
             std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
             let json = out.join("generator.json");
