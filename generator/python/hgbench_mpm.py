@@ -477,7 +477,10 @@ class Solver:
         s = by_offset[0]
         new_v = ti.Vector([s[c, 0] + s[c, 1] + s[c, 2] for c in ti.static(range(3))])
         moment = ti.Matrix.cols(
-            [ti.Vector([by_offset[d][c, 1] + 2.0 * by_offset[d][c, 2] for c in ti.static(range(3))]) for d in ti.static(range(3))]
+            [
+                ti.Vector([by_offset[d][c, 1] + 2.0 * by_offset[d][c, 2] for c in ti.static(range(3))])
+                for d in ti.static(range(3))
+            ]
         )
         self.v[p] = new_v
         self.C[p] = (4.0 * self.inv_dx) * (moment - new_v.outer_product(fx))

@@ -1,12 +1,14 @@
-"""A 3x3 SVD for the MPM's deformation gradients, about half the cost of `ti.svd`.
+"""A 3x3 SVD for the MPM's deformation gradients, a quarter to a third of the cost of `ti.svd`.
 
 `ti.svd` (McAdams et al. 2011) runs a fixed five sweeps of approximate Jacobi rotations on F^T F.
 Here the rotations are exact (Rutishauser's form of the cyclic Jacobi method, as in Golub & Van
 Loan, 8.5), so the sweeps converge quadratically and stop as soon as the off-diagonal is below
 f32 resolution: two or three sweeps for the MPM's F, near a rotation. U comes from Gram-Schmidt
 on F V, so the singular values are as accurate as F (not square roots of F^T F's eigenvalues).
-A starting V other than the identity (the last substep's) saves a sweep when the singular values
-are well apart, none when F is near a multiple of the identity; measured in `bench_svd.py`.
+The solver calls `svd3_pair`, two matrices side by side (~150 ns a matrix against `ti.svd`'s
+~600; one alone, `svd3`, ~220). A starting V other than the identity (the last substep's) saves
+a sweep when the singular values are well apart, none when F is near a multiple of the
+identity, so the solver does not keep one; all measured in `bench_svd.py`.
 
 Conventions match `ti.svd`: U and V are rotations (det +1), the singular values are sorted
 descending, and the last one carries the sign of det F.
@@ -135,8 +137,8 @@ def svd3(F, V_start, max_sweeps: ti.template()):
 
 @ti.func
 def svd3_pair(F0, F1, max_sweeps: ti.template()):
-    """svd3 of two matrices at once, from the identity. A sweep is a chain of square roots and
-    divisions, each waiting on the last; two independent chains side by side keep the core busy
+    """svd3 of two matrices at once, from the identity. A sweep is a chain of square roots, each
+    waiting on the last; two independent chains side by side keep the core busy
     while one waits (the solver's loops are serial, so this is its only parallelism)."""
     A0 = F0.transpose() @ F0
     A1 = F1.transpose() @ F1
@@ -167,10 +169,11 @@ ACCURACY_CASES = {
 
 
 def accuracy(samples, max_sweeps=6):
-    """Worst errors of `svd3` and `svd3_pair` over 2 x `samples` F of each of ACCURACY_CASES, each perturbed by 1e-4
-    noise (so `near the identity` is not exactly I): a dict per case of the reconstruction error
-    |U S V^T - F| / max(|F|, 1), |U^T U - I| + |V^T V - I|, |det U - 1| + |det V - 1|, and how far
-    the singular values are from sorted (s0 >= s1 >= |s2|, 0 when they are). Needs ti.init."""
+    """Worst errors of `svd3` and `svd3_pair` over 2 x `samples` F of each of ACCURACY_CASES,
+    each perturbed by 1e-4 noise (so `near the identity` is not exactly I). A dict per case of
+    the reconstruction error |U S V^T - F| / max(|F|, 1), |U^T U - I| + |V^T V - I|,
+    |det U - 1| + |det V - 1|, and how far the singular values are from sorted
+    (s0 >= s1 >= |s2|; 0 when they are). Needs ti.init."""
     values = ti.Vector.field(3, ti.f32, ())
     worst = ti.Vector.field(4, ti.f32, ())
 
