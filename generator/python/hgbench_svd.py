@@ -92,8 +92,9 @@ def _finish(F, A, V):
     V, S2 = _swap_columns(V, S2, 0, 1)
     V, S2 = _swap_columns(V, S2, 1, 2)
     V, S2 = _swap_columns(V, S2, 0, 1)
-    # Re-orthonormalise V, so a V carried from substep to substep as the next start does not
-    # collect rounding over a trajectory's ~10^4 substeps.
+    # Re-orthonormalise V: a V carried from substep to substep as the next start would collect
+    # rounding over a trajectory's ~10^4 substeps, and even after a few rotations from I it halves
+    # the worst |V^T V - I| (1.4e-6 -> 9e-7 in bench_svd.py) at no time we could measure.
     v0 = ti.Vector([V[0, 0], V[1, 0], V[2, 0]]).normalized()
     v1 = ti.Vector([V[0, 1], V[1, 1], V[2, 1]])
     v1 = (v1 - v0.dot(v1) * v0).normalized()

@@ -67,14 +67,14 @@ pub fn bench_generator(paper: &DatasetConfig, opts: &BenchOptions, mut log: impl
             let scene_substeps = traj.substeps.iter().map(|&s| s as u64).sum::<u64>();
             substeps += scene_substeps;
             particle_substeps += scene_substeps as f64 * spec.positions.len() as f64;
-            let steps = (frames - 1) as f64;
+            let scene_steps = (frames - 1) as f64;
             log(&format!(
                 "{name}: scene {} of {} done ({} particles, {:.3} CPU-s and {:.1} substeps a frame)",
                 index + 1,
                 opts.scenes,
                 spec.positions.len(),
-                scene_cpu / steps,
-                scene_substeps as f64 / steps
+                scene_cpu / scene_steps,
+                scene_substeps as f64 / scene_steps
             ));
         }
         let steps = (opts.scenes * (frames - 1)) as f64;
