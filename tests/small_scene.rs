@@ -30,6 +30,40 @@ fn last_frame_numbers(scene: &Scene) -> (f64, f64) {
     (centroid_y, speed)
 }
 
+/// Per material at the last frame, so a change says what moved: the centroid, the spread (RMS
+/// horizontal distance from the centroid), the highest particle, and the deepest particle inside
+/// an obstacle or past a wall, in cells (0 while the boundaries hold).
+fn per_material(scene: &Scene, name: &str) -> Vec<Quantity> {
+    let solids: Vec<generator::shapes::Solid> = scene.obstacles.iter().map(|&r| generator::shapes::Solid::new(r)).collect();
+    let dx = scene.header.dx as f64;
+    let last: Vec<[f32; 3]> = dataset::triples(scene.frame(scene.header.frames - 1));
+    let mut out = Vec::new();
+    for material in dataset::Material::ALL {
+        let points: Vec<[f32; 3]> = last.iter().zip(&scene.particle_type).filter(|(_, m)| **m == material).map(|(p, _)| *p).collect();
+        if points.is_empty() {
+            continue;
+        }
+        let n = points.len() as f64;
+        let c: [f64; 3] = std::array::from_fn(|k| points.iter().map(|p| p[k] as f64).sum::<f64>() / n);
+        let spread = (points.iter().map(|p| (p[0] as f64 - c[0]).powi(2) + (p[2] as f64 - c[2]).powi(2)).sum::<f64>() / n).sqrt();
+        let top = points.iter().map(|p| p[1] as f64).fold(f64::MIN, f64::max);
+        let depth = |p: &[f32; 3]| {
+            let wall = p.iter().map(|&v| (-v).max(v - 1.0)).fold(f32::MIN, f32::max);
+            solids.iter().map(|s| -s.distance(*p)).fold(wall, f32::max)
+        };
+        let deepest = points.iter().map(depth).fold(0.0f32, f32::max) as f64 / dx;
+        let key = |what: &str| format!("dataset.{name}.{}.{what}", material.name());
+        for (k, v) in c.iter().enumerate() {
+            out.push(q(&key(&format!("centroid_{}", ["x", "y", "z"][k])), *v, 1e-4));
+        }
+        out.push(q(&key("spread"), spread, 1e-3));
+        out.push(q(&key("top"), top, 1e-3));
+        // Rounded to a thousandth of a cell: the projection leaves rounding-level depths.
+        out.push(q(&key("deepest_cells"), (deepest * 1e3).round() / 1e3, 0.05));
+    }
+    out
+}
+
 #[test]
 fn the_tiny_scene_and_model_reproduce_the_reference_table() {
     let dir = tempfile::tempdir().unwrap();
@@ -45,6 +79,7 @@ fn the_tiny_scene_and_model_reproduce_the_reference_table() {
         measured.push(q(&format!("dataset.{name}.substeps"), scene.substeps.iter().map(|&s| s as f64).sum(), 0.0));
         measured.push(q(&format!("dataset.{name}.last_centroid_y"), centroid_y, 1e-5));
         measured.push(q(&format!("dataset.{name}.last_mean_speed"), speed, 1e-4));
+        measured.extend(per_material(&scene, &name));
         scene.write(&data.join(id.relative_path())).unwrap();
     }
     let manifest = generator::pool::manifest_of(&config, &text, &data, vec![Split::Train.scene_path(0)], vec![Split::Valid.scene_path(0)], vec![]).unwrap();

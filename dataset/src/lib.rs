@@ -23,7 +23,7 @@ pub use scene::{Scene, SceneHeader, SceneReader};
 pub use stats::{ComponentStats, NormalisationStats};
 
 /// Bumped whenever the layout of a scene file or the manifest changes.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// Flat `[x0, y0, z0, x1, ...]` values (how HDF5 and tensors hold them) as rows of three.
 pub fn triples<T: Copy>(flat: &[T]) -> Vec<[T; 3]> {

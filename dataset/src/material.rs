@@ -48,10 +48,15 @@ pub struct MaterialParams {
     /// Snow: hardening coefficient xi in exp(xi (1 - J_p)).
     #[serde(default)]
     pub hardening: f64,
+    /// Coulomb friction coefficient against the floor, the walls and the obstacles. Unset, it
+    /// follows the material's own friction: tan(friction_angle_deg), which is 0 (free slip) for
+    /// a material without a friction angle. A scene file stores the value used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub boundary_friction: Option<f64>,
 }
 
 impl MaterialParams {
-    pub const FIELDS: [&'static str; 7] = [
+    pub const FIELDS: [&'static str; 8] = [
         "density",
         "youngs_modulus",
         "poisson_ratio",
@@ -59,9 +64,15 @@ impl MaterialParams {
         "critical_compression",
         "critical_stretch",
         "hardening",
+        "boundary_friction",
     ];
 
-    pub fn to_array(&self) -> [f64; 7] {
+    /// The boundary friction coefficient the solver uses (see `boundary_friction`).
+    pub fn boundary_friction(&self) -> f64 {
+        self.boundary_friction.unwrap_or_else(|| self.friction_angle_deg.to_radians().tan())
+    }
+
+    pub fn to_array(&self) -> [f64; 8] {
         [
             self.density,
             self.youngs_modulus,
@@ -70,10 +81,11 @@ impl MaterialParams {
             self.critical_compression,
             self.critical_stretch,
             self.hardening,
+            self.boundary_friction(),
         ]
     }
 
-    pub fn from_array(a: [f64; 7]) -> Self {
+    pub fn from_array(a: [f64; 8]) -> Self {
         MaterialParams {
             density: a[0],
             youngs_modulus: a[1],
@@ -82,6 +94,7 @@ impl MaterialParams {
             critical_compression: a[4],
             critical_stretch: a[5],
             hardening: a[6],
+            boundary_friction: Some(a[7]),
         }
     }
 

@@ -244,7 +244,7 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
     let group = file.group("materials").map_err(|_| invalid(path, "missing group /materials".into()))?;
     for m in Material::ALL {
         if let Ok(g) = group.group(m.name()) {
-            let mut a = [0.0; 7];
+            let mut a = [0.0; 8];
             for (slot, name) in a.iter_mut().zip(MaterialParams::FIELDS) {
                 *slot = read_scalar_attr(&g, path, name)?;
             }

@@ -11,6 +11,12 @@ Written for hgbench from the published equations:
   - sand: Hencky elasticity with the Drucker-Prager return mapping of Klar et al. 2016,
     "Drucker-Prager elastoplasticity for sand animation".
 
+Boundaries (floor, walls and obstacles) are Coulomb-frictional with a coefficient per material,
+applied twice: on a band of grid nodes at the surface (momentum, friction; see OBSTACLE_BAND),
+and on the particles after G2P, which are moved back onto the surface along the signed
+distance's gradient (positions: the grid condition alone let them rest up to a node layer inside). Each substep's
+size is re-checked against the CFL bound from the speeds of the substep before it.
+
 The Rust driver (generator/src/driver.rs) owns everything else: it samples the scene, describes
 obstacles as intersections of half-spaces, spheres and cones (the `constraints`), picks the
 capacity, and copies positions out once a frame.
@@ -31,10 +37,19 @@ from hgbench_svd import svd3_pair  # noqa: E402
 
 WATER, SAND, SNOW = 0, 1, 2
 PLANE, SPHERE, CONE = 0, 1, 2
-# Grid nodes outside the unit cube on each side: the walls sit exactly on the domain faces.
+# Grid nodes outside the unit cube on each side; the walls sit exactly on the domain faces
+# (node PAD is at 0, node PAD + res at 1).
 PAD = 3
 # Cap on the SVD's Jacobi sweeps; it stops at f32 resolution, after two or three for an MPM F.
 SVD_MAX_SWEEPS = 6
+# The boundary condition's band of grid nodes, in cells: an obstacle's nodes closer than
+# OBSTACLE_BAND outside its surface (and all inside it), a wall's nodes on its face and the
+# WALL_LAYERS - 1 layers inside the domain. With the band at the surface (0 and 1 layer) the
+# particles next to it rest on nodes that get no friction (a 30-degree sand slid off a 15-degree
+# incline) and, at a wall, the particle layers nearest it collapse into one (a water layer at
+# rest lost 4-6% of its depth against 1.3% with two layers): measured in generator/tests/boundaries.rs.
+OBSTACLE_BAND = 0.5
+WALL_LAYERS = 2
 
 _initialised = False
 
@@ -88,8 +103,9 @@ class Solver:
         self.Jp = ti.field(ti.f32, capacity)
         self.material = ti.field(ti.i32, capacity)
 
-        # Per node (momentum, then velocity; mass) side by side: one cache line per scatter.
-        self.grid = ti.Vector.field(4, ti.f32, (nodes, nodes, nodes))
+        # Per node (momentum, then velocity; mass; mass times the boundary friction coefficient,
+        # which makes a mixed node's coefficient the mass-weighted mean) side by side.
+        self.grid = ti.Vector.field(5, ti.f32, (nodes, nodes, nodes))
 
         # Per material (indexed by WATER, SAND, SNOW).
         self.rho = ti.field(ti.f32, 3)
@@ -99,7 +115,7 @@ class Solver:
         self.snow_theta = ti.Vector.field(3, ti.f32, ())  # critical compression, stretch, hardening
         self.sand_alpha = ti.field(ti.f32, ())
         self.gravity = ti.field(ti.f32, ())
-        self.friction = ti.field(ti.f32, ())
+        self.friction = ti.field(ti.f32, 3)  # Coulomb coefficient on every boundary
         self.set_materials(materials)
 
         # Obstacles: obstacle o is the intersection of constraints [start[o], start[o] + count[o]).
@@ -115,8 +131,10 @@ class Solver:
         self.max_constraints = max_constraints
         self.max_obstacles = max_obstacles
 
-        # max |v| and max material wave speed after the last frame, for the next CFL bound.
+        # max |v| and max material wave speed after the last substep, for the next CFL bound.
         self.speed = ti.Vector.field(2, ti.f32, ())
+        # Substeps the last frame took; minus the count it asked for when that passed the limit.
+        self.frame_substeps = ti.field(ti.i32, ())
         # The nodes the last substep gave mass, in the order it did: only they are updated and
         # cleared (a scene's groups are far apart, so their bounding box is mostly empty grid).
         self.touched = ti.Vector.field(3, ti.i32, nodes**3)
@@ -136,12 +154,12 @@ class Solver:
             self.mu0[code] = mu
             self.la0[code] = la
             self.wave_speed0[code] = math.sqrt((la + 2 * mu) / p["density"])
+            self.friction[code] = p["boundary_friction"]
         s = m["snow"]
         self.snow_theta[None] = [s["critical_compression"], s["critical_stretch"], s["hardening"]]
         sin_phi = math.sin(math.radians(m["sand"]["friction_angle_deg"]))
         self.sand_alpha[None] = math.sqrt(2.0 / 3.0) * 2 * sin_phi / (3 - sin_phi)
         self.gravity[None] = m["gravity"]
-        self.friction[None] = m["obstacle_friction"]
 
     # ---------------------------------------------------------------- scene set-up
 
@@ -193,17 +211,20 @@ class Solver:
     # ---------------------------------------------------------------- per frame
 
     def step_frame(self, frame_dt, cfl, max_substeps):
-        """Advances one frame; returns the number of substeps, chosen from a CFL bound."""
+        """Advances one frame; returns the number of substeps. Each substep's size is checked
+        against cfl dx / (max |v| + max wave speed) at the substep's start."""
         vmax, cmax = self.speed[None][0], self.speed[None][1]
         if not (math.isfinite(vmax) and math.isfinite(cmax)):
             raise FloatingPointError("particle velocities are not finite: the simulation blew up")
-        dt_bound = cfl * self.dx / max(vmax + cmax, 1e-6)
-        substeps = max(1, math.ceil(frame_dt / dt_bound))
-        if substeps > max_substeps:
+        self._advance(self.n, frame_dt, cfl, max_substeps)
+        substeps = self.frame_substeps[None]
+        vmax = self.speed[None][0]
+        if not math.isfinite(vmax):
+            raise FloatingPointError("particle velocities are not finite: the simulation blew up")
+        if substeps < 0:
             raise FloatingPointError(
-                f"CFL bound asks for {substeps} substeps (max speed {vmax:.3g} m/s), over the limit {max_substeps}"
+                f"CFL bound asks for {-substeps} substeps (max speed {vmax:.3g} m/s), over the limit {max_substeps}"
             )
-        self._advance(self.n, substeps, frame_dt / substeps)
         return substeps
 
     def positions(self, out):
@@ -253,7 +274,7 @@ class Solver:
 
     @ti.func
     def measure_speeds(self, n):
-        """Max particle speed and max material wave speed, for the next frame's CFL bound."""
+        """Max particle speed and max material wave speed, for the first substep's CFL bound."""
         vmax, cmax = 0.0, 0.0
         for p in range(n):
             vmax = ti.max(vmax, self.v[p].norm())
@@ -269,8 +290,8 @@ class Solver:
         best_n = ti.Vector([0.0, 0.0, 0.0])
         for o in range(self.n_obstacles[None]):
             b = self.obs_bound[o]
-            if (pos - ti.Vector([b[0], b[1], b[2]])).norm() > b[3]:
-                continue  # outside the bounding sphere: not inside this obstacle
+            if (pos - ti.Vector([b[0], b[1], b[2]])).norm() > b[3] + self.dx:
+                continue  # a cell outside the bounding sphere: neither inside nor in the band
             phi = -1e9
             nrm = ti.Vector([0.0, 0.0, 0.0])
             for c in range(self.obs_start[o], self.obs_start[o] + self.obs_count[o]):
@@ -302,23 +323,50 @@ class Solver:
         return best, best_n
 
     @ti.kernel
-    def _advance(self, n: ti.i32, substeps: ti.i32, dt: ti.f32):
+    def _advance(self, n: ti.i32, frame_dt: ti.f32, cfl: ti.f32, max_substeps: ti.i32):
         # Inside an `if`, no loop is at the kernel's outermost scope: the whole frame becomes one
         # serial task (atomics demoted to plain adds), so the touched-node list needs no locks.
         if n >= 0:
-            for s in range(substeps):
-                # Every other node is still zero: only touched nodes are ever written.
-                for t in range(self.n_touched[None]):
-                    self.grid[self.touched[t]] = [0.0, 0.0, 0.0, 0.0]
-                self.n_touched[None] = 0
-                self.constitutive_update(n, dt)
-                self.p2g(n, dt)
-                # Each node's update reads only that node, so the order does not matter.
-                for t in range(self.n_touched[None]):
-                    self.grid_update(self.touched[t], dt)
-                for p in range(n):
-                    self.g2p(p, dt)
-            self.measure_speeds(n)
+            # Equal substeps while the bound holds (the frame splits as ceil(frame_dt / bound));
+            # when a substep's bound falls below the current size (an impact, snow hardening),
+            # what is left of the frame is split again at the new bound.
+            remaining, dt, left, count = frame_dt, 0.0, 0, 0
+            while left >= 0 and (left > 0 or remaining > 0.0):
+                speed = self.speed[None]
+                bound = cfl * self.dx / ti.max(speed[0] + speed[1], 1e-6)
+                if left == 0 or dt > bound:
+                    # In floats first: a tiny bound must not overflow the integer count.
+                    wanted = ti.max(1.0, ti.ceil(remaining / bound))
+                    if not (wanted <= ti.cast(max_substeps - count, ti.f32)):
+                        count = -(count + ti.cast(ti.min(wanted, 1e9), ti.i32))
+                        left = -1
+                    else:
+                        left = ti.cast(wanted, ti.i32)
+                        dt = remaining / left
+                if left > 0:
+                    self.substep(n, dt)
+                    remaining = ti.max(remaining - dt, 0.0)
+                    left -= 1
+                    count += 1
+                    if left == 0:
+                        remaining = 0.0
+            self.frame_substeps[None] = count
+
+    @ti.func
+    def substep(self, n, dt):
+        # Every other node is still zero: only touched nodes are ever written.
+        for t in range(self.n_touched[None]):
+            self.grid[self.touched[t]] = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self.n_touched[None] = 0
+        cmax = self.constitutive_update(n, dt)
+        self.p2g(n, dt)
+        # Each node's update reads only that node, so the order does not matter.
+        for t in range(self.n_touched[None]):
+            self.grid_update(self.touched[t], dt)
+        v2max = 0.0
+        for p in range(n):
+            v2max = ti.max(v2max, self.g2p(p, dt))
+        self.speed[None] = [ti.sqrt(v2max), cmax]
 
     @ti.func
     def base_node(self, xp):
@@ -342,6 +390,7 @@ class Solver:
         of ~1.5 (`svd3_pair`; measured in bench_svd.py). Particles of a group are contiguous, so a
         pair rarely mixes water (which needs no SVD) with another material."""
         eye = ti.Matrix.identity(ti.f32, 3)
+        cmax = 0.0
         for q in range((n + 1) // 2):
             p0 = 2 * q
             p1 = ti.min(p0 + 1, n - 1)  # p0 itself at the end of an odd count
@@ -350,20 +399,24 @@ class Solver:
             U0, S0, V0, U1, S1, V1 = eye, eye, eye, eye, eye, eye
             if self.material[p0] != WATER or self.material[p1] != WATER:
                 U0, S0, V0, U1, S1, V1 = svd3_pair(F0, F1, SVD_MAX_SWEEPS)
-            self.update_particle(p0, dt, F0, U0, S0, V0)
+            cmax = ti.max(cmax, self.update_particle(p0, dt, F0, U0, S0, V0))
             if p1 != p0:
-                self.update_particle(p1, dt, F1, U1, S1, V1)
+                cmax = ti.max(cmax, self.update_particle(p1, dt, F1, U1, S1, V1))
+        return cmax
 
     @ti.func
     def update_particle(self, p, dt, F, U, sig, V):
         """Particle p's new deformation and stress, from F = (I + dt C) F_old and its SVD (both
-        unused for water)."""
+        unused for water); returns its wave speed, for the next substep's CFL bound."""
         m = self.material[p]
         eye = ti.Matrix.identity(ti.f32, 3)
         stress = ti.Matrix.zero(ti.f32, 3, 3)
         if m == WATER:
             J = self.Jp[p] * (1.0 + dt * self.C[p].trace())
             self.Jp[p] = J
+            # With tension (J > 1 pulls): dropping it (pressure K J min(J - 1, 0)) gave more
+            # clumps after a dam break (14.9% of particles against 10.4%) and lost more volume at
+            # rest (1.7% against 1.3%), measured in generator/tests/boundaries.rs' scenes.
             stress = self.la0[WATER] * J * (J - 1.0) * eye
         else:
             if m == SNOW:
@@ -402,12 +455,15 @@ class Solver:
                 stress = U @ tau_diag @ U.transpose()
             self.F[p] = F
         self.stress[p] = stress
+        return self.wave_speed(p)
 
     @ti.func
     def p2g(self, n, dt):
         for p in range(n):
             base, fx, w = self.base_and_weights(self.x[p])
-            mass = self.p_vol * self.rho[self.material[p]]
+            m = self.material[p]
+            mass = self.p_vol * self.rho[m]
+            mass_mu = mass * self.friction[m]
             affine = (-dt * self.p_vol * 4.0 * self.inv_dx * self.inv_dx) * self.stress[p] + mass * self.C[p]
             # Node base + o gets weight * (mass v + affine (o - fx) dx). With Q = affine dx that is
             # (mass v - Q fx) + o_0 Q_0 + o_1 Q_1 + o_2 Q_2 (Q_d its columns): built up axis by axis,
@@ -427,11 +483,33 @@ class Solver:
                         node = base + ti.Vector([i, j, k])
                         g = self.grid[node]
                         new_m = g[3] + weight * mass
-                        self.grid[node] = [g[0] + momentum[0], g[1] + momentum[1], g[2] + momentum[2], new_m]
+                        self.grid[node] = [
+                            g[0] + momentum[0],
+                            g[1] + momentum[1],
+                            g[2] + momentum[2],
+                            new_m,
+                            g[4] + weight * mass_mu,
+                        ]
                         # Listed when it first gets mass (a zero weight leaves it unlisted, and zero).
                         if g[3] == 0.0 and new_m > 0.0:
                             self.touched[self.n_touched[None]] = node
                             self.n_touched[None] += 1
+
+    @ti.func
+    def coulomb(self, v, nrm, mu):
+        """Separating contact with Coulomb friction against a surface of outward normal `nrm`:
+        an approaching velocity loses its normal part, and its tangential part shrinks by mu
+        times the normal speed removed (to zero: sticking)."""
+        vn = v.dot(nrm)
+        out = v
+        if vn < 0.0:
+            vt = v - vn * nrm
+            vt_norm = vt.norm()
+            scale = 0.0
+            if vt_norm > 1e-10:
+                scale = ti.max(0.0, 1.0 + mu * vn / vt_norm)
+            out = vt * scale
+        return out
 
     @ti.func
     def grid_update(self, idx, dt):
@@ -439,26 +517,21 @@ class Solver:
         m = g[3]
         if m > 0.0:
             v = ti.Vector([g[0], g[1], g[2]]) / m
+            mu = g[4] / m
             v[1] -= dt * self.gravity[None]
             pos = (idx.cast(ti.f32) - PAD) * self.dx
             phi, nrm = self.obstacle_sdf(pos)
-            if phi < 0.0:
-                # Separating slip with Coulomb friction on the obstacle surface.
-                vn = v.dot(nrm)
-                if vn < 0.0:
-                    vt = v - vn * nrm
-                    vt_norm = vt.norm()
-                    scale = 0.0
-                    if vt_norm > 1e-10:
-                        scale = ti.max(0.0, 1.0 + self.friction[None] * vn / vt_norm)
-                    v = vt * scale
-            # Domain walls on the faces of the unit cube: separating slip.
+            if phi < OBSTACLE_BAND * self.dx:
+                v = self.coulomb(v, nrm, mu)
+            # Domain walls on the faces of the unit cube: the nodes on a face, beyond it, and the
+            # layer inside it.
             for d in ti.static(range(3)):
-                if idx[d] <= PAD + 1 and v[d] < 0.0:
-                    v[d] = 0.0
-                if idx[d] >= self.nodes - 2 - PAD and v[d] > 0.0:
-                    v[d] = 0.0
-            self.grid[idx] = [v[0], v[1], v[2], m]
+                e = ti.Vector([1.0 if k == d else 0.0 for k in ti.static(range(3))])
+                if idx[d] <= PAD + WALL_LAYERS - 1:
+                    v = self.coulomb(v, e, mu)
+                if idx[d] >= self.nodes - PAD - WALL_LAYERS:
+                    v = self.coulomb(v, -e, mu)
+            self.grid[idx] = [v[0], v[1], v[2], m, g[4]]
 
     @ti.func
     def g2p(self, p, dt):
@@ -482,6 +555,27 @@ class Solver:
                 for d in ti.static(range(3))
             ]
         )
-        self.v[p] = new_v
         self.C[p] = (4.0 * self.inv_dx) * (moment - new_v.outer_product(fx))
-        self.x[p] += dt * new_v
+        x, v = self.project_out(self.x[p] + dt * new_v, new_v)
+        self.x[p] = x
+        self.v[p] = v
+        return v.norm_sqr()
+
+    @ti.func
+    def project_out(self, x, v):
+        """A particle that G2P moved into an obstacle or past a wall goes back onto its surface,
+        along the signed distance's gradient, and loses the velocity that points further in (the
+        grid condition acts on nodes, so alone it lets particles rest up to a node layer deep)."""
+        xo, vo = x, v
+        phi, nrm = self.obstacle_sdf(xo)
+        if phi < 0.0:
+            xo -= phi * nrm
+            vo -= ti.min(vo.dot(nrm), 0.0) * nrm
+        for d in ti.static(range(3)):
+            if xo[d] < 0.0:
+                xo[d] = 0.0
+                vo[d] = ti.max(vo[d], 0.0)
+            if xo[d] > 1.0:
+                xo[d] = 1.0
+                vo[d] = ti.min(vo[d], 0.0)
+        return xo, vo

@@ -91,8 +91,6 @@ pub struct SolverConfig {
     /// A frame that would need more substeps than this has blown up.
     pub max_substeps: u32,
     pub gravity: f32,
-    /// Coulomb friction coefficient on obstacle surfaces.
-    pub obstacle_friction: f32,
 }
 
 impl Default for SolverConfig {
@@ -103,7 +101,6 @@ impl Default for SolverConfig {
             cfl: 0.6,
             max_substeps: 4000,
             gravity: 9.8,
-            obstacle_friction: 0.4,
         }
     }
 }
@@ -137,7 +134,9 @@ impl Default for Materials {
                 friction_angle_deg: 30.0,
                 ..base
             },
-            // Stomakhin et al. 2013, the reference snow.
+            // Stomakhin et al. 2013, the reference snow. Its boundary friction is our choice (the
+            // paper's colliders are sticky or frictional per scene): 0.3, between snow on
+            // snow and snow on a rough surface; water's and sand's follow their friction angle.
             snow: MaterialParams {
                 density: 400.0,
                 youngs_modulus: 1.4e5,
@@ -145,6 +144,7 @@ impl Default for Materials {
                 critical_compression: 2.5e-2,
                 critical_stretch: 7.5e-3,
                 hardening: 10.0,
+                boundary_friction: Some(0.3),
                 ..base
             },
         }

@@ -122,7 +122,6 @@ fn materials_dict<'py>(py: Python<'py>, config: &DatasetConfig) -> PyResult<Boun
         d.set_item(m.name(), e)?;
     }
     d.set_item("gravity", config.solver.gravity)?;
-    d.set_item("obstacle_friction", config.solver.obstacle_friction)?;
     Ok(d)
 }
 

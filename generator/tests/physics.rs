@@ -123,7 +123,8 @@ fn particles_stay_in_the_domain_and_out_of_obstacles_and_keep_their_mass() {
                 deepest = deepest.max(-slab.distance(p));
             }
         }
-        assert!(deepest <= dx / 2.0, "{material:?}: a particle ended a frame {deepest} inside the obstacle");
+        // The boundary is the surface itself (particles are projected back onto it after G2P).
+        assert!(deepest <= dx / 4.0, "{material:?}: a particle ended a frame {deepest} inside the obstacle");
     }
 }
 
