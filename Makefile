@@ -27,7 +27,7 @@ export GLIBC_TUNABLES := glibc.malloc.mmap_threshold=4294967296:glibc.malloc.tri
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 
-.PHONY: setup build dataset datasets test train bench figures bench-generator bench-models export help
+.PHONY: setup build dataset datasets test train bench figures bench-generator bench-physics bench-models export help
 
 help:
 	@echo "make bench            the whole study on configs/bench/\$$BENCH.toml (default quick): results/\$$BENCH/REPORT.md"
@@ -36,6 +36,7 @@ help:
 	@echo "make dataset          generate data/\$$CONFIG (default quick; CONFIG=paper for the paper's)"
 	@echo "make train            train \$$MODEL (default hgn) on data/\$$DATASET with configs/train/\$$BUDGET.toml"
 	@echo "make bench-generator  MPM CPU seconds per frame at ~3.6k and ~40k particles"
+	@echo "make bench-physics    the solver's physics checks over 3 simulated seconds, as a table"
 	@echo "make bench-models     HGN, HGN-small, GNS: inference/training ms, peak memory, GFLOP/s"
 
 setup: $(STAMP)
@@ -68,6 +69,9 @@ test: build
 
 bench-generator: build
 	$(HARNESS) bench generator --out results/bench
+
+bench-physics: build
+	$(HARNESS) bench physics --out results/bench
 
 bench-models: datasets
 	$(HARNESS) bench models --no-obstacles data/quick-no-obstacles --obstacles data/quick --out results/bench

@@ -14,3 +14,4 @@ pub mod generate;
 pub mod worker;
 pub mod pool;
 pub mod bench;
+pub mod physics;

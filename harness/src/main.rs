@@ -226,6 +226,16 @@ enum Bench {
         #[arg(long, default_value = "results/bench")]
         out: PathBuf,
     },
+    /// The solver's physics checks (heap angles, incline, penetration, water at rest, dam-break
+    /// clumping, angular momentum, snow's rebound) over a longer simulated time than the tests.
+    Physics {
+        /// Simulated seconds per scene (the tests use 1)
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f32,
+        /// Where the JSON and markdown results go
+        #[arg(long, default_value = "results/bench")]
+        out: PathBuf,
+    },
     /// HGN, HGN-small and GNS (and the ghost-particle GNS on obstacle scenes): inference and
     /// training ms per frame, peak memory, achieved GFLOP/s against the machine's matmul.
     Models {
@@ -428,6 +438,17 @@ fn run(cli: Cli) -> Result<()> {
             anyhow::ensure!(results.join("stages").is_dir(), "{}: no stage results here (run `make bench` first)", results.display());
             let report = eval::study::report::write(&results)?;
             println!("{}", report.display());
+            Ok(())
+        }
+        Command::Bench { which: Bench::Physics { seconds, out } } => {
+            anyhow::ensure!(seconds.is_finite() && (0.1..=60.0).contains(&seconds), "--seconds must be in [0.1, 60], got {seconds}");
+            let checks = generator::physics::checks(seconds, |c| eprintln!("{}: {} -> {}", c.scene, c.criterion, c.measured))?;
+            std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+            let json = out.join("physics.json");
+            std::fs::write(&json, serde_json::to_string_pretty(&checks)?).with_context(|| format!("{}", json.display()))?;
+            let md = generator::physics::markdown(&checks, seconds);
+            std::fs::write(out.join("physics.md"), &md)?;
+            println!("{md}");
             Ok(())
         }
         Command::Bench { which: Bench::Generator { config, scenes, frames, frames_large, large_factor, out } } => {
