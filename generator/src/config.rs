@@ -151,6 +151,20 @@ impl Default for Materials {
     }
 }
 
+impl Materials {
+    /// A boundary friction coefficient must be a finite number >= 0 (the solver's Coulomb law
+    /// scales the tangential velocity by 1 - mu |v_n| / |v_t|: a negative mu would accelerate it).
+    fn check_friction(&self) -> Result<(), String> {
+        for (name, p) in [("water", &self.water), ("sand", &self.sand), ("snow", &self.snow)] {
+            let mu = p.boundary_friction();
+            if !(mu.is_finite() && mu >= 0.0) {
+                return Err(format!("materials.{name}.boundary_friction must be finite and >= 0, got {mu}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl ConfigFile for DatasetConfig {
     fn check(&self) -> Result<(), String> {
         self.validate()
@@ -187,10 +201,10 @@ impl DatasetConfig {
             ((0.0..0.5).contains(&s.jitter), "scene.jitter must be in [0, 0.5)".into()),
             (s.max_tries >= 1, "scene.max_tries must be at least 1".into()),
         ];
-        match checks.into_iter().find(|(ok, _)| !ok) {
-            Some((_, message)) => Err(message),
-            None => Ok(()),
+        if let Some((_, message)) = checks.into_iter().find(|(ok, _)| !ok) {
+            return Err(message);
         }
+        self.materials.check_friction()
     }
 
     pub fn total_scenes(&self) -> u32 {
@@ -260,6 +274,19 @@ mod tests {
         let err = DatasetConfig::parse(&text).unwrap_err();
         assert!(err.contains("obstacels"), "{err}");
         assert!(err.contains("line 9"), "{err}");
+    }
+
+    #[test]
+    fn boundary_friction_follows_the_friction_angle_unless_set_and_must_not_be_negative() {
+        let c = DatasetConfig::parse(MINIMAL).unwrap();
+        assert_eq!(c.materials.water.boundary_friction(), 0.0);
+        assert!((c.materials.sand.boundary_friction() - 30f64.to_radians().tan()).abs() < 1e-12);
+        let sand = "[materials.sand]\ndensity = 2200.0\nyoungs_modulus = 3.5e5\npoisson_ratio = 0.3\nfriction_angle_deg = 30.0\n";
+        let set = DatasetConfig::parse(&format!("{MINIMAL}{sand}boundary_friction = 0.1\n")).unwrap();
+        assert_eq!(set.materials.sand.boundary_friction(), 0.1);
+        let bad = DatasetConfig::parse(&format!("{MINIMAL}{sand}boundary_friction = -0.1\n")).unwrap();
+        let err = bad.validate().unwrap_err();
+        assert!(err.contains("materials.sand.boundary_friction"), "{err}");
     }
 
     #[test]
