@@ -14,8 +14,9 @@ Written for hgbench from the published equations:
 Boundaries (floor, walls and obstacles) are Coulomb-frictional with a coefficient per material,
 applied twice: on a band of grid nodes at the surface (momentum, friction; see OBSTACLE_BAND),
 and on the particles after G2P, which are moved back onto the surface along the signed
-distance's gradient (positions: the grid condition alone let them rest up to a node layer inside). Each substep's
-size is re-checked against the CFL bound from the speeds of the substep before it.
+distance's gradient (positions: the grid condition alone let them rest up to a node layer
+inside). Each substep's size is re-checked against the CFL bound from the speeds of the substep
+before it.
 
 The Rust driver (generator/src/driver.rs) owns everything else: it samples the scene, describes
 obstacles as intersections of half-spaces, spheres and cones (the `constraints`), picks the
@@ -213,13 +214,10 @@ class Solver:
     def step_frame(self, frame_dt, cfl, max_substeps):
         """Advances one frame; returns the number of substeps. Each substep's size is checked
         against cfl dx / (max |v| + max wave speed) at the substep's start."""
-        vmax, cmax = self.speed[None][0], self.speed[None][1]
-        if not (math.isfinite(vmax) and math.isfinite(cmax)):
-            raise FloatingPointError("particle velocities are not finite: the simulation blew up")
         self._advance(self.n, frame_dt, cfl, max_substeps)
         substeps = self.frame_substeps[None]
-        vmax = self.speed[None][0]
-        if not math.isfinite(vmax):
+        vmax, cmax = self.speed[None][0], self.speed[None][1]
+        if not (math.isfinite(vmax) and math.isfinite(cmax)):
             raise FloatingPointError("particle velocities are not finite: the simulation blew up")
         if substeps < 0:
             raise FloatingPointError(
@@ -330,8 +328,9 @@ class Solver:
             # Equal substeps while the bound holds (the frame splits as ceil(frame_dt / bound));
             # when a substep's bound falls below the current size (an impact, snow hardening),
             # what is left of the frame is split again at the new bound.
-            remaining, dt, left, count = frame_dt, 0.0, 0, 0
-            while left >= 0 and (left > 0 or remaining > 0.0):
+            remaining, dt, left, count, started = frame_dt, 0.0, 0, 0, False
+            while left > 0 or not started:
+                started = True
                 speed = self.speed[None]
                 bound = cfl * self.dx / ti.max(speed[0] + speed[1], 1e-6)
                 if left == 0 or dt > bound:
@@ -348,8 +347,6 @@ class Solver:
                     remaining = ti.max(remaining - dt, 0.0)
                     left -= 1
                     count += 1
-                    if left == 0:
-                        remaining = 0.0
             self.frame_substeps[None] = count
 
     @ti.func

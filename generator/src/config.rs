@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use dataset::config_file::{self, ConfigError, ConfigFile};
-use dataset::{MaterialParams, Split};
+use dataset::{Material, MaterialParams, Split};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -152,13 +152,18 @@ impl Default for Materials {
 }
 
 impl Materials {
+    /// Each material with its parameters, in `Material::ALL`'s order.
+    pub fn each(&self) -> [(Material, &MaterialParams); 3] {
+        [(Material::Water, &self.water), (Material::Sand, &self.sand), (Material::Snow, &self.snow)]
+    }
+
     /// A boundary friction coefficient must be a finite number >= 0 (the solver's Coulomb law
     /// scales the tangential velocity by 1 - mu |v_n| / |v_t|: a negative mu would accelerate it).
     fn check_friction(&self) -> Result<(), String> {
-        for (name, p) in [("water", &self.water), ("sand", &self.sand), ("snow", &self.snow)] {
+        for (m, p) in self.each() {
             let mu = p.boundary_friction();
             if !(mu.is_finite() && mu >= 0.0) {
-                return Err(format!("materials.{name}.boundary_friction must be finite and >= 0, got {mu}"));
+                return Err(format!("materials.{}.boundary_friction must be finite and >= 0, got {mu}", m.name()));
             }
         }
         Ok(())

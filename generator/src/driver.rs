@@ -7,7 +7,6 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use dataset::Material;
 use pyo3::buffer::PyBuffer;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
@@ -110,11 +109,7 @@ fn import_solver_module(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
 
 fn materials_dict<'py>(py: Python<'py>, config: &DatasetConfig) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    for (m, p) in [
-        (Material::Water, &config.materials.water),
-        (Material::Sand, &config.materials.sand),
-        (Material::Snow, &config.materials.snow),
-    ] {
+    for (m, p) in config.materials.each() {
         let e = PyDict::new(py);
         for (name, value) in dataset::MaterialParams::FIELDS.iter().zip(p.to_array()) {
             e.set_item(*name, value)?;

@@ -1,11 +1,12 @@
 //! Physics checks of the Taichi MLS-MPM solver, through the same driver the dataset uses.
 //! One process, one embedded Python: the driver serialises the tests on its solver.
 
-use dataset::{Material, ObstacleKind, ObstacleRecord, Split};
+use dataset::{triples, Material, ObstacleKind, ObstacleRecord, Split};
 use generator::config::{DatasetConfig, SceneId};
 use generator::driver::simulate;
 use generator::geometry::IDENTITY;
-use generator::sampler::{group_lattice, sample_scene, scene_rng, Group, GroupShape, SceneSpec};
+use generator::physics::{centroid, scene, Part};
+use generator::sampler::{group_lattice, sample_scene, scene_rng, GroupShape, SceneSpec};
 use generator::shapes::Solid;
 use rand::SeedableRng;
 
@@ -21,26 +22,8 @@ fn one_group(material: Material, centre: [f32; 3], v0: [f32; 3], obstacles: Vec<
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let local = group_lattice(GroupShape::Cube, 0.08, 1.0 / 64.0, 8, 0.25, &mut rng);
     let positions: Vec<[f32; 3]> = local.iter().map(|p| std::array::from_fn(|k| p[k] + centre[k])).collect();
-    let n = positions.len();
-    SceneSpec {
-        id: SceneId { split: Split::Train, index: 0 },
-        obstacles,
-        groups: vec![Group { shape: GroupShape::Cube, material, centre, velocity: v0, particles: 0..n }],
-        velocities: vec![v0; n],
-        materials: vec![material; n],
-        positions,
-    }
-}
-
-fn centroid(frame: &[f32]) -> [f64; 3] {
-    let n = frame.len() / 3;
-    let mut c = [0.0f64; 3];
-    for p in frame.chunks_exact(3) {
-        for k in 0..3 {
-            c[k] += p[k] as f64 / n as f64;
-        }
-    }
-    c
+    let velocities = vec![v0; positions.len()];
+    scene(vec![Part { points: positions, material, velocities }], obstacles)
 }
 
 #[test]
@@ -52,7 +35,7 @@ fn a_group_in_free_fall_follows_the_ballistic_path_until_it_lands() {
         let spec = one_group(material, x0, v0, vec![]);
         let traj = simulate(&c, &spec, |_| {}).unwrap();
         let n = spec.positions.len();
-        let start = centroid(&traj.positions[..n * 3]);
+        let start = centroid(&triples(&traj.positions[..n * 3]));
         let g = c.solver.gravity as f64;
         // The exact path x0 + v0 t - g t^2 / 2, and the path of the solver's own integrator
         // (symplectic Euler over the substeps it reports), which must match to rounding.
@@ -68,7 +51,7 @@ fn a_group_in_free_fall_follows_the_ballistic_path_until_it_lands() {
                 }
             }
             let time = t as f64 * c.solver.frame_dt as f64;
-            let got = centroid(&traj.positions[t * n * 3..(t + 1) * n * 3]);
+            let got = centroid(&triples(&traj.positions[t * n * 3..(t + 1) * n * 3]));
             let exact = [
                 start[0] + v0[0] as f64 * time,
                 start[1] + v0[1] as f64 * time - 0.5 * g * time * time,

@@ -279,6 +279,17 @@ fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// A benchmark's result as `<out>/<stem>.json` and `<out>/<stem>.md`; the markdown also to stdout.
+fn write_bench(out: &Path, stem: &str, json_text: &str, md: &str) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let json = out.join(format!("{stem}.json"));
+    std::fs::write(&json, json_text).with_context(|| format!("{}", json.display()))?;
+    let md_path = out.join(format!("{stem}.md"));
+    std::fs::write(&md_path, md).with_context(|| format!("{}", md_path.display()))?;
+    println!("{md}");
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Dataset { config, out, jobs, shard } => {
@@ -443,13 +454,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench { which: Bench::Physics { seconds, out } } => {
             anyhow::ensure!(seconds.is_finite() && (0.1..=60.0).contains(&seconds), "--seconds must be in [0.1, 60], got {seconds}");
             let checks = generator::physics::checks(seconds, |c| eprintln!("{}: {} -> {}", c.scene, c.criterion, c.measured))?;
-            std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
-            let json = out.join("physics.json");
-            std::fs::write(&json, serde_json::to_string_pretty(&checks)?).with_context(|| format!("{}", json.display()))?;
-            let md = generator::physics::markdown(&checks, seconds);
-            std::fs::write(out.join("physics.md"), &md)?;
-            println!("{md}");
-            Ok(())
+            write_bench(&out, "physics", &serde_json::to_string_pretty(&checks)?, &generator::physics::markdown(&checks, seconds))
         }
         Command::Bench { which: Bench::Generator { config, scenes, frames, frames_large, large_factor, out } } => {
             let (paper, _) = generator::DatasetConfig::load(&config)?;
@@ -461,13 +466,7 @@ fn run(cli: Cli) -> Result<()> {
                 workers: cores(),
             };
             let result = generator::bench::bench_generator(&paper, &opts, |line| eprintln!("{line}"))?;
-            std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
-            let json = out.join("generator.json");
-            std::fs::write(&json, serde_json::to_string_pretty(&result)?).with_context(|| format!("{}", json.display()))?;
-            let md = result.markdown();
-            std::fs::write(out.join("generator.md"), &md)?;
-            println!("{md}");
-            Ok(())
+            write_bench(&out, "generator", &serde_json::to_string_pretty(&result)?, &result.markdown())
         }
     }
 }
