@@ -1,16 +1,19 @@
-//! Accuracy of a trained model on the scenes of a split: the paper's one-step and rollout MSE
-//! (`models::metrics`) and LagrangeBench's (`crate::metrics`), per scene and averaged, with
-//! each rollout's survival: a blow-up is a result, reported with its frame, never a crash.
+//! Accuracy of a trained model on the scenes of a split, beside the baselines it must beat
+//! (`models::baselines`): the paper's one-step MSE (normalised and in (m/s^2)^2) per frame and
+//! its rollout position MSE, LagrangeBench's MSE@h, Sinkhorn and kinetic-energy error
+//! (`crate::metrics`), each rollout's survival, and means over scenes with bootstrap intervals.
+//! A blow-up is a result, reported with its frame and scored by `metrics::scored_errors`.
 
 use std::path::Path;
 
-use dataset::{triples, Manifest, Scene, Split};
-use models::metrics::{mean, one_step_mse, position_errors, EvalScene};
+use dataset::{Manifest, Scene, Split};
+use models::baselines::{baseline_rollout, constant_velocity, MeanAcceleration, RolloutBaseline};
+use models::metrics::{mean, model_one_step_errors, one_step_errors, position_errors, EvalScene, FrameError};
 use models::rollout::{rollout, BlowUpLimits};
 use models::LearnedSimulator;
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::{horizon_mse, kinetic_energy_error, sinkhorn_divergence};
+use crate::metrics::{bootstrap_interval, horizon_mse, kinetic_energy_error, lagrangebench_mse, quantile, scored_errors, strided_sinkhorn};
 
 /// LagrangeBench's horizons.
 pub const HORIZONS: [usize; 6] = [1, 5, 10, 20, 50, 100];
@@ -19,13 +22,24 @@ pub const HORIZONS: [usize; 6] = [1, 5, 10, 20, 50, 100];
 pub struct SceneAccuracy {
     pub scene: String,
     pub particles: usize,
+    /// Mean of the model's per-frame normalised one-step errors (`one_step`).
     pub one_step_mse: f64,
-    /// Position MSE over the predicted frames reached.
+    /// The one-step errors of the model and of the two baselines, frame by frame.
+    pub one_step: Vec<FrameError>,
+    pub constant_velocity: Vec<FrameError>,
+    pub mean_acceleration: Vec<FrameError>,
+    /// The paper's rollout position MSE (m^2, summed over x, y, z): the mean of `rollout_errors`.
     pub rollout_mse: f64,
-    /// (horizon, MSE over the first that many predicted frames); None past a blow-up or the end.
+    /// Per predicted frame, those past a blow-up scored by `metrics::scored_errors`.
+    pub rollout_errors: Vec<f64>,
+    pub stay_errors: Vec<f64>,
+    pub ballistic_errors: Vec<f64>,
+    /// (horizon, LagrangeBench's MSE@h from `rollout_errors`); None unless more than h frames
+    /// were predicted.
     pub horizon_mse: Vec<(usize, Option<f64>)>,
-    /// Debiased Sinkhorn divergence between the predicted and true clouds at the last frame reached.
-    pub sinkhorn_last: f64,
+    /// Sinkhorn divergence (eps fixed) over every 10th frame reached.
+    pub sinkhorn: f64,
+    /// LagrangeBench's kinetic-energy error over every 10th frame reached.
     pub kinetic_energy_error: f64,
     pub frames: usize,
     pub frames_reached: usize,
@@ -38,6 +52,8 @@ pub struct Accuracy {
     pub model: String,
     pub dataset: String,
     pub split: String,
+    /// The mean-acceleration baseline's per-material means (from the training split).
+    pub mean_acceleration: MeanAcceleration,
     pub scenes: Vec<SceneAccuracy>,
     /// The rollouts of the first `keep_rollouts` scenes, with their scene names (not saved).
     #[serde(skip)]
@@ -53,6 +69,9 @@ pub struct AccuracyOptions {
     /// Sinkhorn entropic regularisation (squared length units) and point budget.
     pub sinkhorn_epsilon: f64,
     pub sinkhorn_points: usize,
+    /// Particle spacing as a fraction of the scene's dx, for LagrangeBench's kinetic energy
+    /// (0.5: 8 particles per cell, the generator's default and every shipped config's).
+    pub spacing_in_dx: f64,
     /// Frames of each rollout, the given ones included (None: the scene's full horizon).
     pub rollout_frames: Option<usize>,
     /// Keep the rollouts of this many scenes in the result (for renders).
@@ -68,6 +87,7 @@ impl Default for AccuracyOptions {
             frame_stride: 1,
             sinkhorn_epsilon: (1.0 / 128.0f64).powi(2),
             sinkhorn_points: 1000,
+            spacing_in_dx: 0.5,
             rollout_frames: None,
             keep_rollouts: 0,
         }
@@ -76,56 +96,198 @@ impl Default for AccuracyOptions {
 
 pub fn accuracy(model: &LearnedSimulator, dataset_dir: &Path, opts: &AccuracyOptions) -> Result<Accuracy, dataset::DatasetError> {
     let manifest = Manifest::read(dataset_dir)?;
-    let m = model.config.history;
+    let mean_acceleration = MeanAcceleration::of_training_split(dataset_dir, 50)?;
     let (mut scenes, mut rollouts) = (Vec::new(), Vec::new());
     for rel in manifest.split(opts.split).iter().take(opts.scenes) {
         let s = EvalScene::of(Scene::read(&dataset_dir.join(rel))?);
-        if s.frames < m + 2 {
+        if s.frames < model.config.history + 2 {
             continue;
         }
-        let frames = opts.rollout_frames.map_or(s.frames, |f| f.clamp(m + 2, s.frames));
-        let r = rollout(model, &s.statics, &s.window(m, m), frames, BlowUpLimits::default());
-        let last = r.frames - 1;
-        let errors = position_errors(&r, &s, m + 1);
-        scenes.push(SceneAccuracy {
-            scene: s.name.clone(),
-            particles: s.particles,
-            one_step_mse: one_step_mse(model, &s, opts.frame_stride),
-            rollout_mse: mean(&errors),
-            horizon_mse: HORIZONS.iter().copied().zip(horizon_mse(&errors, &HORIZONS)).collect(),
-            sinkhorn_last: sinkhorn_divergence(&triples(r.frame(last)), &triples(s.frame(last)), opts.sinkhorn_epsilon, opts.sinkhorn_points),
-            kinetic_energy_error: kinetic_energy_error(&r, &s, m + 1),
-            frames,
-            frames_reached: r.frames,
-            blow_up: r.blow_up.as_ref().map(|b| b.to_string()),
-            ms_per_frame: 1e3 * r.step_seconds.iter().sum::<f64>() / r.step_seconds.len().max(1) as f64,
-        });
+        let (a, r) = scene_accuracy(model, &s, &mean_acceleration, manifest.dx as f64 * opts.spacing_in_dx, opts);
+        scenes.push(a);
         if rollouts.len() < opts.keep_rollouts {
             rollouts.push((s.name.clone(), r));
         }
     }
-    Ok(Accuracy { model: model.config.name.clone(), dataset: manifest.name, split: opts.split.name().into(), scenes, rollouts })
+    Ok(Accuracy { model: model.config.name.clone(), dataset: manifest.name, split: opts.split.name().into(), mean_acceleration, scenes, rollouts })
+}
+
+fn scene_accuracy(
+    model: &LearnedSimulator,
+    s: &EvalScene,
+    mean_acceleration: &MeanAcceleration,
+    spacing: f64,
+    opts: &AccuracyOptions,
+) -> (SceneAccuracy, models::rollout::Rollout) {
+    let m = model.config.history;
+    let given = m + 1;
+    let frames = opts.rollout_frames.map_or(s.frames, |f| f.clamp(m + 2, s.frames));
+    let r = rollout(model, &s.statics, &s.window(m, m), frames, BlowUpLimits::default());
+    let baseline = |kind| position_errors(&baseline_rollout(kind, s, given, frames), s, given);
+    let (stay_errors, ballistic_errors) = (baseline(RolloutBaseline::Stay), baseline(RolloutBaseline::Ballistic));
+    let rollout_errors = scored_errors(&position_errors(&r, s, given), &stay_errors, frames - given);
+    let lb: Vec<f64> = rollout_errors.iter().map(|&e| lagrangebench_mse(e)).collect();
+    let n = &model.normaliser;
+    let one_step = model_one_step_errors(model, s, opts.frame_stride);
+    let accuracy = SceneAccuracy {
+        scene: s.name.clone(),
+        particles: s.particles,
+        one_step_mse: mean(&normalised(&one_step)),
+        one_step,
+        constant_velocity: one_step_errors(s, m, opts.frame_stride, n, |h, _| constant_velocity(h.particles())),
+        mean_acceleration: one_step_errors(s, m, opts.frame_stride, n, |_, _| mean_acceleration.predict(&s.statics.types)),
+        rollout_mse: mean(&rollout_errors),
+        horizon_mse: HORIZONS.iter().copied().zip(horizon_mse(&lb, &HORIZONS)).collect(),
+        rollout_errors,
+        stay_errors,
+        ballistic_errors,
+        sinkhorn: strided_sinkhorn(&r, s, given, opts.sinkhorn_epsilon, opts.sinkhorn_points),
+        kinetic_energy_error: kinetic_energy_error(&r, s, given, spacing),
+        frames,
+        frames_reached: r.frames,
+        blow_up: r.blow_up.as_ref().map(|b| b.to_string()),
+        ms_per_frame: 1e3 * mean(&r.step_seconds),
+    };
+    (accuracy, r)
+}
+
+fn normalised(errors: &[FrameError]) -> Vec<f64> {
+    errors.iter().map(|e| e.normalised).collect()
+}
+
+/// A mean over scenes with its 95% bootstrap interval (None from fewer than two scenes).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    pub mean: f64,
+    pub interval: Option<(f64, f64)>,
+}
+
+impl Estimate {
+    pub fn of(per_scene: &[f64]) -> Estimate {
+        Estimate { mean: mean(per_scene), interval: bootstrap_interval(per_scene, 2000) }
+    }
+
+    /// "4.21 [3.10, 5.02]".
+    pub fn text(&self) -> String {
+        match self.interval {
+            Some((lo, hi)) => format!("{} [{}, {}]", sig(self.mean), sig(lo), sig(hi)),
+            None => sig(self.mean),
+        }
+    }
+}
+
+/// Three significant digits.
+pub fn sig(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let digits = (2 - x.abs().log10().floor() as i32).max(0) as usize;
+    if x.abs() >= 1e-3 && x.abs() < 1e5 { format!("{x:.digits$}") } else { format!("{x:.2e}") }
+}
+
+/// An accuracy record read against its baselines: means over scenes with intervals, the
+/// per-frame distribution of the one-step error, and the model's error as a fraction of the
+/// better baseline's.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Summary {
+    pub scenes: usize,
+    pub survived: usize,
+    /// Normalised one-step MSE of the model and the baselines.
+    pub one_step: Estimate,
+    pub constant_velocity: Estimate,
+    pub mean_acceleration: Estimate,
+    /// The model's one-step MSE in (m/s^2)^2.
+    pub one_step_physical: Estimate,
+    /// The model's per-frame normalised one-step errors over all scenes: median, 90th
+    /// percentile, max.
+    pub frame_median: Option<f64>,
+    pub frame_p90: Option<f64>,
+    pub frame_max: Option<f64>,
+    /// Model / better one-step baseline.
+    pub one_step_ratio: f64,
+    /// Rollout position MSE (m^2) of the model and the baselines.
+    pub rollout: Estimate,
+    pub stay: Estimate,
+    pub ballistic: Estimate,
+    /// Model / better rollout baseline.
+    pub rollout_ratio: f64,
 }
 
 impl Accuracy {
-    pub fn markdown(&self) -> String {
-        let mut s = format!("# {} on {} ({})\n\n", self.model, self.dataset, self.split);
-        s += "| scene | particles | one-step MSE | rollout MSE |";
-        for h in HORIZONS {
-            s += &format!(" MSE@{h} |");
+    pub fn summary(&self) -> Summary {
+        let per_scene = |f: &dyn Fn(&SceneAccuracy) -> f64| -> Vec<f64> { self.scenes.iter().map(f).collect() };
+        let one_step_of = |pick: fn(&SceneAccuracy) -> &Vec<FrameError>| Estimate::of(&per_scene(&|s| mean(&normalised(pick(s)))));
+        let (one_step, constant_velocity, mean_acceleration) =
+            (one_step_of(|s| &s.one_step), one_step_of(|s| &s.constant_velocity), one_step_of(|s| &s.mean_acceleration));
+        let frames: Vec<f64> = self.scenes.iter().flat_map(|s| normalised(&s.one_step)).collect();
+        let rollout_of = |pick: fn(&SceneAccuracy) -> &Vec<f64>| Estimate::of(&per_scene(&|s| mean(pick(s))));
+        let (rollout, stay, ballistic) = (rollout_of(|s| &s.rollout_errors), rollout_of(|s| &s.stay_errors), rollout_of(|s| &s.ballistic_errors));
+        Summary {
+            scenes: self.scenes.len(),
+            survived: self.scenes.iter().filter(|s| s.blow_up.is_none()).count(),
+            one_step_physical: Estimate::of(&per_scene(&|s| mean(&s.one_step.iter().map(|e| e.physical).collect::<Vec<_>>()))),
+            frame_median: quantile(&frames, 0.5),
+            frame_p90: quantile(&frames, 0.9),
+            frame_max: quantile(&frames, 1.0),
+            one_step_ratio: one_step.mean / constant_velocity.mean.min(mean_acceleration.mean),
+            rollout_ratio: rollout.mean / stay.mean.min(ballistic.mean),
+            one_step,
+            constant_velocity,
+            mean_acceleration,
+            rollout,
+            stay,
+            ballistic,
         }
-        s += " Sinkhorn (last) | kinetic energy error | frames reached | ms/frame |\n|---|---|---|---|";
+    }
+
+    pub fn markdown(&self) -> String {
+        let sum = self.summary();
+        let mut s = format!("# {} on {} ({})\n\n", self.model, self.dataset, self.split);
+        s += &format!(
+            "Means over {} scenes with 95% bootstrap intervals over scenes. One-step MSE (normalised acceleration): model \
+             {}, constant velocity {}, mean acceleration per material {} (model / better baseline {:.2}); per frame median {}, \
+             90th percentile {}, max {}. Rollout position MSE (m^2): model {}, stay {}, ballistic {} (model / better baseline \
+             {:.2}); {} of {} rollouts survived.\n\n",
+            sum.scenes,
+            sum.one_step.text(),
+            sum.constant_velocity.text(),
+            sum.mean_acceleration.text(),
+            sum.one_step_ratio,
+            sum.frame_median.map_or("-".into(), sig),
+            sum.frame_p90.map_or("-".into(), sig),
+            sum.frame_max.map_or("-".into(), sig),
+            sum.rollout.text(),
+            sum.stay.text(),
+            sum.ballistic.text(),
+            sum.rollout_ratio,
+            sum.survived,
+            sum.scenes,
+        );
+        s += "| scene | particles | one-step MSE | constant velocity | rollout MSE (m^2) | stay | ballistic |";
+        for h in HORIZONS {
+            s += &format!(" MSE@{h} (LB) |");
+        }
+        s += " Sinkhorn (eps fixed) | KE error (LB) | frames reached | ms/frame |\n|---|---|---|---|---|---|---|";
         s += &"---|".repeat(HORIZONS.len());
         s += "---|---|---|---|\n";
         for a in &self.scenes {
-            s += &format!("| {} | {} | {:.3e} | {:.3e} |", a.scene, a.particles, a.one_step_mse, a.rollout_mse);
+            s += &format!(
+                "| {} | {} | {} | {} | {} | {} | {} |",
+                a.scene,
+                a.particles,
+                sig(a.one_step_mse),
+                sig(mean(&normalised(&a.constant_velocity))),
+                sig(a.rollout_mse),
+                sig(mean(&a.stay_errors)),
+                sig(mean(&a.ballistic_errors))
+            );
             for (_, v) in &a.horizon_mse {
-                s += &v.map_or(" - |".to_string(), |x| format!(" {x:.3e} |"));
+                s += &v.map_or(" - |".to_string(), |x| format!(" {} |", sig(x)));
             }
             s += &format!(
-                " {:.3e} | {:.3e} | {}/{}{} | {:.1} |\n",
-                a.sinkhorn_last,
-                a.kinetic_energy_error,
+                " {} | {} | {}/{}{} | {:.1} |\n",
+                sig(a.sinkhorn),
+                sig(a.kinetic_energy_error),
                 a.frames_reached,
                 a.frames,
                 if a.blow_up.is_some() { " (blew up)" } else { "" },
@@ -152,14 +314,22 @@ mod tests {
         assert_eq!(a.scenes.len(), 2, "both validation scenes");
         for s in &a.scenes {
             assert_eq!(s.frames, 14);
-            assert!(s.one_step_mse.is_finite() && s.rollout_mse.is_finite() && s.sinkhorn_last.is_finite());
-            // 10 predicted frames at most: horizons past them are absent.
-            let (h5, h20) = (s.horizon_mse[1], s.horizon_mse[3]);
-            assert_eq!((h5.0, h20.0), (5, 20));
-            assert!(h20.1.is_none());
-            assert_eq!(h5.1.is_some(), s.frames_reached >= 4 + 5);
+            assert!(s.one_step_mse.is_finite() && s.rollout_mse.is_finite() && s.sinkhorn.is_finite());
+            // Every predicted frame is scored, a blown-up rollout's too, and so are the baselines.
+            assert_eq!(s.rollout_errors.len(), 14 - 4);
+            assert_eq!((s.stay_errors.len(), s.ballistic_errors.len()), (10, 10));
+            assert_eq!(s.one_step.len(), s.constant_velocity.len());
+            // 10 predicted frames: MSE@5 is there, MSE@10 and beyond need more.
+            let (h5, h10) = (s.horizon_mse[1], s.horizon_mse[2]);
+            assert_eq!((h5.0, h10.0), (5, 10));
+            assert!(h5.1.is_some() && h10.1.is_none());
             assert_eq!(s.blow_up.is_some(), s.frames_reached < 14);
         }
         assert!(a.markdown().contains("| valid/1000 |"));
+        let sum = a.summary();
+        assert_eq!(sum.scenes, 2);
+        assert!(sum.one_step_ratio.is_finite() && sum.rollout_ratio.is_finite());
+        // The damped fall's acceleration is nearly uniform: its mean beats constant velocity.
+        assert!(sum.mean_acceleration.mean < sum.constant_velocity.mean, "{sum:?}");
     }
 }

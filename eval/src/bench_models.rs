@@ -68,6 +68,10 @@ pub struct Ratio {
     /// None where one side could not be measured (the reason is in `note`).
     pub value: Option<f64>,
     pub paper: f64,
+    /// The paper estimated this figure rather than measured it (its GNS with ghost particles
+    /// did not fit in memory).
+    #[serde(default)]
+    pub paper_estimated: bool,
     /// The target: at least (speed-ups) or at most (memory fractions) this.
     pub target: f64,
     pub at_least: bool,
@@ -77,6 +81,28 @@ pub struct Ratio {
 impl Ratio {
     pub fn met(&self) -> Option<bool> {
         self.value.map(|v| if self.at_least { v >= self.target } else { v <= self.target })
+    }
+
+    /// ">= 7.040", or "-" for a comparison without a target.
+    pub fn target_text(&self) -> String {
+        if self.target == 0.0 { "-".into() } else { format!("{} {:.3}", if self.at_least { ">=" } else { "<=" }, self.target) }
+    }
+
+    /// The paper's figure, marked where the paper estimated it.
+    pub fn paper_text(&self) -> String {
+        format!("{:.3}{}", self.paper, if self.paper_estimated { " (estimated)" } else { "" })
+    }
+
+    /// Whether the target was met, with the measurement's caveat whenever there is one (a
+    /// lower bound, frames skipped for memory, an estimate).
+    pub fn met_text(&self) -> String {
+        let verdict = match self.met() {
+            None => "n/a".to_string(),
+            Some(_) if self.target == 0.0 => "-".into(),
+            Some(true) => "yes".into(),
+            Some(false) => "**no**".into(),
+        };
+        if self.note.is_empty() { verdict } else { format!("{verdict} ({})", self.note) }
     }
 }
 
@@ -157,7 +183,9 @@ impl ModelsBench {
         let mut out = Vec::new();
         for dataset in self.datasets() {
             let Some(hgn) = self.find(&dataset, "hgn") else { continue };
-            let with_obstacles = self.find(&dataset, "gns-ghost").is_some();
+            // From the dataset itself: a failed ghost-GNS probe must not turn the obstacle set's
+            // comparison into the no-obstacle one (results from before the field: by the probe).
+            let with_obstacles = hgn.with_obstacles.unwrap_or_else(|| self.find(&dataset, "gns-ghost").is_some());
             // (baseline, paper inference, paper training, whether they are targets)
             let comparisons: &[(&str, f64, f64, bool)] = if with_obstacles {
                 &[("gns-ghost", 11.26, 7.04, true), ("gns", 4.41, 2.96, false)]
@@ -171,6 +199,7 @@ impl ModelsBench {
                     what: format!("{dataset}: inference, {other} / hgn"),
                     value: Some(base.inference.ms_per_frame / hgn.inference.ms_per_frame),
                     paper: paper_inference,
+                    paper_estimated: other == "gns-ghost",
                     target: target(paper_inference),
                     at_least: true,
                     note: String::new(),
@@ -185,6 +214,7 @@ impl ModelsBench {
                             what: format!("{dataset}: training, {other} / hgn, estimated"),
                             value: Some(gt.ms_per_frame / g.edges_mean * base.edges_mean / h.ms_per_frame),
                             paper: paper_training,
+                            paper_estimated: true,
                             target: target(paper_training),
                             at_least: true,
                             note: "gns's training ms per graph edge x gns-ghost's edges".into(),
@@ -198,6 +228,7 @@ impl ModelsBench {
                     what: format!("{dataset}: training, {other} / hgn"),
                     value: base.training.as_ref().zip(hgn.training.as_ref()).map(|(b, h)| b.ms_per_frame / h.ms_per_frame),
                     paper: paper_training,
+                    paper_estimated: other == "gns-ghost",
                     target: target(paper_training),
                     at_least: true,
                     note: if base.training.is_some() { partial.clone() } else { skipped() },
@@ -209,6 +240,7 @@ impl ModelsBench {
                         what: format!("{dataset}: training peak memory, hgn / {other}"),
                         value: peak(hgn).zip(peak(base)).map(|(h, b)| h / b),
                         paper: 0.93 / 14.04,
+                        paper_estimated: false,
                         target: 1.0 / 15.0,
                         at_least: false,
                         note: skipped(),
@@ -220,6 +252,7 @@ impl ModelsBench {
                     what: format!("{dataset}: inference, hgn / hgn-small"),
                     value: Some(hgn.inference.ms_per_frame / small.inference.ms_per_frame),
                     paper: 1.35,
+                    paper_estimated: false,
                     target: 0.0,
                     at_least: true,
                     note: String::new(),
@@ -228,6 +261,7 @@ impl ModelsBench {
                     what: format!("{dataset}: training, hgn / hgn-small"),
                     value: hgn.training.as_ref().zip(small.training.as_ref()).map(|(h, s)| h.ms_per_frame / s.ms_per_frame),
                     paper: 1.41,
+                    paper_estimated: false,
                     target: 0.0,
                     at_least: true,
                     note: String::new(),
@@ -280,15 +314,7 @@ impl ModelsBench {
         }
         s += "\n| ratio | here | paper | target | met |\n|---|---|---|---|---|\n";
         for r in self.ratios() {
-            let target = if r.target == 0.0 { "-".into() } else { format!("{} {:.3}", if r.at_least { ">=" } else { "<=" }, r.target) };
-            let met = match r.met() {
-                None => format!("n/a: {}", r.note),
-                _ if r.target == 0.0 => "-".to_string(),
-                Some(true) if r.note.is_empty() => "yes".into(),
-                Some(true) => format!("yes ({})", r.note),
-                Some(false) => "**no**".into(),
-            };
-            s += &format!("| {} | {} | {:.3} | {target} | {met} |\n", r.what, opt(r.value, 3), r.paper);
+            s += &format!("| {} | {} | {} | {} | {} |\n", r.what, opt(r.value, 3), r.paper_text(), r.target_text(), r.met_text());
         }
         let notes: Vec<String> = self
             .results
@@ -314,4 +340,61 @@ pub fn write(bench: &ModelsBench, out_dir: &Path) -> std::io::Result<()> {
     std::fs::create_dir_all(out_dir)?;
     std::fs::write(out_dir.join("models.json"), serde_json::to_string_pretty(bench).expect("serialises"))?;
     std::fs::write(out_dir.join("models.md"), bench.markdown())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::probe::{Phase, ProbeResult};
+
+    fn phase(ms: f64, mib: f64) -> Phase {
+        Phase { frames: 4, ms_per_frame: ms, ms_std: 0.0, gflop_per_frame: 1.0, achieved_gflops: 1.0, peak_mib: Some(mib) }
+    }
+
+    fn result(model: &str, infer_ms: f64, train: Option<f64>, skipped: Option<&str>) -> ProbeResult {
+        ProbeResult {
+            model: model.into(),
+            dataset: "quick".into(),
+            with_obstacles: Some(true),
+            device: "cpu".into(),
+            threads: 2,
+            parameters: 1,
+            particles_mean: 1.0,
+            nodes_mean: 1.0,
+            edges_mean: 100.0,
+            inference: phase(infer_ms, 10.0),
+            inference_skipped: None,
+            training: train.map(|ms| phase(ms, 100.0)),
+            training_skipped: skipped.map(str::to_string),
+            training_estimate_gib: None,
+        }
+    }
+
+    #[test]
+    fn the_ratio_table_keeps_every_caveat_and_marks_the_papers_estimates() {
+        // GNS timed on the frames that fit only (a lower bound) and the ghost GNS's probe
+        // failed: the obstacle set still gets the obstacle set's comparisons.
+        let bench = ModelsBench {
+            device: "cpu".into(),
+            threads: 2,
+            matmul_gflops: 100.0,
+            scenes: 1,
+            stride: 1,
+            seconds_per_phase: 1.0,
+            results: vec![result("hgn", 10.0, Some(20.0), None), result("gns", 50.0, Some(100.0), Some("2 frames need 30 GiB"))],
+            failures: vec![],
+        };
+        let ratios = bench.ratios();
+        let training = ratios.iter().find(|r| r.what == "quick: training, gns / hgn").expect("the training ratio");
+        assert_eq!(training.value, Some(5.0));
+        assert_eq!(training.paper, 2.96, "the obstacle set's figure, not the no-obstacle set's 2.84");
+        assert!(training.met_text().contains("lower bound"), "{}", training.met_text());
+        let md = bench.markdown();
+        assert!(md.contains("a lower bound"), "{md}");
+        let with_ghost = ModelsBench { results: vec![result("hgn", 10.0, Some(20.0), None), result("gns-ghost", 80.0, None, Some("would need 40 GiB"))], ..bench };
+        let ghost = with_ghost.ratios();
+        let inference = ghost.iter().find(|r| r.what == "quick: inference, gns-ghost / hgn").expect("the ghost ratio");
+        assert_eq!(inference.paper_text(), "11.260 (estimated)");
+        assert!(with_ghost.markdown().contains("n/a (would need 40 GiB)"));
+    }
 }

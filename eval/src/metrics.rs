@@ -1,36 +1,121 @@
-//! Rollout metrics beyond the paper's, as LagrangeBench reports them: position MSE over the
-//! first h predicted frames, the debiased Sinkhorn divergence between predicted and true particle
-//! clouds, and the error of the kinetic energy. The one-step and full-rollout MSE are
-//! `models::metrics` (defined once, used in training too).
+//! Every rollout measure beyond the paper's (`models::metrics` holds those: training uses them),
+//! each as its source defines it or under a name of its own:
+//!
+//! - LagrangeBench's (`lagrangebench/evaluate/metrics.py`): the position MSE of a frame, the
+//!   mean over particles *and dimensions* (a third of the paper's, which sums over x, y, z);
+//!   MSE@h, the mean of it over the first h predicted frames, reported only where more than h
+//!   frames were predicted; the kinetic-energy error, the mean over every 10th predicted frame
+//!   of the squared difference of E = dx^3 sum_i |v_i|^2 (v = frame difference / dt, no 1/2,
+//!   dx the particle spacing) between prediction and truth.
+//! - The debiased Sinkhorn divergence averaged over every 10th predicted frame as LagrangeBench
+//!   does, but with a fixed regularisation (dx / 2)^2 instead of ott's default: named
+//!   "Sinkhorn divergence (eps fixed)".
+//! - The diverged-rollout rule (ours): a rollout that blew up keeps a score for the frames it
+//!   never reached, each at the larger of its last reached frame's error and the stay
+//!   baseline's error there; and any ranking puts every rollout that survived ahead of every
+//!   one that did not (`RolloutScore`).
+//! - The bootstrap interval of a mean over scenes.
+
+use std::cmp::Ordering;
 
 use models::metrics::EvalScene;
 use models::rollout::Rollout;
+use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-/// Position MSE averaged over the first `h` predicted frames, for each `h`, from the per-frame
-/// errors (`models::metrics::position_errors`); `None` where the rollout stopped before `h`.
+/// LagrangeBench's frame stride for the Sinkhorn divergence and the kinetic energy.
+pub const LAGRANGEBENCH_STRIDE: usize = 10;
+
+/// LagrangeBench's MSE of one frame from the paper's (which sums over the three dimensions).
+pub fn lagrangebench_mse(paper_mse: f64) -> f64 {
+    paper_mse / 3.0
+}
+
+/// MSE@h for each `h`: the mean of the per-frame `errors` (predicted frames, in order) over the
+/// first h; `None` unless more than h frames were predicted (LagrangeBench's `i < len`).
 pub fn horizon_mse(errors: &[f64], horizons: &[usize]) -> Vec<Option<f64>> {
-    horizons.iter().map(|&h| (h >= 1 && h <= errors.len()).then(|| models::metrics::mean(&errors[..h]))).collect()
+    horizons.iter().map(|&h| (h >= 1 && h < errors.len()).then(|| models::metrics::mean(&errors[..h]))).collect()
 }
 
-/// Kinetic energy per particle, 0.5 |x[t] - x[t-1]|^2 averaged over particles (unit masses,
-/// frame units).
-pub fn kinetic_energy(now: &[f32], before: &[f32]) -> f64 {
-    let n = (now.len() / 3).max(1) as f64;
-    0.5 * now.iter().zip(before).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / n
+/// The per-frame position errors of a rollout over `predicted` frames: those it reached, then
+/// for each frame it never reached the larger of its last reached frame's error and the stay
+/// baseline's error at that frame (`stay[k]`, frame k after the given ones). A rollout that
+/// blew up on its first predicted frame scores the stay baseline's errors.
+pub fn scored_errors(reached: &[f64], stay: &[f64], predicted: usize) -> Vec<f64> {
+    let last = reached.last().copied().unwrap_or(0.0);
+    (0..predicted).map(|k| reached.get(k).copied().unwrap_or_else(|| last.max(stay.get(k).copied().unwrap_or(last)))).collect()
 }
 
-/// Mean over the predicted frames of the squared difference between predicted and true
-/// kinetic energy.
-pub fn kinetic_energy_error(rollout: &Rollout, truth: &EvalScene, given: usize) -> f64 {
-    let squared: Vec<f64> = (given.max(1)..rollout.frames)
+/// How rollouts rank: every survivor ahead of every diverged rollout, then by error. A model
+/// that diverges early cannot rank ahead of a stable one by having fewer frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RolloutScore {
+    /// Rollouts that blew up, of those scored.
+    pub diverged: usize,
+    pub mse: f64,
+}
+
+impl RolloutScore {
+    pub fn rank(&self, other: &RolloutScore) -> Ordering {
+        self.diverged.cmp(&other.diverged).then(self.mse.total_cmp(&other.mse))
+    }
+}
+
+/// LagrangeBench's kinetic energy of a frame: dx^3 sum_i |(x[t+1] - x[t]) / dt|^2.
+pub fn kinetic_energy(next: &[f32], now: &[f32], dt: f64, spacing: f64) -> f64 {
+    let sum: f64 = next.iter().zip(now).map(|(a, b)| ((a - b) as f64 / dt).powi(2)).sum();
+    spacing.powi(3) * sum
+}
+
+/// The predicted frames LagrangeBench's strided measures read: every `stride`-th, from the
+/// first predicted (`given`) up to, not including, the last predicted frame of both rollouts.
+fn strided_frames(given: usize, frames: usize, stride: usize) -> impl Iterator<Item = usize> {
+    (given..frames.saturating_sub(1)).step_by(stride.max(1))
+}
+
+/// LagrangeBench's kinetic-energy error over the frames the rollout reached.
+pub fn kinetic_energy_error(rollout: &Rollout, truth: &EvalScene, given: usize, spacing: f64) -> f64 {
+    let dt = truth.frame_dt as f64;
+    let squared: Vec<f64> = strided_frames(given, rollout.frames, LAGRANGEBENCH_STRIDE)
         .map(|t| {
-            let p = kinetic_energy(rollout.frame(t), rollout.frame(t - 1));
-            let q = kinetic_energy(truth.frame(t), truth.frame(t - 1));
+            let p = kinetic_energy(rollout.frame(t + 1), rollout.frame(t), dt, spacing);
+            let q = kinetic_energy(truth.frame(t + 1), truth.frame(t), dt, spacing);
             (p - q).powi(2)
         })
         .collect();
     models::metrics::mean(&squared)
+}
+
+/// Half the mean squared displacement per frame: the stability suite's energy proxy (unit
+/// masses, frame units; not LagrangeBench's kinetic energy).
+pub fn specific_kinetic_energy(now: &[f32], before: &[f32]) -> f64 {
+    let n = (now.len() / 3).max(1) as f64;
+    0.5 * now.iter().zip(before).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / n
+}
+
+/// The 95% percentile-bootstrap interval of the mean of `values` (one per scene), from
+/// `resamples` resamples drawn from a fixed seed: equal inputs give equal intervals.
+pub fn bootstrap_interval(values: &[f64], resamples: usize) -> Option<(f64, f64)> {
+    if values.len() < 2 {
+        return None;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5eed);
+    let mut means: Vec<f64> = (0..resamples.max(1))
+        .map(|_| (0..values.len()).map(|_| values[rng.random_range(0..values.len())]).sum::<f64>() / values.len() as f64)
+        .collect();
+    means.sort_by(f64::total_cmp);
+    let at = |q: f64| means[((q * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
+    Some((at(0.025), at(0.975)))
+}
+
+/// The q-quantile (0..=1) of `values` by the nearest rank; `None` for no values.
+pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[((q.clamp(0.0, 1.0) * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)])
 }
 
 /// Entropic optimal-transport cost between uniform point clouds with squared-distance cost,
@@ -70,6 +155,15 @@ pub fn sinkhorn_divergence(x: &[[f32; 3]], y: &[[f32; 3]], epsilon: f64, max_poi
     entropic_cost(&x, &y, epsilon, iterations)
         - 0.5 * entropic_cost(&x, &x, epsilon, iterations)
         - 0.5 * entropic_cost(&y, &y, epsilon, iterations)
+}
+
+/// The Sinkhorn divergence between prediction and truth averaged over every 10th predicted
+/// frame the rollout reached (LagrangeBench's frames; our fixed `epsilon`).
+pub fn strided_sinkhorn(rollout: &Rollout, truth: &EvalScene, given: usize, epsilon: f64, max_points: usize) -> f64 {
+    let values: Vec<f64> = strided_frames(given, rollout.frames, LAGRANGEBENCH_STRIDE)
+        .map(|t| sinkhorn_divergence(&dataset::triples(rollout.frame(t)), &dataset::triples(truth.frame(t)), epsilon, max_points))
+        .collect();
+    models::metrics::mean(&values)
 }
 
 #[cfg(test)]
@@ -116,29 +210,73 @@ mod tests {
             frames: frames.len(),
             positions: frames.into_iter().flatten().flatten().collect(),
             particles,
+            frame_dt: 0.5,
+            gravity: 0.0,
         }
     }
 
     #[test]
-    fn horizon_mse_and_kinetic_energy_error_follow_their_definitions() {
-        // Truth at rest; the prediction drifts by 0.01 per frame along x after 2 given frames.
-        let truth = scene((0..6).map(|_| vec![[0.5, 0.5, 0.5], [0.2, 0.2, 0.2]]).collect());
-        let pred: Vec<Vec<[f32; 3]>> = (0..6)
+    fn lagrangebench_measures_follow_their_definitions_on_a_hand_computed_drift() {
+        // Truth at rest over 24 frames; after 2 given frames the prediction drifts by 0.01 per
+        // frame along x: predicted frame k (k = 1, 2, ...) is off by 0.01 k.
+        let truth = scene((0..24).map(|_| vec![[0.5, 0.5, 0.5], [0.2, 0.2, 0.2]]).collect());
+        let pred: Vec<Vec<[f32; 3]>> = (0..24)
             .map(|t| {
                 let dx = 0.01 * (t as f32 - 1.0).max(0.0);
                 vec![[0.5 + dx, 0.5, 0.5], [0.2 + dx, 0.2, 0.2]]
             })
             .collect();
         let p = scene(pred);
-        let r = Rollout { positions: p.positions.clone(), frames: 6, particles: 2, step_seconds: vec![], blow_up: None };
-        let h = horizon_mse(&models::metrics::position_errors(&r, &truth, 2), &[1, 2, 4, 5]);
-        let e = |k: f64| (0.01 * k).powi(2);
-        assert!((h[0].unwrap() - e(1.0)).abs() < 1e-9);
-        assert!((h[1].unwrap() - (e(1.0) + e(2.0)) / 2.0).abs() < 1e-9);
-        assert!((h[2].unwrap() - (e(1.0) + e(2.0) + e(3.0) + e(4.0)) / 4.0).abs() < 1e-9);
-        assert_eq!(h[3], None, "only 4 frames were predicted");
-        // Predicted kinetic energy 0.5 * 0.01^2 per particle from frame 2 on, the truth's 0.
-        let ke = kinetic_energy_error(&r, &truth, 2);
-        assert!((ke - (0.5f64 * 1e-4).powi(2)).abs() < 1e-12, "{ke}");
+        let r = Rollout { positions: p.positions.clone(), frames: 24, particles: 2, step_seconds: vec![], blow_up: None };
+        // The paper's per-frame MSE sums over x, y, z: (0.01 k)^2; LagrangeBench's is a third.
+        let paper = models::metrics::position_errors(&r, &truth, 2);
+        assert_eq!(paper.len(), 22);
+        let lb: Vec<f64> = paper.iter().map(|&e| lagrangebench_mse(e)).collect();
+        let e = |k: f64| (0.01 * k).powi(2) / 3.0;
+        // Positions are f32: relative agreement to 1e-4.
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-4 * b;
+        assert!(close(lb[0], e(1.0)) && close(lb[4], e(5.0)), "{lb:?}");
+        let h = horizon_mse(&lb, &[1, 5, 22]);
+        assert!(close(h[0].unwrap(), e(1.0)));
+        let five = (1..=5).map(|k| e(k as f64)).sum::<f64>() / 5.0;
+        assert!(close(h[1].unwrap(), five));
+        assert_eq!(h[2], None, "22 predicted frames: MSE@22 needs more than 22");
+        // Kinetic energy: predicted velocity 0.01 / 0.5 = 0.02 m/s per particle from the first
+        // predicted frame on, the truth's 0: E = s^3 * 2 * 0.02^2 with spacing s = 0.1, at the
+        // predicted frames 2, 12, 22 (every 10th of the 22, the last excluded as LagrangeBench's
+        // [0:-1:10] does).
+        let ke = kinetic_energy_error(&r, &truth, 2, 0.1);
+        let expected = (1e-3 * 2.0 * 0.02f64.powi(2)).powi(2);
+        assert!((ke - expected).abs() < 1e-3 * expected, "{ke} vs {expected}");
+        assert_eq!(strided_frames(2, 24, 10).collect::<Vec<_>>(), vec![2, 12, 22]);
+    }
+
+    #[test]
+    fn a_rollout_that_blew_up_is_scored_on_every_frame_and_never_ranks_ahead_of_a_survivor() {
+        // It reached 3 of 6 predicted frames with small errors; the stay baseline's errors grow.
+        let reached = [0.1, 0.2, 0.3];
+        let stay = [0.05, 0.1, 0.2, 0.4, 0.8, 1.6];
+        let scored = scored_errors(&reached, &stay, 6);
+        assert_eq!(scored, vec![0.1, 0.2, 0.3, 0.4, 0.8, 1.6], "the larger of its last error and the stay baseline's");
+        assert_eq!(scored_errors(&[0.5], &[0.1, 0.2, 0.9], 3), vec![0.5, 0.5, 0.9]);
+        assert_eq!(scored_errors(&[], &[0.1, 0.2], 2), vec![0.1, 0.2], "blew up at once: the stay baseline's");
+        // A stable model with a higher error on every frame still ranks ahead.
+        let diverged = RolloutScore { diverged: 1, mse: models::metrics::mean(&scored) };
+        let stable = RolloutScore { diverged: 0, mse: 10.0 };
+        assert_eq!(stable.rank(&diverged), Ordering::Less);
+        assert_eq!(RolloutScore { diverged: 0, mse: 1.0 }.rank(&stable), Ordering::Less, "then by error");
+    }
+
+    #[test]
+    fn bootstrap_interval_and_quantiles_of_hand_made_values() {
+        let v = [1.0, 2.0, 3.0, 4.0, 10.0];
+        let (lo, hi) = bootstrap_interval(&v, 2000).unwrap();
+        assert!(lo < 4.0 && 4.0 < hi, "the mean 4 lies inside ({lo}, {hi})");
+        assert!(lo >= 1.0 && hi <= 10.0, "a mean of resampled values stays within their range");
+        assert_eq!(bootstrap_interval(&[3.0, 3.0, 3.0], 100), Some((3.0, 3.0)));
+        assert_eq!(bootstrap_interval(&[3.0], 100), None, "no interval from one scene");
+        assert_eq!(quantile(&v, 0.5), Some(3.0));
+        assert_eq!(quantile(&v, 1.0), Some(10.0));
+        assert_eq!(quantile(&[], 0.5), None);
     }
 }

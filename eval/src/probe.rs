@@ -35,6 +35,9 @@ pub struct Phase {
 pub struct ProbeResult {
     pub model: String,
     pub dataset: String,
+    /// Whether the dataset has obstacles (which of the paper's comparisons applies to it).
+    #[serde(default)]
+    pub with_obstacles: Option<bool>,
     pub device: String,
     pub threads: usize,
     pub parameters: i64,
@@ -179,6 +182,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
     Ok(ProbeResult {
         model: config.name.clone(),
         dataset: manifest.name.clone(),
+        with_obstacles: Some(manifest.with_obstacles),
         device: models::runtime::device_name(opts.device),
         threads: opts.threads,
         parameters: model.parameters(),

@@ -12,7 +12,7 @@ use models::rollout::{rollout, BlowUpLimits};
 use models::LearnedSimulator;
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::kinetic_energy;
+use crate::metrics::specific_kinetic_energy;
 
 /// A start state: the scene's statics and its m + 1 first frames, frame-major.
 pub struct Case {
@@ -95,7 +95,7 @@ pub fn run_case(model: &LearnedSimulator, case: &Case) -> Outcome {
     };
     let given = initial.len();
     let (first, last) = (given.min(r.frames - 1), r.frames - 1);
-    let ke = |t: usize| (particles > 0 && t >= 1).then(|| kinetic_energy(r.frame(t), r.frame(t - 1)));
+    let ke = |t: usize| (particles > 0 && t >= 1).then(|| specific_kinetic_energy(r.frame(t), r.frame(t - 1)));
     // No drift without a predicted frame after the first one (a blow-up at once).
     let (kinetic_energy_drift, extent_drift) = if last > first {
         (relative(ke(last), ke(first)), relative(diagonal(r.frame(last)), diagonal(r.frame(first))))

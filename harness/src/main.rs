@@ -59,6 +59,26 @@ enum Command {
     },
     /// Print what a scene file holds.
     Inspect { scene: PathBuf },
+    /// Compare a trained model's training loss with its evaluation on the same frames: the
+    /// one-step error, then the loss without noise or jitter, with HGN's grid jitter, with the
+    /// budget's input noise, and with both (CSV on stdout, means on stderr).
+    LossGap {
+        /// Checkpoint folder (a run's best/ or last/)
+        #[arg(long)]
+        model: PathBuf,
+        /// Dataset folder (with manifest.json)
+        #[arg(long, default_value = "data/quick")]
+        dataset: PathBuf,
+        /// Training budget whose noise to apply
+        #[arg(long, default_value = "configs/train/bench-quick.toml")]
+        budget: PathBuf,
+        /// The first N training scenes
+        #[arg(long, default_value_t = 2)]
+        scenes: usize,
+        /// Every N-th frame
+        #[arg(long, default_value_t = 10)]
+        stride: usize,
+    },
     /// Train a learned simulator (HGN, HGN-small, GNS) on a dataset. Resumable: rerun the same
     /// command after an interruption (Ctrl-C saves a checkpoint first).
     Train {
@@ -335,6 +355,7 @@ fn run(cli: Cli) -> Result<()> {
             print!("{}: {}", scene.display(), dataset::Scene::read(&scene)?.summary());
             Ok(())
         }
+        Command::LossGap { model, dataset, budget, scenes, stride } => loss_gap(&model, &dataset, &budget, scenes, stride),
         Command::Train { config, budget, dataset, out, compute, stop_after } => {
             let device = compute.setup()?;
             let model = models::ModelConfig::load(&config)?;
@@ -469,4 +490,30 @@ fn run(cli: Cli) -> Result<()> {
             write_bench(&out, "generator", &serde_json::to_string_pretty(&result)?, &result.markdown())
         }
     }
+}
+
+fn loss_gap(model: &Path, dataset_dir: &Path, budget: &Path, scenes: usize, stride: usize) -> Result<()> {
+    let model = models::LearnedSimulator::load(model, models::Device::Cpu)?;
+    let budget = models::TrainConfig::load(budget)?;
+    let manifest = dataset::Manifest::read(dataset_dir)?;
+    println!("scene,frame,evaluation,plain,jitter,noise,both");
+    let mut rows = Vec::new();
+    for rel in manifest.train.iter().take(scenes) {
+        let scene = models::metrics::EvalScene::of(dataset::Scene::read(&dataset_dir.join(rel))?);
+        for g in models::train::loss_gap(&model, &scene, stride, budget.noise_std, budget.seed) {
+            println!("{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e}", scene.name, g.frame, g.evaluation, g.plain, g.jitter, g.noise, g.both);
+            rows.push(g);
+        }
+    }
+    let mean = |f: fn(&models::train::LossGap) -> f64| models::metrics::mean(&rows.iter().map(f).collect::<Vec<_>>());
+    eprintln!(
+        "{} frames: evaluation {:.4e}, plain loss {:.4e}, with jitter {:.4e}, with noise {:.4e}, with both {:.4e}",
+        rows.len(),
+        mean(|g| g.evaluation),
+        mean(|g| g.plain),
+        mean(|g| g.jitter),
+        mean(|g| g.noise),
+        mean(|g| g.both)
+    );
+    Ok(())
 }

@@ -62,6 +62,9 @@ pub const TYPES: i64 = 4;
 pub const OBSTACLE_TYPE: i64 = 3;
 
 mod defaults {
+    pub fn frames_per_step() -> usize {
+        1
+    }
     pub fn latent() -> i64 {
         128
     }
@@ -144,6 +147,17 @@ pub struct TrainConfig {
     /// Largest training memory allowed, GiB; 0 = the machine's available memory.
     #[serde(default)]
     pub memory_limit_gib: f64,
+    /// Frames per update, their losses averaged (gradients accumulated one frame at a time,
+    /// so memory stays that of one frame); 1 = the paper's one frame per step.
+    #[serde(default = "defaults::frames_per_step")]
+    pub frames_per_step: usize,
+    /// Clip the gradient's global norm to this before each update (impact frames' heavy tail
+    /// makes rare huge gradients); 0 = no clipping.
+    #[serde(default)]
+    pub clip_grad_norm: f64,
+    /// Linear warm-up of the learning rate over the first N steps; 0 = none.
+    #[serde(default)]
+    pub warmup_steps: u64,
 }
 
 impl TrainConfig {
@@ -157,14 +171,18 @@ impl TrainConfig {
             (self.checkpoint_every >= 1, "checkpoint_every must be at least 1".into()),
             (self.eval_scenes >= 1, "eval_scenes must be at least 1".into()),
             (self.eval_frame_stride >= 1, "eval_frame_stride must be at least 1".into()),
+            (self.frames_per_step >= 1, "frames_per_step must be at least 1".into()),
+            (self.clip_grad_norm.is_finite() && self.clip_grad_norm >= 0.0, "clip_grad_norm must be finite and >= 0".into()),
         ];
         checks.into_iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err(m))
     }
 
-    /// Learning rate at `step`: lr0 * (lr1 / lr0)^(step / steps).
+    /// Learning rate at `step`: lr0 * (lr1 / lr0)^(step / steps), times (step + 1) / warmup
+    /// during the warm-up.
     pub fn learning_rate_at(&self, step: u64) -> f64 {
         let [a, b] = self.learning_rate;
-        a * (b / a).powf(step as f64 / self.steps as f64)
+        let warm = if step < self.warmup_steps { (step + 1) as f64 / self.warmup_steps as f64 } else { 1.0 };
+        warm * a * (b / a).powf(step as f64 / self.steps as f64)
     }
 }
 

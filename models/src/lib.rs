@@ -2,6 +2,7 @@
 //! grid and HGN (3.2), the GNS baseline with a cell-list radius graph, training (3.3) and
 //! rollout (Algorithm 1). Graphs and features are built in plain Rust; networks run on tch.
 
+pub mod baselines;
 pub mod checkpoint;
 pub mod config;
 pub mod fcn;

@@ -1,10 +1,11 @@
-//! The error measures, defined once (LagrangeBench's and the paper's): one-step MSE of the
-//! normalised acceleration, and the position MSE of a rollout, both as the mean over particles
-//! of the squared vector error.
+//! The paper's error measures, defined once (training and evaluation use these): the one-step
+//! MSE of the acceleration, normalised and in physical units, and the position MSE of a
+//! rollout, both the mean over particles of the squared vector error (summed over x, y, z).
+//! LagrangeBench's measures, which average over the dimensions too, are `eval::metrics`.
 
 use dataset::{triples, Scene};
 
-use crate::features::{History, SceneStatics};
+use crate::features::{History, Normaliser, SceneStatics};
 use crate::rollout::Rollout;
 use crate::simulator::LearnedSimulator;
 
@@ -31,6 +32,9 @@ pub struct EvalScene {
     pub positions: Vec<f32>,
     pub frames: usize,
     pub particles: usize,
+    /// Seconds between frames, and gravity's magnitude (m/s^2, along -y): the physical units.
+    pub frame_dt: f32,
+    pub gravity: f32,
 }
 
 impl EvalScene {
@@ -41,6 +45,8 @@ impl EvalScene {
             statics: SceneStatics::of(&scene),
             frames: scene.header.frames,
             particles: scene.header.particles,
+            frame_dt: scene.header.frame_dt,
+            gravity: scene.header.gravity,
             positions: scene.positions,
         }
     }
@@ -56,24 +62,58 @@ impl EvalScene {
     }
 }
 
-/// One-step MSE of the normalised acceleration over every `stride`-th frame the model can
-/// predict (the paper's: every frame, stride 1).
-pub fn one_step_mse(model: &LearnedSimulator, scene: &EvalScene, stride: usize) -> f64 {
-    let m = model.config.history;
-    let ghosts = model.ghost_selector(&scene.statics);
-    let per_frame: Vec<f64> = (m..scene.frames.saturating_sub(1))
+/// The one-step error of one frame's predicted accelerations.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrameError {
+    /// The frame `t` whose acceleration x[t+1] - 2 x[t] + x[t-1] was predicted.
+    pub frame: usize,
+    /// Mean over particles of the squared error of the normalised acceleration, summed over
+    /// x, y, z (dimensionless: the training loss's measure).
+    pub normalised: f64,
+    /// The same in physical units, (m/s^2)^2: the acceleration is (frame units) / dt^2.
+    pub physical: f64,
+}
+
+/// The one-step errors of `predict` on every `stride`-th frame from `m` on (the paper's: every
+/// frame, stride 1). `predict` gets the history ending at frame t and returns frame units.
+pub fn one_step_errors(
+    scene: &EvalScene,
+    m: usize,
+    stride: usize,
+    normaliser: &Normaliser,
+    mut predict: impl FnMut(&History, usize) -> Vec<[f32; 3]>,
+) -> Vec<FrameError> {
+    let to_physical = 1.0 / (scene.frame_dt as f64).powi(4);
+    (m..scene.frames.saturating_sub(1))
         .step_by(stride.max(1))
         .map(|t| {
             let history = History::from_frames(&scene.window(t, m));
-            let predicted = model.accelerations(&scene.statics, &history, ghosts.as_ref());
-            let n = &model.normaliser;
-            let pred: Vec<[f32; 3]> = predicted.iter().map(|a| n.normalise_acceleration(*a)).collect();
-            let truth: Vec<[f32; 3]> =
-                true_accelerations(&scene.positions, scene.particles, t).iter().map(|a| n.normalise_acceleration(*a)).collect();
-            mean_squared_error(&pred, &truth)
+            let predicted = predict(&history, t);
+            let truth = true_accelerations(&scene.positions, scene.particles, t);
+            let n = normaliser;
+            let norm = |v: &[[f32; 3]]| -> Vec<[f32; 3]> { v.iter().map(|a| n.normalise_acceleration(*a)).collect() };
+            FrameError {
+                frame: t,
+                normalised: mean_squared_error(&norm(&predicted), &norm(&truth)),
+                physical: mean_squared_error(&predicted, &truth) * to_physical,
+            }
         })
-        .collect();
-    mean(&per_frame)
+        .collect()
+}
+
+/// The model's one-step errors on every `stride`-th frame.
+pub fn model_one_step_errors(model: &LearnedSimulator, scene: &EvalScene, stride: usize) -> Vec<FrameError> {
+    let ghosts = model.ghost_selector(&scene.statics);
+    one_step_errors(scene, model.config.history, stride, &model.normaliser, |h, _| {
+        model.accelerations(&scene.statics, h, ghosts.as_ref())
+    })
+}
+
+/// One-step MSE of the normalised acceleration over every `stride`-th frame the model can
+/// predict: the mean of `model_one_step_errors`.
+pub fn one_step_mse(model: &LearnedSimulator, scene: &EvalScene, stride: usize) -> f64 {
+    let errors = model_one_step_errors(model, scene, stride);
+    mean(&errors.iter().map(|e| e.normalised).collect::<Vec<_>>())
 }
 
 /// Position MSE of each predicted frame of a rollout (those after the `given` ones) that it

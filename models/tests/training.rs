@@ -212,3 +212,23 @@ fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
     let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
     assert!(matches!(r.blow_up, Some(models::rollout::BlowUp::NonFinite { count: 60, .. })), "{:?}", r.blow_up);
 }
+
+#[test]
+fn the_training_loss_of_a_frame_without_noise_or_jitter_is_its_evaluation_error() {
+    // Training and evaluation must see the same inputs and targets: on the same frame, with no
+    // input noise and HGN's grid at the origin, the loss the trainer minimises is the one-step
+    // error the evaluation reports. Noise and jitter then each change the loss, and only them.
+    let _rng = torch_rng();
+    let tmp = tempfile::tempdir().unwrap();
+    common::damped_fall_dataset(tmp.path(), 1, 1, 60, 14);
+    let manifest = Manifest::read(tmp.path()).unwrap();
+    let scene = EvalScene::of(Scene::read(&tmp.path().join(&manifest.train[0])).unwrap());
+    tch::manual_seed(3);
+    let model = LearnedSimulator::new(common::small_model(Architecture::Hgn), Normaliser::from_stats(&manifest.stats), Device::Cpu);
+    let gaps = models::train::loss_gap(&model, &scene, 3, 1e-3, 1);
+    assert_eq!(gaps.len(), (model.config.history..13).step_by(3).count());
+    for g in &gaps {
+        assert!((g.plain - g.evaluation).abs() <= 1e-5 * g.evaluation.max(1e-12), "frame {}: {g:?}", g.frame);
+        assert!(g.noise != g.plain && g.jitter != g.plain, "noise and jitter reach the loss: {g:?}");
+    }
+}

@@ -60,6 +60,10 @@ pub struct SweepPoint {
     /// Position MSE against the reference MPM over the same frames.
     pub rollout_mse: Option<f64>,
     pub one_step_mse: Option<f64>,
+    /// Rollouts that blew up (scored past it by `metrics::scored_errors`): a point with any is
+    /// never on the Pareto front.
+    #[serde(default)]
+    pub diverged: usize,
     pub note: Option<String>,
 }
 
@@ -128,6 +132,17 @@ impl Study {
                     for s in &a.scenes {
                         self.log(&format!("  {} {}: one-step {:.3e}, rollout {:.3e} ({}/{} frames)", run.model, s.scene, s.one_step_mse, s.rollout_mse, s.frames_reached, s.frames));
                     }
+                    let sum = a.summary();
+                    self.log(&format!(
+                        "  {} on {split:?}: one-step {} ({:.2}x the better baseline), rollout {} ({:.2}x), {}/{} survived",
+                        run.model,
+                        sum.one_step.text(),
+                        sum.one_step_ratio,
+                        sum.rollout.text(),
+                        sum.rollout_ratio,
+                        sum.survived,
+                        sum.scenes
+                    ));
                     Ok(AccuracyRecord { dataset_kind: run.dataset_kind, accuracy: a, rollout_file, truth_file })
                 })?);
             }
@@ -220,7 +235,8 @@ impl Study {
                 ms_per_frame: Some(mean(&a.scenes.iter().map(|s| s.ms_per_frame).collect::<Vec<_>>())),
                 rollout_mse: Some(mean(&a.scenes.iter().map(|s| s.rollout_mse).collect::<Vec<_>>())),
                 one_step_mse: Some(mean(&a.scenes.iter().map(|s| s.one_step_mse).collect::<Vec<_>>())),
-                note: (blown > 0).then(|| format!("{blown} of {} rollouts blew up (measured up to it)", a.scenes.len())),
+                diverged: blown,
+                note: (blown > 0).then(|| format!("{blown} of {} rollouts blew up (scored past it; off the front)", a.scenes.len())),
             })
         };
         let describe = |c: &ModelConfig| format!("M={} L={} width={}", c.message_passing, c.levels, c.latent);
@@ -280,6 +296,7 @@ impl Study {
                 // (The reference scenes' own solver time, from their files.)
                 rollout_mse: Some(0.0),
                 one_step_mse: None,
+                diverged: 0,
                 note: Some("the ground truth: zero error by definition".into()),
             })
         })?);
@@ -291,7 +308,7 @@ impl Study {
                     set(t, "solver.cfl", v.cfl as f64);
                 })?;
                 let settings = format!("cfl {}", v.cfl);
-                let point = |ms, mse, note| SweepPoint { name: v.name.clone(), family: "mpm".into(), settings: settings.clone(), ms_per_frame: ms, rollout_mse: mse, one_step_mse: None, note };
+                let point = |ms, mse, note| SweepPoint { name: v.name.clone(), family: "mpm".into(), settings: settings.clone(), ms_per_frame: ms, rollout_mse: mse, one_step_mse: None, diverged: 0, note };
                 let data = match self.generate(&config) {
                     Ok(d) => d,
                     Err(e) => return Ok(point(None, None, Some(format!("diverged or failed: {e:#}")))),

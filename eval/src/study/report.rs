@@ -106,58 +106,97 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
 }
 
 fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
-    w.md += "## Accuracy\n\nOne-step MSE of the normalised acceleration and position MSE of the rollouts (the paper's), with \
-             LagrangeBench's position MSE over the first h predicted frames, the debiased Sinkhorn divergence at the last \
-             frame and the kinetic-energy error. Means over the scenes of each split.\n\n";
+    w.md += "## Accuracy\n\nEvery model beside the baselines it must beat (`models::baselines`). One step: constant velocity \
+             (zero acceleration) and each material's mean acceleration over the training scenes; rollouts: every particle \
+             staying where the last given frame left it, and every particle falling ballistically and stopping at the floor, \
+             walls and obstacle cells. `ratio` is the model's error over the better baseline's (below 1: it learned \
+             something). Means over scenes with 95% bootstrap intervals over scenes in brackets; the one-step error's \
+             per-frame median, 90th percentile and max over all frames show its heavy tail (impacts). One-step MSE: the \
+             paper's, the squared acceleration error summed over x, y, z and averaged over particles, normalised by the \
+             training set's statistics and in (m/s^2)^2. A rollout that blew up is scored on the frames it never reached at \
+             the larger of its last error and the stay baseline's, and `survived` stands beside it. MSE@h (LB): \
+             LagrangeBench's, averaged over dimensions too (a third of the paper's measure), over the first h predicted \
+             frames where more than h were predicted; Sinkhorn (eps fixed): the debiased divergence averaged over every \
+             10th frame as LagrangeBench does, with eps = (dx/2)^2 rather than ott's default; KE error (LB): LagrangeBench's \
+             kinetic-energy error. `steps` and `train s` give each model's training budget: rows are comparable only at \
+             equal budgets.\n\n";
     let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
-    let mut cols = vec!["dataset", "model", "split", "scenes", "frames", "one-step MSE", "rollout MSE"];
-    let horizon_names: Vec<String> = HORIZONS.iter().map(|h| format!("MSE@{h}")).collect();
+    let one_step_cols = [
+        "dataset", "model", "split", "steps", "train s", "scenes", "one-step MSE", "constant velocity", "mean acceleration", "ratio",
+        "frame median", "frame p90", "frame max", "one-step MSE (m/s^2)^2",
+    ];
+    let mut one_step = TableBuilder::new(&one_step_cols);
+    let mut cols = vec!["dataset", "model", "split", "scenes", "frames", "survived", "rollout MSE (m^2)", "stay", "ballistic", "ratio"];
+    let horizon_names: Vec<String> = HORIZONS.iter().map(|h| format!("MSE@{h} (LB)")).collect();
     cols.extend(horizon_names.iter().map(|s| s.as_str()));
-    cols.extend(["Sinkhorn", "KE error", "survived", "ms/frame"]);
-    let mut t = TableBuilder::new(&cols);
-    let mut per_scene = TableBuilder::new(&["dataset", "model", "split", "scene", "particles", "one-step MSE", "rollout MSE", "frames reached", "frames", "blow-up"]);
+    cols.extend(["Sinkhorn (eps fixed)", "KE error (LB)", "ms/frame"]);
+    let mut roll = TableBuilder::new(&cols);
+    let mut per_scene = TableBuilder::new(&[
+        "dataset", "model", "split", "scene", "particles", "one-step MSE", "constant velocity", "rollout MSE (m^2)", "stay", "ballistic",
+        "frames reached", "frames", "blow-up",
+    ]);
     for r in &records {
         let a = &r.accuracy;
+        let sum = a.summary();
+        let run = runs.iter().find(|t| t.model == a.model && t.dataset_kind == r.dataset_kind);
+        let state = run.and_then(|t| models::train::TrainState::read(&t.run_dir).ok().flatten());
+        let head = || -> Vec<Cell> { vec![r.dataset_kind.label().into(), a.model.clone().into(), a.split.clone().into()] };
+        let mut row = head();
+        row.extend([
+            state.as_ref().map(|s| s.step as usize).into(),
+            state.as_ref().map(|s| s.train_seconds).into(),
+            sum.scenes.into(),
+            sum.one_step.text().into(),
+            sum.constant_velocity.text().into(),
+            sum.mean_acceleration.text().into(),
+            sum.one_step_ratio.into(),
+            sum.frame_median.into(),
+            sum.frame_p90.into(),
+            sum.frame_max.into(),
+            sum.one_step_physical.text().into(),
+        ]);
+        one_step.row(row);
         let avg = |f: &dyn Fn(&crate::accuracy::SceneAccuracy) -> Option<f64>| -> Option<f64> {
             let v: Vec<f64> = a.scenes.iter().filter_map(f).collect();
             (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
         };
-        let mut row: Vec<Cell> = vec![
-            r.dataset_kind.label().into(),
-            a.model.clone().into(),
-            a.split.clone().into(),
-            a.scenes.len().into(),
+        let mut row = head();
+        row.extend([
+            sum.scenes.into(),
             a.scenes.first().map(|s| s.frames).into(),
-            avg(&|s| Some(s.one_step_mse)).into(),
-            avg(&|s| Some(s.rollout_mse)).into(),
-        ];
+            format!("{}/{}", sum.survived, sum.scenes).into(),
+            sum.rollout.text().into(),
+            sum.stay.text().into(),
+            sum.ballistic.text().into(),
+            sum.rollout_ratio.into(),
+        ]);
         for k in 0..HORIZONS.len() {
             row.push(avg(&|s| s.horizon_mse.get(k).and_then(|h| h.1)).into());
         }
-        let survived = a.scenes.iter().filter(|s| s.blow_up.is_none()).count();
-        row.extend([
-            avg(&|s| Some(s.sinkhorn_last)).into(),
-            avg(&|s| Some(s.kinetic_energy_error)).into(),
-            format!("{survived}/{}", a.scenes.len()).into(),
-            avg(&|s| Some(s.ms_per_frame)).into(),
-        ]);
-        t.row(row);
+        row.extend([avg(&|s| Some(s.sinkhorn)).into(), avg(&|s| Some(s.kinetic_energy_error)).into(), avg(&|s| Some(s.ms_per_frame)).into()]);
+        roll.row(row);
         for s in &a.scenes {
-            per_scene.row(vec![
-                r.dataset_kind.label().into(),
-                a.model.clone().into(),
-                a.split.clone().into(),
+            let mut row = head();
+            let m = |e: &[models::metrics::FrameError]| models::metrics::mean(&e.iter().map(|f| f.normalised).collect::<Vec<_>>());
+            row.extend([
                 s.scene.clone().into(),
                 s.particles.into(),
                 s.one_step_mse.into(),
+                m(&s.constant_velocity).into(),
                 s.rollout_mse.into(),
+                models::metrics::mean(&s.stay_errors).into(),
+                models::metrics::mean(&s.ballistic_errors).into(),
                 s.frames_reached.into(),
                 s.frames.into(),
                 s.blow_up.clone().unwrap_or_default().into(),
             ]);
+            per_scene.row(row);
         }
     }
-    w.table(t, "accuracy")?;
+    w.md += "One step:\n\n";
+    w.table(one_step, "accuracy")?;
+    w.md += "Rollouts:\n\n";
+    w.table(roll, "accuracy-rollouts")?;
     w.md += "Per scene:\n\n";
     w.table(per_scene, "accuracy-scenes")?;
     w.md += "### Training curves (paper figures 6, 7, 9, 10)\n\nSolid: the fixed validation scenes; dashed: the fixed training scenes (the budget's `eval_scenes` of each).\n\n";
@@ -166,10 +205,26 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
     for kind in kinds {
         for (metric, cols, y) in [("one-step", (1, 2), "one-step MSE (normalised acceleration)"), ("rollout", (3, 4), "rollout position MSE")] {
             let mut series = Vec::new();
+            let mut span = (f64::INFINITY, f64::NEG_INFINITY);
+            let mut baseline = None;
             for run in runs.iter().filter(|r| r.dataset_kind == kind) {
                 let rows = curves(run);
+                for r in &rows {
+                    span = (span.0.min(r[0]), span.1.max(r[0]));
+                }
                 series.push(Series { label: format!("{} valid", run.model), points: rows.iter().map(|r| (r[0], r[cols.1])).collect(), style: Style::LineAndPoints, names: vec![] });
                 series.push(Series { label: format!("{} train", run.model), points: rows.iter().map(|r| (r[0], r[cols.0])).collect(), style: Style::Dashed, names: vec![] });
+                // Runs of one study evaluate on the same scenes and frames unless their budgets
+                // differ: the first run's baseline is drawn, the others' are in their folders.
+                baseline = baseline.or_else(|| models::train::RunDir::read_baselines(&run.run_dir));
+            }
+            if let Some(b) = baseline.filter(|_| span.0 <= span.1) {
+                let (label, value) = if metric == "one-step" {
+                    ("better baseline (valid): constant velocity / mean acceleration", b.one_step_valid())
+                } else {
+                    ("better baseline (valid): stay / ballistic", b.rollout_valid())
+                };
+                series.push(Series { label: label.into(), points: vec![(span.0, value), (span.1, value)], style: Style::Line, names: vec![] });
             }
             // Same colour for a model's two lines: pair them.
             let plot = LinePlot {
@@ -223,14 +278,7 @@ fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.table(t, "timing")?;
     let mut t = TableBuilder::new(&["ratio", "here", "paper", "target", "met"]);
     for r in bench.ratios() {
-        let target = if r.target == 0.0 { "-".to_string() } else { format!("{} {}", if r.at_least { ">=" } else { "<=" }, tables::number(r.target)) };
-        let met = match r.met() {
-            None => format!("n/a: {}", r.note),
-            Some(_) if r.target == 0.0 => "-".into(),
-            Some(true) => "yes".into(),
-            Some(false) => "no".into(),
-        };
-        t.row(vec![r.what.clone().into(), r.value.into(), r.paper.into(), target.into(), met.into()]);
+        t.row(vec![r.what.clone().into(), r.value.into(), r.paper_text().into(), r.target_text().into(), r.met_text().into()]);
     }
     w.table(t, "ratios")?;
     for f in &bench.failures {
@@ -279,12 +327,17 @@ pub fn pareto(points: &[(f64, f64)]) -> Vec<bool> {
 fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## The speed/accuracy trade\n\nEvery point rolled out (or simulated) on the same validation scenes and frames; error: \
              position MSE against the reference MPM; time: ms per frame (learned: wall time on all threads; MPM: CPU time of one \
-             worker). The Pareto front is the points no other beats on both.\n\n";
+             worker). The Pareto front is the points no other beats on both, among those whose every rollout survived (a \
+             diverged rollout is scored on its missing frames at the larger of its last error and the stay baseline's).\n\n";
     let points: Vec<SweepPoint> = stages(dir, "sweep-")?;
     let xy: Vec<(f64, f64)> = points.iter().map(|p| (p.ms_per_frame.unwrap_or(f64::NAN), p.rollout_mse.unwrap_or(f64::NAN))).collect();
-    let valid: Vec<(f64, f64)> = xy.iter().copied().filter(|(a, b)| a.is_finite() && b.is_finite()).collect();
-    let front: Vec<bool> = xy.iter().map(|&p| p.0.is_finite() && p.1.is_finite() && pareto(&valid)[valid.iter().position(|&q| q == p).expect("kept")]).collect();
-    let mut t = TableBuilder::new(&["point", "family", "settings", "ms/frame", "rollout MSE", "one-step MSE", "Pareto front", "note"]);
+    // Only points whose every rollout survived compete for the front: a model that diverged
+    // cannot beat a stable one by having fewer frames.
+    let eligible = |k: usize| xy[k].0.is_finite() && xy[k].1.is_finite() && points[k].diverged == 0;
+    let valid: Vec<(f64, f64)> = (0..xy.len()).filter(|&k| eligible(k)).map(|k| xy[k]).collect();
+    let on_front = pareto(&valid);
+    let front: Vec<bool> = (0..xy.len()).map(|k| eligible(k) && on_front[valid.iter().position(|&q| q == xy[k]).expect("kept")]).collect();
+    let mut t = TableBuilder::new(&["point", "family", "settings", "ms/frame", "rollout MSE", "one-step MSE", "diverged", "Pareto front", "note"]);
     for (p, &f) in points.iter().zip(&front) {
         t.row(vec![
             p.name.clone().into(),
@@ -293,6 +346,7 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
             p.ms_per_frame.into(),
             p.rollout_mse.into(),
             p.one_step_mse.into(),
+            p.diverged.into(),
             (if f { "yes" } else { "" }).into(),
             p.note.clone().unwrap_or_default().into(),
         ]);

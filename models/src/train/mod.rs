@@ -21,6 +21,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
+use crate::baselines::{EvalBaselines, MeanAcceleration};
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT};
 use crate::config::{Architecture, ModelConfig, ObstacleInput, TrainConfig};
 use crate::features::{History, Normaliser, SceneStatics};
@@ -124,6 +125,32 @@ pub fn train(
         paths.iter().take(budget.eval_scenes).map(|p| Ok(EvalScene::of(Scene::read(&dataset_dir.join(p))?))).collect()
     };
     let (train_eval, valid_eval) = (load(&manifest.train)?, load(&manifest.valid)?);
+    let plan = EvalPlan::of(&budget);
+    let mean_acceleration = MeanAcceleration::of_training_split(dataset_dir, 50)?;
+    let baselines = EvalBaselines::measure(
+        &train_eval,
+        &valid_eval,
+        model_config.history,
+        plan.frame_stride,
+        plan.rollout_frames,
+        &normaliser,
+        &mean_acceleration,
+    );
+    run.write_baselines(&baselines)?;
+    if opts.progress || state.step == 0 {
+        eprintln!(
+            "baselines on the evaluation frames: one-step constant velocity train {:.3e} valid {:.3e}, mean acceleration \
+             train {:.3e} valid {:.3e}; rollout stay train {:.3e} valid {:.3e}, ballistic train {:.3e} valid {:.3e}",
+            baselines.constant_velocity.train,
+            baselines.constant_velocity.valid,
+            baselines.mean_acceleration.train,
+            baselines.mean_acceleration.valid,
+            baselines.stay.train,
+            baselines.stay.valid,
+            baselines.ballistic.train,
+            baselines.ballistic.valid
+        );
+    }
 
     let memory = if opts.check_memory && state.step == 0 && opts.device == Device::Cpu {
         check_memory(&model, &train_eval, &budget)?
@@ -170,7 +197,7 @@ pub fn train(
         }
         let last_step = step == budget.steps || opts.stop_after.is_some_and(|n| step - first >= n);
         if step % budget.eval_every == 0 || step == budget.steps {
-            let e = evaluate(&model, &train_eval, &valid_eval, EvalPlan::of(&budget));
+            let e = evaluate(&model, &train_eval, &valid_eval, plan);
             let train_loss = if state.loss_count > 0 { state.loss_sum / state.loss_count as f64 } else { f64::NAN };
             let row = format!(
                 "{step},{:.6e},{train_loss:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.1},{:.3}",
@@ -185,8 +212,14 @@ pub fn train(
             );
             run.append_log(&row)?;
             let line = format!(
-                "step {step}: loss {train_loss:.3e}, one-step train {:.3e} valid {:.3e}, rollout train {:.3e} valid {:.3e}",
-                e.one_step_train, e.one_step_valid, e.rollout_train, e.rollout_valid
+                "step {step}: loss {train_loss:.3e}, one-step train {:.3e} valid {:.3e} ({:.2}x the better baseline), rollout \
+                 train {:.3e} valid {:.3e} ({:.2}x)",
+                e.one_step_train,
+                e.one_step_valid,
+                e.one_step_valid / baselines.one_step_valid(),
+                e.rollout_train,
+                e.rollout_valid,
+                e.rollout_valid / baselines.rollout_valid()
             );
             if bar.is_hidden() {
                 eprintln!("{line}");
@@ -233,7 +266,8 @@ fn step_rng(seed: u64, step: u64) -> ChaCha8Rng {
     rng
 }
 
-/// One update. Returns the loss, or `None` for a frame without particles (no update).
+/// One update from `frames_per_step` frames, each drawn from the step's own random stream.
+/// Returns the mean loss, or `None` when every frame drawn had no particles (no update).
 fn train_step(
     model: &LearnedSimulator,
     adam: &mut Adam,
@@ -244,33 +278,133 @@ fn train_step(
     let c = &model.config;
     let m = c.history;
     let mut rng = step_rng(budget.seed, step);
-    let index = rng.random_range(0..readers.len());
-    let entry = readers.get(index, model)?;
-    let (frames, n) = (entry.reader.scene.header.frames, entry.reader.scene.header.particles);
-    // Predict frame t + 1 from frames t - m ..= t.
-    let t = rng.random_range(m..frames - 1);
-    let block = entry.reader.frames(t - m, m + 2)?;
-    if n == 0 {
+    let k = budget.frames_per_step.max(1);
+    adam.zero_grad();
+    let (mut total, mut count) = (0.0, 0);
+    for _ in 0..k {
+        let index = rng.random_range(0..readers.len());
+        let entry = readers.get(index, model)?;
+        let (frames, n) = (entry.reader.scene.header.frames, entry.reader.scene.header.particles);
+        // Predict frame t + 1 from frames t - m ..= t.
+        let t = rng.random_range(m..frames - 1);
+        let block = entry.reader.frames(t - m, m + 2)?;
+        if n == 0 {
+            continue;
+        }
+        let ex = Example::draw(&block, n, m, budget.noise_std, jitter_radius(c), &mut rng);
+        total += accumulate(model, &entry.statics, entry.ghosts.as_ref(), &ex, 1.0 / k as f64, budget.checkpoint_activations);
+        count += 1;
+    }
+    if count == 0 {
         return Ok(None);
     }
-    let views: Vec<&[f32]> = block.chunks_exact(3 * n).collect();
-    let mut history = History::from_frames(&views[..=m]);
-    let mut target = true_accelerations(&block, n, m);
-    if budget.noise_std > 0.0 {
-        let noise = history.add_random_walk_noise(budget.noise_std, &mut rng);
-        for (a, e) in target.iter_mut().zip(noise) {
-            for k in 0..3 {
-                a[k] -= e[k];
+    if budget.clip_grad_norm > 0.0 {
+        clip_grad_norm(model, budget.clip_grad_norm);
+    }
+    adam.step(budget.learning_rate_at(step - 1));
+    Ok(Some(total / count as f64))
+}
+
+/// Scales the gradients so their global norm is at most `max_norm`.
+fn clip_grad_norm(model: &LearnedSimulator, max_norm: f64) {
+    let grads: Vec<Tensor> = model.vs.trainable_variables().iter().map(|v| v.grad()).filter(|g| g.defined()).collect();
+    let norm = grads.iter().map(|g| g.square().sum(Kind::Double).double_value(&[])).sum::<f64>().sqrt();
+    if norm > max_norm {
+        tch::no_grad(|| {
+            for mut g in grads {
+                let _ = g.g_mul_scalar_(max_norm / norm);
+            }
+        });
+    }
+}
+
+/// Adds `weight` times the gradient of `ex`'s loss to the weights' gradients; returns the loss
+/// (unweighted): the mean over particles of the squared normalised error.
+fn accumulate(model: &LearnedSimulator, statics: &SceneStatics, ghosts: Option<&GhostSelector>, ex: &Example, weight: f64, checkpoint: bool) -> f64 {
+    let n = ex.history.particles();
+    let target: Vec<f32> = ex.target.iter().flat_map(|a| model.normaliser.normalise_acceleration(*a)).collect();
+    let prepared = model.prepare(statics, &ex.history, ex.origin, ghosts);
+    let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
+    let loss = model.backward(&prepared, checkpoint, &|pred| {
+        (pred - &target).square().sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float) * weight
+    });
+    loss.double_value(&[]) / weight
+}
+
+/// HGN's grid jitter radius (its R); GNS has no grid to jitter.
+fn jitter_radius(c: &ModelConfig) -> Option<f64> {
+    match c.architecture {
+        Architecture::Hgn => Some(c.radius as f64),
+        Architecture::Gns => None,
+    }
+}
+
+/// One training example as the trainer draws it from m + 2 frames: the input history with
+/// random-walk noise on its velocities (none for `noise_std` 0), the target accelerations of
+/// the last frame adjusted for that noise as GNS does (a - e, e the last velocity's noise),
+/// and HGN's grid origin, jittered in [-R, 0]^3 as the paper does (zero without a radius).
+pub struct Example {
+    pub history: History,
+    pub target: Vec<[f32; 3]>,
+    pub origin: [f64; 3],
+}
+
+impl Example {
+    pub fn draw(block: &[f32], n: usize, m: usize, noise_std: f32, jitter: Option<f64>, rng: &mut impl Rng) -> Example {
+        let views: Vec<&[f32]> = block.chunks_exact(3 * n).collect();
+        let mut history = History::from_frames(&views[..=m]);
+        let mut target = true_accelerations(block, n, m);
+        if noise_std > 0.0 {
+            let noise = history.add_random_walk_noise(noise_std, rng);
+            for (a, e) in target.iter_mut().zip(noise) {
+                for k in 0..3 {
+                    a[k] -= e[k];
+                }
             }
         }
+        let origin = jitter.map_or([0.0; 3], |r| std::array::from_fn(|_| -rng.random::<f64>() * r));
+        Example { history, target, origin }
     }
-    let origin: [f64; 3] = match c.architecture {
-        // The paper's jitter of the sparse grid's origin, in [-R, 0]^3.
-        Architecture::Hgn => std::array::from_fn(|_| -rng.random::<f64>() * c.radius as f64),
-        Architecture::Gns => [0.0; 3],
-    };
-    let settings = UpdateSettings { origin, learning_rate: budget.learning_rate_at(step - 1), checkpoint: budget.checkpoint_activations };
-    Ok(Some(update(model, adam, &entry.statics, entry.ghosts.as_ref(), &history, &target, settings)))
+}
+
+/// The training loss of `ex` without an update: the mean over particles of the squared error
+/// of the normalised acceleration, as `update` computes it.
+pub fn example_loss(model: &LearnedSimulator, statics: &SceneStatics, ghosts: Option<&GhostSelector>, ex: &Example) -> f64 {
+    let n = ex.history.particles();
+    let target: Vec<f32> = ex.target.iter().flat_map(|a| model.normaliser.normalise_acceleration(*a)).collect();
+    let prepared = model.prepare(statics, &ex.history, ex.origin, ghosts);
+    let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
+    tch::no_grad(|| (model.forward(&prepared) - &target).square().sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float).double_value(&[]))
+}
+
+/// On each of a scene's evaluated frames: the evaluation's one-step error and the training
+/// loss of the same frame with grid jitter, with input noise, and with both (one draw each).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct LossGap {
+    pub frame: usize,
+    pub evaluation: f64,
+    pub plain: f64,
+    pub jitter: f64,
+    pub noise: f64,
+    pub both: f64,
+}
+
+pub fn loss_gap(model: &LearnedSimulator, scene: &EvalScene, stride: usize, noise_std: f32, seed: u64) -> Vec<LossGap> {
+    let m = model.config.history;
+    let ghosts = model.ghost_selector(&scene.statics);
+    let eval = crate::metrics::model_one_step_errors(model, scene, stride);
+    let mut rng = step_rng(seed, 0);
+    eval.iter()
+        .map(|e| {
+            let t = e.frame;
+            let block: Vec<f32> = (t - m..=t + 1).flat_map(|f| scene.frame(f).iter().copied()).collect();
+            let mut loss = |noise: f32, jitter: bool| {
+                let ex = Example::draw(&block, scene.particles, m, noise, jitter.then(|| jitter_radius(&model.config)).flatten(), &mut rng);
+                example_loss(model, &scene.statics, ghosts.as_ref(), &ex)
+            };
+            LossGap { frame: t, evaluation: e.normalised, plain: loss(0.0, false), jitter: loss(0.0, true), noise: loss(noise_std, false), both: loss(noise_std, true) }
+        })
+        .collect()
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -293,16 +427,11 @@ pub fn update(
     target: &[[f32; 3]],
     settings: UpdateSettings,
 ) -> f64 {
-    let n = history.particles();
-    let target: Vec<f32> = target.iter().flat_map(|a| model.normaliser.normalise_acceleration(*a)).collect();
-    let prepared = model.prepare(statics, history, settings.origin, ghosts);
-    let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
+    let ex = Example { history: history.clone(), target: target.to_vec(), origin: settings.origin };
     adam.zero_grad();
-    let loss = model.backward(&prepared, settings.checkpoint, &|pred| {
-        (pred - &target).square().sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float)
-    });
+    let loss = accumulate(model, statics, ghosts, &ex, 1.0, settings.checkpoint);
     adam.step(settings.learning_rate);
-    loss.double_value(&[])
+    loss
 }
 
 struct CachedScene {

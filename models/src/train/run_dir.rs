@@ -40,6 +40,19 @@ pub struct TrainState {
     pub loss_count: u64,
 }
 
+impl TrainState {
+    /// The state of a run folder's `last/` checkpoint (for readers of a finished run: its
+    /// steps and training seconds), `None` before the first checkpoint.
+    pub fn read(run_dir: &Path) -> Result<Option<TrainState>, RunDirError> {
+        let path = run_dir.join("last").join("state.json");
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+        serde_json::from_str(&text).map(Some).map_err(|e| RunDirError::Corrupt { path, message: e.to_string() })
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
     #[error("{path}: {source}")]
@@ -105,12 +118,7 @@ impl RunDir {
 
     /// The state of `last/`, if a checkpoint was saved.
     pub fn last_state(&self) -> Result<Option<TrainState>, RunDirError> {
-        let path = self.checkpoint("last").join("state.json");
-        if !path.exists() {
-            return Ok(None);
-        }
-        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-        serde_json::from_str(&text).map(Some).map_err(|e| RunDirError::Corrupt { path, message: e.to_string() })
+        TrainState::read(&self.root)
     }
 
     /// Writes a checkpoint folder `name` holding the model and, for `last`, the optimiser and state.
@@ -164,6 +172,16 @@ impl RunDir {
             }
         }
         write_atomic(&path, &kept)
+    }
+
+    /// The baselines on the run's evaluation scenes, beside its log (`baselines.json`).
+    pub fn write_baselines(&self, b: &crate::baselines::EvalBaselines) -> Result<(), RunDirError> {
+        write_atomic(&self.root.join("baselines.json"), &serde_json::to_string_pretty(b).expect("baselines serialise"))
+    }
+
+    /// A run folder's baselines, if its training wrote them.
+    pub fn read_baselines(run_dir: &Path) -> Option<crate::baselines::EvalBaselines> {
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("baselines.json")).ok()?).ok()
     }
 
     pub fn append_log(&self, row: &str) -> Result<(), RunDirError> {

@@ -39,5 +39,8 @@ pub fn budget(steps: u64) -> TrainConfig {
         checkpoint_every: 10,
         seed: 3,
         memory_limit_gib: 0.0,
+        frames_per_step: 1,
+        clip_grad_norm: 0.0,
+        warmup_steps: 0,
     }
 }

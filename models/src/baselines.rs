@@ -1,0 +1,267 @@
+//! The baselines every accuracy figure sits beside: what a learned simulator must beat before
+//! its error means anything.
+//!
+//! - One step: *constant velocity* (zero acceleration; scenes start and end at rest, so the
+//!   training set's mean acceleration is near zero) and *mean acceleration per material* (each
+//!   particle gets its material's mean over the training scenes: gravity, minus the support
+//!   the material gets on average).
+//! - Rollout: *stay* (every particle keeps its last given position) and *ballistic* (every
+//!   particle keeps its last given velocity, falls under the scene's gravity and stops dead at
+//!   the floor, the walls and any obstacle cell it moves into; materials, contacts between
+//!   particles and sliding are ignored).
+
+use std::path::Path;
+
+use dataset::{Manifest, Material, Scene, Split};
+
+use crate::features::{History, SceneStatics};
+use crate::metrics::{true_accelerations, EvalScene};
+use crate::rollout::Rollout;
+
+/// Zero acceleration for each particle: the constant-velocity prediction.
+pub fn constant_velocity(particles: usize) -> Vec<[f32; 3]> {
+    vec![[0.0; 3]; particles]
+}
+
+/// Each material's mean acceleration (frame units) over some scenes.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MeanAcceleration {
+    /// Indexed by `Material::code()`; zero for a material absent from the scenes.
+    pub per_material: [[f64; 3]; 3],
+    /// Particle-frames averaged, per material.
+    pub counts: [u64; 3],
+}
+
+impl MeanAcceleration {
+    /// Over every frame of `scenes` (types as in `SceneStatics::types`, frame-major positions).
+    pub fn of_scenes<'a>(scenes: impl IntoIterator<Item = (&'a [i64], &'a [f32], usize)>) -> MeanAcceleration {
+        let mut sum = [[0.0f64; 3]; 3];
+        let mut counts = [0u64; 3];
+        for (types, positions, frames) in scenes {
+            let n = types.len();
+            for t in 1..frames.saturating_sub(1) {
+                for (a, &ty) in true_accelerations(positions, n, t).iter().zip(types) {
+                    let m = ty as usize;
+                    counts[m] += 1;
+                    for k in 0..3 {
+                        sum[m][k] += a[k] as f64;
+                    }
+                }
+            }
+        }
+        let per_material = std::array::from_fn(|m| sum[m].map(|s| if counts[m] > 0 { s / counts[m] as f64 } else { 0.0 }));
+        MeanAcceleration { per_material, counts }
+    }
+
+    /// Over the first `max_scenes` scenes of a dataset's training split, read one at a time
+    /// (the study's quick sets have 8; the cap keeps the paper's 800 from costing a pass over
+    /// the whole set).
+    pub fn of_training_split(dataset_dir: &Path, max_scenes: usize) -> Result<MeanAcceleration, dataset::DatasetError> {
+        let manifest = Manifest::read(dataset_dir)?;
+        let mut total = MeanAcceleration { per_material: [[0.0; 3]; 3], counts: [0; 3] };
+        for path in manifest.split(Split::Train).iter().take(max_scenes) {
+            let s = Scene::read(&dataset_dir.join(path))?;
+            let types: Vec<i64> = s.particle_type.iter().map(|m| m.code() as i64).collect();
+            total = total.merge(&MeanAcceleration::of_scenes([(types.as_slice(), s.positions.as_slice(), s.header.frames)]));
+        }
+        Ok(total)
+    }
+
+    /// The means over both sets of particle-frames.
+    pub fn merge(&self, other: &MeanAcceleration) -> MeanAcceleration {
+        let counts: [u64; 3] = std::array::from_fn(|m| self.counts[m] + other.counts[m]);
+        let per_material = std::array::from_fn(|m| {
+            let (a, b, n) = (self.counts[m] as f64, other.counts[m] as f64, counts[m].max(1) as f64);
+            std::array::from_fn(|k| (self.per_material[m][k] * a + other.per_material[m][k] * b) / n)
+        });
+        MeanAcceleration { per_material, counts }
+    }
+
+    pub fn predict(&self, types: &[i64]) -> Vec<[f32; 3]> {
+        types.iter().map(|&t| self.per_material[t as usize].map(|a| a as f32)).collect()
+    }
+
+    pub fn of(&self, material: Material) -> [f64; 3] {
+        self.per_material[material.code() as usize]
+    }
+}
+
+/// Which moving baseline a rollout is compared with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum RolloutBaseline {
+    Stay,
+    Ballistic,
+}
+
+impl RolloutBaseline {
+    pub const ALL: [RolloutBaseline; 2] = [RolloutBaseline::Stay, RolloutBaseline::Ballistic];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            RolloutBaseline::Stay => "stay",
+            RolloutBaseline::Ballistic => "ballistic",
+        }
+    }
+}
+
+/// The baseline's rollout of `scene` to `frames` frames from its first `given` true frames
+/// (the model's m + 1), in the layout of a learned rollout.
+pub fn baseline_rollout(kind: RolloutBaseline, scene: &EvalScene, given: usize, frames: usize) -> Rollout {
+    let frames = frames.min(scene.frames).max(given);
+    let initial: Vec<&[f32]> = (0..given).map(|t| scene.frame(t)).collect();
+    let mut history = History::from_frames(&initial[given.saturating_sub(2)..]);
+    let mut positions: Vec<f32> = initial.iter().flat_map(|f| f.iter().copied()).collect();
+    let g = scene.gravity * scene.frame_dt * scene.frame_dt;
+    for _ in given..frames {
+        if kind == RolloutBaseline::Ballistic {
+            ballistic_step(&mut history, &scene.statics, g);
+        }
+        positions.extend(history.positions.iter().flatten());
+    }
+    Rollout { positions, frames, particles: scene.particles, step_seconds: vec![], blow_up: None }
+}
+
+/// One frame of free fall (frame-unit gravity `g` along -y) with a dead stop at the domain's
+/// faces and on entering an obstacle cell against its normal.
+fn ballistic_step(h: &mut History, statics: &SceneStatics, g: f32) {
+    let m = h.steps;
+    for i in 0..h.particles() {
+        let mut v = h.velocities[i * m];
+        v[1] -= g;
+        let x = h.positions[i];
+        let mut next: [f32; 3] = std::array::from_fn(|k| x[k] + v[k]);
+        let n = statics.normal_grid.lookup(next);
+        if (0..3).map(|k| n[k] * v[k]).sum::<f32>() < 0.0 {
+            (next, v) = (x, [0.0; 3]);
+        }
+        for k in 0..3 {
+            let clamped = next[k].clamp(statics.domain_min[k], statics.domain_max[k]);
+            if clamped != next[k] {
+                (next[k], v) = (clamped, [0.0; 3]);
+            }
+        }
+        h.positions[i] = next;
+        h.velocities[i * m] = v;
+    }
+}
+
+/// A measure on a training run's fixed training and validation scenes.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainValid {
+    pub train: f64,
+    pub valid: f64,
+}
+
+/// The baselines on the very scenes and frames a training run evaluates: the lines its
+/// learning curves must go below (written beside `log.csv` as `baselines.json`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EvalBaselines {
+    /// Normalised one-step MSE.
+    pub constant_velocity: TrainValid,
+    pub mean_acceleration: TrainValid,
+    /// Rollout position MSE.
+    pub stay: TrainValid,
+    pub ballistic: TrainValid,
+}
+
+impl EvalBaselines {
+    /// On `train` and `valid`, every `stride`-th frame and rollouts of `rollout_frames` (0:
+    /// the full horizon), for a model of history `m` normalised by `normaliser`.
+    pub fn measure(
+        train: &[EvalScene],
+        valid: &[EvalScene],
+        m: usize,
+        stride: usize,
+        rollout_frames: usize,
+        normaliser: &crate::Normaliser,
+        mean: &MeanAcceleration,
+    ) -> EvalBaselines {
+        let over = |scenes: &[EvalScene], f: &dyn Fn(&EvalScene) -> f64| -> f64 {
+            crate::metrics::mean(&scenes.iter().map(f).collect::<Vec<_>>())
+        };
+        let one_step = |s: &EvalScene, predict: &dyn Fn(usize) -> Vec<[f32; 3]>| -> f64 {
+            let e = crate::metrics::one_step_errors(s, m, stride, normaliser, |h, _| predict(h.particles()));
+            crate::metrics::mean(&e.iter().map(|e| e.normalised).collect::<Vec<_>>())
+        };
+        let roll = |s: &EvalScene, kind: RolloutBaseline| -> f64 {
+            let frames = if rollout_frames == 0 { s.frames } else { rollout_frames.min(s.frames) };
+            let r = baseline_rollout(kind, s, m + 1, frames);
+            crate::metrics::rollout_mse(&r, s, m + 1)
+        };
+        let both = |f: &dyn Fn(&EvalScene) -> f64| TrainValid { train: over(train, f), valid: over(valid, f) };
+        EvalBaselines {
+            constant_velocity: both(&|s| one_step(s, &constant_velocity)),
+            mean_acceleration: both(&|s| one_step(s, &|_| mean.predict(&s.statics.types))),
+            stay: both(&|s| roll(s, RolloutBaseline::Stay)),
+            ballistic: both(&|s| roll(s, RolloutBaseline::Ballistic)),
+        }
+    }
+
+    /// The better (lower) one-step baseline on the validation scenes.
+    pub fn one_step_valid(&self) -> f64 {
+        self.constant_velocity.valid.min(self.mean_acceleration.valid)
+    }
+
+    /// The better rollout baseline on the validation scenes.
+    pub fn rollout_valid(&self) -> f64 {
+        self.stay.valid.min(self.ballistic.valid)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dataset::NormalGrid;
+
+    fn scene(frames: Vec<Vec<[f32; 3]>>, types: Vec<i64>, grid: NormalGrid) -> EvalScene {
+        let particles = frames[0].len();
+        EvalScene {
+            name: "t".into(),
+            statics: SceneStatics { types, domain_min: [0.0; 3], domain_max: [1.0; 3], normal_grid: grid, obstacle_surface: vec![] },
+            frames: frames.len(),
+            positions: frames.into_iter().flatten().flatten().collect(),
+            particles,
+            frame_dt: 0.1,
+            gravity: 1.0,
+        }
+    }
+
+    #[test]
+    fn mean_acceleration_averages_each_material_separately() {
+        // Particle 0 (water) accelerates by +0.01 in x every frame, particle 1 (sand) is at rest.
+        let frames: Vec<Vec<[f32; 3]>> = (0..5).map(|t| vec![[0.005 * (t * t) as f32, 0.5, 0.5], [0.2, 0.2, 0.2]]).collect();
+        let s = scene(frames, vec![0, 1], NormalGrid::empty(0.1));
+        let mean = MeanAcceleration::of_scenes([(s.statics.types.as_slice(), s.positions.as_slice(), s.frames)]);
+        assert_eq!(mean.counts, [3, 3, 0], "frames 1..=3 have a true acceleration");
+        assert!((mean.of(Material::Water)[0] - 0.01).abs() < 1e-7, "{:?}", mean.per_material);
+        assert_eq!(mean.of(Material::Sand), [0.0; 3]);
+        assert_eq!(mean.predict(&[1, 0])[1], [0.01, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn ballistic_falls_with_gravity_and_stops_at_the_floor_and_at_obstacles() {
+        // dt = 0.1 s, g = 1 m/s^2: 0.01 per frame^2. Particle 0 falls freely from rest at y = 0.5;
+        // particle 1 sits 0.004 above the floor; particle 2 moves in +x into an obstacle cell
+        // whose normal points back at it.
+        let grid = NormalGrid::from_cells(0.1, vec![[7, 5, 5]], vec![[-1.0, 0.0, 0.0]]);
+        let start = vec![[0.5, 0.5, 0.5], [0.3, 0.004, 0.3], [0.65, 0.55, 0.55]];
+        let moved = vec![[0.5, 0.5, 0.5], [0.3, 0.004, 0.3], [0.69, 0.55, 0.55]];
+        let s = scene(vec![start.clone(), moved.clone(), moved.clone(), moved, start], vec![0, 1, 2], grid);
+        let r = baseline_rollout(RolloutBaseline::Ballistic, &s, 2, 5);
+        assert_eq!(r.frames, 5);
+        let at = |t: usize, i: usize| -> [f32; 3] { let f = r.frame(t); [f[3 * i], f[3 * i + 1], f[3 * i + 2]] };
+        // y[t] = 0.5 - 0.01 (1 + 2 + ... + (t - 1)) after the given frames 0 and 1.
+        for (t, drop) in [(2, 0.01), (3, 0.03), (4, 0.06)] {
+            assert!((at(t, 0)[1] - (0.5 - drop)).abs() < 1e-6, "frame {t}: {:?}", at(t, 0));
+        }
+        assert_eq!(at(2, 1)[1], 0.0, "clamped to the floor");
+        assert_eq!(at(4, 1), [0.3, 0.0, 0.3], "and stopped there");
+        // 0.69 + 0.04 = 0.73 is in cell 7, against its normal: stopped at 0.69.
+        assert_eq!(at(2, 2)[0], 0.69);
+        // Stopped against a vertical face, it then falls along it: 0.55 - 0.01 - 0.02.
+        assert_eq!(at(4, 2)[0], 0.69);
+        assert!((at(4, 2)[1] - 0.52).abs() < 1e-6, "{:?}", at(4, 2));
+        let stay = baseline_rollout(RolloutBaseline::Stay, &s, 2, 5);
+        assert_eq!(stay.frame(4), s.frame(1), "stay keeps the last given frame");
+    }
+}
