@@ -278,7 +278,7 @@ impl ModelsBench {
              spent {:.0} s. Untrained weights: time and memory do not depend on them.\n\n",
             self.threads, self.device, self.matmul_gflops, self.scenes, self.scenes, self.stride, self.seconds_per_phase
         );
-        s += "| dataset | model | particles | graph nodes | graph edges | inference frames | ms/frame | GFLOP/s | peak MiB | training frames | ms/step | GFLOP/s | peak MiB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        s += "| dataset | model | particles | graph nodes | graph edges | inference frames | ms/frame | GFLOP/s | peak MiB | training frames | ms/step | GFLOP/s (3x forward FLOPs) | peak MiB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
         for r in &self.results {
             let (tframes, tms, tgf, tmem) = match &r.training {

@@ -13,6 +13,20 @@ pub enum Architecture {
     Gns,
 }
 
+/// How training draws its frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrameSampling {
+    /// Every (scene, frame) equally likely: the paper's.
+    #[default]
+    Uniform,
+    /// Importance sampling against the heavy tail: half the frames drawn uniformly, half in
+    /// proportion to the constant-velocity baseline's error (impacts), each loss weighted by
+    /// 1 / (N p) so the expected gradient is the uniform one's. The same objective, with the
+    /// rare impact frames that dominate it seen often instead of once in hundreds of steps.
+    Impact,
+}
+
 /// How a model sees the obstacles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -158,6 +172,9 @@ pub struct TrainConfig {
     /// Linear warm-up of the learning rate over the first N steps; 0 = none.
     #[serde(default)]
     pub warmup_steps: u64,
+    /// How frames are drawn: "uniform" (the paper's) or "impact" (importance sampling).
+    #[serde(default)]
+    pub sampling: FrameSampling,
 }
 
 impl TrainConfig {

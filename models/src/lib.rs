@@ -19,7 +19,7 @@ pub mod runtime;
 pub mod simulator;
 pub mod train;
 
-pub use config::{Architecture, ModelConfig, ObstacleInput, TrainConfig};
+pub use config::{Architecture, FrameSampling, ModelConfig, ObstacleInput, TrainConfig};
 pub use features::{History, Normaliser, SceneStatics};
 pub use simulator::LearnedSimulator;
 pub use tch::Device;

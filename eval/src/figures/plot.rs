@@ -61,6 +61,26 @@ fn bounds(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
     }
 }
 
+/// Ticks for a log axis over [lo, hi]: the sparsest of 1, 1-3, 1-2-5 and 1-9 per decade that
+/// gives at least four in range (the densest otherwise); over many decades, every k-th power
+/// of ten so that at most ten remain.
+pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    if !(lo > 0.0 && hi > lo && hi.is_finite()) {
+        return vec![];
+    }
+    let (first, last) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let within = |mantissas: &[f64]| -> Vec<f64> {
+        (first..=last).flat_map(|e| mantissas.iter().map(move |m| m * 10f64.powi(e))).filter(|v| *v >= lo && *v <= hi).collect()
+    };
+    let sets: [&[f64]; 4] = [&[1.0], &[1.0, 3.0], &[1.0, 2.0, 5.0], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]];
+    let mut ticks = sets.iter().map(|m| within(m)).find(|t| t.len() >= 4).unwrap_or_else(|| within(sets[3]));
+    if ticks.len() > 10 {
+        let every = ticks.len().div_ceil(10);
+        ticks = ticks.into_iter().enumerate().filter(|(i, _)| i % every == 0).map(|(_, v)| v).collect();
+    }
+    ticks
+}
+
 /// Short tick labels: 0.05, 120, 1e-5 (never 9.999999e-6).
 fn tick(v: &f64) -> String {
     let a = v.abs();
@@ -83,11 +103,14 @@ impl Figure for LinePlot {
         let points = || self.series.iter().flat_map(|s| s.points.iter().copied());
         let (x0, x1) = bounds(points().map(|p| p.0), self.log_x);
         let (y0, y1) = bounds(points().map(|p| p.1), self.log_y);
+        // Log axes get their own ticks: plotters' own label only powers of ten, and a range
+        // within a decade (one-step errors of 3-8) would show none or one.
+        let log = |a: f64, b: f64| (a..b).log_scale().with_key_points(log_ticks(a, b));
         match (self.log_x, self.log_y) {
             (false, false) => self.chart(root, RangedCoordf64::from(x0..x1), RangedCoordf64::from(y0..y1)),
-            (true, false) => self.chart(root, LogCoord::from((x0..x1).log_scale()), RangedCoordf64::from(y0..y1)),
-            (false, true) => self.chart(root, RangedCoordf64::from(x0..x1), LogCoord::from((y0..y1).log_scale())),
-            (true, true) => self.chart(root, LogCoord::from((x0..x1).log_scale()), LogCoord::from((y0..y1).log_scale())),
+            (true, false) => self.chart(root, log(x0, x1), RangedCoordf64::from(y0..y1)),
+            (false, true) => self.chart(root, RangedCoordf64::from(x0..x1), log(y0, y1)),
+            (true, true) => self.chart(root, log(x0, x1), log(y0, y1)),
         }
     }
 }
@@ -180,7 +203,19 @@ impl LinePlot {
 
 #[cfg(test)]
 mod tests {
-    use super::free_offset;
+    use super::{free_offset, log_ticks};
+
+    #[test]
+    fn a_log_axis_within_one_decade_still_gets_labelled_ticks() {
+        // One-step errors of 3-8: powers of ten alone would give no label at all.
+        let t = log_ticks(3.0, 8.0);
+        assert!(t.len() >= 4 && t.iter().all(|v| (3.0..=8.0).contains(v)), "{t:?}");
+        // Over three decades, 1-3 or 1-2-5 per decade; over twenty, at most ten.
+        let t = log_ticks(0.02, 40.0);
+        assert!(t.contains(&0.1) && t.contains(&1.0) && t.contains(&10.0) && t.len() <= 10, "{t:?}");
+        assert!(log_ticks(1e-12, 1e9).len() <= 10);
+        assert!(log_ticks(-1.0, 5.0).is_empty(), "no log axis over non-positive values");
+    }
 
     #[test]
     fn a_point_name_that_would_cover_another_moves_below_it_and_a_clear_one_stays() {

@@ -257,7 +257,7 @@ fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
         bench.threads, bench.device, bench.matmul_gflops, bench.stride, bench.scenes
     );
     let mut t = TableBuilder::new(&[
-        "dataset", "model", "particles", "edges", "inference ms/frame", "inference GFLOP/s", "inference peak MiB", "training ms/step", "training GFLOP/s", "training peak MiB", "note",
+        "dataset", "model", "particles", "edges", "inference ms/frame", "inference GFLOP/s", "inference peak MiB", "training ms/step", "training GFLOP/s (3x forward FLOPs)", "training peak MiB", "note",
     ]);
     for r in &bench.results {
         let tr = r.training.as_ref();

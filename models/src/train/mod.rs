@@ -23,7 +23,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::baselines::{EvalBaselines, MeanAcceleration};
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT};
-use crate::config::{Architecture, ModelConfig, ObstacleInput, TrainConfig};
+use crate::config::{Architecture, FrameSampling, ModelConfig, ObstacleInput, TrainConfig};
 use crate::features::{History, Normaliser, SceneStatics};
 use crate::ghost::GhostSelector;
 use crate::metrics::{one_step_mse, rollout_mse, true_accelerations, EvalScene};
@@ -165,6 +165,10 @@ pub fn train(
 
     let bar = progress_bar(budget.steps, state.step, opts.progress);
     let mut readers = ReaderCache::new(dataset_dir, &manifest.train, 64);
+    let sampler = match budget.sampling {
+        FrameSampling::Uniform => None,
+        FrameSampling::Impact => Some(ImpactSampler::of_training_split(dataset_dir, &manifest.train, model_config.history, &normaliser)?),
+    };
     let meta = |step: u64| CheckpointMeta { format: FORMAT.into(), model: model_config.clone(), normaliser, step };
     let first = state.step;
     let session_start = Instant::now();
@@ -178,7 +182,7 @@ pub fn train(
         // GLIBC_TUNABLES), frames of other sizes would otherwise pile up fragments.
         memory::trim_heap();
         let t0 = Instant::now();
-        let loss = train_step(&model, &mut adam, &mut readers, &budget, step)?;
+        let loss = train_step(&model, &mut adam, &mut readers, sampler.as_ref(), &budget, step)?;
         state.train_seconds += t0.elapsed().as_secs_f64();
         state.step = step;
         if let Some(l) = loss {
@@ -272,6 +276,7 @@ fn train_step(
     model: &LearnedSimulator,
     adam: &mut Adam,
     readers: &mut ReaderCache,
+    sampler: Option<&ImpactSampler>,
     budget: &TrainConfig,
     step: u64,
 ) -> Result<Option<f64>, TrainError> {
@@ -282,17 +287,24 @@ fn train_step(
     adam.zero_grad();
     let (mut total, mut count) = (0.0, 0);
     for _ in 0..k {
-        let index = rng.random_range(0..readers.len());
+        // Predict frame t + 1 from frames t - m ..= t; `weight` undoes the sampler's bias.
+        let (index, t, weight) = match sampler {
+            Some(s) => s.draw(&mut rng),
+            None => {
+                let index = rng.random_range(0..readers.len());
+                let frames = readers.get(index, model)?.reader.scene.header.frames;
+                (index, rng.random_range(m..frames - 1), 1.0)
+            }
+        };
         let entry = readers.get(index, model)?;
-        let (frames, n) = (entry.reader.scene.header.frames, entry.reader.scene.header.particles);
-        // Predict frame t + 1 from frames t - m ..= t.
-        let t = rng.random_range(m..frames - 1);
+        let n = entry.reader.scene.header.particles;
         let block = entry.reader.frames(t - m, m + 2)?;
         if n == 0 {
             continue;
         }
         let ex = Example::draw(&block, n, m, budget.noise_std, jitter_radius(c), &mut rng);
-        total += accumulate(model, &entry.statics, entry.ghosts.as_ref(), &ex, 1.0 / k as f64, budget.checkpoint_activations);
+        // The weighted loss is an unbiased estimate of the uniform mean: reported as such.
+        total += weight * accumulate(model, &entry.statics, entry.ghosts.as_ref(), &ex, weight / k as f64, budget.checkpoint_activations);
         count += 1;
     }
     if count == 0 {
@@ -303,6 +315,42 @@ fn train_step(
     }
     adam.step(budget.learning_rate_at(step - 1));
     Ok(Some(total / count as f64))
+}
+
+/// `FrameSampling::Impact`: a table of every training (scene, frame) with its probability.
+struct ImpactSampler {
+    /// (scene index, frame t, cumulative probability up to and including it).
+    cumulative: Vec<(usize, usize, f64)>,
+    /// 1 / (N p) per entry.
+    weights: Vec<f64>,
+}
+
+impl ImpactSampler {
+    /// Reads each training scene once: p = (1/N + e / sum e) / 2, e the frame's normalised
+    /// constant-velocity error.
+    fn of_training_split(dir: &Path, paths: &[PathBuf], m: usize, normaliser: &Normaliser) -> Result<ImpactSampler, TrainError> {
+        let mut entries = Vec::new();
+        for (index, path) in paths.iter().enumerate() {
+            let scene = EvalScene::of(Scene::read(&dir.join(path))?);
+            for e in crate::metrics::one_step_errors(&scene, m, 1, normaliser, |h, _| crate::baselines::constant_velocity(h.particles())) {
+                entries.push((index, e.frame, e.normalised));
+            }
+        }
+        let n = entries.len().max(1) as f64;
+        let sum: f64 = entries.iter().map(|e| e.2).sum::<f64>().max(f64::MIN_POSITIVE);
+        let p: Vec<f64> = entries.iter().map(|e| 0.5 / n + 0.5 * e.2 / sum).collect();
+        let mut acc = 0.0;
+        let cumulative = entries.iter().zip(&p).map(|(e, p)| { acc += p; (e.0, e.1, acc) }).collect();
+        Ok(ImpactSampler { cumulative, weights: p.iter().map(|p| 1.0 / (n * p)).collect() })
+    }
+
+    /// (scene index, frame, weight).
+    fn draw(&self, rng: &mut impl Rng) -> (usize, usize, f64) {
+        let total = self.cumulative.last().map_or(1.0, |c| c.2);
+        let u = rng.random::<f64>() * total;
+        let i = self.cumulative.partition_point(|c| c.2 < u).min(self.cumulative.len() - 1);
+        (self.cumulative[i].0, self.cumulative[i].1, self.weights[i])
+    }
 }
 
 /// Scales the gradients so their global norm is at most `max_norm`.
@@ -542,4 +590,36 @@ fn check_memory(model: &LearnedSimulator, scenes: &[EvalScene], budget: &TrainCo
         });
     }
     Ok(Some(estimate))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn impact_sampling_draws_large_error_frames_more_often_and_its_weights_keep_the_mean_unbiased() {
+        let tmp = tempfile::tempdir().unwrap();
+        let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 2, 1, 30, 16).unwrap();
+        let normaliser = Normaliser::from_stats(&manifest.stats);
+        let s = ImpactSampler::of_training_split(tmp.path(), &manifest.train, 3, &normaliser).unwrap();
+        let p: Vec<f64> = s.cumulative.iter().scan(0.0, |prev, c| { let p = c.2 - *prev; *prev = c.2; Some(p) }).collect();
+        assert_eq!(p.len(), 2 * (16 - 1 - 3), "every (scene, frame) a step can predict");
+        assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        // E_p[w f] = mean f for any per-frame f: sum p w = 1 entry by entry means p w = 1 / N.
+        let n = p.len() as f64;
+        for (p, w) in p.iter().zip(&s.weights) {
+            assert!((p * w - 1.0 / n).abs() < 1e-12);
+            assert!(*p >= 0.5 / n, "half the mass stays uniform");
+        }
+        // Draws follow p: the most likely entry is drawn about p_max of the time.
+        let (imax, pmax) = p.iter().copied().enumerate().fold((0, 0.0), |a, (i, v)| if v > a.1 { (i, v) } else { a });
+        let mut rng = step_rng(1, 1);
+        let draws = 20_000;
+        let hits = (0..draws).filter(|_| {
+            let (scene, frame, _) = s.draw(&mut rng);
+            (scene, frame) == (s.cumulative[imax].0, s.cumulative[imax].1)
+        }).count();
+        let sd = (pmax * (1.0 - pmax) / draws as f64).sqrt();
+        assert!((hits as f64 / draws as f64 - pmax).abs() < 5.0 * sd, "{hits} of {draws}, p = {pmax}");
+    }
 }

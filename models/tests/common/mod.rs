@@ -42,5 +42,6 @@ pub fn budget(steps: u64) -> TrainConfig {
         frames_per_step: 1,
         clip_grad_norm: 0.0,
         warmup_steps: 0,
+        sampling: Default::default(),
     }
 }
