@@ -343,7 +343,7 @@ pub fn write(bench: &ModelsBench, out_dir: &Path) -> std::io::Result<()> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::probe::{Phase, ProbeResult};
 
@@ -351,7 +351,7 @@ mod tests {
         Phase { frames: 4, ms_per_frame: ms, ms_std: 0.0, gflop_per_frame: 1.0, achieved_gflops: 1.0, peak_mib: Some(mib) }
     }
 
-    fn result(model: &str, infer_ms: f64, train: Option<f64>, skipped: Option<&str>) -> ProbeResult {
+    pub(crate) fn result(model: &str, infer_ms: f64, train: Option<f64>, skipped: Option<&str>) -> ProbeResult {
         ProbeResult {
             model: model.into(),
             dataset: "quick".into(),

@@ -501,7 +501,67 @@ fn renders_section(w: &mut Writer, dir: &Path) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::pareto;
+    use super::*;
+    use crate::accuracy::{accuracy, AccuracyOptions};
+    use crate::bench_models::tests::result;
+    use crate::study::DatasetKind;
+
+    /// A results folder as a bench leaves it: one trained run (log, baselines, state), its
+    /// accuracy record, and a timing record with frames skipped for memory.
+    fn fixture(dir: &Path) {
+        let data = dir.join("data");
+        let manifest = dataset::synthetic::damped_fall_dataset(&data, 1, 2, 40, 14).unwrap();
+        let model = crate::test_models::tiny_hgn(&manifest.stats);
+        let stages = dir.join("stages");
+        std::fs::create_dir_all(&stages).unwrap();
+        let run_dir = dir.join("runs").join("tiny");
+        std::fs::create_dir_all(run_dir.join("last")).unwrap();
+        std::fs::write(run_dir.join("log.csv"), "step,one_step_train,one_step_valid,rollout_train,rollout_valid\n10,2.0,3.0,0.1,0.2\n20,1.5,2.5,0.08,0.15\n").unwrap();
+        let baselines = models::baselines::EvalBaselines {
+            constant_velocity: models::baselines::TrainValid { train: 4.0, valid: 5.0 },
+            mean_acceleration: models::baselines::TrainValid { train: 4.0, valid: 5.0 },
+            stay: models::baselines::TrainValid { train: 0.3, valid: 0.4 },
+            ballistic: models::baselines::TrainValid { train: 0.2, valid: 0.3 },
+        };
+        std::fs::write(run_dir.join("baselines.json"), serde_json::to_string(&baselines).unwrap()).unwrap();
+        let state = models::train::TrainState { step: 20, train_seconds: 12.5, ..Default::default() };
+        std::fs::write(run_dir.join("last").join("state.json"), serde_json::to_string(&state).unwrap()).unwrap();
+        let run = TrainedRun { dataset_kind: DatasetKind::Obstacles, dataset_dir: data.clone(), model: "tiny".into(), config: "tiny.toml".into(), run_dir };
+        std::fs::write(stages.join("train-tiny.json"), serde_json::to_string(&run).unwrap()).unwrap();
+        let a = accuracy(&model, &data, &AccuracyOptions::default()).unwrap();
+        let record = AccuracyRecord { dataset_kind: DatasetKind::Obstacles, accuracy: a, rollout_file: None, truth_file: None };
+        std::fs::write(stages.join("accuracy-obstacles-tiny-valid.json"), serde_json::to_string(&record).unwrap()).unwrap();
+        let bench = ModelsBench {
+            device: "cpu".into(),
+            threads: 2,
+            matmul_gflops: 100.0,
+            scenes: 1,
+            stride: 1,
+            seconds_per_phase: 1.0,
+            results: vec![
+                result("hgn", 10.0, Some(20.0), None),
+                result("gns", 50.0, Some(100.0), Some("2 frames need 30 GiB")),
+                result("gns-ghost", 80.0, None, Some("would need 40 GiB")),
+            ],
+            failures: vec![],
+        };
+        std::fs::write(stages.join("timing.json"), serde_json::to_string(&bench).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn the_report_reads_every_model_against_its_baselines_and_keeps_the_caveats() {
+        let tmp = tempfile::tempdir().unwrap();
+        fixture(tmp.path());
+        let md = std::fs::read_to_string(write(tmp.path()).unwrap()).unwrap();
+        for column in ["constant velocity", "mean acceleration", "ratio", "steps", "train s", "frame p90", "stay", "ballistic", "survived", "MSE@5 (LB)", "Sinkhorn (eps fixed)"] {
+            assert!(md.contains(column), "the accuracy tables lack {column:?}:\n{md}");
+        }
+        assert!(md.contains("| 20 | 12.5"), "the run's steps and training seconds: {md}");
+        assert!(md.contains("a lower bound"), "the timing caveat reaches the report");
+        assert!(md.contains("11.260 (estimated)"), "the paper's estimated figure is marked");
+        assert!(md.contains("n/a (would need 40 GiB)"));
+        assert!(tmp.path().join("figures").join("curves-obstacles-one-step.png").exists());
+    }
 
     #[test]
     fn the_pareto_front_keeps_only_points_nothing_beats_on_both_axes() {
