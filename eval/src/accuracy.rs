@@ -66,7 +66,9 @@ pub struct AccuracyOptions {
     pub scenes: usize,
     /// One-step MSE over every N-th frame.
     pub frame_stride: usize,
-    /// Sinkhorn entropic regularisation (squared length units) and point budget.
+    /// Sinkhorn entropic regularisation (squared length units) and point budget. The budget is
+    /// 400 since the divergence is taken on every 10th frame: 10x the frames at 1/6 the cost
+    /// of each (O(points^2)) keeps the accuracy stage near its old time.
     pub sinkhorn_epsilon: f64,
     pub sinkhorn_points: usize,
     /// Particle spacing as a fraction of the scene's dx, for LagrangeBench's kinetic energy
@@ -86,7 +88,7 @@ impl Default for AccuracyOptions {
             scenes: 5,
             frame_stride: 1,
             sinkhorn_epsilon: (1.0 / 128.0f64).powi(2),
-            sinkhorn_points: 1000,
+            sinkhorn_points: 400,
             spacing_in_dx: 0.5,
             rollout_frames: None,
             keep_rollouts: 0,
