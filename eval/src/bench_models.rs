@@ -370,20 +370,16 @@ pub(crate) mod tests {
         }
     }
 
+    /// A benchmark record of these probe results on 2 CPU threads.
+    pub(crate) fn bench_of(results: Vec<ProbeResult>) -> ModelsBench {
+        ModelsBench { device: "cpu".into(), threads: 2, matmul_gflops: 100.0, scenes: 1, stride: 1, seconds_per_phase: 1.0, results, failures: vec![] }
+    }
+
     #[test]
     fn the_ratio_table_keeps_every_caveat_and_marks_the_papers_estimates() {
         // GNS timed on the frames that fit only (a lower bound) and the ghost GNS's probe
         // failed: the obstacle set still gets the obstacle set's comparisons.
-        let bench = ModelsBench {
-            device: "cpu".into(),
-            threads: 2,
-            matmul_gflops: 100.0,
-            scenes: 1,
-            stride: 1,
-            seconds_per_phase: 1.0,
-            results: vec![result("hgn", 10.0, Some(20.0), None), result("gns", 50.0, Some(100.0), Some("2 frames need 30 GiB"))],
-            failures: vec![],
-        };
+        let bench = bench_of(vec![result("hgn", 10.0, Some(20.0), None), result("gns", 50.0, Some(100.0), Some("2 frames need 30 GiB"))]);
         let ratios = bench.ratios();
         let training = ratios.iter().find(|r| r.what == "quick: training, gns / hgn").expect("the training ratio");
         assert_eq!(training.value, Some(5.0));

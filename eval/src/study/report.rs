@@ -503,7 +503,7 @@ fn renders_section(w: &mut Writer, dir: &Path) -> Result<()> {
 mod tests {
     use super::*;
     use crate::accuracy::{accuracy, AccuracyOptions};
-    use crate::bench_models::tests::result;
+    use crate::bench_models::tests::{bench_of, result};
     use crate::study::DatasetKind;
 
     /// A results folder as a bench leaves it: one trained run (log, baselines, state), its
@@ -531,20 +531,11 @@ mod tests {
         let a = accuracy(&model, &data, &AccuracyOptions::default()).unwrap();
         let record = AccuracyRecord { dataset_kind: DatasetKind::Obstacles, accuracy: a, rollout_file: None, truth_file: None };
         std::fs::write(stages.join("accuracy-obstacles-tiny-valid.json"), serde_json::to_string(&record).unwrap()).unwrap();
-        let bench = ModelsBench {
-            device: "cpu".into(),
-            threads: 2,
-            matmul_gflops: 100.0,
-            scenes: 1,
-            stride: 1,
-            seconds_per_phase: 1.0,
-            results: vec![
-                result("hgn", 10.0, Some(20.0), None),
-                result("gns", 50.0, Some(100.0), Some("2 frames need 30 GiB")),
-                result("gns-ghost", 80.0, None, Some("would need 40 GiB")),
-            ],
-            failures: vec![],
-        };
+        let bench = bench_of(vec![
+            result("hgn", 10.0, Some(20.0), None),
+            result("gns", 50.0, Some(100.0), Some("2 frames need 30 GiB")),
+            result("gns-ghost", 80.0, None, Some("would need 40 GiB")),
+        ]);
         std::fs::write(stages.join("timing.json"), serde_json::to_string(&bench).unwrap()).unwrap();
     }
 
