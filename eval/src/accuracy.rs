@@ -8,7 +8,7 @@ use std::path::Path;
 
 use dataset::{Manifest, Scene, Split};
 use models::baselines::{baseline_rollout, constant_velocity, MeanAcceleration, RolloutBaseline};
-use models::metrics::{mean, model_one_step_errors, one_step_errors, position_errors, EvalScene, FrameError};
+use models::metrics::{mean, mean_normalised, model_one_step_errors, one_step_errors, position_errors, EvalScene, FrameError};
 use models::rollout::{rollout, BlowUpLimits};
 use models::LearnedSimulator;
 use serde::{Deserialize, Serialize};
@@ -134,7 +134,7 @@ fn scene_accuracy(
     let accuracy = SceneAccuracy {
         scene: s.name.clone(),
         particles: s.particles,
-        one_step_mse: mean(&normalised(&one_step)),
+        one_step_mse: mean_normalised(&one_step),
         one_step,
         constant_velocity: one_step_errors(s, m, opts.frame_stride, n, |h, _| constant_velocity(h.particles())),
         mean_acceleration: one_step_errors(s, m, opts.frame_stride, n, |_, _| mean_acceleration.predict(&s.statics.types)),
@@ -218,7 +218,7 @@ pub struct Summary {
 impl Accuracy {
     pub fn summary(&self) -> Summary {
         let per_scene = |f: &dyn Fn(&SceneAccuracy) -> f64| -> Vec<f64> { self.scenes.iter().map(f).collect() };
-        let one_step_of = |pick: fn(&SceneAccuracy) -> &Vec<FrameError>| Estimate::of(&per_scene(&|s| mean(&normalised(pick(s)))));
+        let one_step_of = |pick: fn(&SceneAccuracy) -> &Vec<FrameError>| Estimate::of(&per_scene(&|s| mean_normalised(pick(s))));
         let (one_step, constant_velocity, mean_acceleration) =
             (one_step_of(|s| &s.one_step), one_step_of(|s| &s.constant_velocity), one_step_of(|s| &s.mean_acceleration));
         let frames: Vec<f64> = self.scenes.iter().flat_map(|s| normalised(&s.one_step)).collect();
@@ -278,7 +278,7 @@ impl Accuracy {
                 a.scene,
                 a.particles,
                 sig(a.one_step_mse),
-                sig(mean(&normalised(&a.constant_velocity))),
+                sig(mean_normalised(&a.constant_velocity)),
                 sig(a.rollout_mse),
                 sig(mean(&a.stay_errors)),
                 sig(mean(&a.ballistic_errors))

@@ -93,17 +93,6 @@ pub enum RolloutBaseline {
     Ballistic,
 }
 
-impl RolloutBaseline {
-    pub const ALL: [RolloutBaseline; 2] = [RolloutBaseline::Stay, RolloutBaseline::Ballistic];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            RolloutBaseline::Stay => "stay",
-            RolloutBaseline::Ballistic => "ballistic",
-        }
-    }
-}
-
 /// The baseline's rollout of `scene` to `frames` frames from its first `given` true frames
 /// (the model's m + 1), in the layout of a learned rollout.
 pub fn baseline_rollout(kind: RolloutBaseline, scene: &EvalScene, given: usize, frames: usize) -> Rollout {
@@ -180,8 +169,7 @@ impl EvalBaselines {
             crate::metrics::mean(&scenes.iter().map(f).collect::<Vec<_>>())
         };
         let one_step = |s: &EvalScene, predict: &dyn Fn(usize) -> Vec<[f32; 3]>| -> f64 {
-            let e = crate::metrics::one_step_errors(s, m, stride, normaliser, |h, _| predict(h.particles()));
-            crate::metrics::mean(&e.iter().map(|e| e.normalised).collect::<Vec<_>>())
+            crate::metrics::mean_normalised(&crate::metrics::one_step_errors(s, m, stride, normaliser, |h, _| predict(h.particles())))
         };
         let roll = |s: &EvalScene, kind: RolloutBaseline| -> f64 {
             let frames = if rollout_frames == 0 { s.frames } else { rollout_frames.min(s.frames) };

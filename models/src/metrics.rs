@@ -109,11 +109,15 @@ pub fn model_one_step_errors(model: &LearnedSimulator, scene: &EvalScene, stride
     })
 }
 
+/// The mean over frames of the normalised one-step error.
+pub fn mean_normalised(errors: &[FrameError]) -> f64 {
+    mean(&errors.iter().map(|e| e.normalised).collect::<Vec<_>>())
+}
+
 /// One-step MSE of the normalised acceleration over every `stride`-th frame the model can
 /// predict: the mean of `model_one_step_errors`.
 pub fn one_step_mse(model: &LearnedSimulator, scene: &EvalScene, stride: usize) -> f64 {
-    let errors = model_one_step_errors(model, scene, stride);
-    mean(&errors.iter().map(|e| e.normalised).collect::<Vec<_>>())
+    mean_normalised(&model_one_step_errors(model, scene, stride))
 }
 
 /// Position MSE of each predicted frame of a rollout (those after the `given` ones) that it

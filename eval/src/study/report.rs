@@ -177,12 +177,11 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
         roll.row(row);
         for s in &a.scenes {
             let mut row = head();
-            let m = |e: &[models::metrics::FrameError]| models::metrics::mean(&e.iter().map(|f| f.normalised).collect::<Vec<_>>());
             row.extend([
                 s.scene.clone().into(),
                 s.particles.into(),
                 s.one_step_mse.into(),
-                m(&s.constant_velocity).into(),
+                models::metrics::mean_normalised(&s.constant_velocity).into(),
                 s.rollout_mse.into(),
                 models::metrics::mean(&s.stay_errors).into(),
                 models::metrics::mean(&s.ballistic_errors).into(),

@@ -126,17 +126,24 @@ pub fn train(
     };
     let (train_eval, valid_eval) = (load(&manifest.train)?, load(&manifest.valid)?);
     let plan = EvalPlan::of(&budget);
-    let mean_acceleration = MeanAcceleration::of_training_split(dataset_dir, 50)?;
-    let baselines = EvalBaselines::measure(
-        &train_eval,
-        &valid_eval,
-        model_config.history,
-        plan.frame_stride,
-        plan.rollout_frames,
-        &normaliser,
-        &mean_acceleration,
-    );
-    run.write_baselines(&baselines)?;
+    // Measured once per run folder: the run's stamp fixes the scenes and frames they depend on.
+    let baselines = match RunDir::read_baselines(out) {
+        Some(b) => b,
+        None => {
+            let mean_acceleration = MeanAcceleration::of_training_split(dataset_dir, 50)?;
+            let b = EvalBaselines::measure(
+                &train_eval,
+                &valid_eval,
+                model_config.history,
+                plan.frame_stride,
+                plan.rollout_frames,
+                &normaliser,
+                &mean_acceleration,
+            );
+            run.write_baselines(&b)?;
+            b
+        }
+    };
     if opts.progress || state.step == 0 {
         eprintln!(
             "baselines on the evaluation frames: one-step constant velocity train {:.3e} valid {:.3e}, mean acceleration \
