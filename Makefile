@@ -27,12 +27,13 @@ export GLIBC_TUNABLES := glibc.malloc.mmap_threshold=4294967296:glibc.malloc.tri
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 
-.PHONY: setup build dataset datasets test train bench figures bench-generator bench-physics bench-models export help
+.PHONY: setup build lint dataset datasets test train bench figures bench-generator bench-physics bench-models export help
 
 help:
 	@echo "make bench            the whole study on configs/bench/\$$BENCH.toml (default quick): results/\$$BENCH/REPORT.md"
 	@echo "make figures          redraw results/\$$BENCH's figures and report from its saved results"
-	@echo "make test             all tests (physics, files, errors, resumption)"
+	@echo "make test             lints, then all tests (physics, files, errors, resumption)"
+	@echo "make lint             rustfmt, clippy (warnings are errors) and ruff on the Python solver"
 	@echo "make dataset          generate data/\$$CONFIG (default quick; CONFIG=paper for the paper's)"
 	@echo "make train            train \$$MODEL (default hgn) on data/\$$DATASET with configs/train/\$$BUDGET.toml"
 	@echo "make bench-generator  MPM CPU seconds per frame at ~3.6k and ~40k particles"
@@ -61,9 +62,17 @@ datasets: build
 train: build
 	$(HARNESS) train --config configs/model/$(MODEL).toml --budget configs/train/$(BUDGET).toml --dataset data/$(DATASET)
 
+# Formatting and lints as checks: CI runs them through `make test`. `cargo fmt` / `ruff format`
+# fix what they report.
+lint: setup
+	cargo fmt --all --check
+	cargo clippy --release --workspace --all-targets -- -D warnings
+	$(VENV)/bin/ruff check generator/python
+	$(VENV)/bin/ruff format --check generator/python
+
 # Ends with one "N passed, N failed" line over all test binaries (cargo's last line is often a
 # crate with no tests).
-test: build
+test: build lint
 	@set -o pipefail; cargo test --release --workspace --all-targets 2>&1 | tee $(TARGET_DIR)/test.log
 	@awk '/^test result:/ { p += $$4; f += $$6 } END { printf "tests: %d passed, %d failed\n", p, f }' $(TARGET_DIR)/test.log
 

@@ -46,7 +46,8 @@ pub fn compare(measured: &[Quantity], reference: &[Quantity]) -> Vec<String> {
             None => bad.push(format!("{}: {:e} measured, not in the reference table", m.name, m.value)),
             Some(r) => {
                 let rel = (m.value - r.value).abs() / r.value.abs().max(1e-12);
-                if !(rel <= r.rel_tolerance) {
+                // NaN fails too: only a finite difference within the tolerance passes.
+                if rel.is_nan() || rel > r.rel_tolerance {
                     bad.push(format!("{}: {:e} measured, reference {:e} (relative difference {rel:.2e} > {:e})", m.name, m.value, r.value, r.rel_tolerance));
                 }
             }

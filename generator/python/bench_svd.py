@@ -65,7 +65,11 @@ def main():
                                 e, o = errors(F[2 * q + 1], U1, S1, V1, e, o)
                     else:
                         for p in range(N):
-                            U, S, V = ti.Matrix.zero(ti.f32, 3, 3), ti.Matrix.zero(ti.f32, 3, 3), ti.Matrix.zero(ti.f32, 3, 3)
+                            U, S, V = (
+                                ti.Matrix.zero(ti.f32, 3, 3),
+                                ti.Matrix.zero(ti.f32, 3, 3),
+                                ti.Matrix.zero(ti.f32, 3, 3),
+                            )
                             if ti.static(method == "ti.svd"):
                                 U, S, V = _svd3d(F[p], ti.f32, sweeps)
                             elif ti.static(method == "exact, cold"):
@@ -81,7 +85,12 @@ def main():
 
         return run
 
-    methods = [("ti.svd", s) for s in (5, 4)] + [("exact, cold", s) for s in (3, 6)] + [("exact, warm", s) for s in (2, 6)] + [("exact, pairs", 6)]
+    methods = (
+        [("ti.svd", s) for s in (5, 4)]
+        + [("exact, cold", s) for s in (3, 6)]
+        + [("exact, warm", s) for s in (2, 6)]
+        + [("exact, pairs", 6)]
+    )
     for spread, step in ((0.05, 1e-3), (1e-4, 1e-3), (0.5, 1e-2)):
         fill(spread, step)
         print(f"F = (I + {step:g} noise)(I + {spread:g} noise):")
@@ -92,7 +101,10 @@ def main():
             run(REPS)
             ns = 1e9 * (time.process_time() - t0) / (REPS * N)
             e, o = worst[None]
-            print(f"  {method:12s} {'' if method == 'ti.svd' else 'up to'} {sweeps} sweeps: {ns:4.0f} CPU-ns per call, worst |USV^T - F| {e:.1e}, |U^TU - I| + |V^TV - I| {o:.1e}")
+            print(
+                f"  {method:12s} {'' if method == 'ti.svd' else 'up to'} {sweeps} sweeps: {ns:4.0f} CPU-ns per call, "
+                f"worst |USV^T - F| {e:.1e}, |U^TU - I| + |V^TV - I| {o:.1e}"
+            )
 
     trajectory()
 
@@ -123,7 +135,10 @@ def trajectory():
     for sweeps in (2, 5):
         run(sweeps)
         e, o = worst[None]
-        print(f"64 trajectories of {TRAJECTORY} substeps, warm, up to {sweeps} sweeps: worst |USV^T - F| {e:.1e}, |V^TV - I| {o:.1e}")
+        print(
+            f"64 trajectories of {TRAJECTORY} substeps, warm, up to {sweeps} sweeps: "
+            f"worst |USV^T - F| {e:.1e}, |V^TV - I| {o:.1e}"
+        )
 
 
 if __name__ == "__main__":

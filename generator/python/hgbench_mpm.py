@@ -173,7 +173,9 @@ class Solver:
         self.n = n
         self._load_particles(n, x, v, material)
         self.n_obstacles[None] = obs_start.shape[0]
-        self._load_obstacles(obs_start.shape[0], c_type.shape[0], obs_start, obs_count, obs_bound, c_type, c_a, c_b, c_s)
+        self._load_obstacles(
+            obs_start.shape[0], c_type.shape[0], obs_start, obs_count, obs_bound, c_type, c_a, c_b, c_s
+        )
         self._update_speed(n)
 
     @ti.kernel

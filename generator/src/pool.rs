@@ -271,18 +271,6 @@ fn write_manifest(config: &DatasetConfig, text: &str, out: &Path) -> Result<()> 
     manifest.write(out).with_context(|| format!("{}: cannot write {MANIFEST_FILE}", out.display()))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn shards_parse_and_reject_nonsense() {
-        assert_eq!("1/4".parse::<Shard>(), Ok(Shard { index: 1, count: 4 }));
-        for bad in ["4/4", "1", "a/b", "0/0"] {
-            assert!(bad.parse::<Shard>().is_err(), "{bad}");
-        }
-    }
-}
 
 /// The manifest of the scenes in `out`, split as given, with its normalisation statistics:
 /// from the training split, or from all scenes where it has none.
@@ -302,4 +290,17 @@ pub fn manifest_of(config: &DatasetConfig, text: &str, out: &Path, train: Vec<Pa
         stats,
         config: text.to_string(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_parse_and_reject_nonsense() {
+        assert_eq!("1/4".parse::<Shard>(), Ok(Shard { index: 1, count: 4 }));
+        for bad in ["4/4", "1", "a/b", "0/0"] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+    }
 }

@@ -15,6 +15,8 @@ use crate::grid::HierarchicalGrid;
 use crate::hgn::{Hgn, HgnGraph};
 use crate::neighbours::radius_graph;
 
+// One network per simulator, never moved: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 enum Network {
     Hgn(Hgn),
     Gns(Gns),

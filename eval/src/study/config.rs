@@ -190,7 +190,7 @@ impl ConfigFile for BenchConfig {
         if self.scaling.particles.is_empty() || self.scaling.particles.contains(&0) {
             return Err("scaling.particles: one or more counts above 0".into());
         }
-        if self.scaling.extents.iter().any(|&e| !(e >= 1.0)) {
+        if self.scaling.extents.iter().any(|&e| e.is_nan() || e < 1.0) {
             return Err("scaling.extents: sides of at least 1 (the unit domain)".into());
         }
         for v in &self.sweep.mpm {

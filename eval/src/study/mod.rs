@@ -120,11 +120,11 @@ impl Study {
     /// Runs `f` unless stage `key` already has a result; stores what it returns.
     fn stage<T: Serialize + DeserializeOwned>(&self, key: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
         let path = self.dir.join("stages").join(format!("{key}.json"));
-        if let Ok(text) = std::fs::read_to_string(&path) {
-            if let Ok(v) = serde_json::from_str(&text) {
-                self.log(&format!("{key}: done before, kept"));
-                return Ok(v);
-            }
+        if let Ok(text) = std::fs::read_to_string(&path)
+            && let Ok(v) = serde_json::from_str(&text)
+        {
+            self.log(&format!("{key}: done before, kept"));
+            return Ok(v);
         }
         self.log(&format!("{key}: starting"));
         let t0 = Instant::now();
