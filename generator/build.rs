@@ -4,14 +4,23 @@ use std::process::Command;
 
 fn main() {
     let config = pyo3_build_config::get();
-    let lib_dir = config.lib_dir().map(str::to_string).expect("pyo3 found no libpython directory: run `make setup`");
+    let lib_dir = config
+        .lib_dir()
+        .map(str::to_string)
+        .expect("pyo3 found no libpython directory: run `make setup`");
     // Applies to this crate's tests; dependents (the harness) read it back through `links`.
     println!("cargo:rustc-link-arg=-Wl,-rpath,{lib_dir}");
     println!("cargo:libdir={lib_dir}");
 
-    let python = config.executable().map(str::to_string).expect("pyo3 found no Python executable: run `make setup`");
+    let python = config
+        .executable()
+        .map(str::to_string)
+        .expect("pyo3 found no Python executable: run `make setup`");
     let out = Command::new(&python)
-        .args(["-c", "import site, sys; print(site.getsitepackages()[0]); print(sys.prefix)"])
+        .args([
+            "-c",
+            "import site, sys; print(site.getsitepackages()[0]); print(sys.prefix)",
+        ])
         .output()
         .expect("cannot run the venv's python");
     let text = String::from_utf8(out.stdout).expect("utf-8 paths");

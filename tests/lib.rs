@@ -21,11 +21,21 @@ pub fn read_reference(path: &Path) -> Result<Vec<Quantity>, String> {
             continue;
         }
         let f: Vec<&str> = line.split(',').collect();
-        let bad = || format!("{}:{}: expected quantity,value,rel_tolerance, got {line:?}", path.display(), i + 1);
+        let bad = || {
+            format!(
+                "{}:{}: expected quantity,value,rel_tolerance, got {line:?}",
+                path.display(),
+                i + 1
+            )
+        };
         if f.len() != 3 {
             return Err(bad());
         }
-        out.push(Quantity { name: f[0].to_string(), value: f[1].parse().map_err(|_| bad())?, rel_tolerance: f[2].parse().map_err(|_| bad())? });
+        out.push(Quantity {
+            name: f[0].to_string(),
+            value: f[1].parse().map_err(|_| bad())?,
+            rel_tolerance: f[2].parse().map_err(|_| bad())?,
+        });
     }
     Ok(out)
 }
@@ -43,12 +53,18 @@ pub fn compare(measured: &[Quantity], reference: &[Quantity]) -> Vec<String> {
     let mut bad = Vec::new();
     for m in measured {
         match reference.iter().find(|r| r.name == m.name) {
-            None => bad.push(format!("{}: {:e} measured, not in the reference table", m.name, m.value)),
+            None => bad.push(format!(
+                "{}: {:e} measured, not in the reference table",
+                m.name, m.value
+            )),
             Some(r) => {
                 let rel = (m.value - r.value).abs() / r.value.abs().max(1e-12);
                 // NaN fails too: only a finite difference within the tolerance passes.
                 if rel.is_nan() || rel > r.rel_tolerance {
-                    bad.push(format!("{}: {:e} measured, reference {:e} (relative difference {rel:.2e} > {:e})", m.name, m.value, r.value, r.rel_tolerance));
+                    bad.push(format!(
+                        "{}: {:e} measured, reference {:e} (relative difference {rel:.2e} > {:e})",
+                        m.name, m.value, r.value, r.rel_tolerance
+                    ));
                 }
             }
         }
@@ -62,7 +78,11 @@ mod tests {
 
     #[test]
     fn a_value_outside_its_tolerance_or_missing_is_reported_and_one_inside_is_not() {
-        let q = |name: &str, value: f64, tol: f64| Quantity { name: name.into(), value, rel_tolerance: tol };
+        let q = |name: &str, value: f64, tol: f64| Quantity {
+            name: name.into(),
+            value,
+            rel_tolerance: tol,
+        };
         let reference = [q("a", 1.0, 0.01), q("b", 2.0, 0.0)];
         assert!(compare(&[q("a", 1.005, 0.0), q("b", 2.0, 0.0)], &reference).is_empty());
         let bad = compare(&[q("a", 1.02, 0.0), q("c", 3.0, 0.0)], &reference);

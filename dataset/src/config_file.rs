@@ -27,9 +27,18 @@ pub trait ConfigFile: DeserializeOwned {
 
     /// Reads, parses and checks a file; returns the value and the text it came from.
     fn load_with_text(path: &Path) -> Result<(Self, String), ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
-        let value: Self = parse(&text).map_err(|message| ConfigError::Parse { path: path.into(), message })?;
-        value.check().map_err(|message| ConfigError::Invalid { path: path.into(), message })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.into(),
+            source,
+        })?;
+        let value: Self = parse(&text).map_err(|message| ConfigError::Parse {
+            path: path.into(),
+            message,
+        })?;
+        value.check().map_err(|message| ConfigError::Invalid {
+            path: path.into(),
+            message,
+        })?;
         Ok((value, text))
     }
 

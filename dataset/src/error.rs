@@ -6,7 +6,11 @@ pub enum DatasetError {
     #[error("{path}: cannot open as HDF5 (truncated, still being written, or not a scene file): {source}")]
     Open { path: PathBuf, source: hdf5::Error },
     #[error("{path}: {what}: {source}")]
-    Hdf5 { path: PathBuf, what: String, source: hdf5::Error },
+    Hdf5 {
+        path: PathBuf,
+        what: String,
+        source: hdf5::Error,
+    },
     #[error("{path}: {what}")]
     Invalid { path: PathBuf, what: String },
     #[error("{path}: {source}")]
@@ -24,10 +28,17 @@ pub(crate) trait Hdf5Context<T> {
 
 impl<T> Hdf5Context<T> for hdf5::Result<T> {
     fn at(self, path: &std::path::Path, what: &str) -> Result<T> {
-        self.map_err(|source| DatasetError::Hdf5 { path: path.to_path_buf(), what: what.to_string(), source })
+        self.map_err(|source| DatasetError::Hdf5 {
+            path: path.to_path_buf(),
+            what: what.to_string(),
+            source,
+        })
     }
 }
 
 pub(crate) fn io_at(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
-    move |source| DatasetError::Io { path: path.to_path_buf(), source }
+    move |source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use serde_json::json;
 
-use crate::error::{io_at, Hdf5Context, Result};
+use crate::error::{Hdf5Context, Result, io_at};
 use crate::scene::write_trajectory;
 use crate::{Manifest, Scene, Split};
 
@@ -27,7 +27,9 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path) -> Result<()> {
                 lo[k] = lo[k].min(h.domain_min[k]);
                 hi[k] = hi[k].max(h.domain_max[k]);
             }
-            let g = file.create_group(&format!("{i:05}")).at(&tmp, "create trajectory group")?;
+            let g = file
+                .create_group(&format!("{i:05}"))
+                .at(&tmp, "create trajectory group")?;
             write_trajectory(&g, &tmp, "position", &scene.positions, h.frames, h.particles)?;
             let types: Vec<i32> = scene.particle_type.iter().map(|m| m.code() as i32).collect();
             g.new_dataset::<i32>()

@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{io_at, DatasetError, Result};
-use crate::stats::{scene_stats, NormalisationStats, RunningStats};
-use crate::{Scene, SCHEMA_VERSION};
+use crate::error::{DatasetError, Result, io_at};
+use crate::stats::{NormalisationStats, RunningStats, scene_stats};
+use crate::{SCHEMA_VERSION, Scene};
 
 pub const MANIFEST_FILE: &str = "manifest.json";
 
@@ -71,7 +71,10 @@ impl Manifest {
     pub fn read(dir: &Path) -> Result<Manifest> {
         let path = dir.join(MANIFEST_FILE);
         let text = std::fs::read_to_string(&path).map_err(io_at(&path))?;
-        let m: Manifest = serde_json::from_str(&text).map_err(|source| DatasetError::Json { path: path.clone(), source })?;
+        let m: Manifest = serde_json::from_str(&text).map_err(|source| DatasetError::Json {
+            path: path.clone(),
+            source,
+        })?;
         if m.schema_version != SCHEMA_VERSION {
             return Err(DatasetError::Invalid {
                 path,
@@ -100,5 +103,8 @@ pub fn compute_stats(dir: &Path, scenes: &[PathBuf]) -> Result<NormalisationStat
         vel = vel.merge(v);
         acc = acc.merge(a);
     }
-    Ok(NormalisationStats { velocity: vel.finish(), acceleration: acc.finish() })
+    Ok(NormalisationStats {
+        velocity: vel.finish(),
+        acceleration: acc.finish(),
+    })
 }

@@ -69,7 +69,8 @@ impl MaterialParams {
 
     /// The boundary friction coefficient the solver uses (see `boundary_friction`).
     pub fn boundary_friction(&self) -> f64 {
-        self.boundary_friction.unwrap_or_else(|| self.friction_angle_deg.to_radians().tan())
+        self.boundary_friction
+            .unwrap_or_else(|| self.friction_angle_deg.to_radians().tan())
     }
 
     pub fn to_array(&self) -> [f64; 8] {

@@ -22,7 +22,12 @@ impl NormalGrid {
     pub fn from_cells(cell_size: f32, cells: Vec<[i32; 3]>, normals: Vec<[f32; 3]>) -> Self {
         assert_eq!(cells.len(), normals.len(), "one normal per cell");
         let index = cells.iter().enumerate().map(|(i, c)| (*c, i as u32)).collect();
-        NormalGrid { cell_size, cells, normals, index }
+        NormalGrid {
+            cell_size,
+            cells,
+            normals,
+            index,
+        }
     }
 
     /// Builds the grid from surface samples (points with outward normals), by the paper's rule:

@@ -20,7 +20,7 @@ use std::path::Path;
 
 use hdf5::types::VarLenUnicode;
 
-use crate::error::{io_at, DatasetError, Hdf5Context, Result};
+use crate::error::{DatasetError, Hdf5Context, Result, io_at};
 use crate::{Material, MaterialParams, NormalGrid, ObstacleKind, ObstacleRecord, SCHEMA_VERSION};
 
 /// Scalar facts about a scene: everything but the arrays.
@@ -72,7 +72,10 @@ impl Scene {
     /// A few lines on what the scene holds, for `harness inspect`.
     pub fn summary(&self) -> String {
         let h = &self.header;
-        let mut s = format!("{} {} (seed {}), {} frames x {} particles\n", h.split, h.index, h.seed, h.frames, h.particles);
+        let mut s = format!(
+            "{} {} (seed {}), {} frames x {} particles\n",
+            h.split, h.index, h.seed, h.frames, h.particles
+        );
         for m in Material::ALL {
             let count = self.particle_type.iter().filter(|&&t| t == m).count();
             if count > 0 {
@@ -80,11 +83,23 @@ impl Scene {
             }
         }
         for o in &self.obstacles {
-            s += &format!("  obstacle {:<15} centre {:.3?} size {:.3?}\n", o.kind.name(), o.centre, o.size);
+            s += &format!(
+                "  obstacle {:<15} centre {:.3?} size {:.3?}\n",
+                o.kind.name(),
+                o.centre,
+                o.size
+            );
         }
-        s += &format!("  normal grid: {} cells of {}\n", self.normal_grid.len(), self.normal_grid.cell_size);
+        s += &format!(
+            "  normal grid: {} cells of {}\n",
+            self.normal_grid.len(),
+            self.normal_grid.cell_size
+        );
         let total: u32 = self.substeps.iter().sum();
-        s += &format!("  substeps: {total} in all, {:.1} per frame\n", total as f64 / (h.frames - 1).max(1) as f64);
+        s += &format!(
+            "  substeps: {total} in all, {:.1} per frame\n",
+            total as f64 / (h.frames - 1).max(1) as f64
+        );
         s
     }
 
@@ -101,7 +116,12 @@ impl Scene {
 
     fn check_shapes(&self, path: &Path) -> Result<()> {
         let h = &self.header;
-        let bad = |what: String| Err(DatasetError::Invalid { path: path.to_path_buf(), what });
+        let bad = |what: String| {
+            Err(DatasetError::Invalid {
+                path: path.to_path_buf(),
+                what,
+            })
+        };
         if self.positions.len() != h.frames * h.particles * 3 {
             return bad(format!(
                 "positions hold {} values, header says {} frames x {} particles x 3",
@@ -111,10 +131,18 @@ impl Scene {
             ));
         }
         if self.particle_type.len() != h.particles {
-            return bad(format!("{} particle types for {} particles", self.particle_type.len(), h.particles));
+            return bad(format!(
+                "{} particle types for {} particles",
+                self.particle_type.len(),
+                h.particles
+            ));
         }
         if self.substeps.len() != h.frames {
-            return bad(format!("{} substep counts for {} frames", self.substeps.len(), h.frames));
+            return bad(format!(
+                "{} substep counts for {} frames",
+                self.substeps.len(),
+                h.frames
+            ));
         }
         Ok(())
     }
@@ -140,7 +168,11 @@ impl Scene {
         let kinds: Vec<u8> = self.obstacles.iter().map(|o| o.kind.code()).collect();
         let centres: Vec<f32> = self.obstacles.iter().flat_map(|o| o.centre).collect();
         let sizes: Vec<f32> = self.obstacles.iter().flat_map(|o| o.size).collect();
-        let rotations: Vec<f32> = self.obstacles.iter().flat_map(|o| o.rotation.into_iter().flatten()).collect();
+        let rotations: Vec<f32> = self
+            .obstacles
+            .iter()
+            .flat_map(|o| o.rotation.into_iter().flatten())
+            .collect();
         write_array(&obstacles, path, "kind", &kinds, &[k])?;
         write_array(&obstacles, path, "centre", &centres, &[k, 3])?;
         write_array(&obstacles, path, "size", &sizes, &[k, 3])?;
@@ -148,7 +180,9 @@ impl Scene {
         let names: Vec<&str> = ObstacleKind::ALL.iter().map(|k| k.name()).collect();
         write_string_attr(&obstacles, path, "kind_names", &names.join(","))?;
 
-        let grid = file.create_group("obstacle_normals").at(path, "create /obstacle_normals")?;
+        let grid = file
+            .create_group("obstacle_normals")
+            .at(path, "create /obstacle_normals")?;
         let c = self.normal_grid.len();
         let cells: Vec<i32> = self.normal_grid.cells.iter().flatten().copied().collect();
         let normals: Vec<f32> = self.normal_grid.normals.iter().flatten().copied().collect();
@@ -156,7 +190,9 @@ impl Scene {
         write_array(&grid, path, "normals", &normals, &[c, 3])?;
         write_scalar_attr(&grid, path, "cell_size", self.normal_grid.cell_size)?;
 
-        let surface = file.create_group("obstacle_surface").at(path, "create /obstacle_surface")?;
+        let surface = file
+            .create_group("obstacle_surface")
+            .at(path, "create /obstacle_surface")?;
         let points: Vec<f32> = self.obstacle_surface.iter().flatten().copied().collect();
         write_array(&surface, path, "points", &points, &[self.obstacle_surface.len(), 3])?;
 
@@ -207,19 +243,31 @@ impl SceneReader {
         let file = open(path)?;
         let header = read_header_of(&file, path)?;
         let (f, n) = (header.frames, header.particles);
-        let positions = file.dataset("positions").map_err(|_| invalid(path, "missing dataset /positions".into()))?;
+        let positions = file
+            .dataset("positions")
+            .map_err(|_| invalid(path, "missing dataset /positions".into()))?;
         if positions.shape() != [f, n, 3] {
-            return Err(invalid(path, format!("/positions has shape {:?}, expected {:?}", positions.shape(), [f, n, 3])));
+            return Err(invalid(
+                path,
+                format!("/positions has shape {:?}, expected {:?}", positions.shape(), [f, n, 3]),
+            ));
         }
         let scene = read_rest(&file, path, header, Vec::new())?;
-        Ok(SceneReader { path: path.to_path_buf(), scene, positions })
+        Ok(SceneReader {
+            path: path.to_path_buf(),
+            scene,
+            positions,
+        })
     }
 
     /// Positions of frames `start .. start + count`, frame-major, `count * particles * 3` values.
     pub fn frames(&self, start: usize, count: usize) -> Result<Vec<f32>> {
         let frames = self.scene.header.frames;
         if start + count > frames {
-            return Err(invalid(&self.path, format!("frames {start}..{} asked of a {frames}-frame scene", start + count)));
+            return Err(invalid(
+                &self.path,
+                format!("frames {start}..{} asked of a {frames}-frame scene", start + count),
+            ));
         }
         let block: ndarray::Array3<f32> = self
             .positions
@@ -234,14 +282,14 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
     let (f, n) = (header.frames, header.particles);
     let particle_type = read_array::<u8>(file, path, "particle_type", &[n])?
         .into_iter()
-        .map(|c| {
-            Material::from_code(c).ok_or_else(|| invalid(path, format!("/particle_type holds unknown code {c}")))
-        })
+        .map(|c| Material::from_code(c).ok_or_else(|| invalid(path, format!("/particle_type holds unknown code {c}"))))
         .collect::<Result<Vec<_>>>()?;
     let substeps = read_array(file, path, "substeps", &[f])?;
 
     let mut materials = Vec::new();
-    let group = file.group("materials").map_err(|_| invalid(path, "missing group /materials".into()))?;
+    let group = file
+        .group("materials")
+        .map_err(|_| invalid(path, "missing group /materials".into()))?;
     for m in Material::ALL {
         if let Ok(g) = group.group(m.name()) {
             let mut a = [0.0; 8];
@@ -252,7 +300,9 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
         }
     }
 
-    let og = file.group("obstacles").map_err(|_| invalid(path, "missing group /obstacles".into()))?;
+    let og = file
+        .group("obstacles")
+        .map_err(|_| invalid(path, "missing group /obstacles".into()))?;
     let kinds: Vec<u8> = read_array_any(&og, path, "kind")?;
     let k = kinds.len();
     let centres: Vec<f32> = read_array(&og, path, "centre", &[k, 3])?;
@@ -271,24 +321,36 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
         })
         .collect::<Result<Vec<_>>>()?;
 
-    let ng = file.group("obstacle_normals").map_err(|_| invalid(path, "missing group /obstacle_normals".into()))?;
+    let ng = file
+        .group("obstacle_normals")
+        .map_err(|_| invalid(path, "missing group /obstacle_normals".into()))?;
     let cells: Vec<i32> = read_array_any(&ng, path, "cells")?;
     let c = cells.len() / 3;
     let normals: Vec<f32> = read_array(&ng, path, "normals", &[c, 3])?;
     let cell_size: f32 = read_scalar_attr(&ng, path, "cell_size")?;
-    let normal_grid = NormalGrid::from_cells(
-        cell_size,
-        crate::triples(&cells),
-        crate::triples(&normals),
-    );
-    let sg = file.group("obstacle_surface").map_err(|_| invalid(path, "missing group /obstacle_surface".into()))?;
+    let normal_grid = NormalGrid::from_cells(cell_size, crate::triples(&cells), crate::triples(&normals));
+    let sg = file
+        .group("obstacle_surface")
+        .map_err(|_| invalid(path, "missing group /obstacle_surface".into()))?;
     let points: Vec<f32> = read_array_any(&sg, path, "points")?;
     let obstacle_surface = crate::triples(&points);
-    Ok(Scene { header, particle_type, positions, substeps, materials, obstacles, normal_grid, obstacle_surface })
+    Ok(Scene {
+        header,
+        particle_type,
+        positions,
+        substeps,
+        materials,
+        obstacles,
+        normal_grid,
+        obstacle_surface,
+    })
 }
 
 fn invalid(path: &Path, what: String) -> DatasetError {
-    DatasetError::Invalid { path: path.to_path_buf(), what }
+    DatasetError::Invalid {
+        path: path.to_path_buf(),
+        what,
+    }
 }
 
 /// Opens a scene file read-only without HDF5's file lock. A scene file is complete once it has
@@ -301,13 +363,19 @@ fn open(path: &Path) -> Result<hdf5::File> {
     }
     let mut options = hdf5::File::with_options();
     options.fapl().file_locking(false);
-    options.open(path).map_err(|source| DatasetError::Open { path: path.to_path_buf(), source })
+    options.open(path).map_err(|source| DatasetError::Open {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 fn read_header_of(file: &hdf5::File, path: &Path) -> Result<SceneHeader> {
     let version: u32 = read_scalar_attr(file, path, "schema_version")?;
     if version != SCHEMA_VERSION {
-        return Err(invalid(path, format!("schema version {version}, this build reads {SCHEMA_VERSION}")));
+        return Err(invalid(
+            path,
+            format!("schema version {version}, this build reads {SCHEMA_VERSION}"),
+        ));
     }
     Ok(SceneHeader {
         split: read_string_attr(file, path, "split")?,
@@ -322,7 +390,11 @@ fn read_header_of(file: &hdf5::File, path: &Path) -> Result<SceneHeader> {
         domain_max: read_vec_attr(file, path, "domain_max")?,
         generator_version: read_string_attr(file, path, "generator_version")?,
         config: read_string_attr(file, path, "config")?,
-        solver_cpu_seconds_per_frame: file.attr("solver_cpu_seconds_per_frame").is_ok().then(|| read_scalar_attr(file, path, "solver_cpu_seconds_per_frame")).transpose()?,
+        solver_cpu_seconds_per_frame: file
+            .attr("solver_cpu_seconds_per_frame")
+            .is_ok()
+            .then(|| read_scalar_attr(file, path, "solver_cpu_seconds_per_frame"))
+            .transpose()?,
     })
 }
 
@@ -355,41 +427,65 @@ fn write_array<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str, data: 
 }
 
 fn read_array<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str, shape: &[usize]) -> Result<Vec<T>> {
-    let ds = g.dataset(name).map_err(|_| invalid(path, format!("missing dataset {}/{name}", g.name())))?;
+    let ds = g
+        .dataset(name)
+        .map_err(|_| invalid(path, format!("missing dataset {}/{name}", g.name())))?;
     if ds.shape() != shape {
-        return Err(invalid(path, format!("{}/{name} has shape {:?}, expected {shape:?}", g.name(), ds.shape())));
+        return Err(invalid(
+            path,
+            format!("{}/{name} has shape {:?}, expected {shape:?}", g.name(), ds.shape()),
+        ));
     }
-    ds.read_raw().at(path, &format!("read {}/{name} (is the file truncated?)", g.name()))
+    ds.read_raw()
+        .at(path, &format!("read {}/{name} (is the file truncated?)", g.name()))
 }
 
 /// Reads a dataset of any length: the one whose length sets the others' (obstacle and cell counts).
 fn read_array_any<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str) -> Result<Vec<T>> {
-    let ds = g.dataset(name).map_err(|_| invalid(path, format!("missing dataset {}/{name}", g.name())))?;
-    ds.read_raw().at(path, &format!("read {}/{name} (is the file truncated?)", g.name()))
+    let ds = g
+        .dataset(name)
+        .map_err(|_| invalid(path, format!("missing dataset {}/{name}", g.name())))?;
+    ds.read_raw()
+        .at(path, &format!("read {}/{name} (is the file truncated?)", g.name()))
 }
 
 fn write_scalar_attr<T: hdf5::H5Type>(g: &hdf5::Location, path: &Path, name: &str, v: T) -> Result<()> {
-    g.new_attr::<T>().create(name).and_then(|a| a.write_scalar(&v)).at(path, &format!("write attribute {name}"))
+    g.new_attr::<T>()
+        .create(name)
+        .and_then(|a| a.write_scalar(&v))
+        .at(path, &format!("write attribute {name}"))
 }
 
 fn read_scalar_attr<T: hdf5::H5Type>(g: &hdf5::Location, path: &Path, name: &str) -> Result<T> {
-    let a = g.attr(name).map_err(|_| invalid(path, format!("missing attribute {name}")))?;
+    let a = g
+        .attr(name)
+        .map_err(|_| invalid(path, format!("missing attribute {name}")))?;
     a.read_scalar().at(path, &format!("read attribute {name}"))
 }
 
 fn write_vec_attr(g: &hdf5::Location, path: &Path, name: &str, v: &[f32; 3]) -> Result<()> {
-    g.new_attr::<f32>().shape([3]).create(name).and_then(|a| a.write_raw(v)).at(path, &format!("write attribute {name}"))
+    g.new_attr::<f32>()
+        .shape([3])
+        .create(name)
+        .and_then(|a| a.write_raw(v))
+        .at(path, &format!("write attribute {name}"))
 }
 
 fn read_vec_attr(g: &hdf5::Location, path: &Path, name: &str) -> Result<[f32; 3]> {
-    let a = g.attr(name).map_err(|_| invalid(path, format!("missing attribute {name}")))?;
+    let a = g
+        .attr(name)
+        .map_err(|_| invalid(path, format!("missing attribute {name}")))?;
     let v: Vec<f32> = a.read_raw().at(path, &format!("read attribute {name}"))?;
-    v.try_into().map_err(|v: Vec<f32>| invalid(path, format!("attribute {name} has {} values, expected 3", v.len())))
+    v.try_into()
+        .map_err(|v: Vec<f32>| invalid(path, format!("attribute {name} has {} values, expected 3", v.len())))
 }
 
 fn write_string_attr(g: &hdf5::Location, path: &Path, name: &str, s: &str) -> Result<()> {
     let v: VarLenUnicode = s.parse().map_err(|e| invalid(path, format!("attribute {name}: {e}")))?;
-    g.new_attr::<VarLenUnicode>().create(name).and_then(|a| a.write_scalar(&v)).at(path, &format!("write attribute {name}"))
+    g.new_attr::<VarLenUnicode>()
+        .create(name)
+        .and_then(|a| a.write_scalar(&v))
+        .at(path, &format!("write attribute {name}"))
 }
 
 fn read_string_attr(g: &hdf5::Location, path: &Path, name: &str) -> Result<String> {

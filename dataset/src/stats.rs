@@ -49,7 +49,10 @@ impl RunningStats {
         }
         let (na, nb) = (self.count as f64, other.count as f64);
         let n = na + nb;
-        let mut out = RunningStats { count: self.count + other.count, ..Default::default() };
+        let mut out = RunningStats {
+            count: self.count + other.count,
+            ..Default::default()
+        };
         for k in 0..3 {
             let d = other.mean[k] - self.mean[k];
             out.mean[k] = self.mean[k] + d * nb / n;
@@ -61,10 +64,18 @@ impl RunningStats {
     /// Population standard deviation; a zero spread becomes 1 so normalising never divides by 0.
     pub fn finish(&self) -> ComponentStats {
         let std = std::array::from_fn(|k| {
-            let s = if self.count > 0 { (self.m2[k] / self.count as f64).sqrt() } else { 0.0 };
+            let s = if self.count > 0 {
+                (self.m2[k] / self.count as f64).sqrt()
+            } else {
+                0.0
+            };
             if s > 0.0 { s } else { 1.0 }
         });
-        ComponentStats { mean: self.mean, std, count: self.count }
+        ComponentStats {
+            mean: self.mean,
+            std,
+            count: self.count,
+        }
     }
 }
 
@@ -78,7 +89,9 @@ pub fn scene_stats(scene: &Scene) -> (RunningStats, RunningStats) {
             let v: [f64; 3] = std::array::from_fn(|k| x(t, i, k) - x(t - 1, i, k));
             vel.push(v);
             if t + 1 < scene.header.frames {
-                acc.push(std::array::from_fn(|k| x(t + 1, i, k) - 2.0 * x(t, i, k) + x(t - 1, i, k)));
+                acc.push(std::array::from_fn(|k| {
+                    x(t + 1, i, k) - 2.0 * x(t, i, k) + x(t - 1, i, k)
+                }));
             }
         }
     }
@@ -91,7 +104,9 @@ mod tests {
 
     #[test]
     fn merged_stats_equal_stats_of_all_values() {
-        let values: Vec<[f64; 3]> = (0..100).map(|i| [i as f64, (i * i % 7) as f64, -(i as f64) / 3.0]).collect();
+        let values: Vec<[f64; 3]> = (0..100)
+            .map(|i| [i as f64, (i * i % 7) as f64, -(i as f64) / 3.0])
+            .collect();
         let mut all = RunningStats::default();
         values.iter().for_each(|v| all.push(*v));
         let (mut a, mut b) = (RunningStats::default(), RunningStats::default());

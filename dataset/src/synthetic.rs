@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::manifest::compute_stats;
-use crate::{Manifest, Material, MaterialParams, NormalGrid, Result, Scene, SceneHeader, SCHEMA_VERSION};
+use crate::{Manifest, Material, MaterialParams, NormalGrid, Result, SCHEMA_VERSION, Scene, SceneHeader};
 
 /// Frame-unit gravity of the damped fall.
 pub const GRAVITY: [f32; 3] = [0.0, -2.0e-4, 0.0];
@@ -21,10 +21,18 @@ pub fn damped_fall_scene(index: u32, particles: usize, frames: usize, split: &st
         s ^= s << 17;
         (s >> 11) as f32 / (1u64 << 53) as f32
     };
-    let mut x: Vec<[f32; 3]> =
-        (0..particles).map(|_| [0.3 + 0.4 * uniform(), 0.5 + 0.3 * uniform(), 0.3 + 0.4 * uniform()]).collect();
-    let mut v: Vec<[f32; 3]> =
-        (0..particles).map(|_| [4e-3 * (uniform() - 0.5), 4e-3 * (uniform() - 0.5), 4e-3 * (uniform() - 0.5)]).collect();
+    let mut x: Vec<[f32; 3]> = (0..particles)
+        .map(|_| [0.3 + 0.4 * uniform(), 0.5 + 0.3 * uniform(), 0.3 + 0.4 * uniform()])
+        .collect();
+    let mut v: Vec<[f32; 3]> = (0..particles)
+        .map(|_| {
+            [
+                4e-3 * (uniform() - 0.5),
+                4e-3 * (uniform() - 0.5),
+                4e-3 * (uniform() - 0.5),
+            ]
+        })
+        .collect();
     let mut positions = Vec::with_capacity(frames * particles * 3);
     for _ in 0..frames {
         positions.extend(x.iter().flatten());

@@ -7,13 +7,17 @@
 use std::path::Path;
 
 use dataset::{Manifest, Scene, Split};
-use models::baselines::{baseline_rollout, constant_velocity, MeanAcceleration, RolloutBaseline};
-use models::metrics::{mean, mean_normalised, model_one_step_errors, one_step_errors, position_errors, EvalScene, FrameError};
-use models::rollout::{rollout, BlowUpLimits};
 use models::LearnedSimulator;
+use models::baselines::{MeanAcceleration, RolloutBaseline, baseline_rollout, constant_velocity};
+use models::metrics::{
+    EvalScene, FrameError, mean, mean_normalised, model_one_step_errors, one_step_errors, position_errors,
+};
+use models::rollout::{BlowUpLimits, rollout};
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::{bootstrap_interval, horizon_mse, kinetic_energy_error, lagrangebench_mse, quantile, scored_errors, strided_sinkhorn};
+use crate::metrics::{
+    bootstrap_interval, horizon_mse, kinetic_energy_error, lagrangebench_mse, quantile, scored_errors, strided_sinkhorn,
+};
 
 /// LagrangeBench's horizons.
 pub const HORIZONS: [usize; 6] = [1, 5, 10, 20, 50, 100];
@@ -96,7 +100,11 @@ impl Default for AccuracyOptions {
     }
 }
 
-pub fn accuracy(model: &LearnedSimulator, dataset_dir: &Path, opts: &AccuracyOptions) -> Result<Accuracy, dataset::DatasetError> {
+pub fn accuracy(
+    model: &LearnedSimulator,
+    dataset_dir: &Path,
+    opts: &AccuracyOptions,
+) -> Result<Accuracy, dataset::DatasetError> {
     let manifest = Manifest::read(dataset_dir)?;
     let mean_acceleration = MeanAcceleration::of_training_split(dataset_dir, 50)?;
     let (mut scenes, mut rollouts) = (Vec::new(), Vec::new());
@@ -105,13 +113,26 @@ pub fn accuracy(model: &LearnedSimulator, dataset_dir: &Path, opts: &AccuracyOpt
         if s.frames < model.config.history + 2 {
             continue;
         }
-        let (a, r) = scene_accuracy(model, &s, &mean_acceleration, manifest.dx as f64 * opts.spacing_in_dx, opts);
+        let (a, r) = scene_accuracy(
+            model,
+            &s,
+            &mean_acceleration,
+            manifest.dx as f64 * opts.spacing_in_dx,
+            opts,
+        );
         scenes.push(a);
         if rollouts.len() < opts.keep_rollouts {
             rollouts.push((s.name.clone(), r));
         }
     }
-    Ok(Accuracy { model: model.config.name.clone(), dataset: manifest.name, split: opts.split.name().into(), mean_acceleration, scenes, rollouts })
+    Ok(Accuracy {
+        model: model.config.name.clone(),
+        dataset: manifest.name,
+        split: opts.split.name().into(),
+        mean_acceleration,
+        scenes,
+        rollouts,
+    })
 }
 
 fn scene_accuracy(
@@ -137,7 +158,9 @@ fn scene_accuracy(
         one_step_mse: mean_normalised(&one_step),
         one_step,
         constant_velocity: one_step_errors(s, m, opts.frame_stride, n, |h, _| constant_velocity(h.particles())),
-        mean_acceleration: one_step_errors(s, m, opts.frame_stride, n, |_, _| mean_acceleration.predict(&s.statics.types)),
+        mean_acceleration: one_step_errors(s, m, opts.frame_stride, n, |_, _| {
+            mean_acceleration.predict(&s.statics.types)
+        }),
         rollout_mse: mean(&rollout_errors),
         horizon_mse: HORIZONS.iter().copied().zip(horizon_mse(&lb, &HORIZONS)).collect(),
         rollout_errors,
@@ -166,7 +189,10 @@ pub struct Estimate {
 
 impl Estimate {
     pub fn of(per_scene: &[f64]) -> Estimate {
-        Estimate { mean: mean(per_scene), interval: bootstrap_interval(per_scene, 2000) }
+        Estimate {
+            mean: mean(per_scene),
+            interval: bootstrap_interval(per_scene, 2000),
+        }
     }
 
     /// "4.21 [3.10, 5.02]".
@@ -184,7 +210,11 @@ pub fn sig(x: f64) -> String {
         return format!("{x}");
     }
     let digits = (2 - x.abs().log10().floor() as i32).max(0) as usize;
-    if x.abs() >= 1e-3 && x.abs() < 1e5 { format!("{x:.digits$}") } else { format!("{x:.2e}") }
+    if x.abs() >= 1e-3 && x.abs() < 1e5 {
+        format!("{x:.digits$}")
+    } else {
+        format!("{x:.2e}")
+    }
 }
 
 /// An accuracy record read against its baselines: means over scenes with intervals, the
@@ -218,16 +248,26 @@ pub struct Summary {
 impl Accuracy {
     pub fn summary(&self) -> Summary {
         let per_scene = |f: &dyn Fn(&SceneAccuracy) -> f64| -> Vec<f64> { self.scenes.iter().map(f).collect() };
-        let one_step_of = |pick: fn(&SceneAccuracy) -> &Vec<FrameError>| Estimate::of(&per_scene(&|s| mean_normalised(pick(s))));
-        let (one_step, constant_velocity, mean_acceleration) =
-            (one_step_of(|s| &s.one_step), one_step_of(|s| &s.constant_velocity), one_step_of(|s| &s.mean_acceleration));
+        let one_step_of =
+            |pick: fn(&SceneAccuracy) -> &Vec<FrameError>| Estimate::of(&per_scene(&|s| mean_normalised(pick(s))));
+        let (one_step, constant_velocity, mean_acceleration) = (
+            one_step_of(|s| &s.one_step),
+            one_step_of(|s| &s.constant_velocity),
+            one_step_of(|s| &s.mean_acceleration),
+        );
         let frames: Vec<f64> = self.scenes.iter().flat_map(|s| normalised(&s.one_step)).collect();
         let rollout_of = |pick: fn(&SceneAccuracy) -> &Vec<f64>| Estimate::of(&per_scene(&|s| mean(pick(s))));
-        let (rollout, stay, ballistic) = (rollout_of(|s| &s.rollout_errors), rollout_of(|s| &s.stay_errors), rollout_of(|s| &s.ballistic_errors));
+        let (rollout, stay, ballistic) = (
+            rollout_of(|s| &s.rollout_errors),
+            rollout_of(|s| &s.stay_errors),
+            rollout_of(|s| &s.ballistic_errors),
+        );
         Summary {
             scenes: self.scenes.len(),
             survived: self.scenes.iter().filter(|s| s.blow_up.is_none()).count(),
-            one_step_physical: Estimate::of(&per_scene(&|s| mean(&s.one_step.iter().map(|e| e.physical).collect::<Vec<_>>()))),
+            one_step_physical: Estimate::of(&per_scene(&|s| {
+                mean(&s.one_step.iter().map(|e| e.physical).collect::<Vec<_>>())
+            })),
             frame_median: quantile(&frames, 0.5),
             frame_p90: quantile(&frames, 0.9),
             frame_max: quantile(&frames, 1.0),
@@ -312,7 +352,15 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 1, 2, 50, 14).unwrap();
         let model = crate::test_models::tiny_hgn(&manifest.stats);
-        let a = accuracy(&model, tmp.path(), &AccuracyOptions { scenes: 5, ..Default::default() }).unwrap();
+        let a = accuracy(
+            &model,
+            tmp.path(),
+            &AccuracyOptions {
+                scenes: 5,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!(a.scenes.len(), 2, "both validation scenes");
         for s in &a.scenes {
             assert_eq!(s.frames, 14);

@@ -17,14 +17,21 @@ pub struct Case {
 
 /// Every model on both datasets, except a ghost-particle model (which needs obstacles) on the
 /// set without them.
-pub fn cases(no_obstacles: &Path, obstacles: &Path, models: &[PathBuf]) -> Result<Vec<Case>, dataset::config_file::ConfigError> {
+pub fn cases(
+    no_obstacles: &Path,
+    obstacles: &Path,
+    models: &[PathBuf],
+) -> Result<Vec<Case>, dataset::config_file::ConfigError> {
     use dataset::config_file::ConfigFile;
     let mut cases = Vec::new();
     for (data, with_obstacles) in [(no_obstacles, false), (obstacles, true)] {
         for path in models {
             let ghost = models::ModelConfig::load(path)?.obstacles == models::ObstacleInput::GhostParticles;
             if with_obstacles || !ghost {
-                cases.push(Case { dataset: data.to_path_buf(), model: path.clone() });
+                cases.push(Case {
+                    dataset: data.to_path_buf(),
+                    model: path.clone(),
+                });
             }
         }
     }
@@ -80,17 +87,31 @@ pub struct Ratio {
 
 impl Ratio {
     pub fn met(&self) -> Option<bool> {
-        self.value.map(|v| if self.at_least { v >= self.target } else { v <= self.target })
+        self.value.map(|v| {
+            if self.at_least {
+                v >= self.target
+            } else {
+                v <= self.target
+            }
+        })
     }
 
     /// ">= 7.040", or "-" for a comparison without a target.
     pub fn target_text(&self) -> String {
-        if self.target == 0.0 { "-".into() } else { format!("{} {:.3}", if self.at_least { ">=" } else { "<=" }, self.target) }
+        if self.target == 0.0 {
+            "-".into()
+        } else {
+            format!("{} {:.3}", if self.at_least { ">=" } else { "<=" }, self.target)
+        }
     }
 
     /// The paper's figure, marked where the paper estimated it.
     pub fn paper_text(&self) -> String {
-        format!("{:.3}{}", self.paper, if self.paper_estimated { " (estimated)" } else { "" })
+        format!(
+            "{:.3}{}",
+            self.paper,
+            if self.paper_estimated { " (estimated)" } else { "" }
+        )
     }
 
     /// Whether the target was met, with the measurement's caveat whenever there is one (a
@@ -102,7 +123,11 @@ impl Ratio {
             Some(true) => "yes".into(),
             Some(false) => "**no**".into(),
         };
-        if self.note.is_empty() { verdict } else { format!("{verdict} ({})", self.note) }
+        if self.note.is_empty() {
+            verdict
+        } else {
+            format!("{verdict} ({})", self.note)
+        }
     }
 }
 
@@ -111,19 +136,31 @@ pub fn run(opts: &BenchOptions, matmul_gflops: f64, log: impl Fn(&str)) -> Model
     let mut results = Vec::new();
     let mut failures = Vec::new();
     for (i, case) in opts.cases.iter().enumerate() {
-        log(&format!("[{}/{}] {} on {}", i + 1, opts.cases.len(), case.model.display(), case.dataset.display()));
+        log(&format!(
+            "[{}/{}] {} on {}",
+            i + 1,
+            opts.cases.len(),
+            case.model.display(),
+            case.dataset.display()
+        ));
         match run_case(opts, case, i) {
             Ok(r) => {
                 log(&format!(
                     "    inference {:.1} ms/frame, training {}",
                     r.inference.ms_per_frame,
-                    r.training.as_ref().map_or_else(|| r.training_skipped.clone().unwrap_or("-".into()), |t| format!("{:.1} ms/step", t.ms_per_frame))
+                    r.training.as_ref().map_or_else(
+                        || r.training_skipped.clone().unwrap_or("-".into()),
+                        |t| format!("{:.1} ms/step", t.ms_per_frame)
+                    )
                 ));
                 results.push(r)
             }
             Err(message) => {
                 log(&format!("    failed: {message}"));
-                failures.push(Failure { case: case.clone(), message })
+                failures.push(Failure {
+                    case: case.clone(),
+                    message,
+                })
             }
         }
     }
@@ -149,17 +186,31 @@ fn run_case(opts: &BenchOptions, case: &Case, i: usize) -> Result<ProbeResult, S
         .arg(&case.model)
         .arg("--dataset")
         .arg(&case.dataset)
-        .args(["--scenes", &opts.scenes.to_string(), "--stride", &opts.stride.to_string()])
+        .args([
+            "--scenes",
+            &opts.scenes.to_string(),
+            "--stride",
+            &opts.stride.to_string(),
+        ])
         .args(["--seconds-per-phase", &opts.seconds_per_phase.to_string()])
         .args(["--threads", &opts.threads.to_string(), "--device", &opts.device])
         .arg("--out")
         .arg(&json)
-        .env(models::runtime::ALLOCATOR_TUNABLES.0, models::runtime::ALLOCATOR_TUNABLES.1)
+        .env(
+            models::runtime::ALLOCATOR_TUNABLES.0,
+            models::runtime::ALLOCATOR_TUNABLES.1,
+        )
         .stderr(stderr)
         .status()
         .map_err(|e| format!("cannot start {}: {e}", opts.exe.display()))?;
     if !status.success() {
-        let tail: String = std::fs::read_to_string(&log).unwrap_or_default().lines().rev().take(3).collect::<Vec<_>>().join(" | ");
+        let tail: String = std::fs::read_to_string(&log)
+            .unwrap_or_default()
+            .lines()
+            .rev()
+            .take(3)
+            .collect::<Vec<_>>()
+            .join(" | ");
         return Err(format!("probe exited with {status} ({}): {tail}", log.display()));
     }
     let text = std::fs::read_to_string(&json).map_err(|e| format!("{}: {e}", json.display()))?;
@@ -182,10 +233,14 @@ impl ModelsBench {
     pub fn ratios(&self) -> Vec<Ratio> {
         let mut out = Vec::new();
         for dataset in self.datasets() {
-            let Some(hgn) = self.find(&dataset, "hgn") else { continue };
+            let Some(hgn) = self.find(&dataset, "hgn") else {
+                continue;
+            };
             // From the dataset itself: a failed ghost-GNS probe must not turn the obstacle set's
             // comparison into the no-obstacle one (results from before the field: by the probe).
-            let with_obstacles = hgn.with_obstacles.unwrap_or_else(|| self.find(&dataset, "gns-ghost").is_some());
+            let with_obstacles = hgn
+                .with_obstacles
+                .unwrap_or_else(|| self.find(&dataset, "gns-ghost").is_some());
             // (baseline, paper inference, paper training, whether they are targets)
             let comparisons: &[(&str, f64, f64, bool)] = if with_obstacles {
                 &[("gns-ghost", 11.26, 7.04, true), ("gns", 4.41, 2.96, false)]
@@ -193,7 +248,9 @@ impl ModelsBench {
                 &[("gns", 4.31, 2.84, true)]
             };
             for &(other, paper_inference, paper_training, is_target) in comparisons {
-                let Some(base) = self.find(&dataset, other) else { continue };
+                let Some(base) = self.find(&dataset, other) else {
+                    continue;
+                };
                 let target = |paper: f64| if is_target { paper } else { 0.0 };
                 out.push(Ratio {
                     what: format!("{dataset}: inference, {other} / hgn"),
@@ -204,7 +261,12 @@ impl ModelsBench {
                     at_least: true,
                     note: String::new(),
                 });
-                let skipped = || base.training_skipped.clone().or(hgn.training_skipped.clone()).unwrap_or_default();
+                let skipped = || {
+                    base.training_skipped
+                        .clone()
+                        .or(hgn.training_skipped.clone())
+                        .unwrap_or_default()
+                };
                 if base.training.is_none() && other == "gns-ghost" {
                     // Not measurable: estimate it the way the paper did (its section 4), from
                     // GNS's cost scaled by graph size, here per edge (the cost driver).
@@ -226,12 +288,20 @@ impl ModelsBench {
                 });
                 out.push(Ratio {
                     what: format!("{dataset}: training, {other} / hgn"),
-                    value: base.training.as_ref().zip(hgn.training.as_ref()).map(|(b, h)| b.ms_per_frame / h.ms_per_frame),
+                    value: base
+                        .training
+                        .as_ref()
+                        .zip(hgn.training.as_ref())
+                        .map(|(b, h)| b.ms_per_frame / h.ms_per_frame),
                     paper: paper_training,
                     paper_estimated: other == "gns-ghost",
                     target: target(paper_training),
                     at_least: true,
-                    note: if base.training.is_some() { partial.clone() } else { skipped() },
+                    note: if base.training.is_some() {
+                        partial.clone()
+                    } else {
+                        skipped()
+                    },
                 });
                 if other == "gns" {
                     // The paper's memory figures: 0.93 GB for HGN against 14.04 GB for GNS.
@@ -259,7 +329,11 @@ impl ModelsBench {
                 });
                 out.push(Ratio {
                     what: format!("{dataset}: training, hgn / hgn-small"),
-                    value: hgn.training.as_ref().zip(small.training.as_ref()).map(|(h, s)| h.ms_per_frame / s.ms_per_frame),
+                    value: hgn
+                        .training
+                        .as_ref()
+                        .zip(small.training.as_ref())
+                        .map(|(h, s)| h.ms_per_frame / s.ms_per_frame),
                     paper: 1.41,
                     paper_estimated: false,
                     target: 0.0,
@@ -276,7 +350,13 @@ impl ModelsBench {
             "# Model benchmark\n\n{} thread(s) on {}; plain 2048^3 f32 matmul: **{:.0} GFLOP/s**. Up to {} validation \
              (inference) and {} training scenes per dataset, every {}th frame, taken round the scenes until a phase has \
              spent {:.0} s. Untrained weights: time and memory do not depend on them.\n\n",
-            self.threads, self.device, self.matmul_gflops, self.scenes, self.scenes, self.stride, self.seconds_per_phase
+            self.threads,
+            self.device,
+            self.matmul_gflops,
+            self.scenes,
+            self.scenes,
+            self.stride,
+            self.seconds_per_phase
         );
         s += "| dataset | model | particles | graph nodes | graph edges | inference frames | ms/frame | GFLOP/s | peak MiB | training frames | ms/step | GFLOP/s (3x forward FLOPs) | peak MiB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
@@ -290,7 +370,8 @@ impl ModelsBench {
                 ),
                 None => (
                     "0".into(),
-                    r.training_estimate_gib.map_or("-".into(), |g| format!("would need {g:.1} GiB")),
+                    r.training_estimate_gib
+                        .map_or("-".into(), |g| format!("would need {g:.1} GiB")),
                     "-".into(),
                     "-".into(),
                 ),
@@ -314,7 +395,14 @@ impl ModelsBench {
         }
         s += "\n| ratio | here | paper | target | met |\n|---|---|---|---|---|\n";
         for r in self.ratios() {
-            s += &format!("| {} | {} | {} | {} | {} |\n", r.what, opt(r.value, 3), r.paper_text(), r.target_text(), r.met_text());
+            s += &format!(
+                "| {} | {} | {} | {} | {} |\n",
+                r.what,
+                opt(r.value, 3),
+                r.paper_text(),
+                r.target_text(),
+                r.met_text()
+            );
         }
         let notes: Vec<String> = self
             .results
@@ -322,7 +410,10 @@ impl ModelsBench {
             .flat_map(|r| {
                 [("inference", &r.inference_skipped), ("training", &r.training_skipped)]
                     .into_iter()
-                    .filter_map(move |(phase, n)| n.as_ref().map(|n| format!("- {} on {}, {phase}: {n}\n", r.model, r.dataset)))
+                    .filter_map(move |(phase, n)| {
+                        n.as_ref()
+                            .map(|n| format!("- {} on {}, {phase}: {n}\n", r.model, r.dataset))
+                    })
             })
             .collect();
         if !notes.is_empty() {
@@ -330,7 +421,12 @@ impl ModelsBench {
             s += &notes.concat();
         }
         for f in &self.failures {
-            s += &format!("\n- {} on {}: {}\n", f.case.model.display(), f.case.dataset.display(), f.message);
+            s += &format!(
+                "\n- {} on {}: {}\n",
+                f.case.model.display(),
+                f.case.dataset.display(),
+                f.message
+            );
         }
         s
     }
@@ -338,7 +434,10 @@ impl ModelsBench {
 
 pub fn write(bench: &ModelsBench, out_dir: &Path) -> std::io::Result<()> {
     std::fs::create_dir_all(out_dir)?;
-    std::fs::write(out_dir.join("models.json"), serde_json::to_string_pretty(bench).expect("serialises"))?;
+    std::fs::write(
+        out_dir.join("models.json"),
+        serde_json::to_string_pretty(bench).expect("serialises"),
+    )?;
     std::fs::write(out_dir.join("models.md"), bench.markdown())
 }
 
@@ -348,7 +447,14 @@ pub(crate) mod tests {
     use crate::probe::{Phase, ProbeResult};
 
     fn phase(ms: f64, mib: f64) -> Phase {
-        Phase { frames: 4, ms_per_frame: ms, ms_std: 0.0, gflop_per_frame: 1.0, achieved_gflops: 1.0, peak_mib: Some(mib) }
+        Phase {
+            frames: 4,
+            ms_per_frame: ms,
+            ms_std: 0.0,
+            gflop_per_frame: 1.0,
+            achieved_gflops: 1.0,
+            peak_mib: Some(mib),
+        }
     }
 
     pub(crate) fn result(model: &str, infer_ms: f64, train: Option<f64>, skipped: Option<&str>) -> ProbeResult {
@@ -372,24 +478,51 @@ pub(crate) mod tests {
 
     /// A benchmark record of these probe results on 2 CPU threads.
     pub(crate) fn bench_of(results: Vec<ProbeResult>) -> ModelsBench {
-        ModelsBench { device: "cpu".into(), threads: 2, matmul_gflops: 100.0, scenes: 1, stride: 1, seconds_per_phase: 1.0, results, failures: vec![] }
+        ModelsBench {
+            device: "cpu".into(),
+            threads: 2,
+            matmul_gflops: 100.0,
+            scenes: 1,
+            stride: 1,
+            seconds_per_phase: 1.0,
+            results,
+            failures: vec![],
+        }
     }
 
     #[test]
     fn the_ratio_table_keeps_every_caveat_and_marks_the_papers_estimates() {
         // GNS timed on the frames that fit only (a lower bound) and the ghost GNS's probe
         // failed: the obstacle set still gets the obstacle set's comparisons.
-        let bench = bench_of(vec![result("hgn", 10.0, Some(20.0), None), result("gns", 50.0, Some(100.0), Some("2 frames need 30 GiB"))]);
+        let bench = bench_of(vec![
+            result("hgn", 10.0, Some(20.0), None),
+            result("gns", 50.0, Some(100.0), Some("2 frames need 30 GiB")),
+        ]);
         let ratios = bench.ratios();
-        let training = ratios.iter().find(|r| r.what == "quick: training, gns / hgn").expect("the training ratio");
+        let training = ratios
+            .iter()
+            .find(|r| r.what == "quick: training, gns / hgn")
+            .expect("the training ratio");
         assert_eq!(training.value, Some(5.0));
-        assert_eq!(training.paper, 2.96, "the obstacle set's figure, not the no-obstacle set's 2.84");
+        assert_eq!(
+            training.paper, 2.96,
+            "the obstacle set's figure, not the no-obstacle set's 2.84"
+        );
         assert!(training.met_text().contains("lower bound"), "{}", training.met_text());
         let md = bench.markdown();
         assert!(md.contains("a lower bound"), "{md}");
-        let with_ghost = ModelsBench { results: vec![result("hgn", 10.0, Some(20.0), None), result("gns-ghost", 80.0, None, Some("would need 40 GiB"))], ..bench };
+        let with_ghost = ModelsBench {
+            results: vec![
+                result("hgn", 10.0, Some(20.0), None),
+                result("gns-ghost", 80.0, None, Some("would need 40 GiB")),
+            ],
+            ..bench
+        };
         let ghost = with_ghost.ratios();
-        let inference = ghost.iter().find(|r| r.what == "quick: inference, gns-ghost / hgn").expect("the ghost ratio");
+        let inference = ghost
+            .iter()
+            .find(|r| r.what == "quick: inference, gns-ghost / hgn")
+            .expect("the ghost ratio");
         assert_eq!(inference.paper_text(), "11.260 (estimated)");
         assert!(with_ghost.markdown().contains("n/a (would need 40 GiB)"));
     }

@@ -3,14 +3,14 @@
 
 pub mod accuracy;
 pub mod bench_models;
+pub mod figures;
 pub mod matmul;
 pub mod metrics;
 pub mod probe;
-pub mod figures;
+pub mod scaling;
+pub mod stability;
 pub mod study;
 pub mod tables;
-pub mod stability;
-pub mod scaling;
 
 /// The tests' small model: an HGN seconds train on, from a fixed seed.
 #[cfg(test)]

@@ -34,7 +34,10 @@ pub fn lagrangebench_mse(paper_mse: f64) -> f64 {
 /// MSE@h for each `h`: the mean of the per-frame `errors` (predicted frames, in order) over the
 /// first h; `None` unless more than h frames were predicted (LagrangeBench's `i < len`).
 pub fn horizon_mse(errors: &[f64], horizons: &[usize]) -> Vec<Option<f64>> {
-    horizons.iter().map(|&h| (h >= 1 && h < errors.len()).then(|| models::metrics::mean(&errors[..h]))).collect()
+    horizons
+        .iter()
+        .map(|&h| (h >= 1 && h < errors.len()).then(|| models::metrics::mean(&errors[..h])))
+        .collect()
 }
 
 /// The per-frame position errors of a rollout over `predicted` frames: those it reached, then
@@ -43,7 +46,14 @@ pub fn horizon_mse(errors: &[f64], horizons: &[usize]) -> Vec<Option<f64>> {
 /// blew up on its first predicted frame scores the stay baseline's errors.
 pub fn scored_errors(reached: &[f64], stay: &[f64], predicted: usize) -> Vec<f64> {
     let last = reached.last().copied().unwrap_or(0.0);
-    (0..predicted).map(|k| reached.get(k).copied().unwrap_or_else(|| last.max(stay.get(k).copied().unwrap_or(last)))).collect()
+    (0..predicted)
+        .map(|k| {
+            reached
+                .get(k)
+                .copied()
+                .unwrap_or_else(|| last.max(stay.get(k).copied().unwrap_or(last)))
+        })
+        .collect()
 }
 
 /// How rollouts rank: every survivor ahead of every diverged rollout, then by error. A model
@@ -90,7 +100,12 @@ pub fn kinetic_energy_error(rollout: &Rollout, truth: &EvalScene, given: usize, 
 /// masses, frame units; not LagrangeBench's kinetic energy).
 pub fn specific_kinetic_energy(now: &[f32], before: &[f32]) -> f64 {
     let n = (now.len() / 3).max(1) as f64;
-    0.5 * now.iter().zip(before).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / n
+    0.5 * now
+        .iter()
+        .zip(before)
+        .map(|(a, b)| ((a - b) as f64).powi(2))
+        .sum::<f64>()
+        / n
 }
 
 /// The 95% percentile-bootstrap interval of the mean of `values` (one per scene), from
@@ -101,7 +116,12 @@ pub fn bootstrap_interval(values: &[f64], resamples: usize) -> Option<(f64, f64)
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5eed);
     let mut means: Vec<f64> = (0..resamples.max(1))
-        .map(|_| (0..values.len()).map(|_| values[rng.random_range(0..values.len())]).sum::<f64>() / values.len() as f64)
+        .map(|_| {
+            (0..values.len())
+                .map(|_| values[rng.random_range(0..values.len())])
+                .sum::<f64>()
+                / values.len() as f64
+        })
         .collect();
     means.sort_by(f64::total_cmp);
     let at = |q: f64| means[((q * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
@@ -131,8 +151,14 @@ fn entropic_cost(x: &[[f32; 3]], y: &[[f32; 3]], epsilon: f64, iterations: usize
         top + v.iter().map(|z| (z - top).exp()).sum::<f64>().ln()
     };
     for _ in 0..iterations {
-        f = (0..n).into_par_iter().map(|i| -epsilon * softmin(&mut (0..m).map(|j| (g[j] - cost(i, j)) / epsilon + log_b))).collect();
-        g = (0..m).into_par_iter().map(|j| -epsilon * softmin(&mut (0..n).map(|i| (f[i] - cost(i, j)) / epsilon + log_a))).collect();
+        f = (0..n)
+            .into_par_iter()
+            .map(|i| -epsilon * softmin(&mut (0..m).map(|j| (g[j] - cost(i, j)) / epsilon + log_b)))
+            .collect();
+        g = (0..m)
+            .into_par_iter()
+            .map(|j| -epsilon * softmin(&mut (0..n).map(|i| (f[i] - cost(i, j)) / epsilon + log_a)))
+            .collect();
     }
     // At convergence the dual objective <f, a> + <g, b> is the entropic cost.
     f.iter().sum::<f64>() / n as f64 + g.iter().sum::<f64>() / m as f64
@@ -161,7 +187,14 @@ pub fn sinkhorn_divergence(x: &[[f32; 3]], y: &[[f32; 3]], epsilon: f64, max_poi
 /// frame the rollout reached (LagrangeBench's frames; our fixed `epsilon`).
 pub fn strided_sinkhorn(rollout: &Rollout, truth: &EvalScene, given: usize, epsilon: f64, max_points: usize) -> f64 {
     let values: Vec<f64> = strided_frames(given, rollout.frames, LAGRANGEBENCH_STRIDE)
-        .map(|t| sinkhorn_divergence(&dataset::triples(rollout.frame(t)), &dataset::triples(truth.frame(t)), epsilon, max_points))
+        .map(|t| {
+            sinkhorn_divergence(
+                &dataset::triples(rollout.frame(t)),
+                &dataset::triples(truth.frame(t)),
+                epsilon,
+                max_points,
+            )
+        })
         .collect();
     models::metrics::mean(&values)
 }
@@ -175,7 +208,11 @@ mod tests {
         (0..n)
             .map(|i| {
                 let h = |b: f32| ((i as f32 + 1.0) * b).fract();
-                [0.4 + 0.1 * h(0.754877), 0.4 + 0.1 * h(0.569840), 0.4 + 0.1 * h(0.438202)]
+                [
+                    0.4 + 0.1 * h(0.754877),
+                    0.4 + 0.1 * h(0.569840),
+                    0.4 + 0.1 * h(0.438202),
+                ]
             })
             .collect()
     }
@@ -189,7 +226,10 @@ mod tests {
         let s = sinkhorn_divergence(&x, &y, 1e-5, 500);
         let shift2 = (d[0] * d[0] + d[1] * d[1]) as f64;
         assert!((s - shift2).abs() < 0.1 * shift2, "{s} vs {shift2}");
-        assert!((sinkhorn_divergence(&y, &x, 1e-5, 500) - s).abs() < 1e-3 * s, "symmetric");
+        assert!(
+            (sinkhorn_divergence(&y, &x, 1e-5, 500) - s).abs() < 1e-3 * s,
+            "symmetric"
+        );
         // A permutation of the same points is the same cloud.
         let mut z = x.clone();
         z.reverse();
@@ -227,7 +267,13 @@ mod tests {
             })
             .collect();
         let p = scene(pred);
-        let r = Rollout { positions: p.positions.clone(), frames: 24, particles: 2, step_seconds: vec![], blow_up: None };
+        let r = Rollout {
+            positions: p.positions.clone(),
+            frames: 24,
+            particles: 2,
+            step_seconds: vec![],
+            blow_up: None,
+        };
         // The paper's per-frame MSE sums over x, y, z: (0.01 k)^2; LagrangeBench's is a third.
         let paper = models::metrics::position_errors(&r, &truth, 2);
         assert_eq!(paper.len(), 22);
@@ -257,14 +303,29 @@ mod tests {
         let reached = [0.1, 0.2, 0.3];
         let stay = [0.05, 0.1, 0.2, 0.4, 0.8, 1.6];
         let scored = scored_errors(&reached, &stay, 6);
-        assert_eq!(scored, vec![0.1, 0.2, 0.3, 0.4, 0.8, 1.6], "the larger of its last error and the stay baseline's");
+        assert_eq!(
+            scored,
+            vec![0.1, 0.2, 0.3, 0.4, 0.8, 1.6],
+            "the larger of its last error and the stay baseline's"
+        );
         assert_eq!(scored_errors(&[0.5], &[0.1, 0.2, 0.9], 3), vec![0.5, 0.5, 0.9]);
-        assert_eq!(scored_errors(&[], &[0.1, 0.2], 2), vec![0.1, 0.2], "blew up at once: the stay baseline's");
+        assert_eq!(
+            scored_errors(&[], &[0.1, 0.2], 2),
+            vec![0.1, 0.2],
+            "blew up at once: the stay baseline's"
+        );
         // A stable model with a higher error on every frame still ranks ahead.
-        let diverged = RolloutScore { diverged: 1, mse: models::metrics::mean(&scored) };
+        let diverged = RolloutScore {
+            diverged: 1,
+            mse: models::metrics::mean(&scored),
+        };
         let stable = RolloutScore { diverged: 0, mse: 10.0 };
         assert_eq!(stable.rank(&diverged), Ordering::Less);
-        assert_eq!(RolloutScore { diverged: 0, mse: 1.0 }.rank(&stable), Ordering::Less, "then by error");
+        assert_eq!(
+            RolloutScore { diverged: 0, mse: 1.0 }.rank(&stable),
+            Ordering::Less,
+            "then by error"
+        );
     }
 
     #[test]
@@ -272,7 +333,10 @@ mod tests {
         let v = [1.0, 2.0, 3.0, 4.0, 10.0];
         let (lo, hi) = bootstrap_interval(&v, 2000).unwrap();
         assert!(lo < 4.0 && 4.0 < hi, "the mean 4 lies inside ({lo}, {hi})");
-        assert!(lo >= 1.0 && hi <= 10.0, "a mean of resampled values stays within their range");
+        assert!(
+            lo >= 1.0 && hi <= 10.0,
+            "a mean of resampled values stays within their range"
+        );
         assert_eq!(bootstrap_interval(&[3.0, 3.0, 3.0], 100), Some((3.0, 3.0)));
         assert_eq!(bootstrap_interval(&[3.0], 100), None, "no interval from one scene");
         assert_eq!(quantile(&v, 0.5), Some(3.0));

@@ -8,11 +8,11 @@ use std::path::Path;
 use std::time::Instant;
 
 use dataset::{Manifest, Scene};
-use models::metrics::true_accelerations;
-use models::train::adam::Adam;
 use models::memory::{self, Pass, PeakMeter};
 use models::metrics::EvalScene;
-use models::train::{fit_to_dataset, update, UpdateSettings};
+use models::metrics::true_accelerations;
+use models::train::adam::Adam;
+use models::train::{UpdateSettings, fit_to_dataset, update};
 use models::{Device, History, LearnedSimulator, ModelConfig, Normaliser};
 use serde::{Deserialize, Serialize};
 
@@ -69,10 +69,19 @@ pub struct ProbeOptions {
 /// (scene, frame) pairs to time: every `stride`-th predictable frame of each scene, taken
 /// round the scenes (each scene's first frame, then each one's second, ...).
 fn schedule(scenes: &[EvalScene], m: usize, stride: usize) -> Vec<(usize, usize)> {
-    let per_scene: Vec<Vec<usize>> =
-        scenes.iter().map(|s| (m..s.frames.saturating_sub(1)).step_by(stride.max(1)).collect()).collect();
+    let per_scene: Vec<Vec<usize>> = scenes
+        .iter()
+        .map(|s| (m..s.frames.saturating_sub(1)).step_by(stride.max(1)).collect())
+        .collect();
     let rounds = per_scene.iter().map(Vec::len).max().unwrap_or(0);
-    (0..rounds).flat_map(|r| per_scene.iter().enumerate().filter_map(move |(i, f)| f.get(r).map(|&t| (i, t)))).collect()
+    (0..rounds)
+        .flat_map(|r| {
+            per_scene
+                .iter()
+                .enumerate()
+                .filter_map(move |(i, f)| f.get(r).map(|&t| (i, t)))
+        })
+        .collect()
 }
 
 fn out_of_time(spent_ms: &[f64], opts: &ProbeOptions) -> bool {
@@ -122,7 +131,11 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
     let manifest = Manifest::read(dataset_dir)?;
     let config = fit_to_dataset(config, &manifest);
     let load = |paths: &[std::path::PathBuf]| -> Result<Vec<_>, ProbeError> {
-        paths.iter().take(opts.scenes).map(|p| Ok(EvalScene::of(Scene::read(&dataset_dir.join(p))?))).collect()
+        paths
+            .iter()
+            .take(opts.scenes)
+            .map(|p| Ok(EvalScene::of(Scene::read(&dataset_dir.join(p))?)))
+            .collect()
     };
     let (valid, train) = (load(&manifest.valid)?, load(&manifest.train)?);
     if valid.is_empty() {
@@ -134,8 +147,15 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
 
     let limit = memory::default_limit_gib();
     let on_cpu = opts.device == Device::Cpu;
-    let inference_estimate = if on_cpu { memory::estimate_densest_frame(&model, &valid[0], Pass::Inference) } else { None };
-    let mut inference_skipped = Skipped { count: 0, largest_gib: 0.0 };
+    let inference_estimate = if on_cpu {
+        memory::estimate_densest_frame(&model, &valid[0], Pass::Inference)
+    } else {
+        None
+    };
+    let mut inference_skipped = Skipped {
+        count: 0,
+        largest_gib: 0.0,
+    };
     let mut warmed_up = false;
     let meter = peak_meter(opts.device);
     let (mut times, mut particles, mut nodes, mut edges) = (Vec::new(), 0.0, 0.0, 0.0);
@@ -151,7 +171,11 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
             if !inference_skipped.admits(inference_estimate.as_ref(), &p, limit) {
                 continue;
             }
-            (particles, nodes, edges) = (particles + scene.particles as f64, nodes + p.nodes() as f64, edges + p.edges() as f64);
+            (particles, nodes, edges) = (
+                particles + scene.particles as f64,
+                nodes + p.nodes() as f64,
+                edges + p.edges() as f64,
+            );
             drop(p);
             memory::trim_heap(); // as in training, below
             if !warmed_up {
@@ -173,7 +197,11 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
 
     let (mut training, mut training_skipped, mut training_estimate_gib) = (None, None, None);
     if opts.train && !train.is_empty() {
-        let estimate = if opts.device == Device::Cpu { memory::estimate_densest_frame(&model, &train[0], Pass::Training { checkpoint: false }) } else { None };
+        let estimate = if opts.device == Device::Cpu {
+            memory::estimate_densest_frame(&model, &train[0], Pass::Training { checkpoint: false })
+        } else {
+            None
+        };
         training_estimate_gib = estimate.as_ref().map(|e| e.predicted_gib());
         let (phase, skipped) = time_training(&model, &train, opts, estimate.as_ref(), limit);
         training_skipped = skipped.note(phase.as_ref().map_or(0, |p| p.frames), limit);
@@ -206,7 +234,12 @@ struct Skipped {
 impl Skipped {
     /// Whether the frame prepared as `p` fits `limit_gib` by the estimate (always, without one);
     /// counts it when not.
-    fn admits(&mut self, estimate: Option<&memory::MemoryEstimate>, p: &models::simulator::Prepared, limit_gib: f64) -> bool {
+    fn admits(
+        &mut self,
+        estimate: Option<&memory::MemoryEstimate>,
+        p: &models::simulator::Prepared,
+        limit_gib: f64,
+    ) -> bool {
         let Some(e) = estimate else { return true };
         let gib = e.gib_at(p.nodes(), p.edges());
         if gib <= limit_gib {
@@ -240,7 +273,10 @@ fn time_training(
 ) -> (Option<Phase>, Skipped) {
     let m = model.config.history;
     let mut adam = Adam::new(&model.vs);
-    let mut skipped = Skipped { count: 0, largest_gib: 0.0 };
+    let mut skipped = Skipped {
+        count: 0,
+        largest_gib: 0.0,
+    };
     models::fcn::take_flops();
     let meter = peak_meter(opts.device);
     let mut times = Vec::new();
@@ -263,8 +299,20 @@ fn time_training(
             // (see models::runtime), and blocks of other sizes would otherwise pile up.
             memory::trim_heap();
             let start = Instant::now();
-            let settings = UpdateSettings { origin: [0.0; 3], learning_rate: 1e-4, checkpoint: false };
-            update(model, &mut adam, &scene.statics, ghosts.as_ref(), &history, &target, settings);
+            let settings = UpdateSettings {
+                origin: [0.0; 3],
+                learning_rate: 1e-4,
+                checkpoint: false,
+            };
+            update(
+                model,
+                &mut adam,
+                &scene.statics,
+                ghosts.as_ref(),
+                &history,
+                &target,
+                settings,
+            );
             sync(opts.device);
             times.push(start.elapsed().as_secs_f64() * 1e3);
         }

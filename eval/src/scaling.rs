@@ -7,9 +7,9 @@
 use std::collections::HashSet;
 use std::time::Instant;
 
-use models::features::{History, SceneStatics};
-use models::memory::{check_inference, PeakMeter};
 use models::LearnedSimulator;
+use models::features::{History, SceneStatics};
+use models::memory::{PeakMeter, check_inference};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
@@ -29,22 +29,35 @@ pub fn cloud(particles: usize, extent: f32, m: usize, seed: u64) -> (SceneStatic
     let per_group = per_side.pow(3);
     let groups = particles.div_ceil(per_group);
     let slots = ((extent / SLOT).floor() as u64).max(1);
-    assert!(groups as u64 <= slots.pow(3), "{particles} particles do not fit in a domain of side {extent}");
+    assert!(
+        groups as u64 <= slots.pow(3),
+        "{particles} particles do not fit in a domain of side {extent}"
+    );
     let mut taken = HashSet::new();
     let mut start: Vec<[f32; 3]> = Vec::with_capacity(particles);
     let mut types = Vec::with_capacity(particles);
     while start.len() < particles {
-        let slot = [rng.random_range(0..slots), rng.random_range(0..slots), rng.random_range(0..slots)];
+        let slot = [
+            rng.random_range(0..slots),
+            rng.random_range(0..slots),
+            rng.random_range(0..slots),
+        ];
         if !taken.insert(slot) {
             continue;
         }
         let material = rng.random_range(0..3i64);
         let corner = slot.map(|s| s as f32 * SLOT + (SLOT - GROUP) / 2.0);
-        for (i, j, k) in (0..per_side).flat_map(|i| (0..per_side).flat_map(move |j| (0..per_side).map(move |k| (i, j, k)))) {
+        for (i, j, k) in
+            (0..per_side).flat_map(|i| (0..per_side).flat_map(move |j| (0..per_side).map(move |k| (i, j, k))))
+        {
             if start.len() == particles {
                 break;
             }
-            start.push([corner[0] + (i as f32 + 0.5) * SPACING, corner[1] + (j as f32 + 0.5) * SPACING, corner[2] + (k as f32 + 0.5) * SPACING]);
+            start.push([
+                corner[0] + (i as f32 + 0.5) * SPACING,
+                corner[1] + (j as f32 + 0.5) * SPACING,
+                corner[2] + (k as f32 + 0.5) * SPACING,
+            ]);
             types.push(material);
         }
     }
@@ -105,7 +118,9 @@ pub fn time_point(
     };
     // Before building the graph: a skipped size may not even fit in memory.
     if let Some(s) = predicted_seconds.filter(|&s| s > max_seconds) {
-        point.note = Some(format!("skipped: the last size predicts {s:.0} s a frame, over the {max_seconds:.0} s budget"));
+        point.note = Some(format!(
+            "skipped: the last size predicts {s:.0} s a frame, over the {max_seconds:.0} s budget"
+        ));
         return point;
     }
     let ghosts = model.ghost_selector(statics);
@@ -133,12 +148,19 @@ pub fn time_point(
 
 /// Least-squares slope of log y against log x: the exponent of y ~ x^k.
 pub fn log_log_slope(points: &[(f64, f64)]) -> Option<f64> {
-    let p: Vec<(f64, f64)> = points.iter().filter(|(x, y)| *x > 0.0 && *y > 0.0).map(|(x, y)| (x.ln(), y.ln())).collect();
+    let p: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|(x, y)| *x > 0.0 && *y > 0.0)
+        .map(|(x, y)| (x.ln(), y.ln()))
+        .collect();
     if p.len() < 2 {
         return None;
     }
     let n = p.len() as f64;
-    let (mx, my) = (p.iter().map(|q| q.0).sum::<f64>() / n, p.iter().map(|q| q.1).sum::<f64>() / n);
+    let (mx, my) = (
+        p.iter().map(|q| q.0).sum::<f64>() / n,
+        p.iter().map(|q| q.1).sum::<f64>() / n,
+    );
     let sxx: f64 = p.iter().map(|q| (q.0 - mx).powi(2)).sum();
     (sxx > 0.0).then(|| p.iter().map(|q| (q.0 - mx) * (q.1 - my)).sum::<f64>() / sxx)
 }
@@ -155,6 +177,9 @@ mod tests {
         // Falling: every particle lower in the last frame, by g t^2 / 2.
         let drop = frames[0][1] - frames[5][1];
         assert!((drop - 0.5 * GRAVITY * 25.0).abs() < 1e-6);
-        assert_eq!(log_log_slope(&[(1.0, 3.0), (10.0, 30.0), (100.0, 300.0)]).map(|s| (s * 1e6).round() / 1e6), Some(1.0));
+        assert_eq!(
+            log_log_slope(&[(1.0, 3.0), (10.0, 30.0), (100.0, 300.0)]).map(|s| (s * 1e6).round() / 1e6),
+            Some(1.0)
+        );
     }
 }

@@ -3,13 +3,13 @@
 //! particle, none at all, far from the origin). Each case ends as survived or diverged at frame
 //! N, with the drift of kinetic energy and of the cloud's extent; none may crash the harness.
 
-use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use dataset::triples;
+use models::LearnedSimulator;
 use models::features::SceneStatics;
 use models::metrics::EvalScene;
-use models::rollout::{rollout, BlowUpLimits};
-use models::LearnedSimulator;
+use models::rollout::{BlowUpLimits, rollout};
 use serde::{Deserialize, Serialize};
 
 use crate::metrics::specific_kinetic_energy;
@@ -86,11 +86,19 @@ pub fn run_case(model: &LearnedSimulator, case: &Case) -> Outcome {
         ms_per_frame: 0.0,
     };
     let initial: Vec<&[f32]> = case.initial.iter().map(|f| f.as_slice()).collect();
-    let r = match catch_unwind(AssertUnwindSafe(|| rollout(model, &case.statics, &initial, case.frames, BlowUpLimits::default()))) {
+    let r = match catch_unwind(AssertUnwindSafe(|| {
+        rollout(model, &case.statics, &initial, case.frames, BlowUpLimits::default())
+    })) {
         Ok(r) => r,
         Err(panic) => {
-            let message = panic.downcast_ref::<String>().cloned().or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()));
-            return Outcome { reason: Some(format!("panicked: {}", message.unwrap_or_default())), ..base };
+            let message = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()));
+            return Outcome {
+                reason: Some(format!("panicked: {}", message.unwrap_or_default())),
+                ..base
+            };
         }
     };
     let given = initial.len();
@@ -98,7 +106,10 @@ pub fn run_case(model: &LearnedSimulator, case: &Case) -> Outcome {
     let ke = |t: usize| (particles > 0 && t >= 1).then(|| specific_kinetic_energy(r.frame(t), r.frame(t - 1)));
     // No drift without a predicted frame after the first one (a blow-up at once).
     let (kinetic_energy_drift, extent_drift) = if last > first {
-        (relative(ke(last), ke(first)), relative(diagonal(r.frame(last)), diagonal(r.frame(first))))
+        (
+            relative(ke(last), ke(first)),
+            relative(diagonal(r.frame(last)), diagonal(r.frame(first))),
+        )
     } else {
         (None, None)
     };
@@ -141,7 +152,12 @@ fn bounds(frame: &[f32]) -> ([f32; 3], [f32; 3]) {
 pub fn cases(scene: &EvalScene, large: Option<&EvalScene>, m: usize, frames: usize, long_frames: usize) -> Vec<Case> {
     let start = window(scene, m);
     let statics = || scene.statics.clone();
-    let mut out = vec![Case { name: format!("long rollout ({long_frames} frames)"), statics: statics(), initial: start.clone(), frames: long_frames }];
+    let mut out = vec![Case {
+        name: format!("long rollout ({long_frames} frames)"),
+        statics: statics(),
+        initial: start.clone(),
+        frames: long_frames,
+    }];
     if let Some(large) = large {
         out.push(Case {
             name: format!("10x particles ({})", large.particles),
@@ -158,7 +174,12 @@ pub fn cases(scene: &EvalScene, large: Option<&EvalScene>, m: usize, frames: usi
         p[0] += dmin[0] + eps - lo[0];
         p[1] += dmin[1] + eps - lo[1];
     });
-    out.push(Case { name: "packed against walls".into(), statics: statics(), initial: walls, frames });
+    out.push(Case {
+        name: "packed against walls".into(),
+        statics: statics(),
+        initial: walls,
+        frames,
+    });
     // On an obstacle: the cloud's lowest point set on the highest upward-facing obstacle cell.
     let top = scene
         .statics
@@ -178,7 +199,12 @@ pub fn cases(scene: &EvalScene, large: Option<&EvalScene>, m: usize, frames: usi
             p[1] += top[1] + eps - lo[1];
             p[2] += top[2] - centre[1];
         });
-        out.push(Case { name: "packed on an obstacle".into(), statics: statics(), initial: on, frames });
+        out.push(Case {
+            name: "packed on an obstacle".into(),
+            statics: statics(),
+            initial: on,
+            frames,
+        });
     }
     // Fast: 0.03 of the domain per frame sideways (~1.8 m/s) on top of the motion, 5x the
     // quick set's typical speed.
@@ -188,13 +214,28 @@ pub fn cases(scene: &EvalScene, large: Option<&EvalScene>, m: usize, frames: usi
         p[0] += 0.03 * dt;
         p[2] -= 0.02 * dt;
     });
-    out.push(Case { name: "high initial speed".into(), statics: statics(), initial: fast, frames });
+    out.push(Case {
+        name: "high initial speed".into(),
+        statics: statics(),
+        initial: fast,
+        frames,
+    });
     let mut single_statics = statics();
     single_statics.types.truncate(1);
-    out.push(Case { name: "single particle".into(), statics: single_statics, initial: start.iter().map(|f| f[..3].to_vec()).collect(), frames });
+    out.push(Case {
+        name: "single particle".into(),
+        statics: single_statics,
+        initial: start.iter().map(|f| f[..3].to_vec()).collect(),
+        frames,
+    });
     let mut empty_statics = statics();
     empty_statics.types.clear();
-    out.push(Case { name: "empty scene".into(), statics: empty_statics, initial: vec![Vec::new(); m + 1], frames });
+    out.push(Case {
+        name: "empty scene".into(),
+        statics: empty_statics,
+        initial: vec![Vec::new(); m + 1],
+        frames,
+    });
     // Far away: everything moved by a whole number of MPM cells (the normal grid's too).
     let shift_cells = [6400i32, -3200, 12800];
     let cell = scene.statics.normal_grid.cell_size;
@@ -204,13 +245,29 @@ pub fn cases(scene: &EvalScene, large: Option<&EvalScene>, m: usize, frames: usi
     far_statics.domain_max = std::array::from_fn(|k| far_statics.domain_max[k] + shift[k]);
     far_statics.normal_grid = dataset::NormalGrid::from_cells(
         cell,
-        scene.statics.normal_grid.cells.iter().map(|c| std::array::from_fn(|k| c[k] + shift_cells[k])).collect(),
+        scene
+            .statics
+            .normal_grid
+            .cells
+            .iter()
+            .map(|c| std::array::from_fn(|k| c[k] + shift_cells[k]))
+            .collect(),
         scene.statics.normal_grid.normals.clone(),
     );
-    far_statics.obstacle_surface = scene.statics.obstacle_surface.iter().map(|p| std::array::from_fn(|k| p[k] + shift[k])).collect();
+    far_statics.obstacle_surface = scene
+        .statics
+        .obstacle_surface
+        .iter()
+        .map(|p| std::array::from_fn(|k| p[k] + shift[k]))
+        .collect();
     let mut far = start.clone();
     map_points(&mut far, |_, _, p| (0..3).for_each(|k| p[k] += shift[k]));
-    out.push(Case { name: format!("far from the origin (+{shift:?})"), statics: far_statics, initial: far, frames });
+    out.push(Case {
+        name: format!("far from the origin (+{shift:?})"),
+        statics: far_statics,
+        initial: far,
+        frames,
+    });
     out
 }
 
@@ -227,10 +284,18 @@ mod tests {
         let s = EvalScene::of(scene);
         let cases = cases(&s, None, 3, 8, 20);
         let names: Vec<&str> = cases.iter().map(|c| c.name.as_str()).collect();
-        assert!(names.contains(&"empty scene") && names.contains(&"single particle"), "{names:?}");
+        assert!(
+            names.contains(&"empty scene") && names.contains(&"single particle"),
+            "{names:?}"
+        );
         for c in &cases {
             let o = run_case(&model, c);
-            assert!(o.reason.is_none() || o.diverged_at.is_some(), "{}: {}", c.name, o.verdict());
+            assert!(
+                o.reason.is_none() || o.diverged_at.is_some(),
+                "{}: {}",
+                c.name,
+                o.verdict()
+            );
             assert!(o.frames_reached >= 4, "{}: the given frames are kept", c.name);
             if c.name == "empty scene" {
                 assert_eq!((o.particles, o.verdict().as_str()), (0, "survived"));

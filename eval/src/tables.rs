@@ -51,7 +51,10 @@ pub struct TableBuilder {
 
 impl TableBuilder {
     pub fn new(names: &[&str]) -> TableBuilder {
-        TableBuilder { names: names.iter().map(|s| s.to_string()).collect(), rows: Vec::new() }
+        TableBuilder {
+            names: names.iter().map(|s| s.to_string()).collect(),
+            rows: Vec::new(),
+        }
     }
 
     pub fn row(&mut self, cells: Vec<Cell>) {
@@ -80,7 +83,10 @@ impl TableBuilder {
                     .collect();
                 Column::new(name.into(), v)
             } else if count {
-                let v: Vec<Option<u64>> = cells.iter().map(|c| if let Cell::Count(v) = c { *v } else { None }).collect();
+                let v: Vec<Option<u64>> = cells
+                    .iter()
+                    .map(|c| if let Cell::Count(v) = c { *v } else { None })
+                    .collect();
                 Column::new(name.into(), v)
             } else {
                 let v: Vec<Option<f64>> = cells
@@ -117,14 +123,21 @@ pub fn number(v: f64) -> String {
     } else if a >= 100.0 {
         format!("{v:.1}")
     } else {
-        format!("{v:.4}").trim_end_matches('0').trim_end_matches('.').to_string()
+        format!("{v:.4}")
+            .trim_end_matches('0')
+            .trim_end_matches('.')
+            .to_string()
     }
 }
 
 /// The DataFrame as a markdown table.
 pub fn markdown(df: &DataFrame) -> String {
     let names = df.get_column_names();
-    let mut s = format!("| {} |\n|{}\n", names.iter().map(|n| n.as_str()).collect::<Vec<_>>().join(" | "), "---|".repeat(names.len()));
+    let mut s = format!(
+        "| {} |\n|{}\n",
+        names.iter().map(|n| n.as_str()).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(names.len())
+    );
     for i in 0..df.height() {
         let cells: Vec<String> = df
             .columns()
@@ -164,7 +177,10 @@ mod tests {
         t.row(vec!["gns".into(), Cell::Number(None), Cell::Count(None)]);
         let dir = tempfile::tempdir().unwrap();
         let md = write(t.build().unwrap(), dir.path(), "timing").unwrap();
-        assert_eq!(md, "| model | ms | frames |\n|---|---|---|\n| hgn | 110.9 | 17 |\n| gns | - | - |\n");
+        assert_eq!(
+            md,
+            "| model | ms | frames |\n|---|---|---|\n| hgn | 110.9 | 17 |\n| gns | - | - |\n"
+        );
         let back = CsvReadOptions::default()
             .try_into_reader_with_file_path(Some(dir.path().join("timing.csv")))
             .unwrap()

@@ -44,19 +44,29 @@ pub struct BenchOptions {
     pub workers: usize,
 }
 
-pub fn bench_generator(paper: &DatasetConfig, opts: &BenchOptions, mut log: impl FnMut(&str)) -> Result<GeneratorBench> {
+pub fn bench_generator(
+    paper: &DatasetConfig,
+    opts: &BenchOptions,
+    mut log: impl FnMut(&str),
+) -> Result<GeneratorBench> {
     // Compile (or load from the offline cache) before timing anything.
     warm_up(paper)?;
     let mut cases = Vec::new();
     let large = format!("{}x groups", opts.large_factor);
-    for (name, factor, frames) in [("paper-size", 1, opts.frames_small), (large.as_str(), opts.large_factor, opts.frames_large)] {
+    for (name, factor, frames) in [
+        ("paper-size", 1, opts.frames_small),
+        (large.as_str(), opts.large_factor, opts.frames_large),
+    ] {
         let mut config = paper.clone();
         config.scene.groups *= factor;
         config.frames = frames;
         let (mut cpu, mut wall, mut particles, mut substeps) = (0.0, 0.0, 0usize, 0u64);
         let mut particle_substeps = 0.0;
         for index in 0..opts.scenes as u32 {
-            let id = SceneId { split: dataset::Split::Test, index: 1000 + index };
+            let id = SceneId {
+                split: dataset::Split::Test,
+                index: 1000 + index,
+            };
             let spec = sample_scene(&config, id, &mut scene_rng(config.seed, id))?;
             let (c0, t0) = (process_cpu_seconds(), std::time::Instant::now());
             let traj = simulate(&config, &spec, |_| {})?;
@@ -105,7 +115,10 @@ pub fn bench_generator(paper: &DatasetConfig, opts: &BenchOptions, mut log: impl
 fn warm_up(config: &DatasetConfig) -> Result<()> {
     let mut c = config.clone();
     c.frames = 2;
-    let id = SceneId { split: dataset::Split::Test, index: 999 };
+    let id = SceneId {
+        split: dataset::Split::Test,
+        index: 999,
+    };
     let spec = sample_scene(&c, id, &mut scene_rng(c.seed, id))?;
     simulate(&c, &spec, |_| {})?;
     Ok(())
@@ -119,8 +132,15 @@ impl GeneratorBench {
         for c in &self.cases {
             s += &format!(
                 "| {} | {} | {:.0} | {} x {} | {:.3} | {:.3} | {:.1} | {:.3} |\n",
-                c.name, c.groups, c.mean_particles, c.scenes, c.frames_per_scene, c.cpu_seconds_per_frame,
-                c.wall_seconds_per_frame, c.mean_substeps, c.microseconds_per_particle_substep
+                c.name,
+                c.groups,
+                c.mean_particles,
+                c.scenes,
+                c.frames_per_scene,
+                c.cpu_seconds_per_frame,
+                c.wall_seconds_per_frame,
+                c.mean_substeps,
+                c.microseconds_per_particle_substep
             );
         }
         s += &format!(

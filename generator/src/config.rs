@@ -125,7 +125,12 @@ impl Default for Materials {
         let base = MaterialParams::default();
         Materials {
             // Bulk modulus K = E / (3 (1 - 2 nu)) = 1e5 Pa: sound speed 10 m/s, weakly compressible.
-            water: MaterialParams { density: 1000.0, youngs_modulus: 1.8e5, poisson_ratio: 0.2, ..base },
+            water: MaterialParams {
+                density: 1000.0,
+                youngs_modulus: 1.8e5,
+                poisson_ratio: 0.2,
+                ..base
+            },
             // Klar et al. 2016.
             sand: MaterialParams {
                 density: 2200.0,
@@ -154,7 +159,11 @@ impl Default for Materials {
 impl Materials {
     /// Each material with its parameters, in `Material::ALL`'s order.
     pub fn each(&self) -> [(Material, &MaterialParams); 3] {
-        [(Material::Water, &self.water), (Material::Sand, &self.sand), (Material::Snow, &self.snow)]
+        [
+            (Material::Water, &self.water),
+            (Material::Sand, &self.sand),
+            (Material::Snow, &self.snow),
+        ]
     }
 
     /// A boundary friction coefficient must be a finite number >= 0 (the solver's Coulomb law
@@ -163,7 +172,10 @@ impl Materials {
         for (m, p) in self.each() {
             let mu = p.boundary_friction();
             if !(mu.is_finite() && mu >= 0.0) {
-                return Err(format!("materials.{}.boundary_friction must be finite and >= 0, got {mu}", m.name()));
+                return Err(format!(
+                    "materials.{}.boundary_friction must be finite and >= 0, got {mu}",
+                    m.name()
+                ));
             }
         }
         Ok(())
@@ -190,20 +202,38 @@ impl DatasetConfig {
         let s = &self.scene;
         let checks = [
             (self.frames >= 2, "frames must be at least 2".to_string()),
-            (self.solver.grid_resolution >= 8, "solver.grid_resolution must be at least 8".into()),
-            (self.solver.cfl > 0.0 && self.solver.cfl <= 1.0, "solver.cfl must be in (0, 1]".into()),
+            (
+                self.solver.grid_resolution >= 8,
+                "solver.grid_resolution must be at least 8".into(),
+            ),
+            (
+                self.solver.cfl > 0.0 && self.solver.cfl <= 1.0,
+                "solver.cfl must be in (0, 1]".into(),
+            ),
             (self.solver.frame_dt > 0.0, "solver.frame_dt must be positive".into()),
             (s.groups >= 1, "scene.groups must be at least 1".into()),
-            (s.group_size > 0.0 && s.group_size < 1.0, "scene.group_size must be in (0, 1)".into()),
+            (
+                s.group_size > 0.0 && s.group_size < 1.0,
+                "scene.group_size must be in (0, 1)".into(),
+            ),
             (
                 s.obstacle_size[0] > 0.0 && s.obstacle_size[0] <= s.obstacle_size[1] && s.obstacle_size[1] < 1.0,
-                format!("scene.obstacle_size must be [min, max] with 0 < min <= max < 1, got {:?}", s.obstacle_size),
+                format!(
+                    "scene.obstacle_size must be [min, max] with 0 < min <= max < 1, got {:?}",
+                    s.obstacle_size
+                ),
             ),
             (
                 [1, 8, 27, 64].contains(&s.particles_per_cell),
-                format!("scene.particles_per_cell must be a cube (1, 8, 27, 64), got {}", s.particles_per_cell),
+                format!(
+                    "scene.particles_per_cell must be a cube (1, 8, 27, 64), got {}",
+                    s.particles_per_cell
+                ),
             ),
-            ((0.0..0.5).contains(&s.jitter), "scene.jitter must be in [0, 0.5)".into()),
+            (
+                (0.0..0.5).contains(&s.jitter),
+                "scene.jitter must be in [0, 0.5)".into(),
+            ),
             (s.max_tries >= 1, "scene.max_tries must be at least 1".into()),
         ];
         if let Some((_, message)) = checks.into_iter().find(|(ok, _)| !ok) {
@@ -252,7 +282,9 @@ impl std::fmt::Display for SceneId {
 impl std::str::FromStr for SceneId {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let (split, index) = s.split_once('/').ok_or_else(|| format!("scene id {s:?} is not <split>/<index>"))?;
+        let (split, index) = s
+            .split_once('/')
+            .ok_or_else(|| format!("scene id {s:?} is not <split>/<index>"))?;
         let split = Split::parse(split).ok_or_else(|| format!("unknown split {split:?} in {s:?}"))?;
         let index = index.parse().map_err(|_| format!("bad scene index in {s:?}"))?;
         Ok(SceneId { split, index })
@@ -303,7 +335,13 @@ mod tests {
     #[test]
     fn scene_ids_round_trip_through_text() {
         let id: SceneId = "valid/7".parse().unwrap();
-        assert_eq!(id, SceneId { split: Split::Valid, index: 7 });
+        assert_eq!(
+            id,
+            SceneId {
+                split: Split::Valid,
+                index: 7
+            }
+        );
         assert_eq!(id.to_string(), "valid/7");
         assert!("nope/1".parse::<SceneId>().is_err());
     }

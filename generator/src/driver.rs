@@ -80,7 +80,9 @@ fn site_packages() -> PathBuf {
             let lib = PathBuf::from(venv).join("lib");
             std::fs::read_dir(&lib)
                 .ok()
-                .and_then(|mut it| it.find_map(|e| e.ok().filter(|e| e.file_name().to_string_lossy().starts_with("python"))))
+                .and_then(|mut it| {
+                    it.find_map(|e| e.ok().filter(|e| e.file_name().to_string_lossy().starts_with("python")))
+                })
                 .map(|e| e.path().join("site-packages"))
                 .unwrap_or(lib)
         }
@@ -99,7 +101,8 @@ fn import_solver_module(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
     }
     site.call_method1("addsitedir", (sp.to_string_lossy().to_string(),))?;
     let sys = py.import("sys")?;
-    sys.getattr("path")?.call_method1("insert", (0, python_dir().to_string_lossy().to_string()))?;
+    sys.getattr("path")?
+        .call_method1("insert", (0, python_dir().to_string_lossy().to_string()))?;
     let module = py.import("hgbench_mpm")?;
     let cache = cache_dir();
     std::fs::create_dir_all(&cache).ok();
@@ -147,7 +150,15 @@ struct ConstraintArrays {
 }
 
 fn constraint_arrays(spec: &SceneSpec) -> ConstraintArrays {
-    let mut c = ConstraintArrays { start: vec![], count: vec![], bound: vec![], kind: vec![], a: vec![], b: vec![], s: vec![] };
+    let mut c = ConstraintArrays {
+        start: vec![],
+        count: vec![],
+        bound: vec![],
+        kind: vec![],
+        a: vec![],
+        b: vec![],
+        s: vec![],
+    };
     for solid in &spec.obstacles {
         c.start.push(c.kind.len() as i32);
         c.count.push(solid.constraints.len() as i32);
@@ -201,7 +212,9 @@ pub fn svd_accuracy(samples: usize) -> Result<Vec<(String, SvdErrors)>, SolverEr
         let e = |err| py_err(py, err);
         let svd = py.import("hgbench_svd").map_err(e)?;
         let cases = svd.call_method1("accuracy", (samples,)).map_err(e)?;
-        let cases = cases.cast::<PyDict>().map_err(|err| SolverError::Python(err.to_string()))?;
+        let cases = cases
+            .cast::<PyDict>()
+            .map_err(|err| SolverError::Python(err.to_string()))?;
         let mut out = Vec::new();
         for (name, errors) in cases.iter() {
             let get = |key: &str| errors.get_item(key).and_then(|v| v.extract::<f32>()).map_err(e);
@@ -250,7 +263,11 @@ pub fn simulate(
                 .and_then(|cls| cls.call1((capacity, solver_cfg.grid_resolution, &materials)))
                 .map_err(e)?;
             let resolution = solver_cfg.grid_resolution;
-            embedded.solver = Some(Loaded { solver: solver.clone().unbind(), capacity, resolution });
+            embedded.solver = Some(Loaded {
+                solver: solver.clone().unbind(),
+                capacity,
+                resolution,
+            });
             solver
         };
 
@@ -281,15 +298,24 @@ pub fn simulate(
         let mut positions = vec![0.0f32; frames * n * 3];
         let mut substeps = vec![0u32; frames];
         let mut grid_mass = vec![0.0f64; frames];
-        let particle_mass: f64 = solver.call_method1("particle_mass", (n,)).and_then(|m| m.extract()).map_err(e)?;
+        let particle_mass: f64 = solver
+            .call_method1("particle_mass", (n,))
+            .and_then(|m| m.extract())
+            .map_err(e)?;
         positions[..n * 3].copy_from_slice(&initial);
         on_frame(0);
         for frame in 1..frames {
             let steps = solver
-                .call_method1("step_frame", (solver_cfg.frame_dt, solver_cfg.cfl, solver_cfg.max_substeps))
+                .call_method1(
+                    "step_frame",
+                    (solver_cfg.frame_dt, solver_cfg.cfl, solver_cfg.max_substeps),
+                )
                 .map_err(|err| {
                     if err.is_instance_of::<pyo3::exceptions::PyFloatingPointError>(py) {
-                        SolverError::BlowUp { frame, message: err.value(py).to_string() }
+                        SolverError::BlowUp {
+                            frame,
+                            message: err.value(py).to_string(),
+                        }
                     } else {
                         e(err)
                     }
@@ -297,12 +323,19 @@ pub fn simulate(
             substeps[frame] = steps.extract().map_err(e)?;
             solver.call_method1("positions", (&out,)).map_err(e)?;
             let dst = &mut positions[frame * n * 3..(frame + 1) * n * 3];
-            PyBuffer::<f32>::get(&out).and_then(|buf| buf.copy_to_slice(py, dst)).map_err(e)?;
+            PyBuffer::<f32>::get(&out)
+                .and_then(|buf| buf.copy_to_slice(py, dst))
+                .map_err(e)?;
             check_frame(dst, frame)?;
             grid_mass[frame] = solver.call_method0("grid_mass").and_then(|m| m.extract()).map_err(e)?;
             on_frame(frame);
         }
-        Ok(Trajectory { positions, substeps, particle_mass, grid_mass })
+        Ok(Trajectory {
+            positions,
+            substeps,
+            particle_mass,
+            grid_mass,
+        })
     })
 }
 

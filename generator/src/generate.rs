@@ -3,8 +3,8 @@
 use dataset::{Material, Scene, SceneHeader};
 
 use crate::config::{DatasetConfig, SceneId};
-use crate::driver::{simulate, SolverError};
-use crate::sampler::{sample_scene, scene_rng, SamplingError, SceneSpec};
+use crate::driver::{SolverError, simulate};
+use crate::sampler::{SamplingError, SceneSpec, sample_scene, scene_rng};
 use crate::surface::obstacle_normal_grid;
 
 pub const GENERATOR_VERSION: &str = concat!("hgbench-generator ", env!("CARGO_PKG_VERSION"));
@@ -34,7 +34,14 @@ pub fn generate_scene(
         on_frame(f)
     })
     .map_err(|source| GenerateError::Solver { id, source })?;
-    let mut scene = assemble(config, config_text, &spec, (normal_grid, obstacle_surface), trajectory.positions, trajectory.substeps);
+    let mut scene = assemble(
+        config,
+        config_text,
+        &spec,
+        (normal_grid, obstacle_surface),
+        trajectory.positions,
+        trajectory.substeps,
+    );
     let n = marks.len();
     scene.header.solver_cpu_seconds_per_frame = (n >= 3).then(|| (marks[n - 1] - marks[1]) / (n - 2) as f64);
     Ok(scene)

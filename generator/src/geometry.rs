@@ -21,7 +21,11 @@ pub fn dot(a: Vec3, b: Vec3) -> f32 {
 }
 
 pub fn cross(a: Vec3, b: Vec3) -> Vec3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 pub fn norm(a: Vec3) -> f32 {
@@ -42,9 +46,21 @@ pub const IDENTITY: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 pub fn rotation_from_quaternion(q: [f32; 4]) -> Mat3 {
     let [w, x, y, z] = q;
     [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ]
 }
 
@@ -52,13 +68,22 @@ pub fn rotation_from_quaternion(q: [f32; 4]) -> Mat3 {
 pub fn uniform_rotation(u: [f32; 3]) -> Mat3 {
     use std::f32::consts::TAU;
     let (a, b) = ((1.0 - u[0]).sqrt(), u[0].sqrt());
-    let q = [b * (TAU * u[2]).cos(), a * (TAU * u[1]).sin(), a * (TAU * u[1]).cos(), b * (TAU * u[2]).sin()];
+    let q = [
+        b * (TAU * u[2]).cos(),
+        a * (TAU * u[1]).sin(),
+        a * (TAU * u[1]).cos(),
+        b * (TAU * u[2]).sin(),
+    ];
     rotation_from_quaternion(q)
 }
 
 /// Two unit vectors that complete `n` (unit) to an orthonormal basis.
 pub fn orthonormal_basis(n: Vec3) -> (Vec3, Vec3) {
-    let helper = if n[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+    let helper = if n[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
     let e1 = normalize(cross(n, helper));
     (e1, cross(n, e1))
 }

@@ -9,9 +9,9 @@ pub mod shapes;
 pub mod surface;
 
 pub use config::{DatasetConfig, SceneId};
+pub mod bench;
 pub mod driver;
 pub mod generate;
-pub mod worker;
-pub mod pool;
-pub mod bench;
 pub mod physics;
+pub mod pool;
+pub mod worker;

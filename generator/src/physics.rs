@@ -10,8 +10,8 @@ use dataset::{Material, ObstacleKind, ObstacleRecord, Split};
 use serde::Serialize;
 
 use crate::config::{DatasetConfig, SceneId};
-use crate::driver::{simulate, SolverError};
-use crate::geometry::{cross, mat_vec, norm, sub, Mat3, Vec3, IDENTITY};
+use crate::driver::{SolverError, simulate};
+use crate::geometry::{IDENTITY, Mat3, Vec3, cross, mat_vec, norm, sub};
 use crate::sampler::{Group, GroupShape, SceneSpec};
 use crate::shapes::Solid;
 
@@ -54,7 +54,11 @@ pub struct Part {
 impl Part {
     pub fn at_rest(points: Vec<Vec3>, material: Material) -> Part {
         let velocities = vec![[0.0; 3]; points.len()];
-        Part { points, material, velocities }
+        Part {
+            points,
+            material,
+            velocities,
+        }
     }
 }
 
@@ -66,13 +70,34 @@ pub fn scene(parts: Vec<Part>, obstacles: Vec<Solid>) -> SceneSpec {
         velocities.extend(part.velocities);
         positions.extend(part.points);
         let (centre, material) = (positions[start], part.material);
-        groups.push(Group { shape: GroupShape::Cube, material, centre, velocity: [0.0; 3], particles: start..positions.len() });
+        groups.push(Group {
+            shape: GroupShape::Cube,
+            material,
+            centre,
+            velocity: [0.0; 3],
+            particles: start..positions.len(),
+        });
     }
-    SceneSpec { id: SceneId { split: Split::Train, index: 0 }, obstacles, groups, positions, velocities, materials }
+    SceneSpec {
+        id: SceneId {
+            split: Split::Train,
+            index: 0,
+        },
+        obstacles,
+        groups,
+        positions,
+        velocities,
+        materials,
+    }
 }
 
 pub fn solid(kind: ObstacleKind, centre: Vec3, size: Vec3, rotation: Mat3) -> Solid {
-    Solid::new(ObstacleRecord { kind, centre, size, rotation })
+    Solid::new(ObstacleRecord {
+        kind,
+        centre,
+        size,
+        rotation,
+    })
 }
 
 pub fn rotation_z(degrees: f32) -> Mat3 {
@@ -86,10 +111,22 @@ pub fn rotation_z(degrees: f32) -> Mat3 {
 pub fn tank(inner: f32) -> Vec<Solid> {
     let (t, bottom, top) = (0.04, -0.1, 0.3);
     let (off, long, y) = (inner / 2.0 + t / 2.0, inner + 2.0 * t, (bottom + top) / 2.0);
-    [([off, 0.0], [t, long]), ([-off, 0.0], [t, long]), ([0.0, off], [long, t]), ([0.0, -off], [long, t])]
-        .into_iter()
-        .map(|(d, s)| solid(ObstacleKind::Box, [0.5 + d[0], y, 0.5 + d[1]], [s[0], top - bottom, s[1]], IDENTITY))
-        .collect()
+    [
+        ([off, 0.0], [t, long]),
+        ([-off, 0.0], [t, long]),
+        ([0.0, off], [long, t]),
+        ([0.0, -off], [long, t]),
+    ]
+    .into_iter()
+    .map(|(d, s)| {
+        solid(
+            ObstacleKind::Box,
+            [0.5 + d[0], y, 0.5 + d[1]],
+            [s[0], top - bottom, s[1]],
+            IDENTITY,
+        )
+    })
+    .collect()
 }
 
 /// A simulated scene's frames as points.
@@ -108,7 +145,10 @@ pub fn run(config: &DatasetConfig, spec: &SceneSpec) -> Result<Run, SolverError>
     let traj = simulate(config, spec, |_| {})?;
     let n = spec.positions.len();
     let frames = traj.positions.chunks_exact(n * 3).map(dataset::triples).collect();
-    Ok(Run { frames, frame_dt: config.solver.frame_dt })
+    Ok(Run {
+        frames,
+        frame_dt: config.solver.frame_dt,
+    })
 }
 
 pub fn centroid(points: &[Vec3]) -> [f64; 3] {
@@ -128,7 +168,9 @@ fn percentile(values: &mut [f32], q: f32) -> f32 {
 
 /// Width along x of a set of points.
 pub fn spread(points: &[Vec3]) -> f32 {
-    let (lo, hi) = points.iter().fold((f32::MAX, f32::MIN), |(lo, hi), p| (lo.min(p[0]), hi.max(p[0])));
+    let (lo, hi) = points
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(lo, hi), p| (lo.min(p[0]), hi.max(p[0])));
     hi - lo
 }
 
@@ -163,9 +205,16 @@ pub fn heap_shape(points: &[Vec3]) -> Option<Heap> {
         return None;
     }
     let m = flank.len() as f32;
-    let (mr, mh) = (flank.iter().map(|s| s.0).sum::<f32>() / m, flank.iter().map(|s| s.1).sum::<f32>() / m);
-    let slope = flank.iter().map(|s| (s.0 - mr) * (s.1 - mh)).sum::<f32>() / flank.iter().map(|s| (s.0 - mr).powi(2)).sum::<f32>();
-    Some(Heap { angle_deg: (-slope).atan().to_degrees(), top })
+    let (mr, mh) = (
+        flank.iter().map(|s| s.0).sum::<f32>() / m,
+        flank.iter().map(|s| s.1).sum::<f32>() / m,
+    );
+    let slope = flank.iter().map(|s| (s.0 - mr) * (s.1 - mh)).sum::<f32>()
+        / flank.iter().map(|s| (s.0 - mr).powi(2)).sum::<f32>();
+    Some(Heap {
+        angle_deg: (-slope).atan().to_degrees(),
+        top,
+    })
 }
 
 /// A square column of sand `width` wide and `height` tall released on the floor, at the given
@@ -176,7 +225,10 @@ pub fn sand_collapse(friction_angle: f64, width: f32, height: f32, seconds: f32)
     );
     let c = config(seconds, &sand);
     let lo = [0.5 - width / 2.0, 0.0, 0.5 - width / 2.0];
-    let spec = scene(vec![Part::at_rest(block(lo, [width, height, width]), Material::Sand)], vec![]);
+    let spec = scene(
+        vec![Part::at_rest(block(lo, [width, height, width]), Material::Sand)],
+        vec![],
+    );
     Ok(heap_shape(run(&c, &spec)?.last()))
 }
 
@@ -190,10 +242,16 @@ pub struct Landing {
 
 /// A 0.1 m cube of `material` dropped from 0.3 m onto the floor.
 pub fn drop_on_floor(material: Material, seconds: f32) -> Result<Landing, SolverError> {
-    let spec = scene(vec![Part::at_rest(block([0.45, 0.3, 0.45], [0.1, 0.1, 0.1]), material)], vec![]);
+    let spec = scene(
+        vec![Part::at_rest(block([0.45, 0.3, 0.45], [0.1, 0.1, 0.1]), material)],
+        vec![],
+    );
     let r = run(&config(seconds, ""), &spec)?;
     let lowest = r.last().iter().map(|p| p[1]).fold(f32::MAX, f32::min);
-    Ok(Landing { spread: spread(r.last()), lowest_cells: lowest / DX })
+    Ok(Landing {
+        spread: spread(r.last()),
+        lowest_cells: lowest / DX,
+    })
 }
 
 /// Share of an 8 cm cube of `material`, set down on the upper half of a 15-degree incline, still
@@ -204,7 +262,10 @@ pub fn left_on_incline(material: Material, seconds: f32) -> Result<f32, SolverEr
     // Just above the upper half of the top face (+x is uphill).
     let on_top = mat_vec(&rotation, [0.12, 0.025 + 0.045, 0.0]);
     let lo = [0.5 + on_top[0] - 0.04, 0.35 + on_top[1] - 0.04, 0.46];
-    let spec = scene(vec![Part::at_rest(block(lo, [0.08, 0.08, 0.08]), material)], vec![incline.clone()]);
+    let spec = scene(
+        vec![Part::at_rest(block(lo, [0.08, 0.08, 0.08]), material)],
+        vec![incline.clone()],
+    );
     let r = run(&config(seconds, ""), &spec)?;
     let on = r.last().iter().filter(|&&p| incline.distance(p) < 2.0 * DX).count();
     Ok(on as f32 / r.last().len() as f32)
@@ -218,9 +279,17 @@ pub fn deepest_inside(kind: ObstacleKind, shift: f32, seconds: f32) -> Result<f3
     let obstacle = solid(kind, [0.5 + o, 0.15 + o, 0.5 + o], [0.24, 0.14, 0.24], IDENTITY);
     let lo = [0.46 + o, 0.26 + o, 0.46 + o];
     let layer = |k: f32, material| Part::at_rest(block([lo[0], lo[1] + k * 0.03, lo[2]], [0.08, 0.03, 0.08]), material);
-    let parts = vec![layer(0.0, Material::Water), layer(1.0, Material::Sand), layer(2.0, Material::Snow)];
+    let parts = vec![
+        layer(0.0, Material::Water),
+        layer(1.0, Material::Sand),
+        layer(2.0, Material::Snow),
+    ];
     let r = run(&config(seconds, ""), &scene(parts, vec![obstacle.clone()]))?;
-    let deepest = r.frames[1..].iter().flatten().map(|&p| -obstacle.distance(p)).fold(f32::MIN, f32::max);
+    let deepest = r.frames[1..]
+        .iter()
+        .flatten()
+        .map(|&p| -obstacle.distance(p))
+        .fold(f32::MIN, f32::max);
     Ok(deepest / DX)
 }
 
@@ -236,7 +305,10 @@ fn surface_heights(points: &[Vec3]) -> Vec<f32> {
 
 fn mean_std(v: &[f32]) -> (f32, f32) {
     let m = v.iter().sum::<f32>() / v.len() as f32;
-    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f32>() / v.len() as f32).sqrt())
+    (
+        m,
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f32>() / v.len() as f32).sqrt(),
+    )
 }
 
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -252,11 +324,18 @@ pub struct Rest {
 pub fn water_at_rest(seconds: f32) -> Result<Rest, SolverError> {
     let inner = 0.2;
     let lo = [0.5 - inner / 2.0, 0.0, 0.5 - inner / 2.0];
-    let spec = scene(vec![Part::at_rest(block(lo, [inner, 0.06, inner]), Material::Water)], tank(inner + 0.004));
+    let spec = scene(
+        vec![Part::at_rest(block(lo, [inner, 0.06, inner]), Material::Water)],
+        tank(inner + 0.004),
+    );
     let r = run(&config(seconds, ""), &spec)?;
     let (h0, _) = mean_std(&surface_heights(&r.frames[0]));
     let (h1, sd) = mean_std(&surface_heights(r.last()));
-    Ok(Rest { surface_sd_cells: sd / DX, depth_start: h0 + SPACING / 2.0, depth_end: h1 + SPACING / 2.0 })
+    Ok(Rest {
+        surface_sd_cells: sd / DX,
+        depth_start: h0 + SPACING / 2.0,
+        depth_end: h1 + SPACING / 2.0,
+    })
 }
 
 /// Fraction of particles with a neighbour closer than `radius` (a cell-hash search).
@@ -270,7 +349,9 @@ pub fn clumped(points: &[Vec3], radius: f32) -> f32 {
         let k = key(p);
         (0..27).any(|o| {
             let cell = [k[0] + o % 3 - 1, k[1] + (o / 3) % 3 - 1, k[2] + o / 9 - 1];
-            cells.get(&cell).is_some_and(|js| js.iter().any(|&j| j != i && norm(sub(points[j], *p)) < radius))
+            cells
+                .get(&cell)
+                .is_some_and(|js| js.iter().any(|&j| j != i && norm(sub(points[j], *p)) < radius))
         })
     };
     points.iter().enumerate().filter(|(i, p)| close(*i, p)).count() as f32 / points.len() as f32
@@ -281,7 +362,10 @@ pub fn clumped(points: &[Vec3], radius: f32) -> f32 {
 pub fn dam_break_clumps(seconds: f32) -> Result<f32, SolverError> {
     let inner = 0.2;
     let lo = [0.5 - inner / 2.0, 0.0, 0.5 - inner / 2.0];
-    let spec = scene(vec![Part::at_rest(block(lo, [0.08, 0.16, inner]), Material::Water)], tank(inner + 0.004));
+    let spec = scene(
+        vec![Part::at_rest(block(lo, [0.08, 0.16, inner]), Material::Water)],
+        tank(inner + 0.004),
+    );
     let r = run(&config(seconds, ""), &spec)?;
     Ok(clumped(r.last(), SPACING / 4.0))
 }
@@ -308,7 +392,14 @@ pub fn spin_change(seconds: f32) -> Result<f32, SolverError> {
     let (omega, centre) = ([1.0f32, 4.0, 0.5], [0.5, 0.5, 0.5]);
     let points = block([0.45, 0.45, 0.45], [0.1, 0.1, 0.1]);
     let velocities = points.iter().map(|&p| cross(omega, sub(p, centre))).collect();
-    let spec = scene(vec![Part { points, material: Material::Snow, velocities }], vec![]);
+    let spec = scene(
+        vec![Part {
+            points,
+            material: Material::Snow,
+            velocities,
+        }],
+        vec![],
+    );
     let r = run(&config(seconds, "[solver]\ngravity = 0.0\n"), &spec)?;
     let (first, end) = (angular_momentum(&r, 1), angular_momentum(&r, r.frames.len() - 2));
     Ok(norm(sub(end, first)) / norm(first))
@@ -325,14 +416,29 @@ pub struct Bounce {
 
 /// An 8 cm snow cube dropped from 0.4 m onto the floor.
 pub fn snow_bounce(seconds: f32) -> Result<Bounce, SolverError> {
-    let spec = scene(vec![Part::at_rest(block([0.46, 0.4, 0.46], [0.08, 0.08, 0.08]), Material::Snow)], vec![]);
+    let spec = scene(
+        vec![Part::at_rest(
+            block([0.46, 0.4, 0.46], [0.08, 0.08, 0.08]),
+            Material::Snow,
+        )],
+        vec![],
+    );
     let r = run(&config(seconds, ""), &spec)?;
     let dt = r.frame_dt as f64;
-    let vy: Vec<f64> =
-        (1..r.frames.len() - 1).map(|t| (centroid(&r.frames[t + 1])[1] - centroid(&r.frames[t - 1])[1]) / (2.0 * dt)).collect();
-    let (after, impact) = vy.iter().copied().enumerate().fold((0, 0.0), |best, (i, v)| if v < best.1 { (i, v) } else { best });
+    let vy: Vec<f64> = (1..r.frames.len() - 1)
+        .map(|t| (centroid(&r.frames[t + 1])[1] - centroid(&r.frames[t - 1])[1]) / (2.0 * dt))
+        .collect();
+    let (after, impact) = vy
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, 0.0), |best, (i, v)| if v < best.1 { (i, v) } else { best });
     let rebound = vy[after..].iter().copied().fold(0.0, f64::max);
-    Ok(Bounce { impact: -impact as f32, rebound: rebound as f32, spread: spread(r.last()) })
+    Ok(Bounce {
+        impact: -impact as f32,
+        rebound: rebound as f32,
+        spread: spread(r.last()),
+    })
 }
 
 /// One row of `harness bench physics`: what was simulated, the law's criterion, the measured
@@ -350,7 +456,12 @@ pub struct Check {
 pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, SolverError> {
     let mut out = Vec::new();
     let mut add = |scene: &str, criterion: &str, measured: String, holds: Option<bool>| {
-        let c = Check { scene: scene.into(), criterion: criterion.into(), measured, holds };
+        let c = Check {
+            scene: scene.into(),
+            criterion: criterion.into(),
+            measured,
+            holds,
+        };
         log(&c);
         out.push(c);
     };
@@ -359,45 +470,119 @@ pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, S
         .map(|phi| sand_collapse(phi, 0.24, 0.144, seconds).map(|h| h.map_or(f32::NAN, |h| h.angle_deg)))
         .collect::<Result<_, _>>()?;
     let grows = angles[0] < angles[1] && angles[1] < angles[2];
-    add("sand column h/w 0.6 on the floor", "flank in [20, 34] deg at friction angle 30", format!("{:.1} deg", angles[1]), Some((20.0..=34.0).contains(&angles[1])));
-    add("same, friction angle 20 / 30 / 40", "flank grows with the angle", format!("{:.1} / {:.1} / {:.1} deg", angles[0], angles[1], angles[2]), Some(grows));
+    add(
+        "sand column h/w 0.6 on the floor",
+        "flank in [20, 34] deg at friction angle 30",
+        format!("{:.1} deg", angles[1]),
+        Some((20.0..=34.0).contains(&angles[1])),
+    );
+    add(
+        "same, friction angle 20 / 30 / 40",
+        "flank grows with the angle",
+        format!("{:.1} / {:.1} / {:.1} deg", angles[0], angles[1], angles[2]),
+        Some(grows),
+    );
     let tall = sand_collapse(30.0, 0.16, 0.24, seconds)?;
     let (angle, top) = tall.map_or((f32::NAN, 0.0), |h| (h.angle_deg, h.top));
-    add("sand column h/w 1.5", "a heap: top > 0.25 width, flank > 10 deg", format!("top {top:.3} m, flank {angle:.1} deg"), Some(top > 0.04 && angle > 10.0));
-    let (sand, water) = (drop_on_floor(Material::Sand, seconds)?, drop_on_floor(Material::Water, seconds)?);
-    add("0.1 m cube dropped 0.3 m", "sand spreads < 0.7 x water", format!("{:.3} against {:.3} m", sand.spread, water.spread), Some(sand.spread < 0.7 * water.spread));
-    add("same", "lowest particle above the floor (no criterion)", format!("sand {:.2}, water {:.2} cells", sand.lowest_cells, water.lowest_cells), None);
-    let (w, s) = (left_on_incline(Material::Water, seconds)?, left_on_incline(Material::Sand, seconds)?);
-    add("15-degree incline", "water left <= 50%, sand left >= 90%", format!("water {:.1}%, sand {:.1}%", 100.0 * w, 100.0 * s), Some(w <= 0.5 && s >= 0.9));
+    add(
+        "sand column h/w 1.5",
+        "a heap: top > 0.25 width, flank > 10 deg",
+        format!("top {top:.3} m, flank {angle:.1} deg"),
+        Some(top > 0.04 && angle > 10.0),
+    );
+    let (sand, water) = (
+        drop_on_floor(Material::Sand, seconds)?,
+        drop_on_floor(Material::Water, seconds)?,
+    );
+    add(
+        "0.1 m cube dropped 0.3 m",
+        "sand spreads < 0.7 x water",
+        format!("{:.3} against {:.3} m", sand.spread, water.spread),
+        Some(sand.spread < 0.7 * water.spread),
+    );
+    add(
+        "same",
+        "lowest particle above the floor (no criterion)",
+        format!("sand {:.2}, water {:.2} cells", sand.lowest_cells, water.lowest_cells),
+        None,
+    );
+    let (w, s) = (
+        left_on_incline(Material::Water, seconds)?,
+        left_on_incline(Material::Sand, seconds)?,
+    );
+    add(
+        "15-degree incline",
+        "water left <= 50%, sand left >= 90%",
+        format!("water {:.1}%, sand {:.1}%", 100.0 * w, 100.0 * s),
+        Some(w <= 0.5 && s >= 0.9),
+    );
     let mut deepest = 0.0f32;
     for kind in ObstacleKind::ALL {
         for shift in [0.0, 0.25, 0.5] {
             deepest = deepest.max(deepest_inside(kind, shift, seconds)?);
         }
     }
-    add("5 shapes x 3 grid alignments", "no particle deeper than 0.25 dx", format!("{deepest:.2e} dx"), Some(deepest <= 0.25));
+    add(
+        "5 shapes x 3 grid alignments",
+        "no particle deeper than 0.25 dx",
+        format!("{deepest:.2e} dx"),
+        Some(deepest <= 0.25),
+    );
     let rest = water_at_rest(seconds)?;
     let change = rest.depth_end / rest.depth_start - 1.0;
-    add("water layer at rest in a tank", "surface sd < 0.5 dx", format!("{:.2} dx", rest.surface_sd_cells), Some(rest.surface_sd_cells < 0.5));
-    add("same", "depth within 1% (the test allows 2%)", format!("{:+.2}%", 100.0 * change), Some(change.abs() < 0.01));
+    add(
+        "water layer at rest in a tank",
+        "surface sd < 0.5 dx",
+        format!("{:.2} dx", rest.surface_sd_cells),
+        Some(rest.surface_sd_cells < 0.5),
+    );
+    add(
+        "same",
+        "depth within 1% (the test allows 2%)",
+        format!("{:+.2}%", 100.0 * change),
+        Some(change.abs() < 0.01),
+    );
     let clumps = dam_break_clumps(seconds.max(2.0))?;
-    add("dam break in the tank (at least 2 s)", "< 1% of particles within spacing / 4 of another", format!("{:.1}%", 100.0 * clumps), Some(clumps < 0.01));
+    add(
+        "dam break in the tank (at least 2 s)",
+        "< 1% of particles within spacing / 4 of another",
+        format!("{:.1}%", 100.0 * clumps),
+        Some(clumps < 0.01),
+    );
     let spin = spin_change(seconds)?;
-    add("spinning snow block, no gravity", "angular momentum within 1%", format!("{:.1e}", spin), Some(spin < 0.01));
+    add(
+        "spinning snow block, no gravity",
+        "angular momentum within 1%",
+        format!("{:.1e}", spin),
+        Some(spin < 0.01),
+    );
     let b = snow_bounce(seconds)?;
-    add("snow cube dropped 0.4 m", "rebound < 0.2 x impact, spread < 0.12 m", format!("{:.2} of {:.2} m/s, {:.3} m", b.rebound, b.impact, b.spread), Some(b.rebound < 0.2 * b.impact && b.spread < 0.12));
+    add(
+        "snow cube dropped 0.4 m",
+        "rebound < 0.2 x impact, spread < 0.12 m",
+        format!("{:.2} of {:.2} m/s, {:.3} m", b.rebound, b.impact, b.spread),
+        Some(b.rebound < 0.2 * b.impact && b.spread < 0.12),
+    );
     Ok(out)
 }
 
 /// The checks as a markdown table.
 pub fn markdown(checks: &[Check], seconds: f32) -> String {
-    let mut s = format!("Physics checks over {seconds} s of simulated time (`harness bench physics`).\n\n| scene | criterion | measured | holds |\n|---|---|---|---|\n");
+    let mut s = format!(
+        "Physics checks over {seconds} s of simulated time (`harness bench physics`).\n\n| scene | criterion | measured | holds |\n|---|---|---|---|\n"
+    );
     for c in checks {
-        s += &format!("| {} | {} | {} | {} |\n", c.scene, c.criterion, c.measured, match c.holds {
-            Some(true) => "yes",
-            Some(false) => "**no**",
-            None => "-",
-        });
+        s += &format!(
+            "| {} | {} | {} | {} |\n",
+            c.scene,
+            c.criterion,
+            c.measured,
+            match c.holds {
+                Some(true) => "yes",
+                Some(false) => "**no**",
+                None => "-",
+            }
+        );
     }
     s
 }

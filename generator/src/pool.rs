@@ -10,9 +10,9 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
-use dataset::manifest::{compute_stats, MANIFEST_FILE};
-use dataset::{Manifest, Scene, Split, SCHEMA_VERSION};
+use anyhow::{Context, Result, bail};
+use dataset::manifest::{MANIFEST_FILE, compute_stats};
+use dataset::{Manifest, SCHEMA_VERSION, Scene, Split};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::config::{DatasetConfig, SceneId};
@@ -76,7 +76,10 @@ pub struct Summary {
 
 pub fn generate_dataset(opts: &PoolOptions) -> Result<Summary> {
     let (config, text) = DatasetConfig::load(&opts.config_path)?;
-    let out = opts.out_dir.clone().unwrap_or_else(|| PathBuf::from("data").join(&config.name));
+    let out = opts
+        .out_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("data").join(&config.name));
     std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
     check_stamp(&out, &opts.config_path, &text)?;
 
@@ -87,8 +90,16 @@ pub fn generate_dataset(opts: &PoolOptions) -> Result<Summary> {
         .filter(|(i, _)| opts.shard.is_none_or(|s| *i as u32 % s.count == s.index))
         .map(|(_, id)| *id)
         .collect();
-    let todo: Vec<SceneId> = mine.iter().copied().filter(|id| !is_complete(&out, *id, &text)).collect();
-    let mut summary = Summary { out_dir: out.clone(), already_done: mine.len() - todo.len(), ..Default::default() };
+    let todo: Vec<SceneId> = mine
+        .iter()
+        .copied()
+        .filter(|id| !is_complete(&out, *id, &text))
+        .collect();
+    let mut summary = Summary {
+        out_dir: out.clone(),
+        already_done: mine.len() - todo.len(),
+        ..Default::default()
+    };
     let start = Instant::now();
     if !todo.is_empty() {
         run_workers(opts, &config, &out, &todo, &mut summary)?;
@@ -132,7 +143,9 @@ struct Worker {
 impl Worker {
     fn send(&mut self, id: SceneId) -> Result<()> {
         let stdin = self.stdin.as_mut().expect("worker stdin open while dispatching");
-        writeln!(stdin, "{id}").and_then(|_| stdin.flush()).context("a worker closed its input")?;
+        writeln!(stdin, "{id}")
+            .and_then(|_| stdin.flush())
+            .context("a worker closed its input")?;
         self.scene = Some(id);
         Ok(())
     }
@@ -143,7 +156,13 @@ enum Event {
     Exited(usize),
 }
 
-fn run_workers(opts: &PoolOptions, config: &DatasetConfig, out: &Path, todo: &[SceneId], summary: &mut Summary) -> Result<()> {
+fn run_workers(
+    opts: &PoolOptions,
+    config: &DatasetConfig,
+    out: &Path,
+    todo: &[SceneId],
+    summary: &mut Summary,
+) -> Result<()> {
     let jobs = opts.jobs.max(1).min(todo.len());
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("{}: cannot create", logs.display()))?;
@@ -174,7 +193,12 @@ fn run_workers(opts: &PoolOptions, config: &DatasetConfig, out: &Path, todo: &[S
             let _ = tx.send(Event::Exited(k));
         });
         let stdin = child.stdin.take();
-        workers.push(Worker { child, stdin, scene: None, log });
+        workers.push(Worker {
+            child,
+            stdin,
+            scene: None,
+            log,
+        });
     }
     drop(tx);
 
@@ -195,9 +219,20 @@ fn run_workers(opts: &PoolOptions, config: &DatasetConfig, out: &Path, todo: &[S
                 bar.inc(1);
                 summary.frames += 1;
                 let fps = summary.frames as f64 / started.elapsed().as_secs_f64().max(1e-9);
-                bar.set_message(format!("{}/{} scenes, {fps:.1} frames/s", summary.generated, todo.len()));
+                bar.set_message(format!(
+                    "{}/{} scenes, {fps:.1} frames/s",
+                    summary.generated,
+                    todo.len()
+                ));
             }
-            Event::Report(k, Report::Done { id, frames, cpu_seconds }) => {
+            Event::Report(
+                k,
+                Report::Done {
+                    id,
+                    frames,
+                    cpu_seconds,
+                },
+            ) => {
                 summary.generated += 1;
                 summary.cpu_seconds += cpu_seconds;
                 let simulated = frames.saturating_sub(1);
@@ -221,7 +256,11 @@ fn run_workers(opts: &PoolOptions, config: &DatasetConfig, out: &Path, todo: &[S
             Event::Report(k, Report::Failed { id, message }) => {
                 failure.get_or_insert(format!("{}: scene {id}: {message}", opts.config_path.display()));
                 queue.clear();
-                workers.iter_mut().for_each(|w| if w.scene.is_none() { w.stdin = None });
+                workers.iter_mut().for_each(|w| {
+                    if w.scene.is_none() {
+                        w.stdin = None
+                    }
+                });
                 workers[k].scene = None;
                 workers[k].stdin = None;
             }
@@ -244,7 +283,10 @@ fn run_workers(opts: &PoolOptions, config: &DatasetConfig, out: &Path, todo: &[S
     }
     bar.finish_and_clear();
     match failure {
-        Some(f) => bail!("{f}\n({} scenes finished and kept; rerun the same command to resume)", summary.generated),
+        Some(f) => bail!(
+            "{f}\n({} scenes finished and kept; rerun the same command to resume)",
+            summary.generated
+        ),
         None => Ok(()),
     }
 }
@@ -259,24 +301,35 @@ fn progress_bar(len: u64) -> ProgressBar {
 }
 
 fn write_manifest(config: &DatasetConfig, text: &str, out: &Path) -> Result<()> {
-    let rel = |split: Split| -> Vec<PathBuf> {
-        (0..config.splits.count(split)).map(|i| split.scene_path(i)).collect()
-    };
+    let rel = |split: Split| -> Vec<PathBuf> { (0..config.splits.count(split)).map(|i| split.scene_path(i)).collect() };
     let (train, valid, test) = (rel(Split::Train), rel(Split::Valid), rel(Split::Test));
     let existing = Manifest::read(out).ok();
     if existing.as_ref().is_some_and(|m| m.config == text) {
         return Ok(());
     }
     let manifest = manifest_of(config, text, out, train, valid, test)?;
-    manifest.write(out).with_context(|| format!("{}: cannot write {MANIFEST_FILE}", out.display()))
+    manifest
+        .write(out)
+        .with_context(|| format!("{}: cannot write {MANIFEST_FILE}", out.display()))
 }
-
 
 /// The manifest of the scenes in `out`, split as given, with its normalisation statistics:
 /// from the training split, or from all scenes where it has none.
-pub fn manifest_of(config: &DatasetConfig, text: &str, out: &Path, train: Vec<PathBuf>, valid: Vec<PathBuf>, test: Vec<PathBuf>) -> Result<Manifest> {
-    let stat_scenes = if train.is_empty() { [valid.clone(), test.clone()].concat() } else { train.clone() };
-    let stats = compute_stats(out, &stat_scenes).with_context(|| format!("{}: normalisation statistics", out.display()))?;
+pub fn manifest_of(
+    config: &DatasetConfig,
+    text: &str,
+    out: &Path,
+    train: Vec<PathBuf>,
+    valid: Vec<PathBuf>,
+    test: Vec<PathBuf>,
+) -> Result<Manifest> {
+    let stat_scenes = if train.is_empty() {
+        [valid.clone(), test.clone()].concat()
+    } else {
+        train.clone()
+    };
+    let stats =
+        compute_stats(out, &stat_scenes).with_context(|| format!("{}: normalisation statistics", out.display()))?;
     Ok(Manifest {
         schema_version: SCHEMA_VERSION,
         name: config.name.clone(),

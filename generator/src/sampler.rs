@@ -46,7 +46,12 @@ pub enum SamplingError {
          {tries} tries on each of {scenes} obstacle layouts; lower scene.groups, scene.group_size, \
          scene.obstacles or scene.obstacle_size"
     )]
-    Impossible { id: SceneId, what: String, tries: u32, scenes: u32 },
+    Impossible {
+        id: SceneId,
+        what: String,
+        tries: u32,
+        scenes: u32,
+    },
 }
 
 /// The random stream of one scene: depends only on (dataset seed, split, index).
@@ -71,12 +76,24 @@ pub fn sample_scene(config: &DatasetConfig, id: SceneId, rng: &mut ChaCha8Rng) -
         };
         match place_groups(sc, dx, clear, &obstacles, rng) {
             Ok((groups, positions, velocities, materials)) => {
-                return Ok(SceneSpec { id, obstacles, groups, positions, velocities, materials });
+                return Ok(SceneSpec {
+                    id,
+                    obstacles,
+                    groups,
+                    positions,
+                    velocities,
+                    materials,
+                });
             }
             Err(what) => last_failure = what,
         }
     }
-    Err(SamplingError::Impossible { id, what: last_failure, tries: sc.max_tries, scenes: SCENE_TRIES })
+    Err(SamplingError::Impossible {
+        id,
+        what: last_failure,
+        tries: sc.max_tries,
+        scenes: SCENE_TRIES,
+    })
 }
 
 fn place_obstacles(sc: &SceneConfig, clear: f32, rng: &mut ChaCha8Rng) -> Result<Vec<Solid>, String> {
@@ -93,7 +110,12 @@ fn place_obstacles(sc: &SceneConfig, clear: f32, rng: &mut ChaCha8Rng) -> Result
                 _ => {}
             }
             let rotation = uniform_rotation(std::array::from_fn(|_| rng.random()));
-            let at_origin = Solid::new(ObstacleRecord { kind, centre: [0.0; 3], size, rotation });
+            let at_origin = Solid::new(ObstacleRecord {
+                kind,
+                centre: [0.0; 3],
+                size,
+                rotation,
+            });
             let probe = check_points(&at_origin, clear, rng);
             // Centre range that keeps every probe point inside the walls.
             let mut centre = [0.0; 3];
@@ -111,7 +133,12 @@ fn place_obstacles(sc: &SceneConfig, clear: f32, rng: &mut ChaCha8Rng) -> Result
             if !fits {
                 continue;
             }
-            let solid = Solid::new(ObstacleRecord { kind, centre, size, rotation });
+            let solid = Solid::new(ObstacleRecord {
+                kind,
+                centre,
+                size,
+                rotation,
+            });
             let points: Vec<Vec3> = probe.iter().map(|p| add(*p, centre)).collect();
             let overlaps = placed.iter().any(|(other, other_points)| {
                 points.iter().any(|p| other.distance(*p) <= clear)
@@ -140,11 +167,21 @@ fn check_points(solid: &Solid, clear: f32, rng: &mut ChaCha8Rng) -> Vec<Vec3> {
 
 type Placed = (Vec<Group>, Vec<Vec3>, Vec<Vec3>, Vec<Material>);
 
-fn place_groups(sc: &SceneConfig, dx: f32, clear: f32, obstacles: &[Solid], rng: &mut ChaCha8Rng) -> Result<Placed, String> {
+fn place_groups(
+    sc: &SceneConfig,
+    dx: f32,
+    clear: f32,
+    obstacles: &[Solid],
+    rng: &mut ChaCha8Rng,
+) -> Result<Placed, String> {
     let (mut groups, mut positions, mut velocities, mut materials) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let half = sc.group_size / 2.0;
     for g in 0..sc.groups {
-        let shape = if rng.random_bool(0.5) { GroupShape::Cube } else { GroupShape::Sphere };
+        let shape = if rng.random_bool(0.5) {
+            GroupShape::Cube
+        } else {
+            GroupShape::Sphere
+        };
         let material = Material::ALL[rng.random_range(0..Material::ALL.len())];
         let local = group_lattice(shape, sc.group_size, dx, sc.particles_per_cell, sc.jitter, rng);
         let radius = |shape: GroupShape| bounding_radius(shape, sc.group_size) + sc.jitter * dx;
@@ -156,28 +193,45 @@ fn place_groups(sc: &SceneConfig, dx: f32, clear: f32, obstacles: &[Solid], rng:
                 break;
             }
             let c: Vec3 = std::array::from_fn(|_| rng.random_range(lo..1.0 - lo));
-            let clear_of_groups = groups.iter().all(|o: &Group| norm(sub(c, o.centre)) > bound + radius(o.shape) + clear);
+            let clear_of_groups = groups
+                .iter()
+                .all(|o: &Group| norm(sub(c, o.centre)) > bound + radius(o.shape) + clear);
             // The distance is a lower bound outside an obstacle: far centres need no particle check.
             let clear_of_obstacles = clear_of_groups
-                && obstacles.iter().all(|s| {
-                    s.distance(c) > bound + clear || local.iter().all(|p| s.distance(add(c, *p)) > clear)
-                });
+                && obstacles
+                    .iter()
+                    .all(|s| s.distance(c) > bound + clear || local.iter().all(|p| s.distance(add(c, *p)) > clear));
             if clear_of_obstacles {
                 centre = Some(c);
                 break;
             }
         }
         let Some(c) = centre else {
-            return Err(format!("particle group {} of {} (size {})", g + 1, sc.groups, sc.group_size));
+            return Err(format!(
+                "particle group {} of {} (size {})",
+                g + 1,
+                sc.groups,
+                sc.group_size
+            ));
         };
         let velocity: Vec3 = std::array::from_fn(|_| {
-            if sc.initial_speed > 0.0 { rng.random_range(-sc.initial_speed..=sc.initial_speed) } else { 0.0 }
+            if sc.initial_speed > 0.0 {
+                rng.random_range(-sc.initial_speed..=sc.initial_speed)
+            } else {
+                0.0
+            }
         });
         let start = positions.len();
         positions.extend(local.iter().map(|p| add(c, *p)));
         velocities.extend(std::iter::repeat_n(velocity, local.len()));
         materials.extend(std::iter::repeat_n(material, local.len()));
-        groups.push(Group { shape, material, centre: c, velocity, particles: start..positions.len() });
+        groups.push(Group {
+            shape,
+            material,
+            centre: c,
+            velocity,
+            particles: start..positions.len(),
+        });
     }
     Ok((groups, positions, velocities, materials))
 }
@@ -192,7 +246,14 @@ fn bounding_radius(shape: GroupShape, size: f32) -> f32 {
 
 /// Particles of one group around the origin: a lattice of `per_cell` points per dx^3 cell,
 /// clipped to the shape, each jittered off its site by up to `jitter` lattice spacings.
-pub fn group_lattice(shape: GroupShape, size: f32, dx: f32, per_cell: u32, jitter: f32, rng: &mut impl Rng) -> Vec<Vec3> {
+pub fn group_lattice(
+    shape: GroupShape,
+    size: f32,
+    dx: f32,
+    per_cell: u32,
+    jitter: f32,
+    rng: &mut impl Rng,
+) -> Vec<Vec3> {
     let per_axis = (per_cell as f32).cbrt().round();
     let a = dx / per_axis;
     let n = (size / a).round() as i32;
@@ -206,7 +267,11 @@ pub fn group_lattice(shape: GroupShape, size: f32, dx: f32, per_cell: u32, jitte
                     continue;
                 }
                 let jit: Vec3 = std::array::from_fn(|_| {
-                    if jitter > 0.0 { rng.random_range(-jitter..=jitter) * a } else { 0.0 }
+                    if jitter > 0.0 {
+                        rng.random_range(-jitter..=jitter) * a
+                    } else {
+                        0.0
+                    }
                 });
                 out.push(add(site, jit));
             }
@@ -227,11 +292,17 @@ mod tests {
     #[test]
     fn same_seed_same_scene_and_scenes_are_independent_of_each_other() {
         let c = config();
-        let id = SceneId { split: Split::Train, index: 2 };
+        let id = SceneId {
+            split: Split::Train,
+            index: 2,
+        };
         let a = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap();
         let b = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap();
         assert_eq!(a, b);
-        let other = SceneId { split: Split::Valid, index: 2 };
+        let other = SceneId {
+            split: Split::Valid,
+            index: 2,
+        };
         let d = sample_scene(&c, other, &mut scene_rng(c.seed, other)).unwrap();
         assert_ne!(a.positions, d.positions);
     }
@@ -241,12 +312,19 @@ mod tests {
         let c = config();
         let dx = c.solver.dx();
         for index in 0..6 {
-            let id = SceneId { split: Split::Train, index };
+            let id = SceneId {
+                split: Split::Train,
+                index,
+            };
             let s = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap();
             assert_eq!(s.obstacles.len(), 5);
             assert_eq!(s.groups.len(), 4);
             // Paper: 2k-5k particles a scene.
-            assert!((1500..6000).contains(&s.positions.len()), "{} particles", s.positions.len());
+            assert!(
+                (1500..6000).contains(&s.positions.len()),
+                "{} particles",
+                s.positions.len()
+            );
             for o in &s.obstacles {
                 let sz = o.record.size;
                 assert!(sz.iter().all(|&v| (0.05..=0.5).contains(&v)), "size {sz:?}");
@@ -254,14 +332,20 @@ mod tests {
             for p in &s.positions {
                 assert!(p.iter().all(|&v| v > dx && v < 1.0 - dx), "particle {p:?} at a wall");
                 for o in &s.obstacles {
-                    assert!(o.distance(*p) > dx * 0.99, "particle {p:?} inside or touching an obstacle");
+                    assert!(
+                        o.distance(*p) > dx * 0.99,
+                        "particle {p:?} inside or touching an obstacle"
+                    );
                 }
             }
             // No two obstacles overlap: no surface point of one inside another.
             let mut rng = scene_rng(99, id);
             for (i, a) in s.obstacles.iter().enumerate() {
                 for (p, _) in a.sample_surface(3000, &mut rng) {
-                    assert!(p.iter().all(|&v| (0.0..=1.0).contains(&v)), "obstacle leaves the domain");
+                    assert!(
+                        p.iter().all(|&v| (0.0..=1.0).contains(&v)),
+                        "obstacle leaves the domain"
+                    );
                     for (j, b) in s.obstacles.iter().enumerate() {
                         if i != j {
                             assert!(b.distance(p) > 0.0, "obstacles {i} and {j} overlap");
@@ -287,8 +371,13 @@ mod tests {
         c.scene.groups = 8;
         c.scene.group_size = 0.6;
         c.scene.max_tries = 50;
-        let id = SceneId { split: Split::Test, index: 0 };
-        let err = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap_err().to_string();
+        let id = SceneId {
+            split: Split::Test,
+            index: 0,
+        };
+        let err = sample_scene(&c, id, &mut scene_rng(c.seed, id))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("test/0") && err.contains("particle group"), "{err}");
     }
 }

@@ -40,22 +40,45 @@ impl Constraint {
                 let n = mat_vec(r, n);
                 Constraint::Plane { n, d: d + dot(n, t) }
             }
-            Constraint::Ball { c, r: radius } => Constraint::Ball { c: add(mat_vec(r, c), t), r: radius },
-            Constraint::Cone { apex, axis, cos, sin } => {
-                Constraint::Cone { apex: add(mat_vec(r, apex), t), axis: mat_vec(r, axis), cos, sin }
-            }
+            Constraint::Ball { c, r: radius } => Constraint::Ball {
+                c: add(mat_vec(r, c), t),
+                r: radius,
+            },
+            Constraint::Cone { apex, axis, cos, sin } => Constraint::Cone {
+                apex: add(mat_vec(r, apex), t),
+                axis: mat_vec(r, axis),
+                cos,
+                sin,
+            },
         }
     }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Patch {
-    Triangle { a: Vec3, b: Vec3, c: Vec3 },
-    Disk { c: Vec3, n: Vec3, r: f32 },
+    Triangle {
+        a: Vec3,
+        b: Vec3,
+        c: Vec3,
+    },
+    Disk {
+        c: Vec3,
+        n: Vec3,
+        r: f32,
+    },
     /// The half of the sphere (c, r) on the side of `up`.
-    Hemisphere { c: Vec3, up: Vec3, r: f32 },
+    Hemisphere {
+        c: Vec3,
+        up: Vec3,
+        r: f32,
+    },
     /// The side of a cone from `apex` along unit `axis`, of height `h` and base radius `r`.
-    ConeSide { apex: Vec3, axis: Vec3, h: f32, r: f32 },
+    ConeSide {
+        apex: Vec3,
+        axis: Vec3,
+        h: f32,
+        r: f32,
+    },
 }
 
 impl Patch {
@@ -90,7 +113,10 @@ impl Patch {
                 let (e1, e2) = orthonormal_basis(up);
                 let (z, phi) = (rng.random::<f32>(), TAU * rng.random::<f32>());
                 let rho = (1.0 - z * z).max(0.0).sqrt();
-                let n = add(scale(up, z), add(scale(e1, rho * phi.cos()), scale(e2, rho * phi.sin())));
+                let n = add(
+                    scale(up, z),
+                    add(scale(e1, rho * phi.cos()), scale(e2, rho * phi.sin())),
+                );
                 (add(c, scale(n, r)), n)
             }
             Patch::ConeSide { apex, axis, h, r } => {
@@ -109,10 +135,19 @@ impl Patch {
         let p = |v: Vec3| add(mat_vec(rot, v), t);
         let d = |v: Vec3| mat_vec(rot, v);
         match *self {
-            Patch::Triangle { a, b, c } => Patch::Triangle { a: p(a), b: p(b), c: p(c) },
+            Patch::Triangle { a, b, c } => Patch::Triangle {
+                a: p(a),
+                b: p(b),
+                c: p(c),
+            },
             Patch::Disk { c, n, r } => Patch::Disk { c: p(c), n: d(n), r },
             Patch::Hemisphere { c, up, r } => Patch::Hemisphere { c: p(c), up: d(up), r },
-            Patch::ConeSide { apex, axis, h, r } => Patch::ConeSide { apex: p(apex), axis: d(axis), h, r },
+            Patch::ConeSide { apex, axis, h, r } => Patch::ConeSide {
+                apex: p(apex),
+                axis: d(axis),
+                h,
+                r,
+            },
         }
     }
 }
@@ -141,7 +176,10 @@ impl Solid {
 
     /// Signed distance: negative inside, exact there; outside a lower bound of the distance.
     pub fn distance(&self, p: Vec3) -> f32 {
-        self.constraints.iter().map(|c| c.distance(p)).fold(f32::NEG_INFINITY, f32::max)
+        self.constraints
+            .iter()
+            .map(|c| c.distance(p))
+            .fold(f32::NEG_INFINITY, f32::max)
     }
 
     pub fn area(&self) -> f32 {
@@ -189,7 +227,18 @@ fn local_shape(kind: ObstacleKind, size: Vec3) -> (Vec<Constraint>, Vec<Patch>, 
             let c = box_corners(&|_| true);
             // Corner index: x*4 + y*2 + z, with 0 = negative side.
             let quad = |a: usize, b: usize, cc: usize, d: usize| {
-                [Patch::Triangle { a: c[a], b: c[b], c: c[cc] }, Patch::Triangle { a: c[a], b: c[cc], c: c[d] }]
+                [
+                    Patch::Triangle {
+                        a: c[a],
+                        b: c[b],
+                        c: c[cc],
+                    },
+                    Patch::Triangle {
+                        a: c[a],
+                        b: c[cc],
+                        c: c[d],
+                    },
+                ]
             };
             let patches = [
                 quad(4, 6, 7, 5), // +x
@@ -227,11 +276,23 @@ fn local_shape(kind: ObstacleKind, size: Vec3) -> (Vec<Constraint>, Vec<Patch>, 
             let apex = [0.0, hy, 0.0];
             let base = [[-hx, -hy, -hz], [hx, -hy, -hz], [hx, -hy, hz], [-hx, -hy, hz]];
             let mut patches = vec![
-                Patch::Triangle { a: base[0], b: base[1], c: base[2] },
-                Patch::Triangle { a: base[0], b: base[2], c: base[3] },
+                Patch::Triangle {
+                    a: base[0],
+                    b: base[1],
+                    c: base[2],
+                },
+                Patch::Triangle {
+                    a: base[0],
+                    b: base[2],
+                    c: base[3],
+                },
             ];
             for i in 0..4 {
-                patches.push(Patch::Triangle { a: base[(i + 1) % 4], b: base[i], c: apex });
+                patches.push(Patch::Triangle {
+                    a: base[(i + 1) % 4],
+                    b: base[i],
+                    c: apex,
+                });
             }
             let planes = planes_of(&patches);
             let mut extremes = base.to_vec();
@@ -243,10 +304,28 @@ fn local_shape(kind: ObstacleKind, size: Vec3) -> (Vec<Constraint>, Vec<Patch>, 
             let r = hx;
             let c = [0.0, -hy, 0.0];
             let up = [0.0, 1.0, 0.0];
-            let constraints =
-                vec![Constraint::Ball { c, r }, Constraint::Plane { n: [0.0, -1.0, 0.0], d: hy }];
-            let patches = vec![Patch::Disk { c, n: [0.0, -1.0, 0.0], r }, Patch::Hemisphere { c, up, r }];
-            let extremes = vec![[r, -hy, 0.0], [-r, -hy, 0.0], [0.0, -hy, r], [0.0, -hy, -r], [0.0, -hy + r, 0.0]];
+            let constraints = vec![
+                Constraint::Ball { c, r },
+                Constraint::Plane {
+                    n: [0.0, -1.0, 0.0],
+                    d: hy,
+                },
+            ];
+            let patches = vec![
+                Patch::Disk {
+                    c,
+                    n: [0.0, -1.0, 0.0],
+                    r,
+                },
+                Patch::Hemisphere { c, up, r },
+            ];
+            let extremes = vec![
+                [r, -hy, 0.0],
+                [-r, -hy, 0.0],
+                [0.0, -hy, r],
+                [0.0, -hy, -r],
+                [0.0, -hy + r, 0.0],
+            ];
             (constraints, patches, extremes)
         }
         ObstacleKind::Cone => {
@@ -255,11 +334,25 @@ fn local_shape(kind: ObstacleKind, size: Vec3) -> (Vec<Constraint>, Vec<Patch>, 
             let axis = [0.0, -1.0, 0.0];
             let slant = (r * r + h * h).sqrt();
             let constraints = vec![
-                Constraint::Cone { apex, axis, cos: h / slant, sin: r / slant },
-                Constraint::Plane { n: [0.0, -1.0, 0.0], d: hy },
+                Constraint::Cone {
+                    apex,
+                    axis,
+                    cos: h / slant,
+                    sin: r / slant,
+                },
+                Constraint::Plane {
+                    n: [0.0, -1.0, 0.0],
+                    d: hy,
+                },
             ];
-            let patches =
-                vec![Patch::Disk { c: [0.0, -hy, 0.0], n: axis, r }, Patch::ConeSide { apex, axis, h, r }];
+            let patches = vec![
+                Patch::Disk {
+                    c: [0.0, -hy, 0.0],
+                    n: axis,
+                    r,
+                },
+                Patch::ConeSide { apex, axis, h, r },
+            ];
             let extremes = vec![apex, [r, -hy, 0.0], [-r, -hy, 0.0], [0.0, -hy, r], [0.0, -hy, -r]];
             (constraints, patches, extremes)
         }
@@ -273,8 +366,10 @@ fn planes_of(patches: &[Patch]) -> Vec<Constraint> {
         if let Patch::Triangle { a, b, c } = *p {
             let n = normalize(cross(sub(b, a), sub(c, a)));
             let d = dot(n, a);
-            let seen = planes.iter().any(|q| matches!(q, Constraint::Plane { n: m, d: e }
-                if dot(*m, n) > 1.0 - 1e-6 && (e - d).abs() < 1e-6));
+            let seen = planes.iter().any(|q| {
+                matches!(q, Constraint::Plane { n: m, d: e }
+                if dot(*m, n) > 1.0 - 1e-6 && (e - d).abs() < 1e-6)
+            });
             if !seen {
                 planes.push(Constraint::Plane { n, d });
             }
@@ -290,19 +385,35 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn placed(kind: ObstacleKind, size: Vec3, u: [f32; 3]) -> Solid {
-        Solid::new(ObstacleRecord { kind, centre: [0.5, 0.4, 0.6], size, rotation: uniform_rotation(u) })
+        Solid::new(ObstacleRecord {
+            kind,
+            centre: [0.5, 0.4, 0.6],
+            size,
+            rotation: uniform_rotation(u),
+        })
     }
 
     #[test]
     fn surface_samples_lie_on_the_zero_set_with_outward_normals() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for kind in ObstacleKind::ALL {
-            let size = if matches!(kind, ObstacleKind::HalfSphere) { [0.3, 0.15, 0.3] } else { [0.3, 0.2, 0.25] };
+            let size = if matches!(kind, ObstacleKind::HalfSphere) {
+                [0.3, 0.15, 0.3]
+            } else {
+                [0.3, 0.2, 0.25]
+            };
             let s = placed(kind, size, [0.3, 0.7, 0.2]);
             for (p, n) in s.sample_surface(2000, &mut rng) {
-                assert!(s.distance(p).abs() < 1e-4, "{kind:?}: sample {p:?} at distance {}", s.distance(p));
+                assert!(
+                    s.distance(p).abs() < 1e-4,
+                    "{kind:?}: sample {p:?} at distance {}",
+                    s.distance(p)
+                );
                 // A step along the normal leaves the solid, a step against it enters.
-                assert!(s.distance(add(p, scale(n, 1e-3))) > 0.0, "{kind:?}: normal {n:?} at {p:?} points inward");
+                assert!(
+                    s.distance(add(p, scale(n, 1e-3))) > 0.0,
+                    "{kind:?}: normal {n:?} at {p:?} points inward"
+                );
                 assert!((norm(n) - 1.0).abs() < 1e-4);
             }
         }

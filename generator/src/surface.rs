@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use dataset::NormalGrid;
 use rand::Rng;
 
-use crate::geometry::{sub, Vec3};
+use crate::geometry::{Vec3, sub};
 use crate::shapes::Solid;
 
 /// Candidates per final point: enough that the kept set is close to maximal.
@@ -78,7 +78,11 @@ mod tests {
                 Solid::new(ObstacleRecord {
                     kind,
                     centre: [0.15 + 0.17 * i as f32, 0.5, 0.5],
-                    size: if kind == ObstacleKind::HalfSphere { [0.12, 0.06, 0.12] } else { [0.12, 0.1, 0.11] },
+                    size: if kind == ObstacleKind::HalfSphere {
+                        [0.12, 0.06, 0.12]
+                    } else {
+                        [0.12, 0.1, 0.11]
+                    },
                     rotation: uniform_rotation([0.1 * i as f32, 0.3, 0.77]),
                 })
             })
@@ -109,7 +113,11 @@ mod tests {
         let s = sample_surfaces(&solids, spacing, &mut rng);
         for solid in &solids {
             for (probe, _) in solid.sample_surface(200, &mut rng) {
-                let nearest = s.points.iter().map(|p| norm(sub(*p, probe))).fold(f32::INFINITY, f32::min);
+                let nearest = s
+                    .points
+                    .iter()
+                    .map(|p| norm(sub(*p, probe)))
+                    .fold(f32::INFINITY, f32::min);
                 assert!(nearest < 2.0 * spacing, "hole of radius {nearest} at {probe:?}");
             }
         }
@@ -123,7 +131,10 @@ mod tests {
         assert!(grid.len() > 100);
         for (cell, n) in grid.cells.iter().zip(&grid.normals) {
             assert!((norm(*n) - 1.0).abs() < 1e-4);
-            assert!(cell.iter().all(|&c| (0..64).contains(&c)), "cell {cell:?} outside the domain");
+            assert!(
+                cell.iter().all(|&c| (0..64).contains(&c)),
+                "cell {cell:?} outside the domain"
+            );
             let _ = dot(*n, *n);
         }
         // Cells away from any obstacle hold nothing.

@@ -13,16 +13,30 @@ pub const TAG: &str = "@hgbench ";
 /// What a worker reports to the pool.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Report {
-    Frame { id: SceneId, frame: usize },
-    Done { id: SceneId, frames: usize, cpu_seconds: f64 },
-    Failed { id: SceneId, message: String },
+    Frame {
+        id: SceneId,
+        frame: usize,
+    },
+    Done {
+        id: SceneId,
+        frames: usize,
+        cpu_seconds: f64,
+    },
+    Failed {
+        id: SceneId,
+        message: String,
+    },
 }
 
 impl Report {
     pub fn to_line(&self) -> String {
         match self {
             Report::Frame { id, frame } => format!("{TAG}frame {id} {frame}"),
-            Report::Done { id, frames, cpu_seconds } => format!("{TAG}done {id} {frames} {cpu_seconds}"),
+            Report::Done {
+                id,
+                frames,
+                cpu_seconds,
+            } => format!("{TAG}done {id} {frames} {cpu_seconds}"),
             // The message may hold newlines (Python tracebacks): keep it on one line.
             Report::Failed { id, message } => format!("{TAG}failed {id} {}", message.replace('\n', "\\n")),
         }
@@ -34,12 +48,22 @@ impl Report {
         let (kind, id) = (it.next()?, it.next()?.parse().ok()?);
         let tail = it.next().unwrap_or("");
         match kind {
-            "frame" => Some(Report::Frame { id, frame: tail.parse().ok()? }),
+            "frame" => Some(Report::Frame {
+                id,
+                frame: tail.parse().ok()?,
+            }),
             "done" => {
                 let (f, c) = tail.split_once(' ')?;
-                Some(Report::Done { id, frames: f.parse().ok()?, cpu_seconds: c.parse().ok()? })
+                Some(Report::Done {
+                    id,
+                    frames: f.parse().ok()?,
+                    cpu_seconds: c.parse().ok()?,
+                })
             }
-            "failed" => Some(Report::Failed { id, message: tail.replace("\\n", "\n") }),
+            "failed" => Some(Report::Failed {
+                id,
+                message: tail.replace("\\n", "\n"),
+            }),
             _ => None,
         }
     }
@@ -67,7 +91,10 @@ pub fn run_worker(config_path: &Path, out_dir: &Path) -> std::io::Result<()> {
             // Every requested scene fails with the same message.
             for line in std::io::stdin().lock().lines() {
                 if let Ok(id) = line?.trim().parse() {
-                    report(Report::Failed { id, message: e.to_string() })?;
+                    report(Report::Failed {
+                        id,
+                        message: e.to_string(),
+                    })?;
                 }
             }
             return Ok(());
@@ -75,7 +102,9 @@ pub fn run_worker(config_path: &Path, out_dir: &Path) -> std::io::Result<()> {
     };
     for line in std::io::stdin().lock().lines() {
         let line = line?;
-        let Ok(id) = line.trim().parse::<SceneId>() else { continue };
+        let Ok(id) = line.trim().parse::<SceneId>() else {
+            continue;
+        };
         let cpu0 = process_cpu_seconds();
         let mut frame_error = None;
         let result = generate_scene(&config, &text, id, |frame| {
@@ -87,11 +116,17 @@ pub fn run_worker(config_path: &Path, out_dir: &Path) -> std::io::Result<()> {
             return Err(e);
         }
         let outcome = result.map_err(|e| e.to_string()).and_then(|scene| {
-            scene.write(&out_dir.join(id.relative_path())).map_err(|e| e.to_string())?;
+            scene
+                .write(&out_dir.join(id.relative_path()))
+                .map_err(|e| e.to_string())?;
             Ok(scene.header.frames)
         });
         match outcome {
-            Ok(frames) => report(Report::Done { id, frames, cpu_seconds: process_cpu_seconds() - cpu0 })?,
+            Ok(frames) => report(Report::Done {
+                id,
+                frames,
+                cpu_seconds: process_cpu_seconds() - cpu0,
+            })?,
             Err(message) => report(Report::Failed { id, message })?,
         }
     }
@@ -105,11 +140,21 @@ mod tests {
 
     #[test]
     fn reports_round_trip_through_their_line() {
-        let id = SceneId { split: Split::Valid, index: 3 };
+        let id = SceneId {
+            split: Split::Valid,
+            index: 3,
+        };
         for r in [
             Report::Frame { id, frame: 12 },
-            Report::Done { id, frames: 300, cpu_seconds: 41.5 },
-            Report::Failed { id, message: "line one\nline two".into() },
+            Report::Done {
+                id,
+                frames: 300,
+                cpu_seconds: 41.5,
+            },
+            Report::Failed {
+                id,
+                message: "line one\nline two".into(),
+            },
         ] {
             assert_eq!(Report::parse(&r.to_line()), Some(r));
         }

@@ -5,11 +5,13 @@
 
 use dataset::{Material, ObstacleKind};
 use generator::physics::{
-    deepest_inside, drop_on_floor, left_on_incline, sand_collapse, snow_bounce, spin_change, water_at_rest, Heap,
+    Heap, deepest_inside, drop_on_floor, left_on_incline, sand_collapse, snow_bounce, spin_change, water_at_rest,
 };
 
 fn heap(friction_angle: f64, width: f32, height: f32) -> Heap {
-    sand_collapse(friction_angle, width, height, 1.0).unwrap().expect("the sand left no surface with a flank")
+    sand_collapse(friction_angle, width, height, 1.0)
+        .unwrap()
+        .expect("the sand left no surface with a flank")
 }
 
 #[test]
@@ -20,31 +22,64 @@ fn sand_collapsing_on_the_floor_heaps_at_an_angle_that_grows_with_its_friction_a
     // column spreads into a layer two cells thick at any friction angle.
     let angles: Vec<f32> = [20.0, 30.0, 40.0].map(|phi| heap(phi, 0.24, 0.144).angle_deg).to_vec();
     eprintln!("flank angles at friction angles 20, 30, 40 degrees: {angles:?}");
-    assert!((20.0..=34.0).contains(&angles[1]), "flank at friction angle 30: {} degrees", angles[1]);
-    assert!(angles[0] < angles[1] && angles[1] < angles[2], "flank angles at 20, 30, 40 degrees: {angles:?}");
+    assert!(
+        (20.0..=34.0).contains(&angles[1]),
+        "flank at friction angle 30: {} degrees",
+        angles[1]
+    );
+    assert!(
+        angles[0] < angles[1] && angles[1] < angles[2],
+        "flank angles at 20, 30, 40 degrees: {angles:?}"
+    );
     // A tall column (height / width 1.5) flattens more but still leaves a heap: a final height
     // of the order of its initial half-width (Lube et al. 2004), far above a layer's 2 cells.
     let tall = heap(30.0, 0.16, 0.24);
     eprintln!("tall column: {tall:?}");
-    assert!(tall.top > 0.25 * 0.16 && tall.angle_deg > 10.0, "the tall column left a layer: {tall:?}");
+    assert!(
+        tall.top > 0.25 * 0.16 && tall.angle_deg > 10.0,
+        "the tall column left a layer: {tall:?}"
+    );
 }
 
 #[test]
 fn dropped_from_the_same_height_sand_spreads_less_than_water() {
     // Water has no shear strength and slips on the floor; sand stops where friction holds it.
-    let (sand, water) = (drop_on_floor(Material::Sand, 1.0).unwrap(), drop_on_floor(Material::Water, 1.0).unwrap());
+    let (sand, water) = (
+        drop_on_floor(Material::Sand, 1.0).unwrap(),
+        drop_on_floor(Material::Water, 1.0).unwrap(),
+    );
     eprintln!("dropped: sand {sand:?}, water {water:?}");
-    assert!(sand.spread < 0.7 * water.spread, "sand spread {} against water's {}", sand.spread, water.spread);
+    assert!(
+        sand.spread < 0.7 * water.spread,
+        "sand spread {} against water's {}",
+        sand.spread,
+        water.spread
+    );
 }
 
 #[test]
 fn water_runs_off_a_15_degree_incline_while_sand_stays_on_it() {
     // Coulomb: a block stays on a slope while tan(slope) = 0.27 is below its friction
     // coefficient (sand's tan 30 = 0.58) and slides off otherwise (water slips: 0).
-    let (water, sand) = (left_on_incline(Material::Water, 1.0).unwrap(), left_on_incline(Material::Sand, 1.0).unwrap());
-    eprintln!("still on the incline after 1 s: water {:.1}%, sand {:.1}%", 100.0 * water, 100.0 * sand);
-    assert!(water <= 0.5, "{:.0}% of the water is still on the incline after 1 s", 100.0 * water);
-    assert!(sand >= 0.9, "only {:.0}% of the sand stayed on the incline", 100.0 * sand);
+    let (water, sand) = (
+        left_on_incline(Material::Water, 1.0).unwrap(),
+        left_on_incline(Material::Sand, 1.0).unwrap(),
+    );
+    eprintln!(
+        "still on the incline after 1 s: water {:.1}%, sand {:.1}%",
+        100.0 * water,
+        100.0 * sand
+    );
+    assert!(
+        water <= 0.5,
+        "{:.0}% of the water is still on the incline after 1 s",
+        100.0 * water
+    );
+    assert!(
+        sand >= 0.9,
+        "only {:.0}% of the sand stayed on the incline",
+        100.0 * sand
+    );
 }
 
 #[test]
@@ -56,7 +91,10 @@ fn no_particle_rests_inside_any_obstacle_at_any_alignment_with_the_grid() {
         for shift in [0.0, 0.25, 0.5] {
             let deepest = deepest_inside(kind, shift, 1.0).unwrap();
             eprintln!("{kind:?} shifted {shift} dx: deepest particle {deepest} dx inside");
-            assert!(deepest <= 0.25, "{kind:?} shifted {shift} dx: a particle {deepest} dx inside");
+            assert!(
+                deepest <= 0.25,
+                "{kind:?} shifted {shift} dx: a particle {deepest} dx inside"
+            );
         }
     }
 }
@@ -70,9 +108,17 @@ fn water_at_rest_in_a_tank_stays_flat_and_keeps_its_volume() {
     // node layer instead of two lets them collapse into one layer and fails it at 4-6%.
     let rest = water_at_rest(1.0).unwrap();
     eprintln!("water at rest: {rest:?}");
-    assert!(rest.surface_sd_cells < 0.5, "surface not level: standard deviation {} dx", rest.surface_sd_cells);
+    assert!(
+        rest.surface_sd_cells < 0.5,
+        "surface not level: standard deviation {} dx",
+        rest.surface_sd_cells
+    );
     let change = rest.depth_end / rest.depth_start - 1.0;
-    assert!(change.abs() < 0.02, "volume changed by {:.2}% ({rest:?})", 100.0 * change);
+    assert!(
+        change.abs() < 0.02,
+        "volume changed by {:.2}% ({rest:?})",
+        100.0 * change
+    );
 }
 
 #[test]
@@ -92,6 +138,11 @@ fn snow_dropped_on_the_floor_barely_rebounds_and_stays_compact() {
     let b = snow_bounce(1.0).unwrap();
     eprintln!("snow: {b:?}");
     assert!(b.impact > 2.0, "the block never fell: {b:?}");
-    assert!(b.rebound < 0.2 * b.impact, "rebound {} m/s after an impact at {} m/s", b.rebound, b.impact);
+    assert!(
+        b.rebound < 0.2 * b.impact,
+        "rebound {} m/s after an impact at {} m/s",
+        b.rebound,
+        b.impact
+    );
     assert!(b.spread < 1.5 * 0.08, "the snow spread to {} from 0.08", b.spread);
 }

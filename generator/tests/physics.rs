@@ -1,12 +1,12 @@
 //! Physics checks of the Taichi MLS-MPM solver, through the same driver the dataset uses.
 //! One process, one embedded Python: the driver serialises the tests on its solver.
 
-use dataset::{triples, Material, ObstacleKind, ObstacleRecord, Split};
+use dataset::{Material, ObstacleKind, ObstacleRecord, Split, triples};
 use generator::config::{DatasetConfig, SceneId};
 use generator::driver::simulate;
 use generator::geometry::IDENTITY;
-use generator::physics::{centroid, scene, Part};
-use generator::sampler::{group_lattice, sample_scene, scene_rng, GroupShape, SceneSpec};
+use generator::physics::{Part, centroid, scene};
+use generator::sampler::{GroupShape, SceneSpec, group_lattice, sample_scene, scene_rng};
 use generator::shapes::Solid;
 use rand::SeedableRng;
 
@@ -21,9 +21,19 @@ fn config(frames: usize) -> DatasetConfig {
 fn one_group(material: Material, centre: [f32; 3], v0: [f32; 3], obstacles: Vec<Solid>) -> SceneSpec {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let local = group_lattice(GroupShape::Cube, 0.08, 1.0 / 64.0, 8, 0.25, &mut rng);
-    let positions: Vec<[f32; 3]> = local.iter().map(|p| std::array::from_fn(|k| p[k] + centre[k])).collect();
+    let positions: Vec<[f32; 3]> = local
+        .iter()
+        .map(|p| std::array::from_fn(|k| p[k] + centre[k]))
+        .collect();
     let velocities = vec![v0; positions.len()];
-    scene(vec![Part { points: positions, material, velocities }], obstacles)
+    scene(
+        vec![Part {
+            points: positions,
+            material,
+            velocities,
+        }],
+        obstacles,
+    )
 }
 
 #[test]
@@ -96,25 +106,38 @@ fn particles_stay_in_the_domain_and_out_of_obstacles_and_keep_their_mass() {
         // Mass: what the particles carry reaches the grid every frame, through impacts and all.
         for (t, m) in traj.grid_mass.iter().enumerate().skip(1) {
             let rel = (m - traj.particle_mass).abs() / traj.particle_mass;
-            assert!(rel < 1e-5, "{material:?} frame {t}: grid mass {m} vs particle mass {}", traj.particle_mass);
+            assert!(
+                rel < 1e-5,
+                "{material:?} frame {t}: grid mass {m} vs particle mass {}",
+                traj.particle_mass
+            );
         }
         let mut deepest = 0.0f32;
         for t in 0..frames {
             for p in traj.positions[t * n * 3..(t + 1) * n * 3].chunks_exact(3) {
                 let p = [p[0], p[1], p[2]];
-                assert!(p.iter().all(|v| (0.0..=1.0).contains(v)), "{material:?} frame {t}: {p:?} left the domain");
+                assert!(
+                    p.iter().all(|v| (0.0..=1.0).contains(v)),
+                    "{material:?} frame {t}: {p:?} left the domain"
+                );
                 deepest = deepest.max(-slab.distance(p));
             }
         }
         // The boundary is the surface itself (particles are projected back onto it after G2P).
-        assert!(deepest <= dx / 4.0, "{material:?}: a particle ended a frame {deepest} inside the obstacle");
+        assert!(
+            deepest <= dx / 4.0,
+            "{material:?}: a particle ended a frame {deepest} inside the obstacle"
+        );
     }
 }
 
 #[test]
 fn the_same_scene_simulates_to_identical_bits() {
     let c = config(6);
-    let id = SceneId { split: Split::Train, index: 0 };
+    let id = SceneId {
+        split: Split::Train,
+        index: 0,
+    };
     let spec = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap();
     let a = simulate(&c, &spec, |_| {}).unwrap();
     let b = simulate(&c, &spec, |_| {}).unwrap();

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use dataset::config_file::ConfigFile;
-use generator::pool::{generate_dataset, PoolOptions, Shard, WorkerCommand};
+use generator::pool::{PoolOptions, Shard, WorkerCommand, generate_dataset};
 
 /// hgbench: learned 3D multi-material MPM, from dataset to benchmark.
 #[derive(Parser)]
@@ -312,12 +312,23 @@ fn write_bench(out: &Path, stem: &str, json_text: &str, md: &str) -> Result<()> 
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Dataset { config, out, jobs, shard } => {
+        Command::Dataset {
+            config,
+            out,
+            jobs,
+            shard,
+        } => {
             let worker = WorkerCommand {
                 program: std::env::current_exe().context("cannot find the harness executable")?,
                 args: vec!["dataset-worker".into()],
             };
-            let opts = PoolOptions { config_path: config, out_dir: out, jobs: jobs.unwrap_or_else(cores), shard, worker };
+            let opts = PoolOptions {
+                config_path: config,
+                out_dir: out,
+                jobs: jobs.unwrap_or_else(cores),
+                shard,
+                worker,
+            };
             let s = generate_dataset(&opts)?;
             eprintln!(
                 "{}: {} scenes generated, {} already there; {:.1} s wall, {:.3} CPU-s per frame",
@@ -328,14 +339,26 @@ fn run(cli: Cli) -> Result<()> {
                 s.cpu_seconds / s.simulated_frames.max(1) as f64
             );
             if s.manifest_written {
-                eprintln!("dataset complete: {}", s.out_dir.join(dataset::manifest::MANIFEST_FILE).display());
+                eprintln!(
+                    "dataset complete: {}",
+                    s.out_dir.join(dataset::manifest::MANIFEST_FILE).display()
+                );
             } else {
-                eprintln!("{} scenes of the dataset still missing (other shards?); rerun to finish", s.missing);
+                eprintln!(
+                    "{} scenes of the dataset still missing (other shards?); rerun to finish",
+                    s.missing
+                );
             }
             Ok(())
         }
         Command::DatasetWorker { config, out } => Ok(generator::worker::run_worker(&config, &out)?),
-        Command::Export { dataset, scene, out, format, every } => {
+        Command::Export {
+            dataset,
+            scene,
+            out,
+            format,
+            every,
+        } => {
             match format {
                 ExportFormat::Lagrangebench => {
                     let dataset = dataset.context("--dataset is required for lagrangebench")?;
@@ -343,7 +366,9 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 ExportFormat::Vtk => {
                     let path = scene.context("--scene is required for vtk")?;
-                    let name = path.file_stem().map_or("scene".into(), |s| s.to_string_lossy().to_string());
+                    let name = path
+                        .file_stem()
+                        .map_or("scene".into(), |s| s.to_string_lossy().to_string());
                     let files = dataset::vtk::export_vtk(&dataset::Scene::read(&path)?, &name, &out, every)?;
                     eprintln!("{} files", files.len());
                 }
@@ -355,20 +380,48 @@ fn run(cli: Cli) -> Result<()> {
             print!("{}: {}", scene.display(), dataset::Scene::read(&scene)?.summary());
             Ok(())
         }
-        Command::LossGap { model, dataset, budget, scenes, stride } => loss_gap(&model, &dataset, &budget, scenes, stride),
-        Command::Train { config, budget, dataset, out, compute, stop_after } => {
+        Command::LossGap {
+            model,
+            dataset,
+            budget,
+            scenes,
+            stride,
+        } => loss_gap(&model, &dataset, &budget, scenes, stride),
+        Command::Train {
+            config,
+            budget,
+            dataset,
+            out,
+            compute,
+            stop_after,
+        } => {
             let device = compute.setup()?;
             let model = models::ModelConfig::load(&config)?;
             let budget = models::TrainConfig::load(&budget)?;
             let name = dataset::Manifest::read(&dataset)?.name;
             let out = out.unwrap_or_else(|| PathBuf::from("results/runs").join(name).join(&model.name));
-            let opts = models::train::TrainOptions { device, progress: true, stop_after, check_memory: true };
+            let opts = models::train::TrainOptions {
+                device,
+                progress: true,
+                stop_after,
+                check_memory: true,
+            };
             let outcome = models::train::train(model, budget, &dataset, &out, &opts)?;
             let s = &outcome.state;
             if let Some(m) = &outcome.memory {
-                eprintln!("training memory: about {:.2} GiB per step (measured at {} sizes)", m.predicted_gib(), m.measured.len());
+                eprintln!(
+                    "training memory: about {:.2} GiB per step (measured at {} sizes)",
+                    m.predicted_gib(),
+                    m.measured.len()
+                );
             }
-            let what = if outcome.finished { "finished" } else if outcome.interrupted { "interrupted" } else { "stopped" };
+            let what = if outcome.finished {
+                "finished"
+            } else if outcome.interrupted {
+                "interrupted"
+            } else {
+                "stopped"
+            };
             eprintln!(
                 "{what} at step {} ({:.1} steps/s); best validation one-step MSE {} at step {}; {}",
                 s.step,
@@ -379,13 +432,25 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::Rollout { checkpoint, scene, out, frames, compute } => {
+        Command::Rollout {
+            checkpoint,
+            scene,
+            out,
+            frames,
+            compute,
+        } => {
             let device = compute.setup()?;
             let model = models::LearnedSimulator::load(&checkpoint, device)?;
             let truth = dataset::Scene::read(&scene)?;
             let m = model.config.history;
             let frames = frames.unwrap_or(truth.header.frames);
-            anyhow::ensure!(truth.header.frames > m, "{}: {} frames, a rollout starts from {}", scene.display(), truth.header.frames, m + 1);
+            anyhow::ensure!(
+                truth.header.frames > m,
+                "{}: {} frames, a rollout starts from {}",
+                scene.display(),
+                truth.header.frames,
+                m + 1
+            );
             let statics = models::SceneStatics::of(&truth);
             let initial: Vec<&[f32]> = (0..=m).map(|t| truth.frame(t)).collect();
             let start = models::History::from_frames(&initial);
@@ -398,15 +463,36 @@ fn run(cli: Cli) -> Result<()> {
                     eprintln!("{}: {} frames, {ms:.1} ms per frame", out.display(), r.frames);
                     Ok(())
                 }
-                Some(b) => anyhow::bail!("rollout stopped: {b}; the {} good frames before it are in {}", r.frames, out.display()),
+                Some(b) => anyhow::bail!(
+                    "rollout stopped: {b}; the {} good frames before it are in {}",
+                    r.frames,
+                    out.display()
+                ),
             }
         }
-        Command::Evaluate { checkpoint, dataset, split, scenes, frame_stride, out, compute } => {
+        Command::Evaluate {
+            checkpoint,
+            dataset,
+            split,
+            scenes,
+            frame_stride,
+            out,
+            compute,
+        } => {
             let device = compute.setup()?;
             let model = models::LearnedSimulator::load(&checkpoint, device)?;
-            let opts = eval::accuracy::AccuracyOptions { split: split.split(), scenes, frame_stride, ..Default::default() };
+            let opts = eval::accuracy::AccuracyOptions {
+                split: split.split(),
+                scenes,
+                frame_stride,
+                ..Default::default()
+            };
             let result = eval::accuracy::accuracy(&model, &dataset, &opts)?;
-            let beside = if checkpoint.is_dir() { checkpoint.clone() } else { checkpoint.parent().unwrap_or(Path::new(".")).to_path_buf() };
+            let beside = if checkpoint.is_dir() {
+                checkpoint.clone()
+            } else {
+                checkpoint.parent().unwrap_or(Path::new(".")).to_path_buf()
+            };
             let out = out.unwrap_or(beside);
             std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
             let name = format!("accuracy-{}-{}", result.dataset, result.split);
@@ -416,22 +502,53 @@ fn run(cli: Cli) -> Result<()> {
             println!("{md}");
             Ok(())
         }
-        Command::BenchProbe { model, dataset, scenes, stride, seconds_per_phase, out, compute } => {
+        Command::BenchProbe {
+            model,
+            dataset,
+            scenes,
+            stride,
+            seconds_per_phase,
+            out,
+            compute,
+        } => {
             let device = compute.setup()?;
             let config = models::ModelConfig::load(&model)?;
             let threads = compute.threads.unwrap_or_else(cores);
-            let opts = eval::probe::ProbeOptions { scenes, stride, device, threads, train: true, seconds_per_phase };
+            let opts = eval::probe::ProbeOptions {
+                scenes,
+                stride,
+                device,
+                threads,
+                train: true,
+                seconds_per_phase,
+            };
             let result = eval::probe::probe(config, &dataset, &opts)?;
-            std::fs::write(&out, serde_json::to_string_pretty(&result)?).with_context(|| format!("{}", out.display()))?;
+            std::fs::write(&out, serde_json::to_string_pretty(&result)?)
+                .with_context(|| format!("{}", out.display()))?;
             Ok(())
         }
-        Command::Bench { which: Bench::Models { no_obstacles, obstacles, models: dir, scenes, stride, seconds_per_phase, out, compute } } => {
+        Command::Bench {
+            which:
+                Bench::Models {
+                    no_obstacles,
+                    obstacles,
+                    models: dir,
+                    scenes,
+                    stride,
+                    seconds_per_phase,
+                    out,
+                    compute,
+                },
+        } => {
             let device = compute.setup()?;
             let threads = compute.threads.unwrap_or_else(cores);
             for data in [&no_obstacles, &obstacles] {
                 dataset::Manifest::read(data)?; // a missing dataset fails here, before any timing
             }
-            let configs: Vec<PathBuf> = ["hgn", "hgn-small", "gns", "gns-ghost"].iter().map(|n| dir.join(format!("{n}.toml"))).collect();
+            let configs: Vec<PathBuf> = ["hgn", "hgn-small", "gns", "gns-ghost"]
+                .iter()
+                .map(|n| dir.join(format!("{n}.toml")))
+                .collect();
             let cases = eval::bench_models::cases(&no_obstacles, &obstacles, &configs)?;
             let gflops = eval::matmul::matmul_gflops(2048, 5, device);
             eprintln!("matmul 2048^3 on {threads} threads: {gflops:.0} GFLOP/s");
@@ -450,7 +567,16 @@ fn run(cli: Cli) -> Result<()> {
             println!("{}", bench.markdown());
             Ok(())
         }
-        Command::Bench { which: Bench::Run { config, results, data, jobs, compute } } => {
+        Command::Bench {
+            which:
+                Bench::Run {
+                    config,
+                    results,
+                    data,
+                    jobs,
+                    compute,
+                },
+        } => {
             let device = compute.setup()?;
             let opts = eval::study::StudyOptions {
                 config,
@@ -466,18 +592,45 @@ fn run(cli: Cli) -> Result<()> {
             println!("{}", report.display());
             Ok(())
         }
-        Command::Bench { which: Bench::Figures { results } } => {
-            anyhow::ensure!(results.join("stages").is_dir(), "{}: no stage results here (run `make bench` first)", results.display());
+        Command::Bench {
+            which: Bench::Figures { results },
+        } => {
+            anyhow::ensure!(
+                results.join("stages").is_dir(),
+                "{}: no stage results here (run `make bench` first)",
+                results.display()
+            );
             let report = eval::study::report::write(&results)?;
             println!("{}", report.display());
             Ok(())
         }
-        Command::Bench { which: Bench::Physics { seconds, out } } => {
-            anyhow::ensure!(seconds.is_finite() && (0.1..=60.0).contains(&seconds), "--seconds must be in [0.1, 60], got {seconds}");
-            let checks = generator::physics::checks(seconds, |c| eprintln!("{}: {} -> {}", c.scene, c.criterion, c.measured))?;
-            write_bench(&out, "physics", &serde_json::to_string_pretty(&checks)?, &generator::physics::markdown(&checks, seconds))
+        Command::Bench {
+            which: Bench::Physics { seconds, out },
+        } => {
+            anyhow::ensure!(
+                seconds.is_finite() && (0.1..=60.0).contains(&seconds),
+                "--seconds must be in [0.1, 60], got {seconds}"
+            );
+            let checks =
+                generator::physics::checks(seconds, |c| eprintln!("{}: {} -> {}", c.scene, c.criterion, c.measured))?;
+            write_bench(
+                &out,
+                "physics",
+                &serde_json::to_string_pretty(&checks)?,
+                &generator::physics::markdown(&checks, seconds),
+            )
         }
-        Command::Bench { which: Bench::Generator { config, scenes, frames, frames_large, large_factor, out } } => {
+        Command::Bench {
+            which:
+                Bench::Generator {
+                    config,
+                    scenes,
+                    frames,
+                    frames_large,
+                    large_factor,
+                    out,
+                },
+        } => {
             let (paper, _) = generator::DatasetConfig::load(&config)?;
             let opts = generator::bench::BenchOptions {
                 scenes,
@@ -487,7 +640,12 @@ fn run(cli: Cli) -> Result<()> {
                 workers: cores(),
             };
             let result = generator::bench::bench_generator(&paper, &opts, |line| eprintln!("{line}"))?;
-            write_bench(&out, "generator", &serde_json::to_string_pretty(&result)?, &result.markdown())
+            write_bench(
+                &out,
+                "generator",
+                &serde_json::to_string_pretty(&result)?,
+                &result.markdown(),
+            )
         }
     }
 }
@@ -501,7 +659,10 @@ fn loss_gap(model: &Path, dataset_dir: &Path, budget: &Path, scenes: usize, stri
     for rel in manifest.train.iter().take(scenes) {
         let scene = models::metrics::EvalScene::of(dataset::Scene::read(&dataset_dir.join(rel))?);
         for g in models::train::loss_gap(&model, &scene, stride, budget.noise_std, budget.seed) {
-            println!("{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e}", scene.name, g.frame, g.evaluation, g.plain, g.jitter, g.noise, g.both);
+            println!(
+                "{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e}",
+                scene.name, g.frame, g.evaluation, g.plain, g.jitter, g.noise, g.both
+            );
             rows.push(g);
         }
     }

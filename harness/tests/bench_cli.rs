@@ -19,9 +19,18 @@ fn a_missing_or_malformed_bench_config_and_a_folder_without_results_are_named() 
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results");
     let r = results.to_str().unwrap();
-    fails_with(&["bench", "run", "--config", "configs/bench/nope.toml", "--results", r], &["nope.toml", "cannot read"]);
+    fails_with(
+        &["bench", "run", "--config", "configs/bench/nope.toml", "--results", r],
+        &["nope.toml", "cannot read"],
+    );
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "name = \"x\"\ntrain_on = [\"obstacles\"]\nsurprise = 1\n").unwrap();
-    fails_with(&["bench", "run", "--config", bad.to_str().unwrap(), "--results", r], &["bad.toml", "surprise"]);
-    fails_with(&["bench", "figures", "--results", dir.path().to_str().unwrap()], &["no stage results"]);
+    fails_with(
+        &["bench", "run", "--config", bad.to_str().unwrap(), "--results", r],
+        &["bad.toml", "surprise"],
+    );
+    fails_with(
+        &["bench", "figures", "--results", dir.path().to_str().unwrap()],
+        &["no stage results"],
+    );
 }

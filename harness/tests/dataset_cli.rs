@@ -30,7 +30,10 @@ fn root() -> PathBuf {
 }
 
 fn python() -> PathBuf {
-    std::env::var_os("HGBENCH_VENV").map(PathBuf::from).unwrap_or_else(|| root().join(".venv")).join("bin/python")
+    std::env::var_os("HGBENCH_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join(".venv"))
+        .join("bin/python")
 }
 
 fn write_config(dir: &Path, name: &str, text: &str) -> PathBuf {
@@ -44,7 +47,15 @@ fn harness(args: &[&str]) -> std::process::Output {
 }
 
 fn dataset(config: &Path, out: &Path, jobs: u32) -> std::process::Output {
-    harness(&["dataset", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", &jobs.to_string()])
+    harness(&[
+        "dataset",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        &jobs.to_string(),
+    ])
 }
 
 fn stderr(o: &std::process::Output) -> String {
@@ -57,7 +68,11 @@ fn scenes_of(dir: &Path) -> Vec<Scene> {
     let m = Manifest::read(dir).unwrap();
     let read = |rel: &PathBuf| {
         let mut s = Scene::read(&dir.join(rel)).unwrap();
-        assert!(s.header.solver_cpu_seconds_per_frame.is_some_and(|c| c > 0.0), "{}: solver time recorded", rel.display());
+        assert!(
+            s.header.solver_cpu_seconds_per_frame.is_some_and(|c| c > 0.0),
+            "{}: solver time recorded",
+            rel.display()
+        );
         s.header.solver_cpu_seconds_per_frame = None;
         s
     };
@@ -95,23 +110,72 @@ print(json.dumps({
     "water_density": float(f["materials"][list(f["materials"].keys())[0]].attrs["density"]),
 }))
 "#;
-    let o = Command::new(python()).args(["-c", script, path.to_str().unwrap()]).output().expect("venv python");
+    let o = Command::new(python())
+        .args(["-c", script, path.to_str().unwrap()])
+        .output()
+        .expect("venv python");
     assert!(o.status.success(), "h5py failed: {}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["shape"], serde_json::json!([5, scene.header.particles, 3]));
     assert_eq!(v["compression"], "gzip");
     assert_eq!(v["shuffle"], true);
-    let floats = |k: &str| v[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect::<Vec<f32>>();
-    let ints = |k: &str| v[k].as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect::<Vec<i64>>();
+    let floats = |k: &str| {
+        v[k].as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32)
+            .collect::<Vec<f32>>()
+    };
+    let ints = |k: &str| {
+        v[k].as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_i64().unwrap())
+            .collect::<Vec<i64>>()
+    };
     assert_eq!(floats("positions"), scene.positions);
-    assert_eq!(ints("types"), scene.particle_type.iter().map(|m| m.code() as i64).collect::<Vec<_>>());
-    assert_eq!(ints("substeps"), scene.substeps.iter().map(|&s| s as i64).collect::<Vec<_>>());
-    assert_eq!(ints("kinds"), scene.obstacles.iter().map(|o| o.kind.code() as i64).collect::<Vec<_>>());
-    assert_eq!(floats("rotation"), scene.obstacles.iter().flat_map(|o| o.rotation.into_iter().flatten()).collect::<Vec<_>>());
-    assert_eq!(ints("cells"), scene.normal_grid.cells.iter().flatten().map(|&c| c as i64).collect::<Vec<_>>());
-    assert_eq!(floats("normals"), scene.normal_grid.normals.iter().flatten().copied().collect::<Vec<_>>());
-    assert!(scene.obstacle_surface.len() > scene.normal_grid.len(), "several surface samples per normal cell");
-    assert_eq!(floats("surface"), scene.obstacle_surface.iter().flatten().copied().collect::<Vec<_>>());
+    assert_eq!(
+        ints("types"),
+        scene.particle_type.iter().map(|m| m.code() as i64).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        ints("substeps"),
+        scene.substeps.iter().map(|&s| s as i64).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        ints("kinds"),
+        scene.obstacles.iter().map(|o| o.kind.code() as i64).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        floats("rotation"),
+        scene
+            .obstacles
+            .iter()
+            .flat_map(|o| o.rotation.into_iter().flatten())
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(
+        ints("cells"),
+        scene
+            .normal_grid
+            .cells
+            .iter()
+            .flatten()
+            .map(|&c| c as i64)
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(
+        floats("normals"),
+        scene.normal_grid.normals.iter().flatten().copied().collect::<Vec<_>>()
+    );
+    assert!(
+        scene.obstacle_surface.len() > scene.normal_grid.len(),
+        "several surface samples per normal cell"
+    );
+    assert_eq!(
+        floats("surface"),
+        scene.obstacle_surface.iter().flatten().copied().collect::<Vec<_>>()
+    );
     assert_eq!(v["dx"].as_f64().unwrap() as f32, scene.header.dx);
     assert_eq!(v["split"], "train");
     assert_eq!(v["config"].as_str().unwrap(), TINY);
@@ -125,7 +189,13 @@ print(json.dumps({
 
     // LagrangeBench export: what its loaders read.
     let lb = tmp.path().join("lb");
-    let o = harness(&["export", "--dataset", out.to_str().unwrap(), "--out", lb.to_str().unwrap()]);
+    let o = harness(&[
+        "export",
+        "--dataset",
+        out.to_str().unwrap(),
+        "--out",
+        lb.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let check = r#"
 import sys, json, h5py
@@ -134,7 +204,10 @@ meta = json.load(open(d + "/metadata.json"))
 f = h5py.File(d + "/train.h5", "r")
 print(json.dumps({"groups": sorted(f.keys()), "pos": list(f["00001"]["position"].shape), "dim": meta["dim"], "vel_std": meta["vel_std"]}))
 "#;
-    let o = Command::new(python()).args(["-c", check, lb.to_str().unwrap()]).output().unwrap();
+    let o = Command::new(python())
+        .args(["-c", check, lb.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["groups"], serde_json::json!(["00000", "00001", "00002"]));
@@ -153,7 +226,15 @@ fn an_interrupted_generation_resumes_and_completes_with_the_same_data() {
     // Kill the run (parent and its worker) as soon as the first scene is reported done.
     let out = tmp.path().join("interrupted");
     let mut child = Command::new(HARNESS)
-        .args(["dataset", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "1"])
+        .args([
+            "dataset",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--jobs",
+            "1",
+        ])
         .stderr(Stdio::piped())
         .process_group(0)
         .spawn()
@@ -168,14 +249,20 @@ fn an_interrupted_generation_resumes_and_completes_with_the_same_data() {
         }
     }
     let _ = child.wait();
-    assert!(!out.join("manifest.json").exists(), "the run finished before it was killed");
+    assert!(
+        !out.join("manifest.json").exists(),
+        "the run finished before it was killed"
+    );
     assert!(out.join("train/00000.h5").exists());
 
     let o = dataset(&config, &out, 1);
     assert!(o.status.success(), "{}", stderr(&o));
     let err = stderr(&o);
     assert!(err.contains("already there"), "{err}");
-    assert!(!err.contains("scene train/0:"), "the finished scene was generated again: {err}");
+    assert!(
+        !err.contains("scene train/0:"),
+        "the finished scene was generated again: {err}"
+    );
     assert_eq!(scenes_of(&out), scenes_of(&reference));
 }
 
@@ -190,7 +277,10 @@ fn bad_configs_are_named_with_the_problem() {
     let o = dataset(&typo, &out, 1);
     assert!(!o.status.success());
     let err = stderr(&o);
-    assert!(err.contains("typo.toml") && err.contains("grups") && err.contains("line"), "{err}");
+    assert!(
+        err.contains("typo.toml") && err.contains("grups") && err.contains("line"),
+        "{err}"
+    );
 
     let malformed = write_config(tmp.path(), "malformed.toml", "name = \"x\"\nseed = [\n");
     let err = stderr(&dataset(&malformed, &out, 1));
@@ -204,13 +294,23 @@ fn bad_configs_are_named_with_the_problem() {
     let o = dataset(&crowded, &tmp.path().join("crowded"), 1);
     assert!(!o.status.success());
     let err = stderr(&o);
-    assert!(err.contains("crowded.toml") && err.contains("could not place particle group"), "{err}");
+    assert!(
+        err.contains("crowded.toml") && err.contains("could not place particle group"),
+        "{err}"
+    );
 }
 
 #[test]
 fn a_folder_of_another_config_and_a_truncated_scene_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
-    let config = write_config(tmp.path(), "tiny.toml", &TINY.replace("train = 3", "train = 1").replace("valid = 1", "valid = 0").replace("test = 1", "test = 0"));
+    let config = write_config(
+        tmp.path(),
+        "tiny.toml",
+        &TINY
+            .replace("train = 3", "train = 1")
+            .replace("valid = 1", "valid = 0")
+            .replace("test = 1", "test = 0"),
+    );
     let out = tmp.path().join("data");
     let o = dataset(&config, &out, 1);
     assert!(o.status.success(), "{}", stderr(&o));

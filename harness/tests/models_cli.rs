@@ -41,7 +41,19 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 
 fn train_args<'a>(model: &'a Path, budget: &'a Path, data: &'a Path, out: &'a Path) -> Vec<&'a str> {
     let s = |p: &'a Path| p.to_str().unwrap();
-    vec!["train", "--config", s(model), "--budget", s(budget), "--dataset", s(data), "--out", s(out), "--threads", "2"]
+    vec![
+        "train",
+        "--config",
+        s(model),
+        "--budget",
+        s(budget),
+        "--dataset",
+        s(data),
+        "--out",
+        s(out),
+        "--threads",
+        "2",
+    ]
 }
 
 fn run(args: &[&str]) -> std::process::Output {
@@ -87,7 +99,10 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
 
     let a = models::checkpoint::read_tensors(&straight.join("last/model.safetensors")).unwrap();
     let b = models::checkpoint::read_tensors(&killed.join("last/model.safetensors")).unwrap();
-    assert!(a.keys().all(|k| a[k].equal(&b[k])), "the resumed run ends with other weights");
+    assert!(
+        a.keys().all(|k| a[k].equal(&b[k])),
+        "the resumed run ends with other weights"
+    );
     let rows = |p: &Path| std::fs::read_to_string(p.join("log.csv")).unwrap().lines().count();
     assert_eq!(rows(&straight), 3, "header + evaluations at 150 and 300");
     assert_eq!(rows(&killed), 3);
@@ -106,7 +121,10 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let (t, r) = (Scene::read(&truth).unwrap(), Scene::read(&out).unwrap());
-    assert_eq!((r.header.frames, r.header.particles), (t.header.frames, t.header.particles));
+    assert_eq!(
+        (r.header.frames, r.header.particles),
+        (t.header.frames, t.header.particles)
+    );
     assert_eq!(r.frame(3), t.frame(3), "the first m + 1 frames are the ground truth's");
     assert_ne!(r.frame(19), t.frame(19));
     assert!(r.header.generator_version.contains("rollout of small-hgn"));
@@ -120,19 +138,43 @@ fn bad_model_configs_checkpoints_and_datasets_are_named_in_the_error() {
     let budget = write(tmp.path(), "budget.toml", BUDGET);
     let out = tmp.path().join("run");
 
-    let typo = write(tmp.path(), "typo.toml", &SMALL_MODEL.replace("message_passing", "mesage_passing"));
+    let typo = write(
+        tmp.path(),
+        "typo.toml",
+        &SMALL_MODEL.replace("message_passing", "mesage_passing"),
+    );
     let o = run(&train_args(&typo, &budget, &data, &out));
     assert!(!o.status.success());
     let e = stderr(&o);
-    assert!(e.contains("typo.toml") && e.contains("mesage_passing") && e.contains("line"), "{e}");
+    assert!(
+        e.contains("typo.toml") && e.contains("mesage_passing") && e.contains("line"),
+        "{e}"
+    );
 
-    let ghost_hgn = write(tmp.path(), "ghost.toml", &SMALL_MODEL.replace("\"normals\"", "\"ghost-particles\""));
+    let ghost_hgn = write(
+        tmp.path(),
+        "ghost.toml",
+        &SMALL_MODEL.replace("\"normals\"", "\"ghost-particles\""),
+    );
     let e = stderr(&run(&train_args(&ghost_hgn, &budget, &data, &out)));
     assert!(e.contains("ghost.toml") && e.contains("GNS baseline"), "{e}");
 
-    let e = stderr(&run(&train_args(&write(tmp.path(), "m.toml", SMALL_MODEL), &budget, &tmp.path().join("nowhere"), &out)));
+    let e = stderr(&run(&train_args(
+        &write(tmp.path(), "m.toml", SMALL_MODEL),
+        &budget,
+        &tmp.path().join("nowhere"),
+        &out,
+    )));
     assert!(e.contains("nowhere") && e.contains("manifest.json"), "{e}");
 
-    let e = stderr(&run(&["rollout", "--checkpoint", tmp.path().join("none").to_str().unwrap(), "--scene", "x.h5", "--out", "y.h5"]));
+    let e = stderr(&run(&[
+        "rollout",
+        "--checkpoint",
+        tmp.path().join("none").to_str().unwrap(),
+        "--scene",
+        "x.h5",
+        "--out",
+        "y.h5",
+    ]));
     assert!(e.contains("none.json") && e.contains("no such checkpoint"), "{e}");
 }

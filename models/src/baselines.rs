@@ -15,7 +15,7 @@ use std::path::Path;
 use dataset::{Manifest, Material, Scene, Split};
 
 use crate::features::{History, SceneStatics};
-use crate::metrics::{true_accelerations, EvalScene};
+use crate::metrics::{EvalScene, true_accelerations};
 use crate::rollout::Rollout;
 
 /// Zero acceleration for each particle: the constant-velocity prediction.
@@ -49,7 +49,8 @@ impl MeanAcceleration {
                 }
             }
         }
-        let per_material = std::array::from_fn(|m| sum[m].map(|s| if counts[m] > 0 { s / counts[m] as f64 } else { 0.0 }));
+        let per_material =
+            std::array::from_fn(|m| sum[m].map(|s| if counts[m] > 0 { s / counts[m] as f64 } else { 0.0 }));
         MeanAcceleration { per_material, counts }
     }
 
@@ -58,11 +59,18 @@ impl MeanAcceleration {
     /// the whole set).
     pub fn of_training_split(dataset_dir: &Path, max_scenes: usize) -> Result<MeanAcceleration, dataset::DatasetError> {
         let manifest = Manifest::read(dataset_dir)?;
-        let mut total = MeanAcceleration { per_material: [[0.0; 3]; 3], counts: [0; 3] };
+        let mut total = MeanAcceleration {
+            per_material: [[0.0; 3]; 3],
+            counts: [0; 3],
+        };
         for path in manifest.split(Split::Train).iter().take(max_scenes) {
             let s = Scene::read(&dataset_dir.join(path))?;
             let types: Vec<i64> = s.particle_type.iter().map(|m| m.code() as i64).collect();
-            total = total.merge(&MeanAcceleration::of_scenes([(types.as_slice(), s.positions.as_slice(), s.header.frames)]));
+            total = total.merge(&MeanAcceleration::of_scenes([(
+                types.as_slice(),
+                s.positions.as_slice(),
+                s.header.frames,
+            )]));
         }
         Ok(total)
     }
@@ -78,7 +86,10 @@ impl MeanAcceleration {
     }
 
     pub fn predict(&self, types: &[i64]) -> Vec<[f32; 3]> {
-        types.iter().map(|&t| self.per_material[t as usize].map(|a| a as f32)).collect()
+        types
+            .iter()
+            .map(|&t| self.per_material[t as usize].map(|a| a as f32))
+            .collect()
     }
 
     pub fn of(&self, material: Material) -> [f64; 3] {
@@ -107,7 +118,13 @@ pub fn baseline_rollout(kind: RolloutBaseline, scene: &EvalScene, given: usize, 
         }
         positions.extend(history.positions.iter().flatten());
     }
-    Rollout { positions, frames, particles: scene.particles, step_seconds: vec![], blow_up: None }
+    Rollout {
+        positions,
+        frames,
+        particles: scene.particles,
+        step_seconds: vec![],
+        blow_up: None,
+    }
 }
 
 /// One frame of free fall (frame-unit gravity `g` along -y) with a dead stop at the domain's
@@ -169,14 +186,23 @@ impl EvalBaselines {
             crate::metrics::mean(&scenes.iter().map(f).collect::<Vec<_>>())
         };
         let one_step = |s: &EvalScene, predict: &dyn Fn(usize) -> Vec<[f32; 3]>| -> f64 {
-            crate::metrics::mean_normalised(&crate::metrics::one_step_errors(s, m, stride, normaliser, |h, _| predict(h.particles())))
+            crate::metrics::mean_normalised(&crate::metrics::one_step_errors(s, m, stride, normaliser, |h, _| {
+                predict(h.particles())
+            }))
         };
         let roll = |s: &EvalScene, kind: RolloutBaseline| -> f64 {
-            let frames = if rollout_frames == 0 { s.frames } else { rollout_frames.min(s.frames) };
+            let frames = if rollout_frames == 0 {
+                s.frames
+            } else {
+                rollout_frames.min(s.frames)
+            };
             let r = baseline_rollout(kind, s, m + 1, frames);
             crate::metrics::rollout_mse(&r, s, m + 1)
         };
-        let both = |f: &dyn Fn(&EvalScene) -> f64| TrainValid { train: over(train, f), valid: over(valid, f) };
+        let both = |f: &dyn Fn(&EvalScene) -> f64| TrainValid {
+            train: over(train, f),
+            valid: over(valid, f),
+        };
         EvalBaselines {
             constant_velocity: both(&|s| one_step(s, &constant_velocity)),
             mean_acceleration: both(&|s| one_step(s, &|_| mean.predict(&s.statics.types))),
@@ -205,7 +231,13 @@ mod tests {
         let particles = frames[0].len();
         EvalScene {
             name: "t".into(),
-            statics: SceneStatics { types, domain_min: [0.0; 3], domain_max: [1.0; 3], normal_grid: grid, obstacle_surface: vec![] },
+            statics: SceneStatics {
+                types,
+                domain_min: [0.0; 3],
+                domain_max: [1.0; 3],
+                normal_grid: grid,
+                obstacle_surface: vec![],
+            },
             frames: frames.len(),
             positions: frames.into_iter().flatten().flatten().collect(),
             particles,
@@ -217,11 +249,17 @@ mod tests {
     #[test]
     fn mean_acceleration_averages_each_material_separately() {
         // Particle 0 (water) accelerates by +0.01 in x every frame, particle 1 (sand) is at rest.
-        let frames: Vec<Vec<[f32; 3]>> = (0..5).map(|t| vec![[0.005 * (t * t) as f32, 0.5, 0.5], [0.2, 0.2, 0.2]]).collect();
+        let frames: Vec<Vec<[f32; 3]>> = (0..5)
+            .map(|t| vec![[0.005 * (t * t) as f32, 0.5, 0.5], [0.2, 0.2, 0.2]])
+            .collect();
         let s = scene(frames, vec![0, 1], NormalGrid::empty(0.1));
         let mean = MeanAcceleration::of_scenes([(s.statics.types.as_slice(), s.positions.as_slice(), s.frames)]);
         assert_eq!(mean.counts, [3, 3, 0], "frames 1..=3 have a true acceleration");
-        assert!((mean.of(Material::Water)[0] - 0.01).abs() < 1e-7, "{:?}", mean.per_material);
+        assert!(
+            (mean.of(Material::Water)[0] - 0.01).abs() < 1e-7,
+            "{:?}",
+            mean.per_material
+        );
         assert_eq!(mean.of(Material::Sand), [0.0; 3]);
         assert_eq!(mean.predict(&[1, 0])[1], [0.01, 0.0, 0.0]);
     }
@@ -234,10 +272,17 @@ mod tests {
         let grid = NormalGrid::from_cells(0.1, vec![[7, 5, 5]], vec![[-1.0, 0.0, 0.0]]);
         let start = vec![[0.5, 0.5, 0.5], [0.3, 0.004, 0.3], [0.65, 0.55, 0.55]];
         let moved = vec![[0.5, 0.5, 0.5], [0.3, 0.004, 0.3], [0.69, 0.55, 0.55]];
-        let s = scene(vec![start.clone(), moved.clone(), moved.clone(), moved, start], vec![0, 1, 2], grid);
+        let s = scene(
+            vec![start.clone(), moved.clone(), moved.clone(), moved, start],
+            vec![0, 1, 2],
+            grid,
+        );
         let r = baseline_rollout(RolloutBaseline::Ballistic, &s, 2, 5);
         assert_eq!(r.frames, 5);
-        let at = |t: usize, i: usize| -> [f32; 3] { let f = r.frame(t); [f[3 * i], f[3 * i + 1], f[3 * i + 2]] };
+        let at = |t: usize, i: usize| -> [f32; 3] {
+            let f = r.frame(t);
+            [f[3 * i], f[3 * i + 1], f[3 * i + 2]]
+        };
         // y[t] = 0.5 - 0.01 (1 + 2 + ... + (t - 1)) after the given frames 0 and 1.
         for (t, drop) in [(2, 0.01), (3, 0.03), (4, 0.06)] {
             assert!((at(t, 0)[1] - (0.5 - drop)).abs() < 1e-6, "frame {t}: {:?}", at(t, 0));

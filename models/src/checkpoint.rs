@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use tch::nn::VarStore;
 use tch::Tensor;
+use tch::nn::VarStore;
 
 use crate::config::ModelConfig;
 use crate::features::Normaliser;
@@ -57,13 +57,23 @@ pub fn read_meta(stem: &Path) -> Result<CheckpointMeta, CheckpointError> {
     if !path.exists() {
         return Err(CheckpointError::Missing { path });
     }
-    let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io { path: path.clone(), source })?;
-    let meta: CheckpointMeta =
-        serde_json::from_str(&text).map_err(|e| CheckpointError::Meta { path: path.clone(), message: e.to_string() })?;
+    let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| CheckpointError::Meta {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
     if meta.format != FORMAT {
-        return Err(CheckpointError::Meta { path, message: format!("format {:?}, this build reads {FORMAT:?}", meta.format) });
+        return Err(CheckpointError::Meta {
+            path,
+            message: format!("format {:?}, this build reads {FORMAT:?}", meta.format),
+        });
     }
-    meta.model.validate().map_err(|message| CheckpointError::Meta { path, message })?;
+    meta.model
+        .validate()
+        .map_err(|message| CheckpointError::Meta { path, message })?;
     Ok(meta)
 }
 
@@ -73,22 +83,34 @@ pub fn save(vs: &VarStore, meta: &CheckpointMeta, stem: &Path) -> Result<(), Che
     let path = meta_path(stem);
     let tmp = with_suffix(stem, ".json.tmp");
     let text = serde_json::to_string_pretty(meta).expect("checkpoint meta serialises");
-    std::fs::write(&tmp, text).map_err(|source| CheckpointError::Io { path: tmp.clone(), source })?;
+    std::fs::write(&tmp, text).map_err(|source| CheckpointError::Io {
+        path: tmp.clone(),
+        source,
+    })?;
     std::fs::rename(&tmp, &path).map_err(|source| CheckpointError::Io { path, source })
 }
 
 /// Named tensors to a safetensors file, atomically.
 pub fn write_tensors(named: &[(String, Tensor)], path: &Path) -> Result<(), CheckpointError> {
     let tmp = path.with_extension("tmp.safetensors");
-    Tensor::write_safetensors(named, &tmp).map_err(|e| CheckpointError::Weights { path: tmp.clone(), message: e.to_string() })?;
-    std::fs::rename(&tmp, path).map_err(|source| CheckpointError::Io { path: path.into(), source })
+    Tensor::write_safetensors(named, &tmp).map_err(|e| CheckpointError::Weights {
+        path: tmp.clone(),
+        message: e.to_string(),
+    })?;
+    std::fs::rename(&tmp, path).map_err(|source| CheckpointError::Io {
+        path: path.into(),
+        source,
+    })
 }
 
 pub fn read_tensors(path: &Path) -> Result<BTreeMap<String, Tensor>, CheckpointError> {
     if !path.exists() {
         return Err(CheckpointError::Missing { path: path.into() });
     }
-    let named = Tensor::read_safetensors(path).map_err(|e| CheckpointError::Weights { path: path.into(), message: e.to_string() })?;
+    let named = Tensor::read_safetensors(path).map_err(|e| CheckpointError::Weights {
+        path: path.into(),
+        message: e.to_string(),
+    })?;
     Ok(named.into_iter().collect())
 }
 
@@ -99,19 +121,34 @@ pub fn load_weights(vs: &mut VarStore, stem: &Path) -> Result<(), CheckpointErro
     let file = read_tensors(&path)?;
     // Sorted, so the first mismatch named is the same every time.
     let vars: BTreeMap<String, Tensor> = vs.variables().into_iter().collect();
-    let mismatch = |message: String| CheckpointError::Mismatch { path: path.clone(), message };
+    let mismatch = |message: String| CheckpointError::Mismatch {
+        path: path.clone(),
+        message,
+    };
     let missing: Vec<&String> = vars.keys().filter(|k| !file.contains_key(*k)).collect();
     if !missing.is_empty() {
-        return Err(mismatch(format!("{} tensors missing, e.g. {}", missing.len(), missing[0])));
+        return Err(mismatch(format!(
+            "{} tensors missing, e.g. {}",
+            missing.len(),
+            missing[0]
+        )));
     }
     let extra: Vec<&String> = file.keys().filter(|k| !vars.contains_key(*k)).collect();
     if !extra.is_empty() {
-        return Err(mismatch(format!("{} tensors the config does not make, e.g. {}", extra.len(), extra[0])));
+        return Err(mismatch(format!(
+            "{} tensors the config does not make, e.g. {}",
+            extra.len(),
+            extra[0]
+        )));
     }
     for (name, var) in &vars {
         let t = &file[name];
         if t.size() != var.size() {
-            return Err(mismatch(format!("{name} is {:?} in the file, {:?} in the model", t.size(), var.size())));
+            return Err(mismatch(format!(
+                "{name} is {:?} in the file, {:?} in the model",
+                t.size(),
+                var.size()
+            )));
         }
     }
     tch::no_grad(|| {

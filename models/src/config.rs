@@ -182,14 +182,23 @@ impl TrainConfig {
         let [a, b] = self.learning_rate;
         let checks = [
             (self.steps >= 1, "steps must be at least 1".to_string()),
-            (a > 0.0 && b > 0.0, format!("learning_rate must be two positive rates, got {:?}", self.learning_rate)),
+            (
+                a > 0.0 && b > 0.0,
+                format!("learning_rate must be two positive rates, got {:?}", self.learning_rate),
+            ),
             (self.noise_std >= 0.0, "noise_std must not be negative".into()),
             (self.eval_every >= 1, "eval_every must be at least 1".into()),
             (self.checkpoint_every >= 1, "checkpoint_every must be at least 1".into()),
             (self.eval_scenes >= 1, "eval_scenes must be at least 1".into()),
-            (self.eval_frame_stride >= 1, "eval_frame_stride must be at least 1".into()),
+            (
+                self.eval_frame_stride >= 1,
+                "eval_frame_stride must be at least 1".into(),
+            ),
             (self.frames_per_step >= 1, "frames_per_step must be at least 1".into()),
-            (self.clip_grad_norm.is_finite() && self.clip_grad_norm >= 0.0, "clip_grad_norm must be finite and >= 0".into()),
+            (
+                self.clip_grad_norm.is_finite() && self.clip_grad_norm >= 0.0,
+                "clip_grad_norm must be finite and >= 0".into(),
+            ),
         ];
         checks.into_iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err(m))
     }
@@ -198,7 +207,11 @@ impl TrainConfig {
     /// during the warm-up.
     pub fn learning_rate_at(&self, step: u64) -> f64 {
         let [a, b] = self.learning_rate;
-        let warm = if step < self.warmup_steps { (step + 1) as f64 / self.warmup_steps as f64 } else { 1.0 };
+        let warm = if step < self.warmup_steps {
+            (step + 1) as f64 / self.warmup_steps as f64
+        } else {
+            1.0
+        };
         warm * a * (b / a).powf(step as f64 / self.steps as f64)
     }
 }

@@ -8,8 +8,8 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use tch::nn::{self, Module};
 use tch::Tensor;
+use tch::nn::{self, Module};
 
 /// Multiply-add FLOPs done by every FCN of the process since the last `take_flops`.
 static FLOPS: AtomicU64 = AtomicU64::new(0);
@@ -34,7 +34,10 @@ pub fn rows(t: &Tensor) -> Part<'_> {
 }
 
 pub fn gathered<'a>(t: &'a Tensor, index: &'a Tensor) -> Part<'a> {
-    Part { rows: t, gather: Some(index) }
+    Part {
+        rows: t,
+        gather: Some(index),
+    }
 }
 
 #[derive(Debug)]

@@ -55,7 +55,12 @@ impl Normaliser {
 
     /// Identity statistics, for synthetic tests.
     pub fn identity() -> Normaliser {
-        Normaliser { velocity_mean: [0.0; 3], velocity_std: [1.0; 3], acceleration_mean: [0.0; 3], acceleration_std: [1.0; 3] }
+        Normaliser {
+            velocity_mean: [0.0; 3],
+            velocity_std: [1.0; 3],
+            acceleration_mean: [0.0; 3],
+            acceleration_std: [1.0; 3],
+        }
     }
 
     pub fn normalise_acceleration(&self, a: [f32; 3]) -> [f32; 3] {
@@ -91,7 +96,11 @@ impl History {
                 velocities.push(std::array::from_fn(|k| a[k] - b[k]));
             }
         }
-        History { positions, velocities, steps }
+        History {
+            positions,
+            velocities,
+            steps,
+        }
     }
 
     pub fn particles(&self) -> usize {
@@ -172,7 +181,14 @@ pub fn particle_features(
 pub fn wall_distances(p: [f32; 3], statics: &SceneStatics, dmax: f32) -> [f32; 6] {
     let c = |d: f32| d.clamp(-dmax, dmax) / dmax;
     let (lo, hi) = (statics.domain_min, statics.domain_max);
-    [c(p[0] - lo[0]), c(hi[0] - p[0]), c(p[1] - lo[1]), c(hi[1] - p[1]), c(p[2] - lo[2]), c(hi[2] - p[2])]
+    [
+        c(p[0] - lo[0]),
+        c(hi[0] - p[0]),
+        c(p[1] - lo[1]),
+        c(hi[1] - p[1]),
+        c(p[2] - lo[2]),
+        c(hi[2] - p[2]),
+    ]
 }
 
 #[cfg(test)]
@@ -190,7 +206,10 @@ mod tests {
         h.advance(&[[0.05, -0.01, 0.0]]);
         assert!((h.velocities[0][0] - 0.25).abs() < 1e-6, "v' = v + a");
         assert!((h.velocities[1][0] - 0.2).abs() < 1e-6, "history shifts");
-        assert!((h.positions[0][0] - 0.55).abs() < 1e-6 && (h.positions[0][1] + 0.01).abs() < 1e-6, "x' = x + v'");
+        assert!(
+            (h.positions[0][0] - 0.55).abs() < 1e-6 && (h.positions[0][1] + 0.01).abs() < 1e-6,
+            "x' = x + v'"
+        );
     }
 
     #[test]

@@ -28,7 +28,10 @@ impl GhostSelector {
         for (i, p) in surface.iter().enumerate() {
             map.entry(cell_of(*p, cell)).or_default().push(i as u32);
         }
-        GhostSelector { cell, buckets: map.into_iter().collect() }
+        GhostSelector {
+            cell,
+            buckets: map.into_iter().collect(),
+        }
     }
 
     /// Indices (ascending) of the surface points closer than `range` to some particle.
@@ -47,13 +50,20 @@ impl GhostSelector {
             .buckets
             .par_iter()
             .flat_map_iter(|(bucket, points)| {
-                let nearest = occupied.iter().map(|c| centre_distance(*bucket, *c, self.cell)).fold(f64::INFINITY, f64::min);
+                let nearest = occupied
+                    .iter()
+                    .map(|c| centre_distance(*bucket, *c, self.cell))
+                    .fold(f64::INFINITY, f64::min);
                 let take: Vec<u32> = if nearest + diagonal < range {
                     points.clone()
                 } else if nearest - diagonal >= range {
                     Vec::new()
                 } else {
-                    points.iter().copied().filter(|&i| near.any_within(surface[i as usize], range as f32)).collect()
+                    points
+                        .iter()
+                        .copied()
+                        .filter(|&i| near.any_within(surface[i as usize], range as f32))
+                        .collect()
                 };
                 take.into_iter()
             })
@@ -81,7 +91,9 @@ mod tests {
         let expected: Vec<u32> = (0..surface.len() as u32)
             .filter(|&i| {
                 let q = surface[i as usize];
-                particles.iter().any(|p| (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < range * range)
+                particles
+                    .iter()
+                    .any(|p| (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>() < range * range)
             })
             .collect();
         assert!(!expected.is_empty() && expected.len() < surface.len());

@@ -5,7 +5,7 @@
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
-use crate::fcn::{gathered, rows, scatter_sum, Fcn};
+use crate::fcn::{Fcn, gathered, rows, scatter_sum};
 
 /// A radius graph as tensors; the first `simulated` nodes are the particles that move, any
 /// after them are static obstacle (ghost) particles.
@@ -20,7 +20,14 @@ pub struct GnsGraph {
 }
 
 impl GnsGraph {
-    pub fn new(positions: &[[f32; 3]], simulated: usize, senders: &[i64], receivers: &[i64], radius: f32, device: Device) -> GnsGraph {
+    pub fn new(
+        positions: &[[f32; 3]],
+        simulated: usize,
+        senders: &[i64],
+        receivers: &[i64],
+        radius: f32,
+        device: Device,
+    ) -> GnsGraph {
         let mut feats = Vec::with_capacity(senders.len() * 4);
         for (&s, &r) in senders.iter().zip(receivers) {
             let (a, b) = (positions[s as usize], positions[r as usize]);
@@ -69,7 +76,10 @@ impl Gns {
     }
 
     fn encode(&self, nodes: &Tensor, g: &GnsGraph) -> (Tensor, Tensor) {
-        (self.node_encoder.forward(nodes), self.edge_encoder.forward(&g.edge_features))
+        (
+            self.node_encoder.forward(nodes),
+            self.edge_encoder.forward(&g.edge_features),
+        )
     }
 
     /// Interaction step `k`, with residuals on nodes and edges.
@@ -124,7 +134,9 @@ mod tests {
         tch::manual_seed(8);
         let vs = VarStore::new(Device::Cpu);
         let gns = Gns::new(vs.root() / "gns", 5, 16, 3);
-        let positions: Vec<[f32; 3]> = (0..30).map(|i| [0.01 * i as f32, 0.005 * (i % 7) as f32, 0.0]).collect();
+        let positions: Vec<[f32; 3]> = (0..30)
+            .map(|i| [0.01 * i as f32, 0.005 * (i % 7) as f32, 0.0])
+            .collect();
         let (senders, receivers) = crate::neighbours::radius_graph(&positions, 0.035);
         let g = GnsGraph::new(&positions, 24, &senders, &receivers, 0.035, Device::Cpu);
         let nodes = Tensor::randn([30, 5], (Kind::Float, Device::Cpu));

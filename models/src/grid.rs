@@ -65,12 +65,17 @@ impl HierarchicalGrid {
             .flat_map_iter(|(i, p)| trilinear_pairs(*p, radius, origin).map(move |(c, w, o)| (c, i as i64, w, o)))
             .collect();
         let anchor: [i32; 3] = std::array::from_fn(|k| candidates.iter().map(|c| c.0[k]).min().unwrap_or(0));
-        let candidates: Vec<_> =
-            candidates.into_iter().map(|(c, i, w, o)| (std::array::from_fn(|k| c[k] - anchor[k]), i, w, o)).collect();
+        let candidates: Vec<_> = candidates
+            .into_iter()
+            .map(|(c, i, w, o)| (std::array::from_fn(|k| c[k] - anchor[k]), i, w, o))
+            .collect();
         let mut cells: Vec<[i32; 3]> = candidates.iter().map(|c| c.0).collect();
         cells.par_sort_unstable();
         cells.dedup();
-        let cell: Vec<i64> = candidates.par_iter().map(|c| find(&cells, c.0).expect("cell of a pair exists")).collect();
+        let cell: Vec<i64> = candidates
+            .par_iter()
+            .map(|c| find(&cells, c.0).expect("cell of a pair exists"))
+            .collect();
         let pairs = ParticleCellPairs {
             particle: candidates.iter().map(|c| c.1).collect(),
             cell,
@@ -86,8 +91,11 @@ impl HierarchicalGrid {
             coarse.dedup(); // sorted input, merged children are often adjacent
             coarse.par_sort_unstable();
             coarse.dedup();
-            let parent: Vec<i64> =
-                fine.cells.par_iter().map(|c| find(&coarse, c.map(|x| x.div_euclid(2))).expect("parent exists")).collect();
+            let parent: Vec<i64> = fine
+                .cells
+                .par_iter()
+                .map(|c| find(&coarse, c.map(|x| x.div_euclid(2))).expect("parent exists"))
+                .collect();
             let offset = fine
                 .cells
                 .iter()
@@ -97,7 +105,13 @@ impl HierarchicalGrid {
             links.push(LevelLinks { parent, offset });
             all.push(level_with_edges(coarse, spacing));
         }
-        HierarchicalGrid { origin, anchor, levels: all, links, pairs }
+        HierarchicalGrid {
+            origin,
+            anchor,
+            levels: all,
+            links,
+            pairs,
+        }
     }
 
     pub fn finest(&self) -> &GridLevel {
@@ -137,9 +151,9 @@ fn level_with_edges(cells: Vec<[i32; 3]>, spacing: f64) -> GridLevel {
         .enumerate()
         .flat_map_iter(|(i, c)| {
             let cells = &cells;
-            DIRECTIONS.iter().filter_map(move |d| {
-                find(cells, [c[0] + d[0], c[1] + d[1], c[2] + d[2]]).map(|j| (i as i64, j, *d))
-            })
+            DIRECTIONS
+                .iter()
+                .filter_map(move |d| find(cells, [c[0] + d[0], c[1] + d[1], c[2] + d[2]]).map(|j| (i as i64, j, *d)))
         })
         .collect();
     GridLevel {
@@ -161,7 +175,11 @@ mod tests {
         (0..n)
             .map(|i| {
                 let h = |b: f32| ((i as f32 + 1.0) * b).fract() - 0.5;
-                [centre[0] + spread * h(0.754877), centre[1] + spread * h(0.569840), centre[2] + spread * h(0.438202)]
+                [
+                    centre[0] + spread * h(0.754877),
+                    centre[1] + spread * h(0.569840),
+                    centre[2] + spread * h(0.438202),
+                ]
             })
             .collect()
     }
@@ -192,15 +210,22 @@ mod tests {
                 }
             }
         }
-        let absolute: Vec<[i32; 3]> =
-            grid.finest().cells.iter().map(|c| std::array::from_fn(|k| c[k] + grid.anchor[k])).collect();
+        let absolute: Vec<[i32; 3]> = grid
+            .finest()
+            .cells
+            .iter()
+            .map(|c| std::array::from_fn(|k| c[k] + grid.anchor[k]))
+            .collect();
         assert_eq!(absolute, expected.into_iter().collect::<Vec<_>>());
         let mut sums: HashMap<i64, f64> = HashMap::new();
         for (i, w) in grid.pairs.particle.iter().zip(&grid.pairs.weight) {
             *sums.entry(*i).or_default() += *w as f64;
         }
         assert_eq!(sums.len(), pts.len());
-        assert!(sums.values().all(|s| (s - 1.0).abs() < 1e-5), "weights sum to 1 per particle");
+        assert!(
+            sums.values().all(|s| (s - 1.0).abs() < 1e-5),
+            "weights sum to 1 per particle"
+        );
         // Offsets put the cell centre where the weight says: |offset| = 1 - weight per axis.
         for (k, &c) in grid.pairs.cell.iter().enumerate() {
             let cell: [i32; 3] = std::array::from_fn(|a| grid.finest().cells[c as usize][a] + grid.anchor[a]);
@@ -232,13 +257,21 @@ mod tests {
             }
         }
         for level in &grid.levels {
-            let set: BTreeSet<(i64, i64)> = level.edge_src.iter().copied().zip(level.edge_dst.iter().copied()).collect();
+            let set: BTreeSet<(i64, i64)> = level
+                .edge_src
+                .iter()
+                .copied()
+                .zip(level.edge_dst.iter().copied())
+                .collect();
             assert_eq!(set.len(), level.edge_src.len(), "no duplicate edges");
             for (e, (&s, &d)) in level.edge_src.iter().zip(&level.edge_dst).enumerate() {
                 let (a, b) = (level.cells[s as usize], level.cells[d as usize]);
                 let diff: Vec<i32> = (0..3).map(|k| b[k] - a[k]).collect();
                 assert_eq!(diff.iter().map(|x| x.abs()).sum::<i32>(), 1, "face neighbours only");
-                assert_eq!(diff.iter().map(|&x| x as f32).collect::<Vec<_>>(), level.edge_dir[3 * e..3 * e + 3]);
+                assert_eq!(
+                    diff.iter().map(|&x| x as f32).collect::<Vec<_>>(),
+                    level.edge_dir[3 * e..3 * e + 3]
+                );
                 assert!(set.contains(&(d, s)), "edges come in both directions");
             }
         }
@@ -253,13 +286,19 @@ mod tests {
             .iter()
             .map(|p| std::array::from_fn(|k| (p[k] as f64 + shift_cells[k] as f64 * r) as f32))
             .collect();
-        let (a, b) = (HierarchicalGrid::build(&pts, r, 4, [0.0; 3]), HierarchicalGrid::build(&far, r, 4, [0.0; 3]));
+        let (a, b) = (
+            HierarchicalGrid::build(&pts, r, 4, [0.0; 3]),
+            HierarchicalGrid::build(&far, r, 4, [0.0; 3]),
+        );
         assert_eq!(b.anchor, std::array::from_fn(|k| a.anchor[k] + shift_cells[k]));
         assert_eq!(a.levels, b.levels, "levels, edges and parent links are the same");
         assert_eq!(a.links, b.links);
         assert_eq!(a.pairs.cell, b.pairs.cell);
         for (w, v) in a.pairs.weight.iter().zip(&b.pairs.weight) {
-            assert!((w - v).abs() < 2e-3, "{w} vs {v}: f32 positions far away keep ~1e-4 of a cell");
+            assert!(
+                (w - v).abs() < 2e-3,
+                "{w} vs {v}: f32 positions far away keep ~1e-4 of a cell"
+            );
         }
     }
 }

@@ -3,7 +3,7 @@
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
-use crate::fcn::{gathered, rows, scatter_sum, Fcn};
+use crate::fcn::{Fcn, gathered, rows, scatter_sum};
 use crate::grid::HierarchicalGrid;
 
 /// A hierarchical grid as tensors on the model's device.
@@ -69,7 +69,10 @@ impl HgnGraph {
             links: grid
                 .links
                 .iter()
-                .map(|l| LinkTensors { parent: i64s(&l.parent, device), offset: f32s(&l.offset, 3, device) })
+                .map(|l| LinkTensors {
+                    parent: i64s(&l.parent, device),
+                    offset: f32s(&l.offset, 3, device),
+                })
                 .collect(),
             sizes: GraphSizes {
                 particles,
@@ -100,7 +103,9 @@ impl MessagePassing {
                 Fcn::new(&p / format!("edge{k}"), 2 * latent + edge_in, latent, latent, true)
             })
             .collect();
-        let node = (0..iterations).map(|k| Fcn::new(&p / format!("node{k}"), 2 * latent, latent, latent, true)).collect();
+        let node = (0..iterations)
+            .map(|k| Fcn::new(&p / format!("node{k}"), 2 * latent, latent, latent, true))
+            .collect();
         MessagePassing { edge, node }
     }
 
@@ -134,10 +139,18 @@ impl Hgn {
         Hgn {
             encoder: fcn("encoder".into(), input),
             particle_to_grid: fcn("particle_to_grid".into(), latent + 3),
-            down: (0..levels).map(|l| MessagePassing::new(&p / format!("down{l}"), latent, iterations)).collect(),
-            fine_to_coarse: (1..levels).map(|l| fcn(format!("fine_to_coarse{l}"), latent + 3)).collect(),
-            coarse_to_fine: (1..levels).map(|l| fcn(format!("coarse_to_fine{l}"), 2 * latent + 3)).collect(),
-            up: (0..levels - 1).map(|l| MessagePassing::new(&p / format!("up{l}"), latent, iterations)).collect(),
+            down: (0..levels)
+                .map(|l| MessagePassing::new(&p / format!("down{l}"), latent, iterations))
+                .collect(),
+            fine_to_coarse: (1..levels)
+                .map(|l| fcn(format!("fine_to_coarse{l}"), latent + 3))
+                .collect(),
+            coarse_to_fine: (1..levels)
+                .map(|l| fcn(format!("coarse_to_fine{l}"), 2 * latent + 3))
+                .collect(),
+            up: (0..levels - 1)
+                .map(|l| MessagePassing::new(&p / format!("up{l}"), latent, iterations))
+                .collect(),
             grid_to_particle: fcn("grid_to_particle".into(), 2 * latent + 3),
             decoder: Fcn::new(&p / "decoder", latent, latent, 3, false),
         }
@@ -148,7 +161,10 @@ impl Hgn {
         // Step 0: particle encoding.
         let fp = self.encoder.forward(nodes);
         // Step 1: particle -> finest cells, weighted by the trilinear weights.
-        let msg = self.particle_to_grid.forward_parts(&[gathered(&fp, &g.pair_particle), rows(&g.pair_offset)]) * &g.pair_weight;
+        let msg = self
+            .particle_to_grid
+            .forward_parts(&[gathered(&fp, &g.pair_particle), rows(&g.pair_offset)])
+            * &g.pair_weight;
         let mut cells = vec![scatter_sum(&msg, &g.pair_cell, g.levels[0].cells)];
         // Steps 2-6: message passing at each level on the way down, fine -> coarse between.
         cells[0] = self.down[0].forward(&cells[0], &g.levels[0]);
@@ -162,8 +178,11 @@ impl Hgn {
         for l in (0..g.levels.len() - 1).rev() {
             let link = &g.links[l];
             let flipped = -&link.offset; // coarse centre -> fine centre
-            let refine =
-                self.coarse_to_fine[l].forward_parts(&[gathered(&cells[l + 1], &link.parent), rows(&cells[l]), rows(&flipped)]);
+            let refine = self.coarse_to_fine[l].forward_parts(&[
+                gathered(&cells[l + 1], &link.parent),
+                rows(&cells[l]),
+                rows(&flipped),
+            ]);
             let refined = &cells[l] + refine;
             cells[l] = self.up[l].forward(&refined, &g.levels[l]);
         }
@@ -174,7 +193,11 @@ impl Hgn {
             gathered(&fp, &g.pair_particle),
             rows(&flipped),
         ]) * &g.pair_weight;
-        let delta = Tensor::zeros([g.particles, fp.size()[1]], (Kind::Float, fp.device())).index_add(0, &g.pair_particle, &back);
+        let delta = Tensor::zeros([g.particles, fp.size()[1]], (Kind::Float, fp.device())).index_add(
+            0,
+            &g.pair_particle,
+            &back,
+        );
         self.decoder.forward(&(fp + delta))
     }
 }
@@ -197,11 +220,18 @@ mod tests {
             let probe = |d: f64| {
                 let y = flat.copy();
                 let _ = y.get(i).g_add_scalar_(d);
-                tch::no_grad(|| (f(&y.view(x.size().as_slice())) * &w).sum(Kind::Double).double_value(&[]))
+                tch::no_grad(|| {
+                    (f(&y.view(x.size().as_slice())) * &w)
+                        .sum(Kind::Double)
+                        .double_value(&[])
+                })
             };
             let numeric = (probe(eps) - probe(-eps)) / (2.0 * eps);
             let a = analytic.flatten(0, -1).double_value(&[i]);
-            assert!((a - numeric).abs() <= 1e-6 * (1.0 + numeric.abs()), "entry {i}: autograd {a}, differences {numeric}");
+            assert!(
+                (a - numeric).abs() <= 1e-6 * (1.0 + numeric.abs()),
+                "entry {i}: autograd {a}, differences {numeric}"
+            );
         }
     }
 
@@ -217,16 +247,28 @@ mod tests {
 
         // A 4-cell chain 0 - 1 - 2 - 3 along x, edges both ways.
         let (src, dst): (Vec<i64>, Vec<i64>) = [(0, 1), (1, 0), (1, 2), (2, 1), (2, 3), (3, 2)].into_iter().unzip();
-        let dir: Vec<f64> = src.iter().zip(&dst).flat_map(|(s, d)| [(*d - *s) as f64, 0.0, 0.0]).collect();
+        let dir: Vec<f64> = src
+            .iter()
+            .zip(&dst)
+            .flat_map(|(s, d)| [(*d - *s) as f64, 0.0, 0.0])
+            .collect();
         let level = LevelTensors {
             cells: 4,
             src: Tensor::from_slice(&src),
             dst: Tensor::from_slice(&dst),
             dir: Tensor::from_slice(&dir).view([-1, 3]),
         };
-        check_gradient(|c| mp.forward(c, &level), &Tensor::randn([4, latent], (Kind::Double, Device::Cpu)));
+        check_gradient(
+            |c| mp.forward(c, &level),
+            &Tensor::randn([4, latent], (Kind::Double, Device::Cpu)),
+        );
         // And with respect to the weights: the first edge FCN's hidden layer.
-        let weight = vs.variables().into_iter().find(|(k, _)| k == "mp.edge0.hidden.weight").expect("weight exists").1;
+        let weight = vs
+            .variables()
+            .into_iter()
+            .find(|(k, _)| k == "mp.edge0.hidden.weight")
+            .expect("weight exists")
+            .1;
         for mut v in vs.trainable_variables() {
             v.zero_grad(); // the checks above accumulated into the weights' gradients
         }
@@ -244,6 +286,9 @@ mod tests {
             })
         };
         let numeric = (probe(1e-6) - probe(-1e-6)) / 2e-6;
-        assert!((analytic - numeric).abs() <= 1e-6 * (1.0 + numeric.abs()), "weight: autograd {analytic}, differences {numeric}");
+        assert!(
+            (analytic - numeric).abs() <= 1e-6 * (1.0 + numeric.abs()),
+            "weight: autograd {analytic}, differences {numeric}"
+        );
     }
 }

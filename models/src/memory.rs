@@ -3,8 +3,8 @@
 //! predicted from it, so a run that cannot fit is refused before it starts instead of being
 //! killed by the kernel. Measured from the process's peak resident size (Linux, CPU).
 
-use rand::seq::index::sample;
 use rand::SeedableRng;
+use rand::seq::index::sample;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -33,7 +33,9 @@ pub fn check_inference(
     // Probes up to 1/16 of the limit: fitted from 256 MiB probes alone, the ghost-particle GNS
     // at 2 obstacles was predicted 18 GiB, while the larger 5-obstacle frame measured 14.
     let probe_bytes = (limit * (1u64 << 30) as f64 / 16.0).clamp(256.0 * 1024.0 * 1024.0, 4.0 * (1u64 << 30) as f64);
-    let Some(e) = estimate(model, statics, history, probe_bytes, Pass::Inference) else { return Ok(None) };
+    let Some(e) = estimate(model, statics, history, probe_bytes, Pass::Inference) else {
+        return Ok(None);
+    };
     if e.predicted_gib() > limit {
         return Err(format!(
             "{} would need about {:.1} GiB per frame ({} graph nodes, {} edges; fitted to {} measured smaller sizes), \
@@ -90,12 +92,23 @@ pub fn trim_heap() {
 /// MemAvailable of the machine, bytes.
 pub fn available_memory() -> Option<u64> {
     let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    text.lines().find(|l| l.starts_with("MemAvailable:"))?.split_whitespace().nth(1)?.parse::<u64>().ok().map(|k| k * 1024)
+    text.lines()
+        .find(|l| l.starts_with("MemAvailable:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse::<u64>()
+        .ok()
+        .map(|k| k * 1024)
 }
 
 fn status_kib(key: &str) -> Option<u64> {
     let text = std::fs::read_to_string("/proc/self/status").ok()?;
-    text.lines().find(|l| l.starts_with(key))?.split_whitespace().nth(1)?.parse().ok()
+    text.lines()
+        .find(|l| l.starts_with(key))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -154,7 +167,9 @@ pub fn measure_step(model: &LearnedSimulator, statics: &SceneStatics, history: &
     let prepared = model.prepare(statics, history, [0.0; 3], None);
     let meter = PeakMeter::start();
     match pass {
-        Pass::Training { checkpoint } => drop(model.backward(&prepared, checkpoint, &|a| a.square().sum(tch::Kind::Float))),
+        Pass::Training { checkpoint } => {
+            drop(model.backward(&prepared, checkpoint, &|a| a.square().sum(tch::Kind::Float)))
+        }
         Pass::Inference => drop(tch::no_grad(|| model.forward(&prepared))),
     }
     let bytes = meter.bytes()?;
@@ -181,7 +196,10 @@ fn subset(statics: &SceneStatics, history: &History, keep: &[usize], rng: &mut C
     };
     let history = History {
         positions: keep.iter().map(|&i| history.positions[i]).collect(),
-        velocities: keep.iter().flat_map(|&i| history.velocities[i * m..(i + 1) * m].iter().copied()).collect(),
+        velocities: keep
+            .iter()
+            .flat_map(|&i| history.velocities[i * m..(i + 1) * m].iter().copied())
+            .collect(),
         steps: m,
     };
     (statics, history)
@@ -216,7 +234,13 @@ pub fn estimate(
         measured.push((pn, pe, bytes));
         if k == n {
             let fit = fit(&measured);
-            return Some(MemoryEstimate { measured, nodes, edges, predicted_bytes: bytes, fit });
+            return Some(MemoryEstimate {
+                measured,
+                nodes,
+                edges,
+                predicted_bytes: bytes,
+                fit,
+            });
         }
         if measured.len() >= 3 && bytes > probe_bytes {
             break;
@@ -227,7 +251,13 @@ pub fn estimate(
     let at_full = fit[0] + fit[1] * nodes as f64 + fit[2] * edges as f64;
     // A fit must not predict less than the largest measurement.
     let predicted_bytes = at_full.max(measured.last().map_or(0.0, |p| p.2));
-    Some(MemoryEstimate { predicted_bytes, measured, nodes, edges, fit })
+    Some(MemoryEstimate {
+        predicted_bytes,
+        measured,
+        nodes,
+        edges,
+        fit,
+    })
 }
 
 /// Least squares of bytes on (1, nodes, edges); a line through the origin in edges (the
@@ -270,7 +300,10 @@ mod tests {
     #[test]
     fn the_fit_recovers_a_linear_cost() {
         let cost = |n: usize, e: usize| 1e6 + 300.0 * n as f64 + 2000.0 * e as f64;
-        let pts: Vec<_> = [(100, 3000), (200, 11000), (400, 45000)].iter().map(|&(n, e)| (n, e, cost(n, e))).collect();
+        let pts: Vec<_> = [(100, 3000), (200, 11000), (400, 45000)]
+            .iter()
+            .map(|&(n, e)| (n, e, cost(n, e)))
+            .collect();
         let f = fit(&pts);
         let p = f[0] + f[1] * 3200.0 + f[2] * 2_900_000.0;
         assert!((p / cost(3200, 2_900_000) - 1.0).abs() < 1e-6, "{p}");

@@ -3,7 +3,7 @@
 //! rollout, both the mean over particles of the squared vector error (summed over x, y, z).
 //! LagrangeBench's measures, which average over the dimensions too, are `eval::metrics`.
 
-use dataset::{triples, Scene};
+use dataset::{Scene, triples};
 
 use crate::features::{History, Normaliser, SceneStatics};
 use crate::rollout::Rollout;
@@ -15,14 +15,20 @@ pub fn mean_squared_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
     if a.is_empty() {
         return 0.0;
     }
-    let sum: f64 = a.iter().zip(b).map(|(p, q)| (0..3).map(|k| ((p[k] - q[k]) as f64).powi(2)).sum::<f64>()).sum();
+    let sum: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| (0..3).map(|k| ((p[k] - q[k]) as f64).powi(2)).sum::<f64>())
+        .sum();
     sum / a.len() as f64
 }
 
 /// True accelerations a[t] = x[t+1] - 2 x[t] + x[t-1] of frame `t` (frame-major positions).
 pub fn true_accelerations(positions: &[f32], particles: usize, t: usize) -> Vec<[f32; 3]> {
     let x = |f: usize, i: usize, k: usize| positions[(f * particles + i) * 3 + k];
-    (0..particles).map(|i| std::array::from_fn(|k| x(t + 1, i, k) - 2.0 * x(t, i, k) + x(t - 1, i, k))).collect()
+    (0..particles)
+        .map(|i| std::array::from_fn(|k| x(t + 1, i, k) - 2.0 * x(t, i, k) + x(t - 1, i, k)))
+        .collect()
 }
 
 /// A scene as evaluation reads it: all frames in memory.
@@ -123,7 +129,9 @@ pub fn one_step_mse(model: &LearnedSimulator, scene: &EvalScene, stride: usize) 
 /// Position MSE of each predicted frame of a rollout (those after the `given` ones) that it
 /// reached.
 pub fn position_errors(rollout: &Rollout, scene: &EvalScene, given: usize) -> Vec<f64> {
-    (given..rollout.frames).map(|t| mean_squared_error(&triples(rollout.frame(t)), &triples(scene.frame(t)))).collect()
+    (given..rollout.frames)
+        .map(|t| mean_squared_error(&triples(rollout.frame(t)), &triples(scene.frame(t))))
+        .collect()
 }
 
 /// Position MSE of a rollout over its predicted frames (after the m + 1 given ones), averaged
@@ -134,5 +142,9 @@ pub fn rollout_mse(rollout: &Rollout, scene: &EvalScene, given: usize) -> f64 {
 
 /// The mean, 0 for no values.
 pub fn mean(values: &[f64]) -> f64 {
-    if values.is_empty() { 0.0 } else { values.iter().sum::<f64>() / values.len() as f64 }
+    if values.is_empty() {
+        0.0
+    } else {
+        values.iter().sum::<f64>() / values.len() as f64
+    }
 }

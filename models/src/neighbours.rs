@@ -12,10 +12,17 @@ pub struct CellList<'a> {
 
 impl<'a> CellList<'a> {
     pub fn new(points: &'a [[f32; 3]], cell_size: f64) -> Self {
-        let mut sorted: Vec<([i32; 3], u32)> =
-            points.par_iter().enumerate().map(|(i, p)| (cell_of(*p, cell_size), i as u32)).collect();
+        let mut sorted: Vec<([i32; 3], u32)> = points
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| (cell_of(*p, cell_size), i as u32))
+            .collect();
         sorted.par_sort_unstable();
-        CellList { points, cell_size, sorted }
+        CellList {
+            points,
+            cell_size,
+            sorted,
+        }
     }
 
     /// Calls `f(j)` for every point `j` with |points[j] - q| < r (r <= the cell size).

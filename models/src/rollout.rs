@@ -23,18 +23,38 @@ impl Default for BlowUpLimits {
     fn default() -> Self {
         // The solver keeps particles inside the box and moves them < 0.1 of it per frame; a
         // particle half a domain out, or crossing half of it in one frame, is no physics.
-        BlowUpLimits { escape_fraction: 0.5, speed_fraction: 0.5 }
+        BlowUpLimits {
+            escape_fraction: 0.5,
+            speed_fraction: 0.5,
+        }
     }
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BlowUp {
     #[error("frame {frame}: {count} particles have non-finite positions (first: {first:?})")]
-    NonFinite { frame: usize, count: usize, first: Vec<usize> },
+    NonFinite {
+        frame: usize,
+        count: usize,
+        first: Vec<usize>,
+    },
     #[error("frame {frame}: {count} particles are more than {limit:.3} outside the domain (first: {first:?})")]
-    Escaped { frame: usize, count: usize, first: Vec<usize>, limit: f32 },
-    #[error("frame {frame}: {count} particles move faster than {limit:.3} per frame (first: {first:?}, fastest {fastest:.3})")]
-    TooFast { frame: usize, count: usize, first: Vec<usize>, limit: f32, fastest: f32 },
+    Escaped {
+        frame: usize,
+        count: usize,
+        first: Vec<usize>,
+        limit: f32,
+    },
+    #[error(
+        "frame {frame}: {count} particles move faster than {limit:.3} per frame (first: {first:?}, fastest {fastest:.3})"
+    )]
+    TooFast {
+        frame: usize,
+        count: usize,
+        first: Vec<usize>,
+        limit: f32,
+        fastest: f32,
+    },
 }
 
 impl BlowUp {
@@ -78,7 +98,10 @@ pub fn rollout(
     let mut positions: Vec<f32> = initial.iter().flat_map(|f| f.iter().copied()).collect();
     let mut history = History::from_frames(initial);
     let ghosts = model.ghost_selector(statics);
-    let extent = (0..3).map(|k| statics.domain_max[k] - statics.domain_min[k]).fold(0.0f32, f32::max).max(f32::EPSILON);
+    let extent = (0..3)
+        .map(|k| statics.domain_max[k] - statics.domain_min[k])
+        .fold(0.0f32, f32::max)
+        .max(f32::EPSILON);
     let mut step_seconds = Vec::new();
     let mut blow_up = None;
     let mut good = m + 1;
@@ -94,27 +117,51 @@ pub fn rollout(
         positions.extend(history.positions.iter().flatten());
         good += 1;
     }
-    Rollout { positions, frames: good, particles, step_seconds, blow_up }
+    Rollout {
+        positions,
+        frames: good,
+        particles,
+        step_seconds,
+        blow_up,
+    }
 }
 
 fn check(h: &History, statics: &SceneStatics, frame: usize, extent: f32, limits: BlowUpLimits) -> Option<BlowUp> {
     let first = |bad: &[usize]| bad.iter().take(5).copied().collect::<Vec<_>>();
-    let bad: Vec<usize> = (0..h.particles()).filter(|&i| h.positions[i].iter().any(|x| !x.is_finite())).collect();
+    let bad: Vec<usize> = (0..h.particles())
+        .filter(|&i| h.positions[i].iter().any(|x| !x.is_finite()))
+        .collect();
     if !bad.is_empty() {
-        return Some(BlowUp::NonFinite { frame, count: bad.len(), first: first(&bad) });
+        return Some(BlowUp::NonFinite {
+            frame,
+            count: bad.len(),
+            first: first(&bad),
+        });
     }
     let limit = limits.escape_fraction * extent;
-    let outside = |p: [f32; 3]| (0..3).any(|k| p[k] < statics.domain_min[k] - limit || p[k] > statics.domain_max[k] + limit);
+    let outside =
+        |p: [f32; 3]| (0..3).any(|k| p[k] < statics.domain_min[k] - limit || p[k] > statics.domain_max[k] + limit);
     let bad: Vec<usize> = (0..h.particles()).filter(|&i| outside(h.positions[i])).collect();
     if !bad.is_empty() {
-        return Some(BlowUp::Escaped { frame, count: bad.len(), first: first(&bad), limit });
+        return Some(BlowUp::Escaped {
+            frame,
+            count: bad.len(),
+            first: first(&bad),
+            limit,
+        });
     }
     let limit = limits.speed_fraction * extent;
     let speed = |i: usize| h.velocity(i).iter().map(|v| v * v).sum::<f32>().sqrt();
     let bad: Vec<usize> = (0..h.particles()).filter(|&i| speed(i) > limit).collect();
     if !bad.is_empty() {
         let fastest = bad.iter().map(|&i| speed(i)).fold(0.0, f32::max);
-        return Some(BlowUp::TooFast { frame, count: bad.len(), first: first(&bad), limit, fastest });
+        return Some(BlowUp::TooFast {
+            frame,
+            count: bad.len(),
+            first: first(&bad),
+            limit,
+            fastest,
+        });
     }
     None
 }

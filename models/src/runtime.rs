@@ -24,7 +24,9 @@ pub fn parse_device(name: &str) -> Result<Device, String> {
     if let Device::Cuda(n) = device {
         let available = tch::Cuda::device_count() as usize;
         if n >= available {
-            return Err(format!("device {name}: this machine has {available} CUDA devices visible to libtorch"));
+            return Err(format!(
+                "device {name}: this machine has {available} CUDA devices visible to libtorch"
+            ));
         }
     }
     Ok(device)
@@ -44,5 +46,7 @@ pub fn device_name(device: Device) -> String {
 /// peak RSS counts what the process really holds. They must be in the environment at exec
 /// (`mallopt` takes an int and cannot set a trim threshold above 2 GiB), so the bench sets
 /// them on its child processes and the Makefile exports them.
-pub const ALLOCATOR_TUNABLES: (&str, &str) =
-    ("GLIBC_TUNABLES", "glibc.malloc.mmap_threshold=4294967296:glibc.malloc.trim_threshold=68719476736");
+pub const ALLOCATOR_TUNABLES: (&str, &str) = (
+    "GLIBC_TUNABLES",
+    "glibc.malloc.mmap_threshold=4294967296:glibc.malloc.trim_threshold=68719476736",
+);

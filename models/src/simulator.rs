@@ -7,8 +7,8 @@ use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
 use crate::checkpoint::{self, CheckpointError};
-use crate::config::{Architecture, ModelConfig, ObstacleInput, OBSTACLE_TYPE, TYPES};
-use crate::features::{particle_features, wall_distances, History, Normaliser, SceneStatics};
+use crate::config::{Architecture, ModelConfig, OBSTACLE_TYPE, ObstacleInput, TYPES};
+use crate::features::{History, Normaliser, SceneStatics, particle_features, wall_distances};
 use crate::ghost::GhostSelector;
 use crate::gns::{Gns, GnsGraph};
 use crate::grid::HierarchicalGrid;
@@ -66,13 +66,30 @@ impl LearnedSimulator {
     pub fn new(config: ModelConfig, normaliser: Normaliser, device: Device) -> LearnedSimulator {
         let vs = nn::VarStore::new(device);
         let root = vs.root();
-        let embedding = nn::embedding(&root / "type_embedding", TYPES, config.type_embedding, Default::default());
+        let embedding = nn::embedding(
+            &root / "type_embedding",
+            TYPES,
+            config.type_embedding,
+            Default::default(),
+        );
         let input = config.feature_width() + config.type_embedding;
         let network = match config.architecture {
-            Architecture::Hgn => Network::Hgn(Hgn::new(&root / "hgn", input, config.latent, config.levels, config.message_passing)),
+            Architecture::Hgn => Network::Hgn(Hgn::new(
+                &root / "hgn",
+                input,
+                config.latent,
+                config.levels,
+                config.message_passing,
+            )),
             Architecture::Gns => Network::Gns(Gns::new(&root / "gns", input, config.latent, config.message_passing)),
         };
-        LearnedSimulator { config, normaliser, vs, embedding, network }
+        LearnedSimulator {
+            config,
+            normaliser,
+            vs,
+            embedding,
+            network,
+        }
     }
 
     /// Loads `<stem>.safetensors` with its config and statistics from `<stem>.json`; a
@@ -101,7 +118,13 @@ impl LearnedSimulator {
 
     /// Features and graph for the frame `history` ends at. `origin` places HGN's grid (the
     /// training jitter); GNS ignores it.
-    pub fn prepare(&self, statics: &SceneStatics, history: &History, origin: [f64; 3], ghosts: Option<&GhostSelector>) -> Prepared {
+    pub fn prepare(
+        &self,
+        statics: &SceneStatics,
+        history: &History,
+        origin: [f64; 3],
+        ghosts: Option<&GhostSelector>,
+    ) -> Prepared {
         let c = &self.config;
         let device = self.device();
         let n = history.particles();
@@ -130,7 +153,9 @@ impl LearnedSimulator {
                         types.push(OBSTACLE_TYPE);
                         // A static particle: zero velocities, normalised like the others.
                         for _ in 0..c.history {
-                            features.extend((0..3).map(|k| -self.normaliser.velocity_mean[k] / self.normaliser.velocity_std[k]));
+                            features.extend(
+                                (0..3).map(|k| -self.normaliser.velocity_mean[k] / self.normaliser.velocity_std[k]),
+                            );
                         }
                         features.extend(wall_distances(p, statics, c.wall_clamp()));
                     }
@@ -140,7 +165,9 @@ impl LearnedSimulator {
             }
         };
         Prepared {
-            features: Tensor::from_slice(&features).view([types.len() as i64, c.feature_width()]).to(device),
+            features: Tensor::from_slice(&features)
+                .view([types.len() as i64, c.feature_width()])
+                .to(device),
             types: Tensor::from_slice(&types).to(device),
             graph,
             simulated: n,
@@ -188,10 +215,18 @@ impl LearnedSimulator {
     }
 
     /// Denormalised accelerations (frame units) for the frame `history` ends at, no gradients.
-    pub fn accelerations(&self, statics: &SceneStatics, history: &History, ghosts: Option<&GhostSelector>) -> Vec<[f32; 3]> {
+    pub fn accelerations(
+        &self,
+        statics: &SceneStatics,
+        history: &History,
+        ghosts: Option<&GhostSelector>,
+    ) -> Vec<[f32; 3]> {
         let prepared = self.prepare(statics, history, [0.0; 3], ghosts);
         let out = tch::no_grad(|| self.forward(&prepared));
-        let flat: Vec<f32> = Vec::<f32>::try_from(out.to_kind(Kind::Float).to(Device::Cpu).flatten(0, -1)).expect("f32 output");
-        flat.chunks_exact(3).map(|a| self.normaliser.denormalise_acceleration([a[0], a[1], a[2]])).collect()
+        let flat: Vec<f32> =
+            Vec::<f32>::try_from(out.to_kind(Kind::Float).to(Device::Cpu).flatten(0, -1)).expect("f32 output");
+        flat.chunks_exact(3)
+            .map(|a| self.normaliser.denormalise_acceleration([a[0], a[1], a[2]]))
+            .collect()
     }
 }

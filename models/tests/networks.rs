@@ -2,8 +2,8 @@
 
 mod common;
 
-use dataset::stats::scene_stats;
 use dataset::NormalisationStats;
+use dataset::stats::scene_stats;
 use models::{Architecture, History, LearnedSimulator, Normaliser, SceneStatics};
 use tch::Device;
 
@@ -11,7 +11,10 @@ fn setup(architecture: Architecture) -> (LearnedSimulator, SceneStatics, History
     tch::manual_seed(11);
     let scene = common::damped_fall_scene(0, 400, 8, "train");
     let (v, a) = scene_stats(&scene);
-    let stats = NormalisationStats { velocity: v.finish(), acceleration: a.finish() };
+    let stats = NormalisationStats {
+        velocity: v.finish(),
+        acceleration: a.finish(),
+    };
     let config = common::small_model(architecture);
     let m = config.history;
     let model = LearnedSimulator::new(config, Normaliser::from_stats(&stats), Device::Cpu);
@@ -38,14 +41,25 @@ fn permuting_particles_permutes_predictions_and_nothing_else() {
         let m = history.steps;
         let permuted = History {
             positions: perm.iter().map(|&i| history.positions[i]).collect(),
-            velocities: perm.iter().flat_map(|&i| history.velocities[i * m..(i + 1) * m].to_vec()).collect(),
+            velocities: perm
+                .iter()
+                .flat_map(|&i| history.velocities[i * m..(i + 1) * m].to_vec())
+                .collect(),
             steps: m,
         };
-        let pstatics = SceneStatics { types: perm.iter().map(|&i| statics.types[i]).collect(), ..statics.clone() };
+        let pstatics = SceneStatics {
+            types: perm.iter().map(|&i| statics.types[i]).collect(),
+            ..statics.clone()
+        };
         let b = model.accelerations(&pstatics, &permuted, None);
         let s = scale_of(&a);
         for (j, &i) in perm.iter().enumerate() {
-            assert!(close(b[j], a[i], s), "{arch:?}: particle {i} -> {j}: {:?} vs {:?}", b[j], a[i]);
+            assert!(
+                close(b[j], a[i], s),
+                "{arch:?}: particle {i} -> {j}: {:?} vs {:?}",
+                b[j],
+                a[i]
+            );
         }
     }
 }
@@ -58,7 +72,11 @@ fn shifting_a_scene_by_whole_finest_cells_leaves_hgn_predictions_unchanged() {
     for cells in [[1i32, 0, 0], [3, -2, 5], [-40, 17, 200]] {
         let d: [f32; 3] = cells.map(|c| c as f32 * r);
         let shifted = History {
-            positions: history.positions.iter().map(|p| std::array::from_fn(|k| p[k] + d[k])).collect(),
+            positions: history
+                .positions
+                .iter()
+                .map(|p| std::array::from_fn(|k| p[k] + d[k]))
+                .collect(),
             ..history.clone()
         };
         let sstatics = SceneStatics {
@@ -70,7 +88,12 @@ fn shifting_a_scene_by_whole_finest_cells_leaves_hgn_predictions_unchanged() {
         let s = scale_of(&a);
         // f32 positions 200 cells away keep ~1e-6 of a cell: allow a little more than round-off.
         for i in 0..a.len() {
-            assert!((0..3).all(|k| (a[i][k] - b[i][k]).abs() <= 2e-3 * s), "shift {cells:?}, particle {i}: {:?} vs {:?}", a[i], b[i]);
+            assert!(
+                (0..3).all(|k| (a[i][k] - b[i][k]).abs() <= 2e-3 * s),
+                "shift {cells:?}, particle {i}: {:?} vs {:?}",
+                a[i],
+                b[i]
+            );
         }
     }
 }
@@ -79,12 +102,26 @@ fn shifting_a_scene_by_whole_finest_cells_leaves_hgn_predictions_unchanged() {
 fn a_frame_without_particles_predicts_nothing_and_one_particle_works() {
     for arch in [Architecture::Hgn, Architecture::Gns] {
         let (model, statics, history) = setup(arch);
-        let empty = History { positions: vec![], velocities: vec![], steps: history.steps };
-        let none = SceneStatics { types: vec![], ..statics.clone() };
+        let empty = History {
+            positions: vec![],
+            velocities: vec![],
+            steps: history.steps,
+        };
+        let none = SceneStatics {
+            types: vec![],
+            ..statics.clone()
+        };
         assert!(model.accelerations(&none, &empty, None).is_empty());
         let m = history.steps;
-        let one = History { positions: vec![history.positions[0]], velocities: history.velocities[..m].to_vec(), steps: m };
-        let single = SceneStatics { types: vec![statics.types[0]], ..statics.clone() };
+        let one = History {
+            positions: vec![history.positions[0]],
+            velocities: history.velocities[..m].to_vec(),
+            steps: m,
+        };
+        let single = SceneStatics {
+            types: vec![statics.types[0]],
+            ..statics.clone()
+        };
         let a = model.accelerations(&single, &one, None);
         assert_eq!(a.len(), 1);
         assert!(a[0].iter().all(|x| x.is_finite()));

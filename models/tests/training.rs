@@ -6,9 +6,9 @@ use std::path::Path;
 
 use dataset::{Manifest, Scene};
 use models::checkpoint::{self, CheckpointError};
-use models::rollout::{rollout, BlowUpLimits};
 use models::metrics::EvalScene;
-use models::train::{evaluate, train, EvalPlan, TrainError, TrainOptions};
+use models::rollout::{BlowUpLimits, rollout};
+use models::train::{EvalPlan, TrainError, TrainOptions, evaluate, train};
 use models::{Architecture, LearnedSimulator, Normaliser, SceneStatics};
 use tch::Device;
 
@@ -21,14 +21,28 @@ fn torch_rng() -> std::sync::MutexGuard<'static, ()> {
 }
 
 fn opts() -> TrainOptions {
-    TrainOptions { device: Device::Cpu, progress: false, stop_after: None, check_memory: false }
+    TrainOptions {
+        device: Device::Cpu,
+        progress: false,
+        stop_after: None,
+        check_memory: false,
+    }
 }
 
 /// One-step MSE over all frames of the (single) training scene.
 fn one_step_on_training_scene(model: &LearnedSimulator, data: &Path) -> f64 {
     let m = Manifest::read(data).unwrap();
     let scene = EvalScene::of(Scene::read(&data.join(&m.train[0])).unwrap());
-    evaluate(model, std::slice::from_ref(&scene), &[], EvalPlan { frame_stride: 1, rollout_frames: 12 }).one_step_train
+    evaluate(
+        model,
+        std::slice::from_ref(&scene),
+        &[],
+        EvalPlan {
+            frame_stride: 1,
+            rollout_frames: 12,
+        },
+    )
+    .one_step_train
 }
 
 #[test]
@@ -42,14 +56,24 @@ fn training_on_a_tiny_scene_drives_the_one_step_loss_down_100x() {
         let stats = Manifest::read(&data).unwrap().stats;
         let budget = common::budget(800);
         tch::manual_seed(budget.seed as i64); // the initial weights train() starts from
-        let before = one_step_on_training_scene(&LearnedSimulator::new(config.clone(), Normaliser::from_stats(&stats), Device::Cpu), &data);
+        let before = one_step_on_training_scene(
+            &LearnedSimulator::new(config.clone(), Normaliser::from_stats(&stats), Device::Cpu),
+            &data,
+        );
         let out = tmp.path().join(format!("run-{arch:?}"));
         let outcome = train(config, budget, &data, &out, &opts()).unwrap();
         assert!(outcome.finished);
         let best = LearnedSimulator::load(&out.join("best/model"), Device::Cpu).unwrap();
         let after = one_step_on_training_scene(&best, &data);
-        eprintln!("{arch:?}: one-step MSE {before:.3e} -> {after:.3e} ({:.0}x)", before / after);
-        assert!(before / after >= 100.0, "{arch:?}: one-step MSE {before:.3e} -> {after:.3e}, only {:.1}x", before / after);
+        eprintln!(
+            "{arch:?}: one-step MSE {before:.3e} -> {after:.3e} ({:.0}x)",
+            before / after
+        );
+        assert!(
+            before / after >= 100.0,
+            "{arch:?}: one-step MSE {before:.3e} -> {after:.3e}, only {:.1}x",
+            before / after
+        );
         let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
         assert_eq!(log.lines().count(), 2, "a header and the one evaluation: {log}");
     }
@@ -73,7 +97,17 @@ fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stoppe
 
     let resumed = tmp.path().join("resumed");
     tch::manual_seed(2);
-    let first = train(config.clone(), budget.clone(), &data, &resumed, &TrainOptions { stop_after: Some(13), ..opts() }).unwrap();
+    let first = train(
+        config.clone(),
+        budget.clone(),
+        &data,
+        &resumed,
+        &TrainOptions {
+            stop_after: Some(13),
+            ..opts()
+        },
+    )
+    .unwrap();
     assert!(!first.finished);
     assert_eq!(first.state.step, 13);
     tch::manual_seed(99); // what the process did before resuming must not matter
@@ -84,10 +118,18 @@ fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stoppe
     let b = checkpoint::read_tensors(&resumed.join("last/model.safetensors")).unwrap();
     assert_eq!(a.len(), b.len());
     let differ: Vec<&String> = a.keys().filter(|k| !a[*k].equal(&b[*k])).collect();
-    assert!(differ.is_empty(), "{} tensors differ after resumption: {differ:?}", differ.len());
+    assert!(
+        differ.is_empty(),
+        "{} tensors differ after resumption: {differ:?}",
+        differ.len()
+    );
     // The logs agree on every column but the timings.
     let cols = |p: &Path| -> Vec<String> {
-        std::fs::read_to_string(p.join("log.csv")).unwrap().lines().map(|l| l.split(',').take(8).collect::<Vec<_>>().join(",")).collect()
+        std::fs::read_to_string(p.join("log.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.split(',').take(8).collect::<Vec<_>>().join(","))
+            .collect()
     };
     assert_eq!(cols(&straight), cols(&resumed));
     assert_eq!(cols(&straight).len(), 4, "header + steps 10, 20, 30");
@@ -102,7 +144,10 @@ fn a_saved_and_reloaded_model_rolls_out_identically() {
         tch::manual_seed(4);
         let stats = {
             let (v, a) = dataset::stats::scene_stats(&scene);
-            dataset::NormalisationStats { velocity: v.finish(), acceleration: a.finish() }
+            dataset::NormalisationStats {
+                velocity: v.finish(),
+                acceleration: a.finish(),
+            }
         };
         let model = LearnedSimulator::new(common::small_model(arch), Normaliser::from_stats(&stats), Device::Cpu);
         let meta = checkpoint::CheckpointMeta {
@@ -128,14 +173,26 @@ fn a_saved_and_reloaded_model_rolls_out_identically() {
 fn bad_checkpoints_and_mismatched_configs_give_clear_errors() {
     let _rng = torch_rng();
     let tmp = tempfile::tempdir().unwrap();
-    let model = LearnedSimulator::new(common::small_model(Architecture::Hgn), Normaliser::identity(), Device::Cpu);
-    let meta = checkpoint::CheckpointMeta { format: checkpoint::FORMAT.into(), model: model.config.clone(), normaliser: model.normaliser, step: 0 };
+    let model = LearnedSimulator::new(
+        common::small_model(Architecture::Hgn),
+        Normaliser::identity(),
+        Device::Cpu,
+    );
+    let meta = checkpoint::CheckpointMeta {
+        format: checkpoint::FORMAT.into(),
+        model: model.config.clone(),
+        normaliser: model.normaliser,
+        step: 0,
+    };
     let stem = tmp.path().join("model");
     checkpoint::save(&model.vs, &meta, &stem).unwrap();
     let err = |stem: &Path| LearnedSimulator::load(stem, Device::Cpu).err().expect("load must fail");
 
     let e = err(&tmp.path().join("nothing"));
-    assert!(matches!(e, CheckpointError::Missing { .. }) && e.to_string().contains("nothing.json"), "{e}");
+    assert!(
+        matches!(e, CheckpointError::Missing { .. }) && e.to_string().contains("nothing.json"),
+        "{e}"
+    );
 
     // A config whose latent width differs from the weights'.
     let mut other = meta.clone();
@@ -143,7 +200,10 @@ fn bad_checkpoints_and_mismatched_configs_give_clear_errors() {
     std::fs::write(checkpoint::meta_path(&stem), serde_json::to_string(&other).unwrap()).unwrap();
     let e = err(&stem);
     assert!(matches!(e, CheckpointError::Mismatch { .. }), "{e}");
-    assert!(e.to_string().contains("do not match the model config") && e.to_string().contains("48]"), "{e}");
+    assert!(
+        e.to_string().contains("do not match the model config") && e.to_string().contains("48]"),
+        "{e}"
+    );
 
     // A config of another architecture: other tensor names.
     other.model = common::small_model(Architecture::Gns);
@@ -158,7 +218,10 @@ fn bad_checkpoints_and_mismatched_configs_give_clear_errors() {
     let bytes = std::fs::read(&w).unwrap();
     std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
     let e = err(&stem);
-    assert!(matches!(e, CheckpointError::Weights { .. }) && e.to_string().contains("model.safetensors"), "{e}");
+    assert!(
+        matches!(e, CheckpointError::Weights { .. }) && e.to_string().contains("model.safetensors"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -168,26 +231,47 @@ fn a_run_folder_of_another_config_is_refused_and_an_oversized_run_never_starts()
     let data = tmp.path().join("data");
     common::damped_fall_dataset(&data, 1, 1, 60, 12);
     let out = tmp.path().join("run");
-    train(common::small_model(Architecture::Hgn), common::budget(5), &data, &out, &opts()).unwrap();
+    train(
+        common::small_model(Architecture::Hgn),
+        common::budget(5),
+        &data,
+        &out,
+        &opts(),
+    )
+    .unwrap();
     let mut other = common::small_model(Architecture::Hgn);
     other.latent = 16;
     let e = train(other, common::budget(5), &data, &out, &opts()).unwrap_err();
-    assert!(matches!(e, TrainError::RunDir(_)) && e.to_string().contains("another config"), "{e}");
+    assert!(
+        matches!(e, TrainError::RunDir(_)) && e.to_string().contains("another config"),
+        "{e}"
+    );
 
     let big = tmp.path().join("big");
     common::damped_fall_dataset(&big, 1, 1, 3000, 8);
     let mut tight = common::budget(5);
     tight.memory_limit_gib = 1e-3;
     let fresh = tmp.path().join("tight");
-    let e = train(common::small_model(Architecture::Gns), tight, &big, &fresh, &TrainOptions { check_memory: true, ..opts() }).unwrap_err();
+    let e = train(
+        common::small_model(Architecture::Gns),
+        tight,
+        &big,
+        &fresh,
+        &TrainOptions {
+            check_memory: true,
+            ..opts()
+        },
+    )
+    .unwrap_err();
     match &e {
-        TrainError::WouldNotFit { needed_gib, measured, .. } => assert!(*needed_gib > 1e-3 && *measured >= 1, "{e}"),
+        TrainError::WouldNotFit {
+            needed_gib, measured, ..
+        } => assert!(*needed_gib > 1e-3 && *measured >= 1, "{e}"),
         other => panic!("expected WouldNotFit, got {other}"),
     }
     assert!(e.to_string().contains("not started"));
     assert!(!fresh.join("last").exists(), "no step was taken");
 }
-
 
 #[test]
 fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
@@ -197,7 +281,11 @@ fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
     let m = common::small_model(Architecture::Hgn).history;
     let init: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
     // Denormalised accelerations of ~1e3 domains per frame: out of the box at once.
-    let huge = Normaliser { acceleration_mean: [5e2; 3], acceleration_std: [1e3; 3], ..Normaliser::identity() };
+    let huge = Normaliser {
+        acceleration_mean: [5e2; 3],
+        acceleration_std: [1e3; 3],
+        ..Normaliser::identity()
+    };
     tch::manual_seed(6);
     let model = LearnedSimulator::new(common::small_model(Architecture::Hgn), huge, Device::Cpu);
     let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
@@ -205,12 +293,24 @@ fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
     assert_eq!(b.frame(), m + 1);
     assert_eq!(r.frames, m + 1, "only the given frames are kept");
     let text = b.to_string();
-    assert!(text.contains(&format!("frame {}", m + 1)) && text.contains("60 particles") && text.contains("first: [0, 1, 2, 3, 4]"), "{text}");
+    assert!(
+        text.contains(&format!("frame {}", m + 1))
+            && text.contains("60 particles")
+            && text.contains("first: [0, 1, 2, 3, 4]"),
+        "{text}"
+    );
 
-    let nan = Normaliser { acceleration_mean: [f32::NAN; 3], ..Normaliser::identity() };
+    let nan = Normaliser {
+        acceleration_mean: [f32::NAN; 3],
+        ..Normaliser::identity()
+    };
     let model = LearnedSimulator::new(common::small_model(Architecture::Gns), nan, Device::Cpu);
     let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
-    assert!(matches!(r.blow_up, Some(models::rollout::BlowUp::NonFinite { count: 60, .. })), "{:?}", r.blow_up);
+    assert!(
+        matches!(r.blow_up, Some(models::rollout::BlowUp::NonFinite { count: 60, .. })),
+        "{:?}",
+        r.blow_up
+    );
 }
 
 #[test]
@@ -224,11 +324,22 @@ fn the_training_loss_of_a_frame_without_noise_or_jitter_is_its_evaluation_error(
     let manifest = Manifest::read(tmp.path()).unwrap();
     let scene = EvalScene::of(Scene::read(&tmp.path().join(&manifest.train[0])).unwrap());
     tch::manual_seed(3);
-    let model = LearnedSimulator::new(common::small_model(Architecture::Hgn), Normaliser::from_stats(&manifest.stats), Device::Cpu);
+    let model = LearnedSimulator::new(
+        common::small_model(Architecture::Hgn),
+        Normaliser::from_stats(&manifest.stats),
+        Device::Cpu,
+    );
     let gaps = models::train::loss_gap(&model, &scene, 3, 1e-3, 1);
     assert_eq!(gaps.len(), (model.config.history..13).step_by(3).count());
     for g in &gaps {
-        assert!((g.plain - g.evaluation).abs() <= 1e-5 * g.evaluation.max(1e-12), "frame {}: {g:?}", g.frame);
-        assert!(g.noise != g.plain && g.jitter != g.plain, "noise and jitter reach the loss: {g:?}");
+        assert!(
+            (g.plain - g.evaluation).abs() <= 1e-5 * g.evaluation.max(1e-12),
+            "frame {}: {g:?}",
+            g.frame
+        );
+        assert!(
+            g.noise != g.plain && g.jitter != g.plain,
+            "noise and jitter reach the loss: {g:?}"
+        );
     }
 }

@@ -20,7 +20,8 @@ static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
-        plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).unwrap_or_else(|_| panic!("the committed DejaVu Sans is a valid font"));
+        plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES)
+            .unwrap_or_else(|_| panic!("the committed DejaVu Sans is a valid font"));
     });
 }
 
@@ -83,8 +84,18 @@ mod tests {
             log_x: true,
             log_y: true,
             series: vec![
-                Series { label: "hgn".into(), points: vec![(4e3, 100.0), (4e4, 900.0), (4e5, 9500.0)], style: Style::LineAndPoints, names: vec![] },
-                Series { label: "front".into(), points: vec![(4e3, 50.0)], style: Style::Points, names: vec!["a".into()] },
+                Series {
+                    label: "hgn".into(),
+                    points: vec![(4e3, 100.0), (4e4, 900.0), (4e5, 9500.0)],
+                    style: Style::LineAndPoints,
+                    names: vec![],
+                },
+                Series {
+                    label: "front".into(),
+                    points: vec![(4e3, 50.0)],
+                    style: Style::Points,
+                    names: vec!["a".into()],
+                },
             ],
         };
         let png = save(&plot, dir.path(), "scaling").unwrap();
@@ -96,7 +107,11 @@ mod tests {
             domain_min: [0.0; 3],
             domain_max: [1.0; 3],
             obstacles: vec![[0.5, 0.1, 0.5]],
-            panels: vec![Panel { label: "truth, frame 0".into(), points: vec![[0.5, 0.5, 0.5]], materials: vec![0] }],
+            panels: vec![Panel {
+                label: "truth, frame 0".into(),
+                points: vec![[0.5, 0.5, 0.5]],
+                materials: vec![0],
+            }],
             columns: 1,
         };
         save(&render, dir.path(), "render").unwrap();

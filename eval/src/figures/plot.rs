@@ -1,11 +1,11 @@
 //! Line and scatter plots on linear or log axes: training curves, scaling, the Pareto front.
 
+use plotters::coord::Shift;
 use plotters::coord::ranged1d::{Ranged, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
-use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{colour, Figure, FONT};
+use super::{FONT, Figure, colour};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Style {
@@ -38,7 +38,11 @@ pub struct LinePlot {
 /// The first downward offset, in steps of `h`, at which a `w` x `h` box at `at` overlaps no
 /// placed box (at most 8 steps); the box is added to `placed`.
 fn free_offset(placed: &mut Vec<[i32; 4]>, at: (i32, i32), w: i32, h: i32) -> i32 {
-    let overlaps = |dy: i32| placed.iter().any(|b| at.0 < b[2] && at.0 + w > b[0] && at.1 + dy < b[3] && at.1 + dy + h > b[1]);
+    let overlaps = |dy: i32| {
+        placed
+            .iter()
+            .any(|b| at.0 < b[2] && at.0 + w > b[0] && at.1 + dy < b[3] && at.1 + dy + h > b[1])
+    };
     let dy = (0..=8).map(|k| k * h).find(|&dy| !overlaps(dy)).unwrap_or(8 * h);
     placed.push([at.0, at.1 + dy, at.0 + w, at.1 + dy + h]);
     dy
@@ -70,13 +74,30 @@ pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
     }
     let (first, last) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
     let within = |mantissas: &[f64]| -> Vec<f64> {
-        (first..=last).flat_map(|e| mantissas.iter().map(move |m| m * 10f64.powi(e))).filter(|v| *v >= lo && *v <= hi).collect()
+        (first..=last)
+            .flat_map(|e| mantissas.iter().map(move |m| m * 10f64.powi(e)))
+            .filter(|v| *v >= lo && *v <= hi)
+            .collect()
     };
-    let sets: [&[f64]; 4] = [&[1.0], &[1.0, 3.0], &[1.0, 2.0, 5.0], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]];
-    let mut ticks = sets.iter().map(|m| within(m)).find(|t| t.len() >= 4).unwrap_or_else(|| within(sets[3]));
+    let sets: [&[f64]; 4] = [
+        &[1.0],
+        &[1.0, 3.0],
+        &[1.0, 2.0, 5.0],
+        &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0],
+    ];
+    let mut ticks = sets
+        .iter()
+        .map(|m| within(m))
+        .find(|t| t.len() >= 4)
+        .unwrap_or_else(|| within(sets[3]));
     if ticks.len() > 10 {
         let every = ticks.len().div_ceil(10);
-        ticks = ticks.into_iter().enumerate().filter(|(i, _)| i % every == 0).map(|(_, v)| v).collect();
+        ticks = ticks
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| i % every == 0)
+            .map(|(_, v)| v)
+            .collect();
     }
     ticks
 }
@@ -142,11 +163,16 @@ impl LinePlot {
             .draw()
             .map_err(e)?;
         let mut labelled = false;
-        let shown = |a: f64, b: f64| a.is_finite() && b.is_finite() && (!self.log_x || a > 0.0) && (!self.log_y || b > 0.0);
+        let shown =
+            |a: f64, b: f64| a.is_finite() && b.is_finite() && (!self.log_x || a > 0.0) && (!self.log_y || b > 0.0);
         // Pixel boxes of the point markers and of the names drawn so far: a name that would
         // cover one moves down.
         let mut placed: Vec<[i32; 4]> = Vec::new();
-        for s in self.series.iter().filter(|s| matches!(s.style, Style::Points | Style::LineAndPoints)) {
+        for s in self
+            .series
+            .iter()
+            .filter(|s| matches!(s.style, Style::Points | Style::LineAndPoints))
+        {
             for &(a, b) in s.points.iter().filter(|p| shown(p.0, p.1)) {
                 let (x, y) = chart.backend_coord(&(a, b));
                 placed.push([x - 5, y - 5, x + 6, y + 6]);
@@ -154,18 +180,31 @@ impl LinePlot {
         }
         for (k, s) in self.series.iter().enumerate() {
             let c = colour(k);
-            let kept: Vec<usize> = (0..s.points.len()).filter(|&i| shown(s.points[i].0, s.points[i].1)).collect();
+            let kept: Vec<usize> = (0..s.points.len())
+                .filter(|&i| shown(s.points[i].0, s.points[i].1))
+                .collect();
             let finite: Vec<(f64, f64)> = kept.iter().map(|&i| s.points[i]).collect();
-            let legend = |c: RGBColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2));
+            let legend =
+                |c: RGBColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2));
             match s.style {
                 Style::Line | Style::LineAndPoints => {
-                    chart.draw_series(LineSeries::new(finite.clone(), c.stroke_width(2))).map_err(e)?.label(&s.label).legend(legend(c));
+                    chart
+                        .draw_series(LineSeries::new(finite.clone(), c.stroke_width(2)))
+                        .map_err(e)?
+                        .label(&s.label)
+                        .legend(legend(c));
                     if s.style == Style::LineAndPoints {
-                        chart.draw_series(finite.iter().map(|&p| Circle::new(p, 4, c.filled()))).map_err(e)?;
+                        chart
+                            .draw_series(finite.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                            .map_err(e)?;
                     }
                 }
                 Style::Dashed => {
-                    chart.draw_series(DashedLineSeries::new(finite.clone(), 6, 4, c.stroke_width(2))).map_err(e)?.label(&s.label).legend(legend(c));
+                    chart
+                        .draw_series(DashedLineSeries::new(finite.clone(), 6, 4, c.stroke_width(2)))
+                        .map_err(e)?
+                        .label(&s.label)
+                        .legend(legend(c));
                 }
                 Style::Points => {
                     chart
@@ -183,7 +222,9 @@ impl LinePlot {
                     let (dx, dy0) = (7, -7);
                     let dy = dy0 + free_offset(&mut placed, (x + dx, y + dy0), 7 * name.chars().count() as i32, 15);
                     let text = Text::new(name.clone(), (dx, dy), (FONT, 13).into_font().color(&BLACK));
-                    chart.draw_series(std::iter::once(EmptyElement::at(s.points[i]) + text)).map_err(e)?;
+                    chart
+                        .draw_series(std::iter::once(EmptyElement::at(s.points[i]) + text))
+                        .map_err(e)?;
                 }
             }
         }
@@ -212,7 +253,10 @@ mod tests {
         assert!(t.len() >= 4 && t.iter().all(|v| (3.0..=8.0).contains(v)), "{t:?}");
         // Over three decades, 1-3 or 1-2-5 per decade; over twenty, at most ten.
         let t = log_ticks(0.02, 40.0);
-        assert!(t.contains(&0.1) && t.contains(&1.0) && t.contains(&10.0) && t.len() <= 10, "{t:?}");
+        assert!(
+            t.contains(&0.1) && t.contains(&1.0) && t.contains(&10.0) && t.len() <= 10,
+            "{t:?}"
+        );
         assert!(log_ticks(1e-12, 1e9).len() <= 10);
         assert!(log_ticks(-1.0, 5.0).is_empty(), "no log axis over non-positive values");
     }

@@ -5,7 +5,7 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{Figure, FONT};
+use super::{FONT, Figure};
 
 #[derive(Debug, Clone)]
 pub struct Panel {
@@ -67,9 +67,15 @@ impl Figure for Render {
                 (self.domain_min[0] as f64, self.domain_max[1] as f64),
                 (self.domain_min[0] as f64, self.domain_min[1] as f64),
             ];
-            chart.draw_series(std::iter::once(PathElement::new(frame.to_vec(), BLACK))).map_err(e)?;
             chart
-                .draw_series(self.obstacles.iter().map(|p| Circle::new((p[0] as f64, p[1] as f64), 1, grey.filled())))
+                .draw_series(std::iter::once(PathElement::new(frame.to_vec(), BLACK)))
+                .map_err(e)?;
+            chart
+                .draw_series(
+                    self.obstacles
+                        .iter()
+                        .map(|p| Circle::new((p[0] as f64, p[1] as f64), 1, grey.filled())),
+                )
                 .map_err(e)?;
             // Back to front along z, so nearer particles cover farther ones.
             let mut order: Vec<usize> = (0..panel.points.len()).collect();

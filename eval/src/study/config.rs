@@ -195,10 +195,19 @@ impl ConfigFile for BenchConfig {
         }
         for v in &self.sweep.mpm {
             if !(v.cfl > 0.0 && v.cfl <= 1.0) {
-                return Err(format!("sweep.mpm {:?}: cfl must be in (0, 1], the solver's stability bound", v.name));
+                return Err(format!(
+                    "sweep.mpm {:?}: cfl must be in (0, 1], the solver's stability bound",
+                    v.name
+                ));
             }
         }
-        let mut names: Vec<&str> = self.sweep.variants.iter().map(|v| v.name.as_str()).chain(self.sweep.mpm.iter().map(|v| v.name.as_str())).collect();
+        let mut names: Vec<&str> = self
+            .sweep
+            .variants
+            .iter()
+            .map(|v| v.name.as_str())
+            .chain(self.sweep.mpm.iter().map(|v| v.name.as_str()))
+            .collect();
         names.sort();
         if names.windows(2).any(|w| w[0] == w[1]) {
             return Err("sweep: variant names must differ".into());

@@ -10,7 +10,8 @@ use toml::{Table, Value};
 
 pub fn read_table(path: &Path) -> Result<Table> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    text.parse::<Table>().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    text.parse::<Table>()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 pub fn dataset_name(config: &Path) -> Result<String> {
@@ -26,7 +27,11 @@ pub fn set(table: &mut Table, key: &str, value: impl Into<Value>) {
     let last = parts.pop().expect("a key");
     let mut t = table;
     for p in parts {
-        t = t.entry(p).or_insert_with(|| Value::Table(Table::new())).as_table_mut().expect("a table on the way");
+        t = t
+            .entry(p)
+            .or_insert_with(|| Value::Table(Table::new()))
+            .as_table_mut()
+            .expect("a table on the way");
     }
     t.insert(last.to_string(), value.into());
 }
@@ -51,7 +56,12 @@ pub fn derived(base: &Path, dir: &Path, name: &str, edit: impl FnOnce(&mut Table
     edit(&mut t);
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let path = dir.join(format!("{name}.toml"));
-    let text = format!("# Made by the bench from {} ({}).\n{}", base.display(), name, toml::to_string(&t)?);
+    let text = format!(
+        "# Made by the bench from {} ({}).\n{}",
+        base.display(),
+        name,
+        toml::to_string(&t)?
+    );
     // Unchanged files keep their time stamp (and the dataset folder its config match).
     if std::fs::read_to_string(&path).ok().as_deref() != Some(text.as_str()) {
         std::fs::write(&path, text).with_context(|| format!("{}", path.display()))?;
@@ -76,7 +86,11 @@ mod tests {
     fn a_derived_config_keeps_the_base_and_changes_only_what_it_sets() {
         let dir = tempfile::tempdir().unwrap();
         let base = dir.path().join("quick.toml");
-        std::fs::write(&base, "name = \"quick\"\nseed = 5\nframes = 100\n[splits]\ntrain = 8\nvalid = 5\ntest = 2\n").unwrap();
+        std::fs::write(
+            &base,
+            "name = \"quick\"\nseed = 5\nframes = 100\n[splits]\ntrain = 8\nvalid = 5\ntest = 2\n",
+        )
+        .unwrap();
         let path = derived(&base, dir.path(), "quick-10x", |t| {
             validation_only(t, 1, 20);
             set(t, "scene.groups", 40);
@@ -84,7 +98,13 @@ mod tests {
         .unwrap();
         let t = read_table(&path).unwrap();
         assert_eq!(dataset_name(&path).unwrap(), "quick-10x");
-        assert_eq!((get_int(&t, "seed"), get_int(&t, "frames"), get_int(&t, "splits.valid")), (Some(5), Some(20), Some(1)));
-        assert_eq!((get_int(&t, "splits.train"), get_int(&t, "scene.groups")), (Some(0), Some(40)));
+        assert_eq!(
+            (get_int(&t, "seed"), get_int(&t, "frames"), get_int(&t, "splits.valid")),
+            (Some(5), Some(20), Some(1))
+        );
+        assert_eq!(
+            (get_int(&t, "splits.train"), get_int(&t, "scene.groups")),
+            (Some(0), Some(40))
+        );
     }
 }

@@ -5,15 +5,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use dataset::config_file::ConfigFile;
-use dataset::{triples, Manifest, Scene, Split};
-use models::metrics::{mean, mean_squared_error, EvalScene};
-use models::rollout::{rollout, rollout_scene, BlowUpLimits};
+use dataset::{Manifest, Scene, Split, triples};
+use models::metrics::{EvalScene, mean, mean_squared_error};
+use models::rollout::{BlowUpLimits, rollout, rollout_scene};
 use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, ObstacleInput};
 use serde::{Deserialize, Serialize};
 
 use super::derive::{self, derived, get_int, set, validation_only};
 use super::{DatasetKind, Study, TrainedRun};
-use crate::accuracy::{accuracy, Accuracy, AccuracyOptions};
+use crate::accuracy::{Accuracy, AccuracyOptions, accuracy};
 use crate::bench_models::{self, ModelsBench};
 use crate::scaling::{self, cloud, time_point};
 use crate::stability::{self, Outcome};
@@ -93,7 +93,9 @@ fn load_run(run: &TrainedRun, device: tch::Device) -> Result<LearnedSimulator> {
 impl Study {
     /// The model the single-model stages use: the first trained on obstacles (else the first).
     fn main_run<'a>(&self, runs: &'a [TrainedRun]) -> &'a TrainedRun {
-        runs.iter().find(|r| r.dataset_kind == DatasetKind::Obstacles).unwrap_or(&runs[0])
+        runs.iter()
+            .find(|r| r.dataset_kind == DatasetKind::Obstacles)
+            .unwrap_or(&runs[0])
     }
 
     fn reference_dir(&self) -> Result<PathBuf> {
@@ -103,7 +105,12 @@ impl Study {
     pub(super) fn accuracy(&self, runs: &[TrainedRun]) -> Result<Vec<AccuracyRecord>> {
         let mut out = Vec::new();
         for run in runs {
-            let entry = self.cfg.models.iter().find(|m| m.config == run.config).expect("a run of a configured model");
+            let entry = self
+                .cfg
+                .models
+                .iter()
+                .find(|m| m.config == run.config)
+                .expect("a run of a configured model");
             for split in &self.cfg.accuracy.splits {
                 let key = format!("accuracy-{}-{}-{split}", run.dataset_kind.label(), run.model);
                 out.push(self.stage(&key, || {
@@ -152,10 +159,16 @@ impl Study {
 
     pub(super) fn timing(&self) -> Result<ModelsBench> {
         self.stage("timing", || {
-            let (no_obstacles, obstacles) = (self.dataset_dir(DatasetKind::NoObstacles)?, self.dataset_dir(DatasetKind::Obstacles)?);
+            let (no_obstacles, obstacles) = (
+                self.dataset_dir(DatasetKind::NoObstacles)?,
+                self.dataset_dir(DatasetKind::Obstacles)?,
+            );
             let cases = bench_models::cases(&no_obstacles, &obstacles, &self.cfg.timing.models)?;
             let gflops = crate::matmul::matmul_gflops(2048, 5, self.opts.device);
-            self.log(&format!("matmul 2048^3 on {} threads: {gflops:.0} GFLOP/s", self.opts.threads));
+            self.log(&format!(
+                "matmul 2048^3 on {} threads: {gflops:.0} GFLOP/s",
+                self.opts.threads
+            ));
             let opts = bench_models::BenchOptions {
                 cases,
                 scenes: self.cfg.timing.scenes,
@@ -191,12 +204,19 @@ impl Study {
             for rel in manifest.split(Split::Valid) {
                 let scene = Scene::read(&data.join(rel))?;
                 let cpu = scene.header.solver_cpu_seconds_per_frame;
-                let substeps = scene.substeps.iter().skip(1).map(|&s| s as f64).sum::<f64>() / (scene.header.frames - 1) as f64;
+                let substeps =
+                    scene.substeps.iter().skip(1).map(|&s| s as f64).sum::<f64>() / (scene.header.frames - 1) as f64;
                 let s = EvalScene::of(scene);
                 let r = rollout(&model, &s.statics, &s.window(m, m), s.frames, BlowUpLimits::default());
                 let errors = models::metrics::position_errors(&r, &s, m + 1);
                 let ms = 1e3 * mean(&r.step_seconds);
-                self.log(&format!("  {}: {} particles, MPM {:.2} CPU-s/frame, {} {ms:.0} ms/frame", s.name, s.particles, cpu.unwrap_or(f64::NAN), run.model));
+                self.log(&format!(
+                    "  {}: {} particles, MPM {:.2} CPU-s/frame, {} {ms:.0} ms/frame",
+                    s.name,
+                    s.particles,
+                    cpu.unwrap_or(f64::NAN),
+                    run.model
+                ));
                 scenes.push(SolverScene {
                     scene: s.name.clone(),
                     particles: s.particles,
@@ -209,7 +229,13 @@ impl Study {
                     blow_up: r.blow_up.map(|b| b.to_string()),
                 });
             }
-            Ok(SolverRecord { groups_factor: plan.groups_factor, model: run.model.clone(), model_threads: self.opts.threads, dataset_dir: data, scenes })
+            Ok(SolverRecord {
+                groups_factor: plan.groups_factor,
+                model: run.model.clone(),
+                model_threads: self.opts.threads,
+                dataset_dir: data,
+                scenes,
+            })
         })?;
         Ok(Some(record.dataset_dir))
     }
@@ -236,7 +262,12 @@ impl Study {
                 rollout_mse: Some(mean(&a.scenes.iter().map(|s| s.rollout_mse).collect::<Vec<_>>())),
                 one_step_mse: Some(mean(&a.scenes.iter().map(|s| s.one_step_mse).collect::<Vec<_>>())),
                 diverged: blown,
-                note: (blown > 0).then(|| format!("{blown} of {} rollouts blew up (scored past it; off the front)", a.scenes.len())),
+                note: (blown > 0).then(|| {
+                    format!(
+                        "{blown} of {} rollouts blew up (scored past it; off the front)",
+                        a.scenes.len()
+                    )
+                }),
             })
         };
         let describe = |c: &ModelConfig| format!("M={} L={} width={}", c.message_passing, c.levels, c.latent);
@@ -248,7 +279,11 @@ impl Study {
         for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind && is_hgn(r)) {
             points.push(self.stage(&format!("sweep-trained-{}", run.model), || {
                 let model = load_run(run, self.opts.device)?;
-                learned(&run.model, format!("{} (trained budget)", describe(&model.config)), &model)
+                learned(
+                    &run.model,
+                    format!("{} (trained budget)", describe(&model.config)),
+                    &model,
+                )
             })?);
         }
         let base_config = &main.config;
@@ -267,7 +302,12 @@ impl Study {
                 })?;
                 let run_dir = self.dir.join("runs").join("sweep").join(&v.name);
                 self.train(&config, &plan.budget, &main.dataset_dir, &run_dir)?;
-                let run = TrainedRun { run_dir, config, model: v.name.clone(), ..main.clone() };
+                let run = TrainedRun {
+                    run_dir,
+                    config,
+                    model: v.name.clone(),
+                    ..main.clone()
+                };
                 let model = load_run(&run, self.opts.device)?;
                 learned(&v.name, format!("{} (sweep budget)", describe(&model.config)), &model)
             })?);
@@ -291,7 +331,9 @@ impl Study {
                 settings: derive::read_table(base)
                     .ok()
                     .and_then(|t| derive::lookup(&t, "solver.cfl")?.as_float())
-                    .map_or("the dataset's solver settings (default cfl)".into(), |c| format!("cfl {c} (the dataset's)")),
+                    .map_or("the dataset's solver settings (default cfl)".into(), |c| {
+                        format!("cfl {c} (the dataset's)")
+                    }),
                 ms_per_frame: (!cpu.is_empty()).then(|| 1e3 * mean(&cpu)),
                 // (The reference scenes' own solver time, from their files.)
                 rollout_mse: Some(0.0),
@@ -308,7 +350,16 @@ impl Study {
                     set(t, "solver.cfl", v.cfl as f64);
                 })?;
                 let settings = format!("cfl {}", v.cfl);
-                let point = |ms, mse, note| SweepPoint { name: v.name.clone(), family: "mpm".into(), settings: settings.clone(), ms_per_frame: ms, rollout_mse: mse, one_step_mse: None, diverged: 0, note };
+                let point = |ms, mse, note| SweepPoint {
+                    name: v.name.clone(),
+                    family: "mpm".into(),
+                    settings: settings.clone(),
+                    ms_per_frame: ms,
+                    rollout_mse: mse,
+                    one_step_mse: None,
+                    diverged: 0,
+                    note,
+                };
                 let data = match self.generate(&config) {
                     Ok(d) => d,
                     Err(e) => return Ok(point(None, None, Some(format!("diverged or failed: {e:#}")))),
@@ -316,10 +367,23 @@ impl Study {
                 let manifest = Manifest::read(&data)?;
                 let (mut errors, mut cpu) = (Vec::new(), Vec::new());
                 let m = main_history(runs);
-                for (rel, ref_rel) in manifest.split(Split::Valid).iter().zip(ref_manifest.split(Split::Valid)) {
+                for (rel, ref_rel) in manifest
+                    .split(Split::Valid)
+                    .iter()
+                    .zip(ref_manifest.split(Split::Valid))
+                {
                     let (a, b) = (Scene::read(&data.join(rel))?, Scene::read(&reference.join(ref_rel))?);
-                    if a.header.particles != b.header.particles || a.frame(0).iter().zip(b.frame(0)).any(|(x, y)| (x - y).abs() > 1e-6) {
-                        return Ok(point(None, None, Some(format!("{}: other initial particles than the reference; not comparable", rel.display()))));
+                    if a.header.particles != b.header.particles
+                        || a.frame(0).iter().zip(b.frame(0)).any(|(x, y)| (x - y).abs() > 1e-6)
+                    {
+                        return Ok(point(
+                            None,
+                            None,
+                            Some(format!(
+                                "{}: other initial particles than the reference; not comparable",
+                                rel.display()
+                            )),
+                        ));
                     }
                     for t in m + 1..a.header.frames.min(b.header.frames) {
                         errors.push(mean_squared_error(&triples(a.frame(t)), &triples(b.frame(t))));
@@ -329,7 +393,11 @@ impl Study {
                 Ok(point((!cpu.is_empty()).then(|| mean(&cpu)), Some(mean(&errors)), None))
             })?);
         }
-        Ok(SweepRecord { scenes: plan.scenes, rollout_frames: plan.rollout_frames, points })
+        Ok(SweepRecord {
+            scenes: plan.scenes,
+            rollout_frames: plan.rollout_frames,
+            points,
+        })
     }
 
     pub(super) fn scaling(&self, runs: &[TrainedRun]) -> Result<ScalingRecord> {
@@ -337,7 +405,15 @@ impl Study {
         let main = self.main_run(runs);
         let mut points = Vec::new();
         let mut learned: Vec<&TrainedRun> = vec![main];
-        learned.extend(runs.iter().filter(|r| r.dataset_kind == main.dataset_kind && r.model != main.model && ModelConfig::load(&r.config).is_ok_and(|c| c.architecture == Architecture::Gns)).take(1));
+        learned.extend(
+            runs.iter()
+                .filter(|r| {
+                    r.dataset_kind == main.dataset_kind
+                        && r.model != main.model
+                        && ModelConfig::load(&r.config).is_ok_and(|c| c.architecture == Architecture::Gns)
+                })
+                .take(1),
+        );
         for run in learned {
             points.extend(self.stage(&format!("scaling-{}", run.model), || {
                 let model = load_run(run, self.opts.device)?;
@@ -347,8 +423,21 @@ impl Study {
                 for &n in &plan.particles {
                     let (statics, frames) = cloud(n, 1.0, m, 11);
                     let predicted = last.map(|(n0, ms)| ms / 1e3 * n as f64 / n0 as f64);
-                    let p = time_point(&model, &statics, &frames, plan.frames, ("particles", n as f64), predicted, plan.max_seconds_per_frame);
-                    self.log(&format!("  {} at {n} particles: {}", run.model, p.ms_per_frame.map_or_else(|| p.note.clone().unwrap_or_default(), |ms| format!("{ms:.0} ms/frame"))));
+                    let p = time_point(
+                        &model,
+                        &statics,
+                        &frames,
+                        plan.frames,
+                        ("particles", n as f64),
+                        predicted,
+                        plan.max_seconds_per_frame,
+                    );
+                    self.log(&format!(
+                        "  {} at {n} particles: {}",
+                        run.model,
+                        p.ms_per_frame
+                            .map_or_else(|| p.note.clone().unwrap_or_default(), |ms| format!("{ms:.0} ms/frame"))
+                    ));
                     if let Some(ms) = p.ms_per_frame {
                         last = Some((n, ms));
                     }
@@ -357,15 +446,33 @@ impl Study {
                 let n = plan.extent_particles;
                 for &e in &plan.extents {
                     let (statics, frames) = cloud(n, e, m, 12);
-                    let p = time_point(&model, &statics, &frames, plan.frames, ("extent", e as f64), None, plan.max_seconds_per_frame);
-                    self.log(&format!("  {} at extent {e}: {:?} ms/frame", run.model, p.ms_per_frame.map(|v| v.round())));
+                    let p = time_point(
+                        &model,
+                        &statics,
+                        &frames,
+                        plan.frames,
+                        ("extent", e as f64),
+                        None,
+                        plan.max_seconds_per_frame,
+                    );
+                    self.log(&format!(
+                        "  {} at extent {e}: {:?} ms/frame",
+                        run.model,
+                        p.ms_per_frame.map(|v| v.round())
+                    ));
                     out.push(p);
                 }
                 Ok(out)
             })?);
         }
         // Obstacle count: a one-scene dataset each; HGN against the ghost-particle GNS.
-        let ghost = self.cfg.timing.models.iter().find(|p| ModelConfig::load(p).is_ok_and(|c| c.obstacles == ObstacleInput::GhostParticles)).cloned();
+        let ghost = self
+            .cfg
+            .timing
+            .models
+            .iter()
+            .find(|p| ModelConfig::load(p).is_ok_and(|c| c.obstacles == ObstacleInput::GhostParticles))
+            .cloned();
         let base = &self.cfg.datasets.obstacles;
         let base_name = derive::dataset_name(base)?;
         for &k in &plan.obstacles {
@@ -385,12 +492,33 @@ impl Study {
                 if let Some(path) = &ghost {
                     let config = ModelConfig::load(path)?;
                     tch::manual_seed(0);
-                    models.push(LearnedSimulator::new(config, Normaliser::from_stats(&manifest.stats), self.opts.device));
+                    models.push(LearnedSimulator::new(
+                        config,
+                        Normaliser::from_stats(&manifest.stats),
+                        self.opts.device,
+                    ));
                 }
                 for model in &models {
-                    let frames_timed = if model.config.obstacles == ObstacleInput::GhostParticles { 1 } else { plan.frames };
-                    let p = time_point(model, &s.statics, &frames, frames_timed, ("obstacles", k as f64), None, plan.max_seconds_per_frame);
-                    self.log(&format!("  {} with {k} obstacles: {:?} ms/frame, {} nodes", model.config.name, p.ms_per_frame.map(|v| v.round()), p.nodes));
+                    let frames_timed = if model.config.obstacles == ObstacleInput::GhostParticles {
+                        1
+                    } else {
+                        plan.frames
+                    };
+                    let p = time_point(
+                        model,
+                        &s.statics,
+                        &frames,
+                        frames_timed,
+                        ("obstacles", k as f64),
+                        None,
+                        plan.max_seconds_per_frame,
+                    );
+                    self.log(&format!(
+                        "  {} with {k} obstacles: {:?} ms/frame, {} nodes",
+                        model.config.name,
+                        p.ms_per_frame.map(|v| v.round()),
+                        p.nodes
+                    ));
                     out.push(p);
                 }
                 Ok(out)
@@ -404,7 +532,12 @@ impl Study {
         let main = self.main_run(runs);
         let mut outcomes = Vec::new();
         for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind) {
-            let entry = self.cfg.models.iter().find(|m| m.config == run.config).expect("a configured model");
+            let entry = self
+                .cfg
+                .models
+                .iter()
+                .find(|m| m.config == run.config)
+                .expect("a configured model");
             if !entry.stability {
                 continue;
             }
@@ -412,7 +545,10 @@ impl Study {
                 let model = load_run(run, self.opts.device)?;
                 let m = model.config.history;
                 let manifest = Manifest::read(&run.dataset_dir)?;
-                let scene = EvalScene::of(Scene::read(&run.dataset_dir.join(&manifest.valid[0])).context("the stability suite starts from valid/0")?);
+                let scene = EvalScene::of(
+                    Scene::read(&run.dataset_dir.join(&manifest.valid[0]))
+                        .context("the stability suite starts from valid/0")?,
+                );
                 let large_scene = match large {
                     Some(dir) => {
                         let lm = Manifest::read(dir)?;
@@ -420,7 +556,13 @@ impl Study {
                     }
                     None => None,
                 };
-                let cases = stability::cases(&scene, large_scene.as_ref(), m, plan.frames, plan.long_factor * scene.frames);
+                let cases = stability::cases(
+                    &scene,
+                    large_scene.as_ref(),
+                    m,
+                    plan.frames,
+                    plan.long_factor * scene.frames,
+                );
                 let mut out = Vec::new();
                 for c in &cases {
                     let o = stability::run_case(&model, c);
@@ -436,5 +578,7 @@ impl Study {
 
 /// The history length every configured model shares (the paper's m = 5).
 fn main_history(runs: &[TrainedRun]) -> usize {
-    runs.first().and_then(|r| ModelConfig::load(&r.config).ok()).map_or(5, |c| c.history)
+    runs.first()
+        .and_then(|r| ModelConfig::load(&r.config).ok())
+        .map_or(5, |c| c.history)
 }

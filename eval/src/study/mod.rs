@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
 use dataset::config_file::ConfigFile;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -72,7 +72,10 @@ impl Study {
     /// Reads the config, checks every file it names, and claims (or re-opens) its results folder.
     pub fn open(opts: StudyOptions) -> Result<Study> {
         let (cfg, text) = BenchConfig::load_with_text(&opts.config)?;
-        let mut inputs: Vec<(&str, &Path)> = vec![("datasets.obstacles", &cfg.datasets.obstacles), ("datasets.no_obstacles", &cfg.datasets.no_obstacles)];
+        let mut inputs: Vec<(&str, &Path)> = vec![
+            ("datasets.obstacles", &cfg.datasets.obstacles),
+            ("datasets.no_obstacles", &cfg.datasets.no_obstacles),
+        ];
         for m in &cfg.models {
             inputs.push(("models.config", &m.config));
             inputs.push(("models.budget", &m.budget));
@@ -84,7 +87,11 @@ impl Study {
         let mut inputs_text = format!("# {}\n{text}", opts.config.display());
         for (key, path) in inputs {
             if !path.is_file() {
-                bail!("{}: {key} names {}, which does not exist", opts.config.display(), path.display());
+                bail!(
+                    "{}: {key} names {}, which does not exist",
+                    opts.config.display(),
+                    path.display()
+                );
             }
             let body = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
             inputs_text += &format!("\n# {key} = {}\n{body}", path.display());
@@ -109,7 +116,12 @@ impl Study {
                 std::fs::write(dir.join(CONFIG_STAMP), &text).with_context(|| format!("{}", dir.display()))?;
             }
         }
-        Ok(Study { cfg, dir, opts, started: Instant::now() })
+        Ok(Study {
+            cfg,
+            dir,
+            opts,
+            started: Instant::now(),
+        })
     }
 
     fn log(&self, line: &str) {
@@ -137,7 +149,12 @@ impl Study {
         let seconds = t0.elapsed().as_secs_f64();
         let times = self.dir.join("stages").join("times.csv");
         let line = format!("{key},{seconds:.1}\n");
-        std::fs::OpenOptions::new().create(true).append(true).open(&times).and_then(|mut f| std::io::Write::write_all(&mut f, line.as_bytes())).with_context(|| format!("{}", times.display()))?;
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&times)
+            .and_then(|mut f| std::io::Write::write_all(&mut f, line.as_bytes()))
+            .with_context(|| format!("{}", times.display()))?;
         self.log(&format!("{key}: done in {seconds:.0} s"));
         Ok(value)
     }
@@ -148,7 +165,10 @@ impl Study {
         models::memory::trim_heap();
         let status = Command::new(&self.opts.exe)
             .args(&args)
-            .env(models::runtime::ALLOCATOR_TUNABLES.0, models::runtime::ALLOCATOR_TUNABLES.1)
+            .env(
+                models::runtime::ALLOCATOR_TUNABLES.0,
+                models::runtime::ALLOCATOR_TUNABLES.1,
+            )
             .stdin(std::process::Stdio::null())
             .status()
             .with_context(|| format!("cannot start {}", self.opts.exe.display()))?;
@@ -162,7 +182,15 @@ impl Study {
         let name = derive::dataset_name(config)?;
         let out = self.opts.data_root.join(&name);
         let jobs = self.opts.jobs.to_string();
-        self.harness(vec!["dataset".into(), "--config".into(), config.into(), "--out".into(), out.clone().into(), "--jobs".into(), jobs.into()])?;
+        self.harness(vec![
+            "dataset".into(),
+            "--config".into(),
+            config.into(),
+            "--out".into(),
+            out.clone().into(),
+            "--jobs".into(),
+            jobs.into(),
+        ])?;
         dataset::Manifest::read(&out).with_context(|| format!("{name} was generated, yet"))?;
         Ok(out)
     }
@@ -202,7 +230,13 @@ impl Study {
                 let run = self.stage(&format!("train-{}-{model}", kind.label()), || {
                     let run_dir = self.dir.join("runs").join(kind.label()).join(&model);
                     self.train(&entry.config, &entry.budget, &data, &run_dir)?;
-                    Ok(TrainedRun { dataset_kind: kind, dataset_dir: data.clone(), model: model.clone(), config: entry.config.clone(), run_dir })
+                    Ok(TrainedRun {
+                        dataset_kind: kind,
+                        dataset_dir: data.clone(),
+                        model: model.clone(),
+                        config: entry.config.clone(),
+                        run_dir,
+                    })
                 })?;
                 runs.push(run);
             }
@@ -244,7 +278,13 @@ mod tests {
     /// A bench config naming small model, budget and dataset files in `dir`.
     fn config_in(dir: &Path, extra_model: &str) -> PathBuf {
         let p = |n: &str| dir.join(n).display().to_string();
-        std::fs::write(dir.join("m.toml"), format!("name = \"m\"\narchitecture = \"hgn\"\nmessage_passing = 1\nobstacles = \"normals\"\n{extra_model}")).unwrap();
+        std::fs::write(
+            dir.join("m.toml"),
+            format!(
+                "name = \"m\"\narchitecture = \"hgn\"\nmessage_passing = 1\nobstacles = \"normals\"\n{extra_model}"
+            ),
+        )
+        .unwrap();
         std::fs::write(dir.join("b.toml"), "steps = 2\nlearning_rate = [1e-3, 1e-4]\nnoise_std = 0.0\neval_every = 1\neval_scenes = 1\neval_frame_stride = 1\neval_rollout_frames = 8\ncheckpoint_every = 1\nseed = 1\n").unwrap();
         std::fs::write(dir.join("d.toml"), "name = \"d\"\n").unwrap();
         let text = format!(
@@ -286,7 +326,10 @@ mod tests {
             bail!("killed half way")
         });
         assert!(failed.is_err());
-        assert!(!study.dir.join("stages/s.json").exists(), "a failed stage leaves no result");
+        assert!(
+            !study.dir.join("stages/s.json").exists(),
+            "a failed stage leaves no result"
+        );
         // Reopened (as a rerun would): the stage runs again, then is kept.
         let study = Study::open(options(config.clone(), dir.path())).unwrap();
         for _ in 0..2 {
@@ -300,16 +343,27 @@ mod tests {
         }
         assert_eq!(runs.get(), 2, "the second call read the stored result");
         // The same folder with another config: refused, naming the folder.
-        let text = std::fs::read_to_string(&config).unwrap().replace("frames = 8\n[sweep]", "frames = 9\n[sweep]");
+        let text = std::fs::read_to_string(&config)
+            .unwrap()
+            .replace("frames = 8\n[sweep]", "frames = 9\n[sweep]");
         std::fs::write(&config, text).unwrap();
-        let err = Study::open(options(config, dir.path())).err().expect("another config is refused").to_string();
-        assert!(err.contains("another bench config") && err.contains("results/t"), "{err}");
+        let err = Study::open(options(config, dir.path()))
+            .err()
+            .expect("another config is refused")
+            .to_string();
+        assert!(
+            err.contains("another bench config") && err.contains("results/t"),
+            "{err}"
+        );
         // So is the same bench config after one of its model configs changed.
         let dir = tempfile::tempdir().unwrap();
         let config = config_in(dir.path(), "");
         Study::open(options(config.clone(), dir.path())).unwrap();
         config_in(dir.path(), "latent = 64\n");
-        assert!(Study::open(options(config, dir.path())).is_err(), "an edited model config is another study");
+        assert!(
+            Study::open(options(config, dir.path())).is_err(),
+            "an edited model config is another study"
+        );
     }
 
     #[test]
@@ -318,7 +372,10 @@ mod tests {
         let config = config_in(dir.path(), "");
         std::fs::remove_file(dir.path().join("d.toml")).unwrap();
         let err = Study::open(options(config, dir.path())).err().unwrap().to_string();
-        assert!(err.contains("datasets.obstacles") && err.contains("d.toml") && err.contains("does not exist"), "{err}");
+        assert!(
+            err.contains("datasets.obstacles") && err.contains("d.toml") && err.contains("does not exist"),
+            "{err}"
+        );
         let dir = tempfile::tempdir().unwrap();
         let config = config_in(dir.path(), "widht = 3\n");
         let err = format!("{:#}", Study::open(options(config, dir.path())).err().unwrap());

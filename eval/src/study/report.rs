@@ -5,15 +5,15 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use dataset::{triples, Scene};
+use dataset::{Scene, triples};
 use serde::de::DeserializeOwned;
 
-use super::measure::{AccuracyRecord, SolverRecord, SweepPoint};
 use super::TrainedRun;
+use super::measure::{AccuracyRecord, SolverRecord, SweepPoint};
 use crate::accuracy::HORIZONS;
 use crate::bench_models::ModelsBench;
 use crate::figures::{self, LinePlot, Panel, Render, Series, Style};
-use crate::scaling::{log_log_slope, Point};
+use crate::scaling::{Point, log_log_slope};
 use crate::stability::Outcome;
 use crate::tables::{self, Cell, TableBuilder};
 
@@ -27,7 +27,10 @@ fn stages<T: DeserializeOwned>(dir: &Path, prefix: &str) -> Result<Vec<T>> {
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir.join("stages"))
         .with_context(|| format!("{}: no stage results (run `make bench` first)", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "json") && p.file_stem().is_some_and(|s| s.to_string_lossy().starts_with(prefix)))
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == "json")
+                && p.file_stem().is_some_and(|s| s.to_string_lossy().starts_with(prefix))
+        })
         .collect();
     paths.sort();
     paths.iter().map(|p| read(p)).collect()
@@ -55,34 +58,57 @@ impl Writer {
 
     fn figure(&mut self, f: &impl figures::Figure, stem: &str, caption: &str) -> Result<()> {
         figures::save(f, &self.dir.join("figures"), stem).map_err(anyhow::Error::msg)?;
-        let _ = write!(self.md, "![{caption}](figures/{stem}.png)\n\n_{caption}_ (`figures/{stem}.svg`)\n\n");
+        let _ = write!(
+            self.md,
+            "![{caption}](figures/{stem}.png)\n\n_{caption}_ (`figures/{stem}.svg`)\n\n"
+        );
         Ok(())
     }
 }
 
 /// Rows of a run's log.csv: (step, one_step_train, one_step_valid, rollout_train, rollout_valid).
 fn curves(run: &TrainedRun) -> Vec<[f64; 5]> {
-    let Ok(text) = std::fs::read_to_string(run.run_dir.join("log.csv")) else { return Vec::new() };
+    let Ok(text) = std::fs::read_to_string(run.run_dir.join("log.csv")) else {
+        return Vec::new();
+    };
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name);
-    let cols = ["step", "one_step_train", "one_step_valid", "rollout_train", "rollout_valid"].map(col);
+    let cols = [
+        "step",
+        "one_step_train",
+        "one_step_valid",
+        "rollout_train",
+        "rollout_valid",
+    ]
+    .map(col);
     lines
         .filter_map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            let v = cols.map(|c| c.and_then(|c| f.get(c)).and_then(|s| s.parse::<f64>().ok()).unwrap_or(f64::NAN));
+            let v = cols.map(|c| {
+                c.and_then(|c| f.get(c))
+                    .and_then(|s| s.parse::<f64>().ok())
+                    .unwrap_or(f64::NAN)
+            });
             v[0].is_finite().then_some(v)
         })
         .collect()
 }
 
 pub fn write(dir: &Path) -> Result<PathBuf> {
-    let mut w = Writer { dir: dir.to_path_buf(), md: String::new() };
-    let name = dir.file_name().map_or("bench".into(), |n| n.to_string_lossy().into_owned());
+    let mut w = Writer {
+        dir: dir.to_path_buf(),
+        md: String::new(),
+    };
+    let name = dir
+        .file_name()
+        .map_or("bench".into(), |n| n.to_string_lossy().into_owned());
     let times = std::fs::read_to_string(dir.join("stages").join("times.csv")).unwrap_or_default();
     // A stage redone (its result deleted, the bench rerun) counts with its latest time only.
-    let latest: std::collections::BTreeMap<&str, f64> =
-        times.lines().filter_map(|l| l.rsplit_once(',').and_then(|(k, v)| Some((k, v.parse::<f64>().ok()?)))).collect();
+    let latest: std::collections::BTreeMap<&str, f64> = times
+        .lines()
+        .filter_map(|l| l.rsplit_once(',').and_then(|(k, v)| Some((k, v.parse::<f64>().ok()?))))
+        .collect();
     let total: f64 = latest.values().sum();
     let _ = write!(
         w.md,
@@ -122,25 +148,67 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
              equal budgets.\n\n";
     let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
     let one_step_cols = [
-        "dataset", "model", "split", "steps", "train s", "scenes", "one-step MSE", "constant velocity", "mean acceleration", "ratio",
-        "frame median", "frame p90", "frame max", "one-step MSE (m/s^2)^2",
+        "dataset",
+        "model",
+        "split",
+        "steps",
+        "train s",
+        "scenes",
+        "one-step MSE",
+        "constant velocity",
+        "mean acceleration",
+        "ratio",
+        "frame median",
+        "frame p90",
+        "frame max",
+        "one-step MSE (m/s^2)^2",
     ];
     let mut one_step = TableBuilder::new(&one_step_cols);
-    let mut cols = vec!["dataset", "model", "split", "scenes", "frames", "survived", "rollout MSE (m^2)", "stay", "ballistic", "ratio"];
+    let mut cols = vec![
+        "dataset",
+        "model",
+        "split",
+        "scenes",
+        "frames",
+        "survived",
+        "rollout MSE (m^2)",
+        "stay",
+        "ballistic",
+        "ratio",
+    ];
     let horizon_names: Vec<String> = HORIZONS.iter().map(|h| format!("MSE@{h} (LB)")).collect();
     cols.extend(horizon_names.iter().map(|s| s.as_str()));
     cols.extend(["Sinkhorn (eps fixed)", "KE error (LB)", "ms/frame"]);
     let mut roll = TableBuilder::new(&cols);
     let mut per_scene = TableBuilder::new(&[
-        "dataset", "model", "split", "scene", "particles", "one-step MSE", "constant velocity", "rollout MSE (m^2)", "stay", "ballistic",
-        "frames reached", "frames", "blow-up",
+        "dataset",
+        "model",
+        "split",
+        "scene",
+        "particles",
+        "one-step MSE",
+        "constant velocity",
+        "rollout MSE (m^2)",
+        "stay",
+        "ballistic",
+        "frames reached",
+        "frames",
+        "blow-up",
     ]);
     for r in &records {
         let a = &r.accuracy;
         let sum = a.summary();
-        let run = runs.iter().find(|t| t.model == a.model && t.dataset_kind == r.dataset_kind);
+        let run = runs
+            .iter()
+            .find(|t| t.model == a.model && t.dataset_kind == r.dataset_kind);
         let state = run.and_then(|t| models::train::TrainState::read(&t.run_dir).ok().flatten());
-        let head = || -> Vec<Cell> { vec![r.dataset_kind.label().into(), a.model.clone().into(), a.split.clone().into()] };
+        let head = || -> Vec<Cell> {
+            vec![
+                r.dataset_kind.label().into(),
+                a.model.clone().into(),
+                a.split.clone().into(),
+            ]
+        };
         let mut row = head();
         row.extend([
             state.as_ref().map(|s| s.step as usize).into(),
@@ -173,7 +241,11 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
         for k in 0..HORIZONS.len() {
             row.push(avg(&|s| s.horizon_mse.get(k).and_then(|h| h.1)).into());
         }
-        row.extend([avg(&|s| Some(s.sinkhorn)).into(), avg(&|s| Some(s.kinetic_energy_error)).into(), avg(&|s| Some(s.ms_per_frame)).into()]);
+        row.extend([
+            avg(&|s| Some(s.sinkhorn)).into(),
+            avg(&|s| Some(s.kinetic_energy_error)).into(),
+            avg(&|s| Some(s.ms_per_frame)).into(),
+        ]);
         roll.row(row);
         for s in &a.scenes {
             let mut row = head();
@@ -202,7 +274,10 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
     let mut kinds: Vec<_> = runs.iter().map(|r| r.dataset_kind).collect();
     kinds.dedup();
     for kind in kinds {
-        for (metric, cols, y) in [("one-step", (1, 2), "one-step MSE (normalised acceleration)"), ("rollout", (3, 4), "rollout position MSE")] {
+        for (metric, cols, y) in [
+            ("one-step", (1, 2), "one-step MSE (normalised acceleration)"),
+            ("rollout", (3, 4), "rollout position MSE"),
+        ] {
             let mut series = Vec::new();
             let mut span = (f64::INFINITY, f64::NEG_INFINITY);
             let mut baseline = None;
@@ -211,19 +286,37 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
                 for r in &rows {
                     span = (span.0.min(r[0]), span.1.max(r[0]));
                 }
-                series.push(Series { label: format!("{} valid", run.model), points: rows.iter().map(|r| (r[0], r[cols.1])).collect(), style: Style::LineAndPoints, names: vec![] });
-                series.push(Series { label: format!("{} train", run.model), points: rows.iter().map(|r| (r[0], r[cols.0])).collect(), style: Style::Dashed, names: vec![] });
+                series.push(Series {
+                    label: format!("{} valid", run.model),
+                    points: rows.iter().map(|r| (r[0], r[cols.1])).collect(),
+                    style: Style::LineAndPoints,
+                    names: vec![],
+                });
+                series.push(Series {
+                    label: format!("{} train", run.model),
+                    points: rows.iter().map(|r| (r[0], r[cols.0])).collect(),
+                    style: Style::Dashed,
+                    names: vec![],
+                });
                 // Runs of one study evaluate on the same scenes and frames unless their budgets
                 // differ: the first run's baseline is drawn, the others' are in their folders.
                 baseline = baseline.or_else(|| models::train::RunDir::read_baselines(&run.run_dir));
             }
             if let Some(b) = baseline.filter(|_| span.0 <= span.1) {
                 let (label, value) = if metric == "one-step" {
-                    ("better baseline (valid): constant velocity / mean acceleration", b.one_step_valid())
+                    (
+                        "better baseline (valid): constant velocity / mean acceleration",
+                        b.one_step_valid(),
+                    )
                 } else {
                     ("better baseline (valid): stay / ballistic", b.rollout_valid())
                 };
-                series.push(Series { label: label.into(), points: vec![(span.0, value), (span.1, value)], style: Style::Line, names: vec![] });
+                series.push(Series {
+                    label: label.into(),
+                    points: vec![(span.0, value), (span.1, value)],
+                    style: Style::Line,
+                    names: vec![],
+                });
             }
             // Same colour for a model's two lines: pair them.
             let plot = LinePlot {
@@ -234,7 +327,11 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
                 log_y: true,
                 series,
             };
-            w.figure(&plot, &format!("curves-{}-{metric}", kind.label()), &format!("{metric} MSE against training step, {}", kind.label()))?;
+            w.figure(
+                &plot,
+                &format!("curves-{}-{metric}", kind.label()),
+                &format!("{metric} MSE against training step, {}", kind.label()),
+            )?;
         }
     }
     Ok(())
@@ -256,7 +353,17 @@ fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
         bench.threads, bench.device, bench.matmul_gflops, bench.stride, bench.scenes
     );
     let mut t = TableBuilder::new(&[
-        "dataset", "model", "particles", "edges", "inference ms/frame", "inference GFLOP/s", "inference peak MiB", "training ms/step", "training GFLOP/s (3x forward FLOPs)", "training peak MiB", "note",
+        "dataset",
+        "model",
+        "particles",
+        "edges",
+        "inference ms/frame",
+        "inference GFLOP/s",
+        "inference peak MiB",
+        "training ms/step",
+        "training GFLOP/s (3x forward FLOPs)",
+        "training peak MiB",
+        "note",
     ]);
     for r in &bench.results {
         let tr = r.training.as_ref();
@@ -271,17 +378,33 @@ fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
             tr.map(|t| t.ms_per_frame).into(),
             tr.map(|t| t.achieved_gflops).into(),
             tr.and_then(|t| t.peak_mib).into(),
-            r.training_skipped.clone().or(r.inference_skipped.clone()).unwrap_or_default().into(),
+            r.training_skipped
+                .clone()
+                .or(r.inference_skipped.clone())
+                .unwrap_or_default()
+                .into(),
         ]);
     }
     w.table(t, "timing")?;
     let mut t = TableBuilder::new(&["ratio", "here", "paper", "target", "met"]);
     for r in bench.ratios() {
-        t.row(vec![r.what.clone().into(), r.value.into(), r.paper_text().into(), r.target_text().into(), r.met_text().into()]);
+        t.row(vec![
+            r.what.clone().into(),
+            r.value.into(),
+            r.paper_text().into(),
+            r.target_text().into(),
+            r.met_text().into(),
+        ]);
     }
     w.table(t, "ratios")?;
     for f in &bench.failures {
-        let _ = writeln!(w.md, "- {} on {}: {}", f.case.model.display(), f.case.dataset.display(), f.message);
+        let _ = writeln!(
+            w.md,
+            "- {} on {}: {}",
+            f.case.model.display(),
+            f.case.dataset.display(),
+            f.message
+        );
     }
     Ok(())
 }
@@ -301,7 +424,17 @@ fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
          building included, rolled out from the MPM's first frames.\n\n",
         s.groups_factor, s.model, s.model_threads
     );
-    let mut t = TableBuilder::new(&["scene", "particles", "frames", "MPM s/frame", "MPM substeps/frame", "model ms/frame", "MPM / model", "model rollout MSE", "frames reached"]);
+    let mut t = TableBuilder::new(&[
+        "scene",
+        "particles",
+        "frames",
+        "MPM s/frame",
+        "MPM substeps/frame",
+        "model ms/frame",
+        "MPM / model",
+        "model rollout MSE",
+        "frames reached",
+    ]);
     for c in &s.scenes {
         t.row(vec![
             c.scene.clone().into(),
@@ -310,7 +443,9 @@ fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
             c.mpm_cpu_seconds_per_frame.into(),
             c.mpm_substeps_per_frame.into(),
             c.model_ms_per_frame.into(),
-            c.mpm_cpu_seconds_per_frame.map(|m| 1e3 * m / c.model_ms_per_frame).into(),
+            c.mpm_cpu_seconds_per_frame
+                .map(|m| 1e3 * m / c.model_ms_per_frame)
+                .into(),
             c.model_rollout_mse.into(),
             c.model_frames_reached.into(),
         ]);
@@ -320,7 +455,10 @@ fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
 
 /// Points not beaten on both time and error by another.
 pub fn pareto(points: &[(f64, f64)]) -> Vec<bool> {
-    points.iter().map(|&(t, e)| !points.iter().any(|&(t2, e2)| t2 <= t && e2 <= e && (t2 < t || e2 < e))).collect()
+    points
+        .iter()
+        .map(|&(t, e)| !points.iter().any(|&(t2, e2)| t2 <= t && e2 <= e && (t2 < t || e2 < e)))
+        .collect()
 }
 
 fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
@@ -329,14 +467,29 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
              worker). The Pareto front is the points no other beats on both, among those whose every rollout survived (a \
              diverged rollout is scored on its missing frames at the larger of its last error and the stay baseline's).\n\n";
     let points: Vec<SweepPoint> = stages(dir, "sweep-")?;
-    let xy: Vec<(f64, f64)> = points.iter().map(|p| (p.ms_per_frame.unwrap_or(f64::NAN), p.rollout_mse.unwrap_or(f64::NAN))).collect();
+    let xy: Vec<(f64, f64)> = points
+        .iter()
+        .map(|p| (p.ms_per_frame.unwrap_or(f64::NAN), p.rollout_mse.unwrap_or(f64::NAN)))
+        .collect();
     // Only points whose every rollout survived compete for the front: a model that diverged
     // cannot beat a stable one by having fewer frames.
     let eligible = |k: usize| xy[k].0.is_finite() && xy[k].1.is_finite() && points[k].diverged == 0;
     let valid: Vec<(f64, f64)> = (0..xy.len()).filter(|&k| eligible(k)).map(|k| xy[k]).collect();
     let on_front = pareto(&valid);
-    let front: Vec<bool> = (0..xy.len()).map(|k| eligible(k) && on_front[valid.iter().position(|&q| q == xy[k]).expect("kept")]).collect();
-    let mut t = TableBuilder::new(&["point", "family", "settings", "ms/frame", "rollout MSE", "one-step MSE", "diverged", "Pareto front", "note"]);
+    let front: Vec<bool> = (0..xy.len())
+        .map(|k| eligible(k) && on_front[valid.iter().position(|&q| q == xy[k]).expect("kept")])
+        .collect();
+    let mut t = TableBuilder::new(&[
+        "point",
+        "family",
+        "settings",
+        "ms/frame",
+        "rollout MSE",
+        "one-step MSE",
+        "diverged",
+        "Pareto front",
+        "note",
+    ]);
     for (p, &f) in points.iter().zip(&front) {
         t.row(vec![
             p.name.clone().into(),
@@ -352,7 +505,13 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
     }
     w.table(t, "sweep")?;
     let series_of = |family: &str, on_front: bool| -> Series {
-        let chosen: Vec<(&SweepPoint, (f64, f64))> = points.iter().zip(&xy).zip(&front).filter(|((p, _), f)| p.family == family && **f == on_front).map(|((p, &q), _)| (p, q)).collect();
+        let chosen: Vec<(&SweepPoint, (f64, f64))> = points
+            .iter()
+            .zip(&xy)
+            .zip(&front)
+            .filter(|((p, _), f)| p.family == family && **f == on_front)
+            .map(|((p, &q), _)| (p, q))
+            .collect();
         Series {
             label: format!("{family}{}", if on_front { ", on the front" } else { "" }),
             points: chosen.iter().map(|c| c.1).collect(),
@@ -360,7 +519,12 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
             names: chosen.iter().map(|c| format!("  {}", c.0.name)).collect(),
         }
     };
-    let mut front_line: Vec<(f64, f64)> = xy.iter().zip(&front).filter(|(q, f)| **f && q.1 > 0.0).map(|(q, _)| *q).collect();
+    let mut front_line: Vec<(f64, f64)> = xy
+        .iter()
+        .zip(&front)
+        .filter(|(q, f)| **f && q.1 > 0.0)
+        .map(|(q, _)| *q)
+        .collect();
     front_line.sort_by(|a, b| a.0.total_cmp(&b.0));
     let plot = LinePlot {
         title: "error against time per frame".into(),
@@ -373,17 +537,36 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
             series_of("learned", false),
             series_of("mpm", true),
             series_of("mpm", false),
-            Series { label: "Pareto front".into(), points: front_line, style: Style::Dashed, names: vec![] },
+            Series {
+                label: "Pareto front".into(),
+                points: front_line,
+                style: Style::Dashed,
+                names: vec![],
+            },
         ],
     };
-    w.figure(&plot, "pareto", "error against ms per frame; the reference MPM (zero error) is off the log axis")
+    w.figure(
+        &plot,
+        "pareto",
+        "error against ms per frame; the reference MPM (zero error) is off the log axis",
+    )
 }
 
 fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## Scaling\n\nSynthetic clouds (cubes of particles at the datasets' spacing) for particle count and domain extent; \
              generated one-scene datasets for obstacle count. Inference, graph building included, median of the timed frames.\n\n";
     let points: Vec<Point> = flatten(stages(dir, "scaling-")?);
-    let mut t = TableBuilder::new(&["model", "axis", "value", "particles", "graph nodes", "graph edges", "ms/frame", "peak MiB", "note"]);
+    let mut t = TableBuilder::new(&[
+        "model",
+        "axis",
+        "value",
+        "particles",
+        "graph nodes",
+        "graph edges",
+        "ms/frame",
+        "peak MiB",
+        "note",
+    ]);
     for p in &points {
         t.row(vec![
             p.model.clone().into(),
@@ -401,7 +584,11 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
     let mut model_names: Vec<String> = points.iter().map(|p| p.model.clone()).collect();
     model_names.sort();
     model_names.dedup();
-    for (axis, x_label, log_x) in [("particles", "particles", true), ("extent", "domain side (particles fixed)", true), ("obstacles", "obstacles in the scene", false)] {
+    for (axis, x_label, log_x) in [
+        ("particles", "particles", true),
+        ("extent", "domain side (particles fixed)", true),
+        ("obstacles", "obstacles in the scene", false),
+    ] {
         let mut time = Vec::new();
         let mut memory = Vec::new();
         let mut slopes = Vec::new();
@@ -420,8 +607,18 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
                 Some(s) => format!("{m} (slope {s:.2})"),
                 None => m.clone(),
             };
-            time.push(Series { label: label.clone(), points: tp, style: Style::LineAndPoints, names: vec![] });
-            memory.push(Series { label: m.clone(), points: mp, style: Style::LineAndPoints, names: vec![] });
+            time.push(Series {
+                label: label.clone(),
+                points: tp,
+                style: Style::LineAndPoints,
+                names: vec![],
+            });
+            memory.push(Series {
+                label: m.clone(),
+                points: mp,
+                style: Style::LineAndPoints,
+                names: vec![],
+            });
         }
         if time.is_empty() {
             continue;
@@ -429,10 +626,32 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
         if !slopes.is_empty() {
             let _ = writeln!(w.md, "Fitted log-log slopes against {axis}: {}.\n", slopes.join("; "));
         }
-        let plot = LinePlot { title: format!("inference time against {axis}"), x_label: x_label.into(), y_label: "ms per frame".into(), log_x, log_y: true, series: time };
-        w.figure(&plot, &format!("scaling-{axis}-time"), &format!("inference ms per frame against {axis}"))?;
-        let plot = LinePlot { title: format!("inference peak memory against {axis}"), x_label: x_label.into(), y_label: "peak MiB above baseline".into(), log_x, log_y: true, series: memory };
-        w.figure(&plot, &format!("scaling-{axis}-memory"), &format!("inference peak memory against {axis}"))?;
+        let plot = LinePlot {
+            title: format!("inference time against {axis}"),
+            x_label: x_label.into(),
+            y_label: "ms per frame".into(),
+            log_x,
+            log_y: true,
+            series: time,
+        };
+        w.figure(
+            &plot,
+            &format!("scaling-{axis}-time"),
+            &format!("inference ms per frame against {axis}"),
+        )?;
+        let plot = LinePlot {
+            title: format!("inference peak memory against {axis}"),
+            x_label: x_label.into(),
+            y_label: "peak MiB above baseline".into(),
+            log_x,
+            log_y: true,
+            series: memory,
+        };
+        w.figure(
+            &plot,
+            &format!("scaling-{axis}-memory"),
+            &format!("inference peak memory against {axis}"),
+        )?;
     }
     Ok(())
 }
@@ -442,7 +661,16 @@ fn stability_section(w: &mut Writer, dir: &Path) -> Result<()> {
              particles turn non-finite, leave the domain by half its size or cross half of it in a frame. Drifts compare the \
              last frame reached with the first predicted one.\n\n";
     let outcomes: Vec<Outcome> = flatten(stages(dir, "stability-")?);
-    let mut t = TableBuilder::new(&["model", "case", "particles", "frames", "verdict", "KE drift", "extent drift", "ms/frame"]);
+    let mut t = TableBuilder::new(&[
+        "model",
+        "case",
+        "particles",
+        "frames",
+        "verdict",
+        "KE drift",
+        "extent drift",
+        "ms/frame",
+    ]);
     for o in &outcomes {
         t.row(vec![
             o.model.clone().into(),
@@ -463,37 +691,62 @@ fn renders_section(w: &mut Writer, dir: &Path) -> Result<()> {
              (x across, y up), water blue, sand ochre, snow pale cyan, obstacle surfaces grey. `harness export --format vtk \
              --scene <file>` writes any of these files for ParaView (`rollouts/`).\n\n";
     let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
-    let tests: Vec<&AccuracyRecord> = records.iter().filter(|r| r.accuracy.split == "test" && r.rollout_file.is_some()).collect();
+    let tests: Vec<&AccuracyRecord> = records
+        .iter()
+        .filter(|r| r.accuracy.split == "test" && r.rollout_file.is_some())
+        .collect();
     let mut kinds: Vec<_> = tests.iter().map(|r| r.dataset_kind).collect();
     kinds.dedup();
     for kind in kinds {
         let of: Vec<&&AccuracyRecord> = tests.iter().filter(|r| r.dataset_kind == kind).collect();
-        let Some(truth_path) = of[0].truth_file.as_ref() else { continue };
+        let Some(truth_path) = of[0].truth_file.as_ref() else {
+            continue;
+        };
         let truth = Scene::read(truth_path)?;
         let rollouts: Vec<(String, Scene)> = of
             .iter()
             .filter_map(|r| Some((r.accuracy.model.clone(), Scene::read(r.rollout_file.as_ref()?).ok()?)))
             .collect();
-        let reached = rollouts.iter().map(|r| r.1.header.frames).min().unwrap_or(truth.header.frames).min(truth.header.frames);
+        let reached = rollouts
+            .iter()
+            .map(|r| r.1.header.frames)
+            .min()
+            .unwrap_or(truth.header.frames)
+            .min(truth.header.frames);
         let frames: Vec<usize> = (0..4).map(|k| k * (reached - 1) / 3).collect();
         let materials: Vec<u8> = truth.particle_type.iter().map(|m| m.code()).collect();
         let mut panels = Vec::new();
-        for (label, scene) in std::iter::once(("ground truth".to_string(), &truth)).chain(rollouts.iter().map(|(n, s)| (n.clone(), s))) {
+        for (label, scene) in
+            std::iter::once(("ground truth".to_string(), &truth)).chain(rollouts.iter().map(|(n, s)| (n.clone(), s)))
+        {
             for &f in &frames {
-                panels.push(Panel { label: format!("{label}, frame {f}"), points: triples(scene.frame(f)), materials: materials.clone() });
+                panels.push(Panel {
+                    label: format!("{label}, frame {f}"),
+                    points: triples(scene.frame(f)),
+                    materials: materials.clone(),
+                });
             }
         }
         // A few thousand surface samples are enough to show the shapes.
         let step = (truth.obstacle_surface.len() / 3000).max(1);
         let render = Render {
-            title: format!("{}/{} ({} dataset)", truth.header.split, truth.header.index, kind.label()),
+            title: format!(
+                "{}/{} ({} dataset)",
+                truth.header.split,
+                truth.header.index,
+                kind.label()
+            ),
             domain_min: truth.header.domain_min,
             domain_max: truth.header.domain_max,
             obstacles: truth.obstacle_surface.iter().step_by(step).copied().collect(),
             panels,
             columns: frames.len(),
         };
-        w.figure(&render, &format!("render-{}", kind.label()), &format!("ground truth and rollouts, {} dataset", kind.label()))?;
+        w.figure(
+            &render,
+            &format!("render-{}", kind.label()),
+            &format!("ground truth and rollouts, {} dataset", kind.label()),
+        )?;
     }
     Ok(())
 }
@@ -501,7 +754,7 @@ fn renders_section(w: &mut Writer, dir: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::accuracy::{accuracy, AccuracyOptions};
+    use crate::accuracy::{AccuracyOptions, accuracy};
     use crate::bench_models::tests::{bench_of, result};
     use crate::study::DatasetKind;
 
@@ -522,14 +775,41 @@ mod tests {
             stay: models::baselines::TrainValid { train: 0.3, valid: 0.4 },
             ballistic: models::baselines::TrainValid { train: 0.2, valid: 0.3 },
         };
-        std::fs::write(run_dir.join("baselines.json"), serde_json::to_string(&baselines).unwrap()).unwrap();
-        let state = models::train::TrainState { step: 20, train_seconds: 12.5, ..Default::default() };
-        std::fs::write(run_dir.join("last").join("state.json"), serde_json::to_string(&state).unwrap()).unwrap();
-        let run = TrainedRun { dataset_kind: DatasetKind::Obstacles, dataset_dir: data.clone(), model: "tiny".into(), config: "tiny.toml".into(), run_dir };
+        std::fs::write(
+            run_dir.join("baselines.json"),
+            serde_json::to_string(&baselines).unwrap(),
+        )
+        .unwrap();
+        let state = models::train::TrainState {
+            step: 20,
+            train_seconds: 12.5,
+            ..Default::default()
+        };
+        std::fs::write(
+            run_dir.join("last").join("state.json"),
+            serde_json::to_string(&state).unwrap(),
+        )
+        .unwrap();
+        let run = TrainedRun {
+            dataset_kind: DatasetKind::Obstacles,
+            dataset_dir: data.clone(),
+            model: "tiny".into(),
+            config: "tiny.toml".into(),
+            run_dir,
+        };
         std::fs::write(stages.join("train-tiny.json"), serde_json::to_string(&run).unwrap()).unwrap();
         let a = accuracy(&model, &data, &AccuracyOptions::default()).unwrap();
-        let record = AccuracyRecord { dataset_kind: DatasetKind::Obstacles, accuracy: a, rollout_file: None, truth_file: None };
-        std::fs::write(stages.join("accuracy-obstacles-tiny-valid.json"), serde_json::to_string(&record).unwrap()).unwrap();
+        let record = AccuracyRecord {
+            dataset_kind: DatasetKind::Obstacles,
+            accuracy: a,
+            rollout_file: None,
+            truth_file: None,
+        };
+        std::fs::write(
+            stages.join("accuracy-obstacles-tiny-valid.json"),
+            serde_json::to_string(&record).unwrap(),
+        )
+        .unwrap();
         let bench = bench_of(vec![
             result("hgn", 10.0, Some(20.0), None),
             result("gns", 50.0, Some(100.0), Some("2 frames need 30 GiB")),
@@ -543,14 +823,34 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         fixture(tmp.path());
         let md = std::fs::read_to_string(write(tmp.path()).unwrap()).unwrap();
-        for column in ["constant velocity", "mean acceleration", "ratio", "steps", "train s", "frame p90", "stay", "ballistic", "survived", "MSE@5 (LB)", "Sinkhorn (eps fixed)"] {
+        for column in [
+            "constant velocity",
+            "mean acceleration",
+            "ratio",
+            "steps",
+            "train s",
+            "frame p90",
+            "stay",
+            "ballistic",
+            "survived",
+            "MSE@5 (LB)",
+            "Sinkhorn (eps fixed)",
+        ] {
             assert!(md.contains(column), "the accuracy tables lack {column:?}:\n{md}");
         }
         assert!(md.contains("| 20 | 12.5"), "the run's steps and training seconds: {md}");
         assert!(md.contains("a lower bound"), "the timing caveat reaches the report");
-        assert!(md.contains("11.260 (estimated)"), "the paper's estimated figure is marked");
+        assert!(
+            md.contains("11.260 (estimated)"),
+            "the paper's estimated figure is marked"
+        );
         assert!(md.contains("n/a (would need 40 GiB)"));
-        assert!(tmp.path().join("figures").join("curves-obstacles-one-step.png").exists());
+        assert!(
+            tmp.path()
+                .join("figures")
+                .join("curves-obstacles-one-step.png")
+                .exists()
+        );
     }
 
     #[test]

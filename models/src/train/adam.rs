@@ -4,8 +4,8 @@
 
 use std::collections::BTreeMap;
 
-use tch::nn::VarStore;
 use tch::Tensor;
+use tch::nn::VarStore;
 
 const BETA1: f64 = 0.9;
 const BETA2: f64 = 0.999;
@@ -75,7 +75,11 @@ impl Adam {
                 let key = format!("{prefix}/{name}");
                 let t = state.get(&key).ok_or_else(|| format!("optimiser state lacks {key}"))?;
                 if t.size() != slot.size() {
-                    return Err(format!("optimiser state {key} is {:?}, the model's {:?}", t.size(), slot.size()));
+                    return Err(format!(
+                        "optimiser state {key} is {:?}, the model's {:?}",
+                        t.size(),
+                        slot.size()
+                    ));
                 }
                 tch::no_grad(|| slot.copy_(&t.to_device(slot.device())));
             }

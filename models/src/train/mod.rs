@@ -26,9 +26,9 @@ use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT};
 use crate::config::{Architecture, FrameSampling, ModelConfig, ObstacleInput, TrainConfig};
 use crate::features::{History, Normaliser, SceneStatics};
 use crate::ghost::GhostSelector;
-use crate::metrics::{one_step_mse, rollout_mse, true_accelerations, EvalScene};
-use crate::rollout::{rollout, BlowUpLimits};
 use crate::memory::{self, MemoryEstimate};
+use crate::metrics::{EvalScene, one_step_mse, rollout_mse, true_accelerations};
+use crate::rollout::{BlowUpLimits, rollout};
 use crate::simulator::LearnedSimulator;
 use adam::Adam;
 pub use run_dir::{RunDir, RunDirError, RunStamp, TrainState};
@@ -49,7 +49,15 @@ pub enum TrainError {
         "training {model} would need about {needed_gib:.1} GiB per step ({nodes} graph nodes, {edges} edges; fitted to \
          {measured} measured smaller sizes), more than the {limit_gib:.1} GiB allowed: not started{hint}"
     )]
-    WouldNotFit { model: String, needed_gib: f64, limit_gib: f64, nodes: usize, edges: usize, measured: usize, hint: String },
+    WouldNotFit {
+        model: String,
+        needed_gib: f64,
+        limit_gib: f64,
+        nodes: usize,
+        edges: usize,
+        measured: usize,
+        hint: String,
+    },
 }
 
 pub struct TrainOptions {
@@ -92,9 +100,14 @@ pub fn train(
 ) -> Result<TrainOutcome, TrainError> {
     let manifest = Manifest::read(dataset_dir)?;
     let model_config = fit_to_dataset(model_config, &manifest);
-    let data_err = |message: String| TrainError::Data { dataset: dataset_dir.to_path_buf(), message };
+    let data_err = |message: String| TrainError::Data {
+        dataset: dataset_dir.to_path_buf(),
+        message,
+    };
     if manifest.train.is_empty() || manifest.valid.is_empty() {
-        return Err(data_err("training needs at least one training and one validation scene".into()));
+        return Err(data_err(
+            "training needs at least one training and one validation scene".into(),
+        ));
     }
     if manifest.frames < model_config.history + 2 {
         return Err(data_err(format!(
@@ -104,7 +117,11 @@ pub fn train(
             model_config.history + 2
         )));
     }
-    let stamp = RunStamp { model: model_config.clone(), train: budget.clone(), dataset: manifest.name.clone() };
+    let stamp = RunStamp {
+        model: model_config.clone(),
+        train: budget.clone(),
+        dataset: manifest.name.clone(),
+    };
     let run = RunDir::open(out, &stamp)?;
     let normaliser = Normaliser::from_stats(&manifest.stats);
     // Initial weights from the run's seed (libtorch's generator is global to the process).
@@ -116,13 +133,20 @@ pub fn train(
         let last = run.checkpoint("last");
         checkpoint::load_weights(&mut model.vs, &last.join("model"))?;
         let optimiser = checkpoint::read_tensors(&last.join("optimizer.safetensors"))?;
-        adam.restore(&optimiser).map_err(|message| TrainError::Resume { path: last.clone(), message })?;
+        adam.restore(&optimiser).map_err(|message| TrainError::Resume {
+            path: last.clone(),
+            message,
+        })?;
         state = saved;
     }
     run.trim_log(state.step)?;
 
     let load = |paths: &[PathBuf]| -> Result<Vec<EvalScene>, TrainError> {
-        paths.iter().take(budget.eval_scenes).map(|p| Ok(EvalScene::of(Scene::read(&dataset_dir.join(p))?))).collect()
+        paths
+            .iter()
+            .take(budget.eval_scenes)
+            .map(|p| Ok(EvalScene::of(Scene::read(&dataset_dir.join(p))?)))
+            .collect()
     };
     let (train_eval, valid_eval) = (load(&manifest.train)?, load(&manifest.valid)?);
     let plan = EvalPlan::of(&budget);
@@ -174,9 +198,19 @@ pub fn train(
     let mut readers = ReaderCache::new(dataset_dir, &manifest.train, 64);
     let sampler = match budget.sampling {
         FrameSampling::Uniform => None,
-        FrameSampling::Impact => Some(ImpactSampler::of_training_split(dataset_dir, &manifest.train, model_config.history, &normaliser)?),
+        FrameSampling::Impact => Some(ImpactSampler::of_training_split(
+            dataset_dir,
+            &manifest.train,
+            model_config.history,
+            &normaliser,
+        )?),
     };
-    let meta = |step: u64| CheckpointMeta { format: FORMAT.into(), model: model_config.clone(), normaliser, step };
+    let meta = |step: u64| CheckpointMeta {
+        format: FORMAT.into(),
+        model: model_config.clone(),
+        normaliser,
+        step,
+    };
     let first = state.step;
     let session_start = Instant::now();
     let mut interrupted = false;
@@ -209,7 +243,11 @@ pub fn train(
         let last_step = step == budget.steps || opts.stop_after.is_some_and(|n| step - first >= n);
         if step % budget.eval_every == 0 || step == budget.steps {
             let e = evaluate(&model, &train_eval, &valid_eval, plan);
-            let train_loss = if state.loss_count > 0 { state.loss_sum / state.loss_count as f64 } else { f64::NAN };
+            let train_loss = if state.loss_count > 0 {
+                state.loss_sum / state.loss_count as f64
+            } else {
+                f64::NAN
+            };
             let row = format!(
                 "{step},{:.6e},{train_loss:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.1},{:.3}",
                 budget.learning_rate_at(step),
@@ -255,7 +293,13 @@ pub fn train(
         run.save("last", &model.vs, &meta(state.step), Some(&adam.state()), Some(&state))?;
     }
     bar.finish_and_clear();
-    Ok(TrainOutcome { finished: state.step == budget.steps, state, interrupted, memory, model: model_config })
+    Ok(TrainOutcome {
+        finished: state.step == budget.steps,
+        state,
+        interrupted,
+        memory,
+        model: model_config,
+    })
 }
 
 fn progress_bar(len: u64, pos: u64, visible: bool) -> ProgressBar {
@@ -311,7 +355,15 @@ fn train_step(
         }
         let ex = Example::draw(&block, n, m, budget.noise_std, jitter_radius(c), &mut rng);
         // The weighted loss is an unbiased estimate of the uniform mean: reported as such.
-        total += weight * accumulate(model, &entry.statics, entry.ghosts.as_ref(), &ex, weight / k as f64, budget.checkpoint_activations);
+        total += weight
+            * accumulate(
+                model,
+                &entry.statics,
+                entry.ghosts.as_ref(),
+                &ex,
+                weight / k as f64,
+                budget.checkpoint_activations,
+            );
         count += 1;
     }
     if count == 0 {
@@ -335,11 +387,18 @@ struct ImpactSampler {
 impl ImpactSampler {
     /// Reads each training scene once: p = (1/N + e / sum e) / 2, e the frame's normalised
     /// constant-velocity error.
-    fn of_training_split(dir: &Path, paths: &[PathBuf], m: usize, normaliser: &Normaliser) -> Result<ImpactSampler, TrainError> {
+    fn of_training_split(
+        dir: &Path,
+        paths: &[PathBuf],
+        m: usize,
+        normaliser: &Normaliser,
+    ) -> Result<ImpactSampler, TrainError> {
         let mut entries = Vec::new();
         for (index, path) in paths.iter().enumerate() {
             let scene = EvalScene::of(Scene::read(&dir.join(path))?);
-            for e in crate::metrics::one_step_errors(&scene, m, 1, normaliser, |h, _| crate::baselines::constant_velocity(h.particles())) {
+            for e in crate::metrics::one_step_errors(&scene, m, 1, normaliser, |h, _| {
+                crate::baselines::constant_velocity(h.particles())
+            }) {
                 entries.push((index, e.frame, e.normalised));
             }
         }
@@ -347,23 +406,46 @@ impl ImpactSampler {
         let sum: f64 = entries.iter().map(|e| e.2).sum::<f64>().max(f64::MIN_POSITIVE);
         let p: Vec<f64> = entries.iter().map(|e| 0.5 / n + 0.5 * e.2 / sum).collect();
         let mut acc = 0.0;
-        let cumulative = entries.iter().zip(&p).map(|(e, p)| { acc += p; (e.0, e.1, acc) }).collect();
-        Ok(ImpactSampler { cumulative, weights: p.iter().map(|p| 1.0 / (n * p)).collect() })
+        let cumulative = entries
+            .iter()
+            .zip(&p)
+            .map(|(e, p)| {
+                acc += p;
+                (e.0, e.1, acc)
+            })
+            .collect();
+        Ok(ImpactSampler {
+            cumulative,
+            weights: p.iter().map(|p| 1.0 / (n * p)).collect(),
+        })
     }
 
     /// (scene index, frame, weight).
     fn draw(&self, rng: &mut impl Rng) -> (usize, usize, f64) {
         let total = self.cumulative.last().map_or(1.0, |c| c.2);
         let u = rng.random::<f64>() * total;
-        let i = self.cumulative.partition_point(|c| c.2 < u).min(self.cumulative.len() - 1);
+        let i = self
+            .cumulative
+            .partition_point(|c| c.2 < u)
+            .min(self.cumulative.len() - 1);
         (self.cumulative[i].0, self.cumulative[i].1, self.weights[i])
     }
 }
 
 /// Scales the gradients so their global norm is at most `max_norm`.
 fn clip_grad_norm(model: &LearnedSimulator, max_norm: f64) {
-    let grads: Vec<Tensor> = model.vs.trainable_variables().iter().map(|v| v.grad()).filter(|g| g.defined()).collect();
-    let norm = grads.iter().map(|g| g.square().sum(Kind::Double).double_value(&[])).sum::<f64>().sqrt();
+    let grads: Vec<Tensor> = model
+        .vs
+        .trainable_variables()
+        .iter()
+        .map(|v| v.grad())
+        .filter(|g| g.defined())
+        .collect();
+    let norm = grads
+        .iter()
+        .map(|g| g.square().sum(Kind::Double).double_value(&[]))
+        .sum::<f64>()
+        .sqrt();
     if norm > max_norm {
         tch::no_grad(|| {
             for mut g in grads {
@@ -375,13 +457,28 @@ fn clip_grad_norm(model: &LearnedSimulator, max_norm: f64) {
 
 /// Adds `weight` times the gradient of `ex`'s loss to the weights' gradients; returns the loss
 /// (unweighted): the mean over particles of the squared normalised error.
-fn accumulate(model: &LearnedSimulator, statics: &SceneStatics, ghosts: Option<&GhostSelector>, ex: &Example, weight: f64, checkpoint: bool) -> f64 {
+fn accumulate(
+    model: &LearnedSimulator,
+    statics: &SceneStatics,
+    ghosts: Option<&GhostSelector>,
+    ex: &Example,
+    weight: f64,
+    checkpoint: bool,
+) -> f64 {
     let n = ex.history.particles();
-    let target: Vec<f32> = ex.target.iter().flat_map(|a| model.normaliser.normalise_acceleration(*a)).collect();
+    let target: Vec<f32> = ex
+        .target
+        .iter()
+        .flat_map(|a| model.normaliser.normalise_acceleration(*a))
+        .collect();
     let prepared = model.prepare(statics, &ex.history, ex.origin, ghosts);
     let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
     let loss = model.backward(&prepared, checkpoint, &|pred| {
-        (pred - &target).square().sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float) * weight
+        (pred - &target)
+            .square()
+            .sum_dim_intlist(1, false, Kind::Float)
+            .mean(Kind::Float)
+            * weight
     });
     loss.double_value(&[]) / weight
 }
@@ -418,18 +515,37 @@ impl Example {
             }
         }
         let origin = jitter.map_or([0.0; 3], |r| std::array::from_fn(|_| -rng.random::<f64>() * r));
-        Example { history, target, origin }
+        Example {
+            history,
+            target,
+            origin,
+        }
     }
 }
 
 /// The training loss of `ex` without an update: the mean over particles of the squared error
 /// of the normalised acceleration, as `update` computes it.
-pub fn example_loss(model: &LearnedSimulator, statics: &SceneStatics, ghosts: Option<&GhostSelector>, ex: &Example) -> f64 {
+pub fn example_loss(
+    model: &LearnedSimulator,
+    statics: &SceneStatics,
+    ghosts: Option<&GhostSelector>,
+    ex: &Example,
+) -> f64 {
     let n = ex.history.particles();
-    let target: Vec<f32> = ex.target.iter().flat_map(|a| model.normaliser.normalise_acceleration(*a)).collect();
+    let target: Vec<f32> = ex
+        .target
+        .iter()
+        .flat_map(|a| model.normaliser.normalise_acceleration(*a))
+        .collect();
     let prepared = model.prepare(statics, &ex.history, ex.origin, ghosts);
     let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
-    tch::no_grad(|| (model.forward(&prepared) - &target).square().sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float).double_value(&[]))
+    tch::no_grad(|| {
+        (model.forward(&prepared) - &target)
+            .square()
+            .sum_dim_intlist(1, false, Kind::Float)
+            .mean(Kind::Float)
+            .double_value(&[])
+    })
 }
 
 /// On each of a scene's evaluated frames: the evaluation's one-step error and the training
@@ -454,10 +570,24 @@ pub fn loss_gap(model: &LearnedSimulator, scene: &EvalScene, stride: usize, nois
             let t = e.frame;
             let block: Vec<f32> = (t - m..=t + 1).flat_map(|f| scene.frame(f).iter().copied()).collect();
             let mut loss = |noise: f32, jitter: bool| {
-                let ex = Example::draw(&block, scene.particles, m, noise, jitter.then(|| jitter_radius(&model.config)).flatten(), &mut rng);
+                let ex = Example::draw(
+                    &block,
+                    scene.particles,
+                    m,
+                    noise,
+                    jitter.then(|| jitter_radius(&model.config)).flatten(),
+                    &mut rng,
+                );
                 example_loss(model, &scene.statics, ghosts.as_ref(), &ex)
             };
-            LossGap { frame: t, evaluation: e.normalised, plain: loss(0.0, false), jitter: loss(0.0, true), noise: loss(noise_std, false), both: loss(noise_std, true) }
+            LossGap {
+                frame: t,
+                evaluation: e.normalised,
+                plain: loss(0.0, false),
+                jitter: loss(0.0, true),
+                noise: loss(noise_std, false),
+                both: loss(noise_std, true),
+            }
         })
         .collect()
 }
@@ -482,7 +612,11 @@ pub fn update(
     target: &[[f32; 3]],
     settings: UpdateSettings,
 ) -> f64 {
-    let ex = Example { history: history.clone(), target: target.to_vec(), origin: settings.origin };
+    let ex = Example {
+        history: history.clone(),
+        target: target.to_vec(),
+        origin: settings.origin,
+    };
     adam.zero_grad();
     let loss = accumulate(model, statics, ghosts, &ex, 1.0, settings.checkpoint);
     adam.step(settings.learning_rate);
@@ -505,7 +639,12 @@ struct ReaderCache<'a> {
 
 impl<'a> ReaderCache<'a> {
     fn new(dir: &'a Path, paths: &'a [PathBuf], capacity: usize) -> Self {
-        ReaderCache { dir, paths, open: VecDeque::new(), capacity }
+        ReaderCache {
+            dir,
+            paths,
+            open: VecDeque::new(),
+            capacity,
+        }
     }
 
     fn len(&self) -> usize {
@@ -522,7 +661,14 @@ impl<'a> ReaderCache<'a> {
         if self.open.len() == self.capacity {
             self.open.pop_front();
         }
-        self.open.push_back((index, CachedScene { reader, statics, ghosts }));
+        self.open.push_back((
+            index,
+            CachedScene {
+                reader,
+                statics,
+                ghosts,
+            },
+        ));
         Ok(&self.open.back().expect("just pushed").1)
     }
 }
@@ -547,10 +693,16 @@ pub struct EvalPlan {
 }
 
 impl EvalPlan {
-    pub const FULL: EvalPlan = EvalPlan { frame_stride: 1, rollout_frames: 0 };
+    pub const FULL: EvalPlan = EvalPlan {
+        frame_stride: 1,
+        rollout_frames: 0,
+    };
 
     pub fn of(budget: &TrainConfig) -> EvalPlan {
-        EvalPlan { frame_stride: budget.eval_frame_stride, rollout_frames: budget.eval_rollout_frames }
+        EvalPlan {
+            frame_stride: budget.eval_frame_stride,
+            rollout_frames: budget.eval_rollout_frames,
+        }
     }
 }
 
@@ -563,7 +715,11 @@ pub fn evaluate(model: &LearnedSimulator, train: &[EvalScene], valid: &[EvalScen
         let (mut one, mut roll) = (0.0, 0.0);
         for s in scenes {
             one += one_step_mse(model, s, plan.frame_stride);
-            let frames = if rollout_frames == 0 { s.frames } else { rollout_frames.min(s.frames) };
+            let frames = if rollout_frames == 0 {
+                s.frames
+            } else {
+                rollout_frames.min(s.frames)
+            };
             let r = rollout(model, &s.statics, &s.window(m, m), frames, BlowUpLimits::default());
             blow_ups += r.blow_up.is_some() as usize;
             roll += rollout_mse(&r, s, m + 1);
@@ -573,14 +729,38 @@ pub fn evaluate(model: &LearnedSimulator, train: &[EvalScene], valid: &[EvalScen
     };
     let (one_step_train, rollout_train) = measure(train);
     let (one_step_valid, rollout_valid) = measure(valid);
-    Evaluation { one_step_train, one_step_valid, rollout_train, rollout_valid, blow_ups }
+    Evaluation {
+        one_step_train,
+        one_step_valid,
+        rollout_train,
+        rollout_valid,
+        blow_ups,
+    }
 }
 
 /// Refuses a run whose training step would not fit (measured on the densest of a few frames
 /// of the first evaluation scene, at smaller sizes).
-fn check_memory(model: &LearnedSimulator, scenes: &[EvalScene], budget: &TrainConfig) -> Result<Option<MemoryEstimate>, TrainError> {
-    let Some(estimate) = scenes.first().and_then(|s| memory::estimate_densest_frame(model, s, memory::Pass::Training { checkpoint: budget.checkpoint_activations })) else { return Ok(None) };
-    let limit = if budget.memory_limit_gib > 0.0 { budget.memory_limit_gib } else { memory::default_limit_gib() };
+fn check_memory(
+    model: &LearnedSimulator,
+    scenes: &[EvalScene],
+    budget: &TrainConfig,
+) -> Result<Option<MemoryEstimate>, TrainError> {
+    let Some(estimate) = scenes.first().and_then(|s| {
+        memory::estimate_densest_frame(
+            model,
+            s,
+            memory::Pass::Training {
+                checkpoint: budget.checkpoint_activations,
+            },
+        )
+    }) else {
+        return Ok(None);
+    };
+    let limit = if budget.memory_limit_gib > 0.0 {
+        budget.memory_limit_gib
+    } else {
+        memory::default_limit_gib()
+    };
     if estimate.predicted_gib() > limit {
         return Err(TrainError::WouldNotFit {
             model: model.config.name.clone(),
@@ -609,7 +789,15 @@ mod tests {
         let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 2, 1, 30, 16).unwrap();
         let normaliser = Normaliser::from_stats(&manifest.stats);
         let s = ImpactSampler::of_training_split(tmp.path(), &manifest.train, 3, &normaliser).unwrap();
-        let p: Vec<f64> = s.cumulative.iter().scan(0.0, |prev, c| { let p = c.2 - *prev; *prev = c.2; Some(p) }).collect();
+        let p: Vec<f64> = s
+            .cumulative
+            .iter()
+            .scan(0.0, |prev, c| {
+                let p = c.2 - *prev;
+                *prev = c.2;
+                Some(p)
+            })
+            .collect();
         assert_eq!(p.len(), 2 * (16 - 1 - 3), "every (scene, frame) a step can predict");
         assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
         // E_p[w f] = mean f for any per-frame f: sum p w = 1 entry by entry means p w = 1 / N.
@@ -619,14 +807,23 @@ mod tests {
             assert!(*p >= 0.5 / n, "half the mass stays uniform");
         }
         // Draws follow p: the most likely entry is drawn about p_max of the time.
-        let (imax, pmax) = p.iter().copied().enumerate().fold((0, 0.0), |a, (i, v)| if v > a.1 { (i, v) } else { a });
+        let (imax, pmax) = p
+            .iter()
+            .copied()
+            .enumerate()
+            .fold((0, 0.0), |a, (i, v)| if v > a.1 { (i, v) } else { a });
         let mut rng = step_rng(1, 1);
         let draws = 20_000;
-        let hits = (0..draws).filter(|_| {
-            let (scene, frame, _) = s.draw(&mut rng);
-            (scene, frame) == (s.cumulative[imax].0, s.cumulative[imax].1)
-        }).count();
+        let hits = (0..draws)
+            .filter(|_| {
+                let (scene, frame, _) = s.draw(&mut rng);
+                (scene, frame) == (s.cumulative[imax].0, s.cumulative[imax].1)
+            })
+            .count();
         let sd = (pmax * (1.0 - pmax) / draws as f64).sqrt();
-        assert!((hits as f64 / draws as f64 - pmax).abs() < 5.0 * sd, "{hits} of {draws}, p = {pmax}");
+        assert!(
+            (hits as f64 / draws as f64 - pmax).abs() < 5.0 * sd,
+            "{hits} of {draws}, p = {pmax}"
+        );
     }
 }

@@ -49,7 +49,10 @@ impl TrainState {
             return Ok(None);
         }
         let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-        serde_json::from_str(&text).map(Some).map_err(|e| RunDirError::Corrupt { path, message: e.to_string() })
+        serde_json::from_str(&text).map(Some).map_err(|e| RunDirError::Corrupt {
+            path,
+            message: e.to_string(),
+        })
     }
 }
 
@@ -57,9 +60,7 @@ impl TrainState {
 pub enum RunDirError {
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
-    #[error(
-        "{path}: this folder holds a run of another config ({what}); use another --out or remove it"
-    )]
+    #[error("{path}: this folder holds a run of another config ({what}); use another --out or remove it")]
     OtherRun { path: PathBuf, what: String },
     #[error("{path}: {message}")]
     Corrupt { path: PathBuf, message: String },
@@ -68,7 +69,10 @@ pub enum RunDirError {
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
-    move |source| RunDirError::Io { path: path.to_path_buf(), source }
+    move |source| RunDirError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 pub struct RunDir {
@@ -82,8 +86,10 @@ impl RunDir {
         let path = root.join("run.json");
         if path.exists() {
             let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-            let old: RunStamp = serde_json::from_str(&text)
-                .map_err(|e| RunDirError::Corrupt { path: path.clone(), message: e.to_string() })?;
+            let old: RunStamp = serde_json::from_str(&text).map_err(|e| RunDirError::Corrupt {
+                path: path.clone(),
+                message: e.to_string(),
+            })?;
             if old != *stamp {
                 let what = if old.model != stamp.model {
                     format!("model {:?} with other settings", old.model.name)
@@ -97,7 +103,9 @@ impl RunDir {
         } else {
             write_atomic(&path, &serde_json::to_string_pretty(stamp).expect("stamp serialises"))?;
         }
-        let dir = RunDir { root: root.to_path_buf() };
+        let dir = RunDir {
+            root: root.to_path_buf(),
+        };
         for name in ["last", "best"] {
             // A crash between the two renames of a checkpoint leaves only `<name>.old/`.
             let (cur, old) = (dir.root.join(name), dir.root.join(format!("{name}.old")));
@@ -130,8 +138,11 @@ impl RunDir {
         optimiser: Option<&[(String, tch::Tensor)]>,
         state: Option<&TrainState>,
     ) -> Result<(), RunDirError> {
-        let (cur, tmp, old) =
-            (self.root.join(name), self.root.join(format!("{name}.tmp")), self.root.join(format!("{name}.old")));
+        let (cur, tmp, old) = (
+            self.root.join(name),
+            self.root.join(format!("{name}.tmp")),
+            self.root.join(format!("{name}.old")),
+        );
         if tmp.exists() {
             std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
         }
@@ -141,7 +152,10 @@ impl RunDir {
             checkpoint::write_tensors(o, &tmp.join("optimizer.safetensors"))?;
         }
         if let Some(s) = state {
-            write_atomic(&tmp.join("state.json"), &serde_json::to_string_pretty(s).expect("state serialises"))?;
+            write_atomic(
+                &tmp.join("state.json"),
+                &serde_json::to_string_pretty(s).expect("state serialises"),
+            )?;
         }
         if cur.exists() {
             if old.exists() {
@@ -176,7 +190,10 @@ impl RunDir {
 
     /// The baselines on the run's evaluation scenes, beside its log (`baselines.json`).
     pub fn write_baselines(&self, b: &crate::baselines::EvalBaselines) -> Result<(), RunDirError> {
-        write_atomic(&self.root.join("baselines.json"), &serde_json::to_string_pretty(b).expect("baselines serialise"))
+        write_atomic(
+            &self.root.join("baselines.json"),
+            &serde_json::to_string_pretty(b).expect("baselines serialise"),
+        )
     }
 
     /// A run folder's baselines, if its training wrote them.
@@ -187,7 +204,11 @@ impl RunDir {
     pub fn append_log(&self, row: &str) -> Result<(), RunDirError> {
         use std::io::Write;
         let path = self.log_path();
-        let mut f = std::fs::OpenOptions::new().append(true).create(true).open(&path).map_err(io(&path))?;
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .create(true)
+            .open(&path)
+            .map_err(io(&path))?;
         writeln!(f, "{row}").map_err(io(&path))?;
         f.sync_data().map_err(io(&path))
     }
