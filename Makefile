@@ -21,9 +21,6 @@ export PATH := $(abspath $(VENV)/bin):$(PATH)
 # Where the harness finds the Taichi solver and keeps its compiled kernels.
 export HGBENCH_PYTHON_DIR := $(CURDIR)/generator/python
 export HGBENCH_CACHE_DIR ?= $(CURDIR)/.cache/taichi
-# Keep freed tensor memory in glibc's heap instead of returning it to the kernel every step
-# (see models/src/runtime.rs: GNS spent ~45% of its time re-faulting pages without this).
-export GLIBC_TUNABLES := glibc.malloc.mmap_threshold=4294967296:glibc.malloc.trim_threshold=68719476736
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 

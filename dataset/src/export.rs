@@ -17,29 +17,30 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path) -> Result<()> {
     let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
     for split in Split::ALL {
         let path = out_dir.join(format!("{}.h5", split.name()));
-        let tmp = out_dir.join(format!("{}.h5.tmp", split.name()));
-        let file = hdf5::File::create(&tmp).at(&tmp, "create")?;
-        for (i, rel) in manifest.split(split).iter().enumerate() {
-            let scene = Scene::read(&dataset_dir.join(rel))?;
-            let h = &scene.header;
-            max_particles = max_particles.max(h.particles);
-            for k in 0..3 {
-                lo[k] = lo[k].min(h.domain_min[k]);
-                hi[k] = hi[k].max(h.domain_max[k]);
+        let write = |tmp: &Path| -> Result<()> {
+            let file = hdf5::File::create(tmp).at(tmp, "create")?;
+            for (i, rel) in manifest.split(split).iter().enumerate() {
+                let scene = Scene::read(&dataset_dir.join(rel))?;
+                let h = &scene.header;
+                max_particles = max_particles.max(h.particles);
+                for k in 0..3 {
+                    lo[k] = lo[k].min(h.domain_min[k]);
+                    hi[k] = hi[k].max(h.domain_max[k]);
+                }
+                let g = file
+                    .create_group(&format!("{i:05}"))
+                    .at(tmp, "create trajectory group")?;
+                write_trajectory(&g, tmp, "position", &scene.positions, h.frames, h.particles)?;
+                let types: Vec<i32> = scene.particle_type.iter().map(|m| m.code() as i32).collect();
+                g.new_dataset::<i32>()
+                    .shape([h.particles])
+                    .create("particle_type")
+                    .and_then(|d| d.write_raw(&types))
+                    .at(tmp, "write particle_type")?;
             }
-            let g = file
-                .create_group(&format!("{i:05}"))
-                .at(&tmp, "create trajectory group")?;
-            write_trajectory(&g, &tmp, "position", &scene.positions, h.frames, h.particles)?;
-            let types: Vec<i32> = scene.particle_type.iter().map(|m| m.code() as i32).collect();
-            g.new_dataset::<i32>()
-                .shape([h.particles])
-                .create("particle_type")
-                .and_then(|d| d.write_raw(&types))
-                .at(&tmp, "write particle_type")?;
-        }
-        file.close().at(&tmp, "close")?;
-        std::fs::rename(&tmp, &path).map_err(io_at(&path))?;
+            file.close().at(tmp, "close")
+        };
+        crate::atomic::replace_with(&path, write, |p, e| io_at(p)(e))?;
     }
     let s = &manifest.stats;
     let metadata = json!({
@@ -64,6 +65,8 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path) -> Result<()> {
         "acc_std": s.acceleration.std,
         "particle_types": {"water": 0, "sand": 1, "snow": 2},
     });
-    let path = out_dir.join("metadata.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&metadata).expect("json")).map_err(io_at(&path))
+    crate::atomic::write(
+        &out_dir.join("metadata.json"),
+        serde_json::to_string_pretty(&metadata).expect("json"),
+    )
 }

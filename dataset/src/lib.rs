@@ -2,6 +2,7 @@
 //! evaluation (which read it). One HDF5 file per scene, a JSON manifest per dataset.
 //! See the README's "Dataset files" section for the layout as h5py sees it.
 
+pub mod atomic;
 pub mod config_file;
 pub mod error;
 pub mod export;

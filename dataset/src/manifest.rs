@@ -86,11 +86,8 @@ impl Manifest {
 
     /// Written through a temporary file and a rename: a manifest on disk is always whole.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        let path = dir.join(MANIFEST_FILE);
-        let tmp = dir.join(format!("{MANIFEST_FILE}.tmp"));
         let text = serde_json::to_string_pretty(self).expect("manifest serialises");
-        std::fs::write(&tmp, text).map_err(io_at(&tmp))?;
-        std::fs::rename(&tmp, &path).map_err(io_at(&path))
+        crate::atomic::write(&dir.join(MANIFEST_FILE), text)
     }
 }
 

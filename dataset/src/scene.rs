@@ -106,12 +106,10 @@ impl Scene {
     /// Writes to `<path>.tmp` and renames it into place, so a file at `path` is always complete.
     pub fn write(&self, path: &Path) -> Result<()> {
         self.check_shapes(path)?;
-        let tmp = path.with_extension("h5.tmp");
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(io_at(dir))?;
         }
-        self.write_to(&tmp)?;
-        std::fs::rename(&tmp, path).map_err(io_at(path))
+        crate::atomic::replace_with(path, |tmp| self.write_to(tmp), |p, e| io_at(p)(e))
     }
 
     fn check_shapes(&self, path: &Path) -> Result<()> {

@@ -1,7 +1,7 @@
 //! Accuracy of a trained model on the scenes of a split, beside the baselines it must beat
 //! (`models::baselines`): the paper's one-step MSE (normalised and in (m/s^2)^2) per frame and
 //! its rollout position MSE, LagrangeBench's MSE@h, Sinkhorn and kinetic-energy error
-//! (`crate::metrics`), each rollout's survival, and means over scenes with bootstrap intervals.
+//! (`models::metrics`), each rollout's survival, and means over scenes with bootstrap intervals.
 //! A blow-up is a result, reported with its frame and scored by `metrics::scored_errors`.
 
 use std::path::Path;
@@ -14,8 +14,9 @@ use models::metrics::{
 };
 use models::rollout::{BlowUpLimits, rollout};
 use serde::{Deserialize, Serialize};
+use tables::{Cell, TableBuilder};
 
-use crate::metrics::{
+use models::metrics::{
     bootstrap_interval, horizon_mse, kinetic_energy_error, lagrangebench_mse, quantile, scored_errors, strided_sinkhorn,
 };
 
@@ -305,37 +306,40 @@ impl Accuracy {
             sum.survived,
             sum.scenes,
         );
-        s += "| scene | particles | one-step MSE | constant velocity | rollout MSE (m^2) | stay | ballistic |";
-        for h in HORIZONS {
-            s += &format!(" MSE@{h} (LB) |");
-        }
-        s += " Sinkhorn (eps fixed) | KE error (LB) | frames reached | ms/frame |\n|---|---|---|---|---|---|---|";
-        s += &"---|".repeat(HORIZONS.len());
-        s += "---|---|---|---|\n";
+        let horizons: Vec<String> = HORIZONS.iter().map(|h| format!("MSE@{h} (LB)")).collect();
+        let mut names = vec![
+            "scene",
+            "particles",
+            "one-step MSE",
+            "constant velocity",
+            "rollout MSE (m^2)",
+            "stay",
+            "ballistic",
+        ];
+        names.extend(horizons.iter().map(String::as_str));
+        names.extend(["Sinkhorn (eps fixed)", "KE error (LB)", "frames reached", "ms/frame"]);
+        let mut t = TableBuilder::new(&names);
         for a in &self.scenes {
-            s += &format!(
-                "| {} | {} | {} | {} | {} | {} | {} |",
-                a.scene,
-                a.particles,
-                sig(a.one_step_mse),
-                sig(mean_normalised(&a.constant_velocity)),
-                sig(a.rollout_mse),
-                sig(mean(&a.stay_errors)),
-                sig(mean(&a.ballistic_errors))
-            );
-            for (_, v) in &a.horizon_mse {
-                s += &v.map_or(" - |".to_string(), |x| format!(" {} |", sig(x)));
-            }
-            s += &format!(
-                " {} | {} | {}/{}{} | {:.1} |\n",
-                sig(a.sinkhorn),
-                sig(a.kinetic_energy_error),
-                a.frames_reached,
-                a.frames,
-                if a.blow_up.is_some() { " (blew up)" } else { "" },
-                a.ms_per_frame
-            );
+            let mut row: Vec<Cell> = vec![
+                a.scene.clone().into(),
+                a.particles.into(),
+                sig(a.one_step_mse).into(),
+                sig(mean_normalised(&a.constant_velocity)).into(),
+                sig(a.rollout_mse).into(),
+                sig(mean(&a.stay_errors)).into(),
+                sig(mean(&a.ballistic_errors)).into(),
+            ];
+            row.extend(a.horizon_mse.iter().map(|(_, v)| v.map_or("-".into(), sig).into()));
+            let blew_up = if a.blow_up.is_some() { " (blew up)" } else { "" };
+            row.extend([
+                sig(a.sinkhorn).into(),
+                sig(a.kinetic_energy_error).into(),
+                format!("{}/{}{blew_up}", a.frames_reached, a.frames).into(),
+                format!("{:.1}", a.ms_per_frame).into(),
+            ]);
+            t.row(row);
         }
+        s += &t.markdown();
         for a in self.scenes.iter().filter(|a| a.blow_up.is_some()) {
             s += &format!("\n- {}: {}", a.scene, a.blow_up.as_deref().unwrap_or_default());
         }
@@ -351,7 +355,7 @@ mod tests {
     fn every_scene_of_the_split_gets_every_metric_and_a_survival_record() {
         let tmp = tempfile::tempdir().unwrap();
         let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 1, 2, 50, 14).unwrap();
-        let model = crate::test_models::tiny_hgn(&manifest.stats);
+        let model = crate::fixtures::tiny_hgn(&manifest.stats);
         let a = accuracy(
             &model,
             tmp.path(),

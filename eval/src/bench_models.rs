@@ -8,6 +8,7 @@ use std::process::Command;
 use serde::{Deserialize, Serialize};
 
 use crate::probe::ProbeResult;
+use tables::{Cell, TableBuilder};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Case {
@@ -196,10 +197,6 @@ fn run_case(opts: &BenchOptions, case: &Case, i: usize) -> Result<ProbeResult, S
         .args(["--threads", &opts.threads.to_string(), "--device", &opts.device])
         .arg("--out")
         .arg(&json)
-        .env(
-            models::runtime::ALLOCATOR_TUNABLES.0,
-            models::runtime::ALLOCATOR_TUNABLES.1,
-        )
         .stderr(stderr)
         .status()
         .map_err(|e| format!("cannot start {}: {e}", opts.exe.display()))?;
@@ -358,52 +355,64 @@ impl ModelsBench {
             self.stride,
             self.seconds_per_phase
         );
-        s += "| dataset | model | particles | graph nodes | graph edges | inference frames | ms/frame | GFLOP/s | peak MiB | training frames | ms/step | GFLOP/s (3x forward FLOPs) | peak MiB |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        let mut t = TableBuilder::new(&[
+            "dataset",
+            "model",
+            "particles",
+            "graph nodes",
+            "graph edges",
+            "inference frames",
+            "ms/frame",
+            "GFLOP/s",
+            "peak MiB",
+            "training frames",
+            "ms/step",
+            "GFLOP/s (3x forward FLOPs)",
+            "peak MiB",
+        ]);
         let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
         for r in &self.results {
-            let (tframes, tms, tgf, tmem) = match &r.training {
-                Some(t) => (
+            let training: [String; 4] = match &r.training {
+                Some(t) => [
                     t.frames.to_string(),
                     format!("{:.1} ± {:.1}", t.ms_per_frame, t.ms_std),
                     format!("{:.0}", t.achieved_gflops),
                     opt(t.peak_mib, 0),
-                ),
-                None => (
+                ],
+                None => [
                     "0".into(),
                     r.training_estimate_gib
                         .map_or("-".into(), |g| format!("would need {g:.1} GiB")),
                     "-".into(),
                     "-".into(),
-                ),
+                ],
             };
-            s += &format!(
-                "| {} | {} | {:.0} | {:.0} | {:.0} | {} | {:.1} ± {:.1} | {:.0} | {} | {tframes} | {} | {} | {} |\n",
-                r.dataset,
-                r.model,
-                r.particles_mean,
-                r.nodes_mean,
-                r.edges_mean,
-                r.inference.frames,
-                r.inference.ms_per_frame,
-                r.inference.ms_std,
-                r.inference.achieved_gflops,
+            let inference = [
+                r.dataset.clone(),
+                r.model.clone(),
+                format!("{:.0}", r.particles_mean),
+                format!("{:.0}", r.nodes_mean),
+                format!("{:.0}", r.edges_mean),
+                r.inference.frames.to_string(),
+                format!("{:.1} ± {:.1}", r.inference.ms_per_frame, r.inference.ms_std),
+                format!("{:.0}", r.inference.achieved_gflops),
                 opt(r.inference.peak_mib, 0),
-                tms,
-                tgf,
-                tmem
-            );
+            ];
+            t.row(inference.into_iter().chain(training).map(Cell::from).collect());
         }
-        s += "\n| ratio | here | paper | target | met |\n|---|---|---|---|---|\n";
+        s += &t.markdown();
+        let mut t = TableBuilder::new(&["ratio", "here", "paper", "target", "met"]);
         for r in self.ratios() {
-            s += &format!(
-                "| {} | {} | {} | {} | {} |\n",
-                r.what,
-                opt(r.value, 3),
-                r.paper_text(),
-                r.target_text(),
-                r.met_text()
-            );
+            t.row(vec![
+                r.what.clone().into(),
+                opt(r.value, 3).into(),
+                r.paper_text().into(),
+                r.target_text().into(),
+                r.met_text().into(),
+            ]);
         }
+        s += "\n";
+        s += &t.markdown();
         let notes: Vec<String> = self
             .results
             .iter()
@@ -441,8 +450,9 @@ pub fn write(bench: &ModelsBench, out_dir: &Path) -> std::io::Result<()> {
     std::fs::write(out_dir.join("models.md"), bench.markdown())
 }
 
-#[cfg(test)]
-pub(crate) mod tests {
+/// Probe and benchmark records for the report's tests.
+#[cfg(any(test, feature = "fixtures"))]
+pub mod fixtures {
     use super::*;
     use crate::probe::{Phase, ProbeResult};
 
@@ -457,7 +467,7 @@ pub(crate) mod tests {
         }
     }
 
-    pub(crate) fn result(model: &str, infer_ms: f64, train: Option<f64>, skipped: Option<&str>) -> ProbeResult {
+    pub fn result(model: &str, infer_ms: f64, train: Option<f64>, skipped: Option<&str>) -> ProbeResult {
         ProbeResult {
             model: model.into(),
             dataset: "quick".into(),
@@ -477,7 +487,7 @@ pub(crate) mod tests {
     }
 
     /// A benchmark record of these probe results on 2 CPU threads.
-    pub(crate) fn bench_of(results: Vec<ProbeResult>) -> ModelsBench {
+    pub fn bench_of(results: Vec<ProbeResult>) -> ModelsBench {
         ModelsBench {
             device: "cpu".into(),
             threads: 2,
@@ -489,6 +499,12 @@ pub(crate) mod tests {
             failures: vec![],
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fixtures::{bench_of, result};
+    use super::*;
 
     #[test]
     fn the_ratio_table_keeps_every_caveat_and_marks_the_papers_estimates() {

@@ -1,22 +1,21 @@
-//! Measurements of the learned simulators: timing and memory probes, the machine's matmul
-//! ceiling, and the model benchmark built on them.
+//! Measurements of the learned simulators: accuracy against baselines (its error measures are
+//! `models::metrics`), timing and memory probes, scaling, stability, the machine's matmul
+//! ceiling and the model benchmark built on them. The study that runs them lives in `study`.
 
 pub mod accuracy;
 pub mod bench_models;
-pub mod figures;
 pub mod matmul;
-pub mod metrics;
 pub mod probe;
 pub mod scaling;
 pub mod stability;
-pub mod study;
-pub mod tables;
 
-/// The tests' small model: an HGN seconds train on, from a fixed seed.
-#[cfg(test)]
-pub(crate) mod test_models {
+/// Small fixtures for tests, here and in the crates above (feature `fixtures`).
+#[cfg(any(test, feature = "fixtures"))]
+pub mod fixtures {
+    pub use crate::bench_models::fixtures::{bench_of, result};
     use models::{Architecture, Device, LearnedSimulator, ModelConfig, Normaliser, ObstacleInput};
 
+    /// The tests' small model: an HGN seconds train on, from a fixed seed.
     pub fn tiny_hgn(stats: &dataset::NormalisationStats) -> LearnedSimulator {
         let config = ModelConfig {
             name: "tiny".into(),

@@ -12,7 +12,7 @@ use models::metrics::EvalScene;
 use models::rollout::{BlowUpLimits, rollout};
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::specific_kinetic_energy;
+use models::metrics::specific_kinetic_energy;
 
 /// A start state: the scene's statics and its m + 1 first frames, frame-major.
 pub struct Case {
@@ -280,7 +280,7 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 1, 1, 300, 12).unwrap();
         let scene = dataset::Scene::read(&tmp.path().join(&manifest.valid[0])).unwrap();
-        let model = crate::test_models::tiny_hgn(&manifest.stats);
+        let model = crate::fixtures::tiny_hgn(&manifest.stats);
         let s = EvalScene::of(scene);
         let cases = cases(&s, None, 3, 8, 20);
         let names: Vec<&str> = cases.iter().map(|c| c.name.as_str()).collect();

@@ -36,6 +36,8 @@ import taichi as ti  # noqa: E402
 
 from hgbench_svd import svd3_pair  # noqa: E402
 
+# The Rust side names these too (dataset::Material, generator::shapes::Constraint::CODES) and
+# checks at import that they agree.
 WATER, SAND, SNOW = 0, 1, 2
 PLANE, SPHERE, CONE = 0, 1, 2
 # Grid nodes outside the unit cube on each side; the walls sit exactly on the domain faces

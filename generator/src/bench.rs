@@ -5,11 +5,12 @@
 
 use anyhow::Result;
 use serde::Serialize;
+use tables::TableBuilder;
 
 use crate::config::{DatasetConfig, SceneId};
+use crate::cpu_time::process_cpu_seconds;
 use crate::driver::simulate;
 use crate::sampler::{sample_scene, scene_rng};
-use crate::worker::process_cpu_seconds;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchCase {
@@ -126,23 +127,29 @@ fn warm_up(config: &DatasetConfig) -> Result<()> {
 
 impl GeneratorBench {
     pub fn markdown(&self) -> String {
-        let mut s = String::from(
-            "| case | groups | particles | frames | CPU-s / frame | wall-s / frame | substeps / frame | CPU-us / particle-substep |\n|---|---|---|---|---|---|---|---|\n",
-        );
+        let mut t = TableBuilder::new(&[
+            "case",
+            "groups",
+            "particles",
+            "frames",
+            "CPU-s / frame",
+            "wall-s / frame",
+            "substeps / frame",
+            "CPU-us / particle-substep",
+        ]);
         for c in &self.cases {
-            s += &format!(
-                "| {} | {} | {:.0} | {} x {} | {:.3} | {:.3} | {:.1} | {:.3} |\n",
-                c.name,
-                c.groups,
-                c.mean_particles,
-                c.scenes,
-                c.frames_per_scene,
-                c.cpu_seconds_per_frame,
-                c.wall_seconds_per_frame,
-                c.mean_substeps,
-                c.microseconds_per_particle_substep
-            );
+            t.row(vec![
+                c.name.clone().into(),
+                c.groups.into(),
+                format!("{:.0}", c.mean_particles).into(),
+                format!("{} x {}", c.scenes, c.frames_per_scene).into(),
+                format!("{:.3}", c.cpu_seconds_per_frame).into(),
+                format!("{:.3}", c.wall_seconds_per_frame).into(),
+                format!("{:.1}", c.mean_substeps).into(),
+                format!("{:.3}", c.microseconds_per_particle_substep).into(),
+            ]);
         }
+        let mut s = t.markdown();
         s += &format!(
             "\nPaper-size dataset ({} scenes x {} frames) with {} worker processes: about {:.1} h (the same again without obstacles).\n",
             self.paper_scenes, self.paper_frames, self.workers, self.estimated_paper_hours_per_dataset

@@ -104,10 +104,27 @@ fn import_solver_module(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
     sys.getattr("path")?
         .call_method1("insert", (0, python_dir().to_string_lossy().to_string()))?;
     let module = py.import("hgbench_mpm")?;
+    check_codes(&module)?;
     let cache = cache_dir();
     std::fs::create_dir_all(&cache).ok();
     module.call_method1("init_taichi", (cache.to_string_lossy().to_string(),))?;
     Ok(module)
+}
+
+/// The material and constraint codes are named in Rust (`Material`, `Constraint::CODES`) and in
+/// the solver's Python; a mismatch would simulate sand as snow, so it stops the import.
+fn check_codes(module: &Bound<'_, PyModule>) -> PyResult<()> {
+    let materials = dataset::Material::ALL.map(|m| (m.name().to_uppercase(), m.code() as i32));
+    let constraints = Constraint::CODES.map(|(name, code)| (name.to_string(), code));
+    for (name, code) in materials.into_iter().chain(constraints) {
+        let theirs: i32 = module.getattr(name.as_str())?.extract()?;
+        if theirs != code {
+            return Err(pyo3::exceptions::PyImportError::new_err(format!(
+                "hgbench_mpm.py has {name} = {theirs}, the Rust side {code}: the two must agree"
+            )));
+        }
+    }
+    Ok(())
 }
 
 fn materials_dict<'py>(py: Python<'py>, config: &DatasetConfig) -> PyResult<Bound<'py, PyDict>> {
@@ -165,12 +182,12 @@ fn constraint_arrays(spec: &SceneSpec) -> ConstraintArrays {
         c.bound.extend(solid.record.centre);
         c.bound.push(0.5 * crate::geometry::norm(solid.record.size));
         for k in &solid.constraints {
-            let (kind, a, b, s): (i32, Vec3, Vec3, [f32; 2]) = match *k {
-                Constraint::Plane { n, d } => (0, n, [0.0; 3], [d, 0.0]),
-                Constraint::Ball { c, r } => (1, c, [0.0; 3], [r, 0.0]),
-                Constraint::Cone { apex, axis, cos, sin } => (2, apex, axis, [cos, sin]),
+            let (a, b, s): (Vec3, Vec3, [f32; 2]) = match *k {
+                Constraint::Plane { n, d } => (n, [0.0; 3], [d, 0.0]),
+                Constraint::Ball { c, r } => (c, [0.0; 3], [r, 0.0]),
+                Constraint::Cone { apex, axis, cos, sin } => (apex, axis, [cos, sin]),
             };
-            c.kind.push(kind);
+            c.kind.push(k.code());
             c.a.extend(a);
             c.b.extend(b);
             c.s.extend(s);

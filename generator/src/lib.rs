@@ -2,16 +2,17 @@
 //! grid, and drives the Taichi MLS-MPM solver through an embedded Python. The only crate that
 //! touches Python.
 
+pub mod bench;
 pub mod config;
+pub mod cpu_time;
+pub mod driver;
+pub mod generate;
 pub mod geometry;
+pub mod physics;
+pub mod pool;
 pub mod sampler;
 pub mod shapes;
 pub mod surface;
+pub mod worker;
 
 pub use config::{DatasetConfig, SceneId};
-pub mod bench;
-pub mod driver;
-pub mod generate;
-pub mod physics;
-pub mod pool;
-pub mod worker;

@@ -8,6 +8,7 @@ use std::collections::HashMap;
 
 use dataset::{Material, ObstacleKind, ObstacleRecord, Split};
 use serde::Serialize;
+use tables::TableBuilder;
 
 use crate::config::{DatasetConfig, SceneId};
 use crate::driver::{SolverError, simulate};
@@ -568,21 +569,21 @@ pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, S
 
 /// The checks as a markdown table.
 pub fn markdown(checks: &[Check], seconds: f32) -> String {
-    let mut s = format!(
-        "Physics checks over {seconds} s of simulated time (`harness bench physics`).\n\n| scene | criterion | measured | holds |\n|---|---|---|---|\n"
-    );
+    let mut t = TableBuilder::new(&["scene", "criterion", "measured", "holds"]);
     for c in checks {
-        s += &format!(
-            "| {} | {} | {} | {} |\n",
-            c.scene,
-            c.criterion,
-            c.measured,
-            match c.holds {
-                Some(true) => "yes",
-                Some(false) => "**no**",
-                None => "-",
-            }
-        );
+        let holds = match c.holds {
+            Some(true) => "yes",
+            Some(false) => "**no**",
+            None => "-",
+        };
+        t.row(vec![
+            c.scene.clone().into(),
+            c.criterion.clone().into(),
+            c.measured.clone().into(),
+            holds.into(),
+        ]);
     }
+    let mut s = format!("Physics checks over {seconds} s of simulated time (`harness bench physics`).\n\n");
+    s += &t.markdown();
     s
 }

@@ -21,6 +21,19 @@ pub enum Constraint {
 }
 
 impl Constraint {
+    /// The solver's code for each kind (`python/hgbench_mpm.py`'s PLANE, SPHERE, CONE; the driver
+    /// checks at import that they agree).
+    pub const CODES: [(&'static str, i32); 3] = [("PLANE", 0), ("SPHERE", 1), ("CONE", 2)];
+
+    pub fn code(&self) -> i32 {
+        let k = match self {
+            Constraint::Plane { .. } => 0,
+            Constraint::Ball { .. } => 1,
+            Constraint::Cone { .. } => 2,
+        };
+        Constraint::CODES[k].1
+    }
+
     pub fn distance(&self, p: Vec3) -> f32 {
         match *self {
             Constraint::Plane { n, d } => dot(n, p) - d,

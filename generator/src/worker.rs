@@ -6,6 +6,7 @@ use std::io::{BufRead, Write};
 use std::path::Path;
 
 use crate::config::{DatasetConfig, SceneId};
+use crate::cpu_time::process_cpu_seconds;
 use crate::generate::generate_scene;
 
 pub const TAG: &str = "@hgbench ";
@@ -67,14 +68,6 @@ impl Report {
             _ => None,
         }
     }
-}
-
-/// CPU seconds this process has used (all its threads).
-pub fn process_cpu_seconds() -> f64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 /// Runs until stdin closes. Returns an error only for a broken pipe to the parent.

@@ -285,6 +285,7 @@ enum Bench {
 }
 
 fn main() {
+    models::runtime::with_allocator_tunables();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("HGBENCH_LOG").unwrap_or_else(|_| "warn".into()))
         .with_writer(std::io::stderr)
@@ -578,7 +579,7 @@ fn run(cli: Cli) -> Result<()> {
                 },
         } => {
             let device = compute.setup()?;
-            let opts = eval::study::StudyOptions {
+            let opts = study::StudyOptions {
                 config,
                 results_root: results,
                 data_root: data,
@@ -588,7 +589,7 @@ fn run(cli: Cli) -> Result<()> {
                 device,
                 device_arg: compute.device.clone(),
             };
-            let report = eval::study::run(opts)?;
+            let report = study::run(opts)?;
             println!("{}", report.display());
             Ok(())
         }
@@ -600,7 +601,7 @@ fn run(cli: Cli) -> Result<()> {
                 "{}: no stage results here (run `make bench` first)",
                 results.display()
             );
-            let report = eval::study::report::write(&results)?;
+            let report = study::report::write(&results)?;
             println!("{}", report.display());
             Ok(())
         }

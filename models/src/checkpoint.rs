@@ -80,27 +80,33 @@ pub fn read_meta(stem: &Path) -> Result<CheckpointMeta, CheckpointError> {
 pub fn save(vs: &VarStore, meta: &CheckpointMeta, stem: &Path) -> Result<(), CheckpointError> {
     let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
     write_tensors(&named, &weights_path(stem))?;
-    let path = meta_path(stem);
-    let tmp = with_suffix(stem, ".json.tmp");
     let text = serde_json::to_string_pretty(meta).expect("checkpoint meta serialises");
-    std::fs::write(&tmp, text).map_err(|source| CheckpointError::Io {
-        path: tmp.clone(),
+    dataset::atomic::replace_with(
+        &meta_path(stem),
+        |tmp| std::fs::write(tmp, text).map_err(io(tmp)),
+        |p, e| io(p)(e),
+    )
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.into(),
         source,
-    })?;
-    std::fs::rename(&tmp, &path).map_err(|source| CheckpointError::Io { path, source })
+    }
 }
 
 /// Named tensors to a safetensors file, atomically.
 pub fn write_tensors(named: &[(String, Tensor)], path: &Path) -> Result<(), CheckpointError> {
-    let tmp = path.with_extension("tmp.safetensors");
-    Tensor::write_safetensors(named, &tmp).map_err(|e| CheckpointError::Weights {
-        path: tmp.clone(),
-        message: e.to_string(),
-    })?;
-    std::fs::rename(&tmp, path).map_err(|source| CheckpointError::Io {
-        path: path.into(),
-        source,
-    })
+    dataset::atomic::replace_with(
+        path,
+        |tmp| {
+            Tensor::write_safetensors(named, tmp).map_err(|e| CheckpointError::Weights {
+                path: tmp.into(),
+                message: e.to_string(),
+            })
+        },
+        |p, e| io(p)(e),
+    )
 }
 
 pub fn read_tensors(path: &Path) -> Result<BTreeMap<String, Tensor>, CheckpointError> {

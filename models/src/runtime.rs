@@ -44,9 +44,28 @@ pub fn device_name(device: Device) -> String {
 /// above 128 KiB), and a graph network frees and re-allocates the same GiBs every step: GNS
 /// spent ~45% of its time re-faulting pages here. These settings keep freed heap cached, so
 /// peak RSS counts what the process really holds. They must be in the environment at exec
-/// (`mallopt` takes an int and cannot set a trim threshold above 2 GiB), so the bench sets
-/// them on its child processes and the Makefile exports them.
+/// (`mallopt` takes an int and cannot set a trim threshold above 2 GiB): the binary re-executes
+/// itself with them (`with_allocator_tunables`), and its child processes inherit them.
 pub const ALLOCATOR_TUNABLES: (&str, &str) = (
     "GLIBC_TUNABLES",
     "glibc.malloc.mmap_threshold=4294967296:glibc.malloc.trim_threshold=68719476736",
 );
+
+/// Re-executes the running binary with `ALLOCATOR_TUNABLES` in its environment unless a
+/// `GLIBC_TUNABLES` is there already (the user's own settings win). Returns only if nothing
+/// was to be done or the exec failed (then the process goes on with glibc's defaults).
+pub fn with_allocator_tunables() {
+    use std::os::unix::process::CommandExt;
+    let (key, value) = ALLOCATOR_TUNABLES;
+    if std::env::var_os(key).is_some() {
+        return;
+    }
+    let Ok(exe) = std::env::current_exe() else {
+        return;
+    };
+    let error = std::process::Command::new(exe)
+        .args(std::env::args_os().skip(1))
+        .env(key, value)
+        .exec();
+    tracing::warn!("cannot re-execute with {key} set ({error}): glibc's default allocator settings apply");
+}

@@ -215,7 +215,5 @@ impl RunDir {
 }
 
 fn write_atomic(path: &Path, text: &str) -> Result<(), RunDirError> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
+    dataset::atomic::replace_with(path, |tmp| std::fs::write(tmp, text).map_err(io(tmp)), |p, e| io(p)(e))
 }

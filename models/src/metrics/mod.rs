@@ -1,7 +1,13 @@
 //! The paper's error measures, defined once (training and evaluation use these): the one-step
 //! MSE of the acceleration, normalised and in physical units, and the position MSE of a
 //! rollout, both the mean over particles of the squared vector error (summed over x, y, z).
-//! LagrangeBench's measures, which average over the dimensions too, are `eval::metrics`.
+//! The rollout measures beyond the paper's (LagrangeBench's, which average over the dimensions
+//! too, Sinkhorn, the diverged-rollout rule, bootstrap intervals) are in `rollout.rs`, exported
+//! here: this module is the home of every error measure.
+
+mod rollout;
+
+pub use rollout::*;
 
 use dataset::{Scene, triples};
 

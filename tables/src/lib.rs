@@ -1,5 +1,5 @@
-//! The report's tables: built row by row, kept as polars DataFrames, written as CSV and
-//! Parquet (for other tools) and rendered as markdown (for the report).
+//! Every table hgbench prints or writes: built row by row, rendered as markdown (for reports and
+//! the terminal) and, where kept, written as CSV and Parquet through polars (for other tools).
 
 use std::path::Path;
 
@@ -66,6 +66,16 @@ impl TableBuilder {
         self.rows.is_empty()
     }
 
+    /// The table in markdown, a missing value as "-" and numbers to four significant digits.
+    pub fn markdown(&self) -> String {
+        let mut s = format!("| {} |\n|{}\n", self.names.join(" | "), "---|".repeat(self.names.len()));
+        for row in &self.rows {
+            let cells: Vec<String> = row.iter().map(plain).collect();
+            s += &format!("| {} |\n", cells.join(" | "));
+        }
+        s
+    }
+
     pub fn build(self) -> PolarsResult<DataFrame> {
         let height = self.rows.len();
         let mut columns = Vec::with_capacity(self.names.len());
@@ -130,40 +140,16 @@ pub fn number(v: f64) -> String {
     }
 }
 
-/// The DataFrame as a markdown table.
-pub fn markdown(df: &DataFrame) -> String {
-    let names = df.get_column_names();
-    let mut s = format!(
-        "| {} |\n|{}\n",
-        names.iter().map(|n| n.as_str()).collect::<Vec<_>>().join(" | "),
-        "---|".repeat(names.len())
-    );
-    for i in 0..df.height() {
-        let cells: Vec<String> = df
-            .columns()
-            .iter()
-            .map(|c| match c.get(i) {
-                Ok(AnyValue::Null) | Err(_) => "-".into(),
-                Ok(AnyValue::Float64(v)) => number(v),
-                Ok(AnyValue::UInt64(v)) => v.to_string(),
-                Ok(AnyValue::String(v)) => v.to_string(),
-                Ok(AnyValue::StringOwned(v)) => v.to_string(),
-                Ok(other) => other.to_string(),
-            })
-            .collect();
-        s += &format!("| {} |\n", cells.join(" | "));
-    }
-    s
-}
-
 /// Writes `<dir>/<name>.csv` and `<dir>/<name>.parquet`; returns the markdown.
-pub fn write(mut df: DataFrame, dir: &Path, name: &str) -> PolarsResult<String> {
+pub fn write(table: TableBuilder, dir: &Path, name: &str) -> PolarsResult<String> {
+    let md = table.markdown();
+    let mut df = table.build()?;
     std::fs::create_dir_all(dir)?;
     let mut csv = std::fs::File::create(dir.join(format!("{name}.csv")))?;
     CsvWriter::new(&mut csv).finish(&mut df)?;
     let parquet = std::fs::File::create(dir.join(format!("{name}.parquet")))?;
     ParquetWriter::new(parquet).finish(&mut df)?;
-    Ok(markdown(&df))
+    Ok(md)
 }
 
 #[cfg(test)]
@@ -176,7 +162,7 @@ mod tests {
         t.row(vec!["hgn".into(), 110.9.into(), 17usize.into()]);
         t.row(vec!["gns".into(), Cell::Number(None), Cell::Count(None)]);
         let dir = tempfile::tempdir().unwrap();
-        let md = write(t.build().unwrap(), dir.path(), "timing").unwrap();
+        let md = write(t, dir.path(), "timing").unwrap();
         assert_eq!(
             md,
             "| model | ms | frames |\n|---|---|---|\n| hgn | 110.9 | 17 |\n| gns | - | - |\n"

@@ -8,14 +8,14 @@ use anyhow::{Context, Result};
 use dataset::{Scene, triples};
 use serde::de::DeserializeOwned;
 
-use super::TrainedRun;
-use super::measure::{AccuracyRecord, SolverRecord, SweepPoint};
-use crate::accuracy::HORIZONS;
-use crate::bench_models::ModelsBench;
+use crate::TrainedRun;
 use crate::figures::{self, LinePlot, Panel, Render, Series, Style};
-use crate::scaling::{Point, log_log_slope};
-use crate::stability::Outcome;
-use crate::tables::{self, Cell, TableBuilder};
+use crate::measure::{AccuracyRecord, SolverRecord, SweepPoint};
+use eval::accuracy::HORIZONS;
+use eval::bench_models::ModelsBench;
+use eval::scaling::{Point, log_log_slope};
+use eval::stability::Outcome;
+use tables::{self, Cell, TableBuilder};
 
 fn read<T: DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
@@ -51,7 +51,7 @@ impl Writer {
             self.md += "_No results yet for this section._\n\n";
             return Ok(());
         }
-        let md = tables::write(t.build()?, &self.dir.join("tables"), name)?;
+        let md = tables::write(t, &self.dir.join("tables"), name)?;
         let _ = write!(self.md, "{md}\n(`tables/{name}.csv`, `.parquet`)\n\n");
         Ok(())
     }
@@ -115,7 +115,7 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
         "# hgbench report: `{name}`\n\nMade by `make bench` from `{}`; `make figures` redraws it from `stages/`. \
          The stages took {:.0} min of measured work in all (`stages/times.csv`; the build and stages kept from an \
          earlier run are not in it).\n\n",
-        dir.join(super::CONFIG_STAMP).display(),
+        dir.join(crate::CONFIG_STAMP).display(),
         total / 60.0
     );
     let runs: Vec<TrainedRun> = stages(dir, "train-")?;
@@ -224,7 +224,7 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
             sum.one_step_physical.text().into(),
         ]);
         one_step.row(row);
-        let avg = |f: &dyn Fn(&crate::accuracy::SceneAccuracy) -> Option<f64>| -> Option<f64> {
+        let avg = |f: &dyn Fn(&eval::accuracy::SceneAccuracy) -> Option<f64>| -> Option<f64> {
             let v: Vec<f64> = a.scenes.iter().filter_map(f).collect();
             (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
         };
@@ -754,16 +754,16 @@ fn renders_section(w: &mut Writer, dir: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::accuracy::{AccuracyOptions, accuracy};
-    use crate::bench_models::tests::{bench_of, result};
-    use crate::study::DatasetKind;
+    use crate::DatasetKind;
+    use eval::accuracy::{AccuracyOptions, accuracy};
+    use eval::fixtures::{bench_of, result};
 
     /// A results folder as a bench leaves it: one trained run (log, baselines, state), its
     /// accuracy record, and a timing record with frames skipped for memory.
     fn fixture(dir: &Path) {
         let data = dir.join("data");
         let manifest = dataset::synthetic::damped_fall_dataset(&data, 1, 2, 40, 14).unwrap();
-        let model = crate::test_models::tiny_hgn(&manifest.stats);
+        let model = eval::fixtures::tiny_hgn(&manifest.stats);
         let stages = dir.join("stages");
         std::fs::create_dir_all(&stages).unwrap();
         let run_dir = dir.join("runs").join("tiny");

@@ -1,6 +1,6 @@
 //! The report's figures, drawn with plotters as PNG and SVG from saved results only (so
 //! `make figures` redraws them without recomputing). Text uses the committed DejaVu Sans
-//! (`eval/assets/`, with its licence): no system font is looked up.
+//! (`study/assets/`, with its licence): no system font is looked up.
 
 mod plot;
 mod render;

@@ -11,12 +11,12 @@ use models::rollout::{BlowUpLimits, rollout, rollout_scene};
 use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, ObstacleInput};
 use serde::{Deserialize, Serialize};
 
-use super::derive::{self, derived, get_int, set, validation_only};
-use super::{DatasetKind, Study, TrainedRun};
-use crate::accuracy::{Accuracy, AccuracyOptions, accuracy};
-use crate::bench_models::{self, ModelsBench};
-use crate::scaling::{self, cloud, time_point};
-use crate::stability::{self, Outcome};
+use crate::derive::{self, derived, get_int, set, validation_only};
+use crate::{DatasetKind, Study, TrainedRun};
+use eval::accuracy::{Accuracy, AccuracyOptions, accuracy};
+use eval::bench_models::{self, ModelsBench};
+use eval::scaling::{self, cloud, time_point};
+use eval::stability::{self, Outcome};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct AccuracyRecord {
@@ -164,7 +164,7 @@ impl Study {
                 self.dataset_dir(DatasetKind::Obstacles)?,
             );
             let cases = bench_models::cases(&no_obstacles, &obstacles, &self.cfg.timing.models)?;
-            let gflops = crate::matmul::matmul_gflops(2048, 5, self.opts.device);
+            let gflops = eval::matmul::matmul_gflops(2048, 5, self.opts.device);
             self.log(&format!(
                 "matmul 2048^3 on {} threads: {gflops:.0} GFLOP/s",
                 self.opts.threads

@@ -1,5 +1,5 @@
-//! Every rollout measure beyond the paper's (`models::metrics` holds those: training uses them),
-//! each as its source defines it or under a name of its own:
+//! Every rollout measure beyond the paper's (the parent module holds those), each as its source
+//! defines it or under a name of its own:
 //!
 //! - LagrangeBench's (`lagrangebench/evaluate/metrics.py`): the position MSE of a frame, the
 //!   mean over particles *and dimensions* (a third of the paper's, which sums over x, y, z);
@@ -18,8 +18,8 @@
 
 use std::cmp::Ordering;
 
-use models::metrics::EvalScene;
-use models::rollout::Rollout;
+use super::EvalScene;
+use crate::rollout::Rollout;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
@@ -36,7 +36,7 @@ pub fn lagrangebench_mse(paper_mse: f64) -> f64 {
 pub fn horizon_mse(errors: &[f64], horizons: &[usize]) -> Vec<Option<f64>> {
     horizons
         .iter()
-        .map(|&h| (h >= 1 && h < errors.len()).then(|| models::metrics::mean(&errors[..h])))
+        .map(|&h| (h >= 1 && h < errors.len()).then(|| super::mean(&errors[..h])))
         .collect()
 }
 
@@ -93,7 +93,7 @@ pub fn kinetic_energy_error(rollout: &Rollout, truth: &EvalScene, given: usize, 
             (p - q).powi(2)
         })
         .collect();
-    models::metrics::mean(&squared)
+    super::mean(&squared)
 }
 
 /// Half the mean squared displacement per frame: the stability suite's energy proxy (unit
@@ -196,13 +196,14 @@ pub fn strided_sinkhorn(rollout: &Rollout, truth: &EvalScene, given: usize, epsi
             )
         })
         .collect();
-    models::metrics::mean(&values)
+    super::mean(&values)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use models::SceneStatics;
+    use crate::SceneStatics;
+    use crate::metrics::{mean, position_errors};
 
     fn cloud(n: usize) -> Vec<[f32; 3]> {
         (0..n)
@@ -275,7 +276,7 @@ mod tests {
             blow_up: None,
         };
         // The paper's per-frame MSE sums over x, y, z: (0.01 k)^2; LagrangeBench's is a third.
-        let paper = models::metrics::position_errors(&r, &truth, 2);
+        let paper = position_errors(&r, &truth, 2);
         assert_eq!(paper.len(), 22);
         let lb: Vec<f64> = paper.iter().map(|&e| lagrangebench_mse(e)).collect();
         let e = |k: f64| (0.01 * k).powi(2) / 3.0;
@@ -317,7 +318,7 @@ mod tests {
         // A stable model with a higher error on every frame still ranks ahead.
         let diverged = RolloutScore {
             diverged: 1,
-            mse: models::metrics::mean(&scored),
+            mse: mean(&scored),
         };
         let stable = RolloutScore { diverged: 0, mse: 10.0 };
         assert_eq!(stable.rank(&diverged), Ordering::Less);

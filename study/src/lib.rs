@@ -6,6 +6,7 @@
 
 pub mod config;
 mod derive;
+pub mod figures;
 mod measure;
 pub mod report;
 
@@ -145,7 +146,7 @@ impl Study {
         // stage's child processes find gigabytes held here.
         models::memory::trim_heap();
         let value = value?;
-        write_atomic(&path, &serde_json::to_string_pretty(&value)?)?;
+        dataset::atomic::write(&path, serde_json::to_string_pretty(&value)?)?;
         let seconds = t0.elapsed().as_secs_f64();
         let times = self.dir.join("stages").join("times.csv");
         let line = format!("{key},{seconds:.1}\n");
@@ -165,10 +166,6 @@ impl Study {
         models::memory::trim_heap();
         let status = Command::new(&self.opts.exe)
             .args(&args)
-            .env(
-                models::runtime::ALLOCATOR_TUNABLES.0,
-                models::runtime::ALLOCATOR_TUNABLES.1,
-            )
             .stdin(std::process::Stdio::null())
             .status()
             .with_context(|| format!("cannot start {}", self.opts.exe.display()))?;
@@ -243,12 +240,6 @@ impl Study {
         }
         Ok(runs)
     }
-}
-
-pub(crate) fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("{}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("{}", path.display()))
 }
 
 /// The whole study: every stage in order, then the report. Returns the report's path.
