@@ -1,8 +1,10 @@
-//! The crate's tests link libtorch (through models): an rpath to the venv torch's lib folder,
-//! which the models crate passes on (`links`), so they run without LD_LIBRARY_PATH.
+//! The crate's tests link libtorch (models) and libpython (generator, whose flags the study
+//! writes): rpaths to the venv's copies, passed on by those crates' build scripts (`links`).
 fn main() {
-    println!("cargo:rerun-if-env-changed=DEP_HGBENCH_TORCH_LIBDIR");
-    if let Ok(dir) = std::env::var("DEP_HGBENCH_TORCH_LIBDIR") {
-        println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+    for var in ["DEP_HGBENCH_PYTHON_LIBDIR", "DEP_HGBENCH_TORCH_LIBDIR"] {
+        println!("cargo:rerun-if-env-changed={var}");
+        if let Ok(dir) = std::env::var(var) {
+            println!("cargo:rustc-link-arg=-Wl,-rpath,{dir}");
+        }
     }
 }

@@ -6,9 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
+use dataset::config::{DatasetConfig, SceneId};
 use dataset::config_file::ConfigFile;
 use dataset::{Scene, Split};
-use generator::config::{DatasetConfig, SceneId};
 use models::metrics::{EvalScene, one_step_mse, rollout_mse};
 use models::rollout::{BlowUpLimits, rollout};
 use models::{LearnedSimulator, ModelConfig, Normaliser, TrainConfig};

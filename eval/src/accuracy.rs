@@ -347,6 +347,35 @@ impl Accuracy {
     }
 }
 
+/// `harness evaluate`: the accuracy of the checkpoint `checkpoint` on `dataset_dir`, written as
+/// `accuracy-<dataset>-<split>.{json,md}` to `out` (beside the checkpoint by default); returns
+/// the markdown.
+pub fn evaluate_to_files(
+    checkpoint: &Path,
+    device: models::Device,
+    dataset_dir: &Path,
+    opts: &AccuracyOptions,
+    out: Option<&Path>,
+) -> anyhow::Result<String> {
+    let model = LearnedSimulator::load(checkpoint, device)?;
+    let result = accuracy(&model, dataset_dir, opts)?;
+    let beside = if checkpoint.is_dir() {
+        checkpoint
+    } else {
+        checkpoint.parent().unwrap_or(Path::new("."))
+    };
+    let out = out.unwrap_or(beside);
+    std::fs::create_dir_all(out).map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", out.display()))?;
+    let name = format!("accuracy-{}-{}", result.dataset, result.split);
+    dataset::atomic::write(
+        &out.join(format!("{name}.json")),
+        serde_json::to_string_pretty(&result)?,
+    )?;
+    let md = result.markdown();
+    dataset::atomic::write(&out.join(format!("{name}.md")), &md)?;
+    Ok(md)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,7 +7,8 @@ use std::process::Command;
 
 use serde::{Deserialize, Serialize};
 
-use crate::probe::ProbeResult;
+use crate::probe::{ProbeArgs, ProbeResult};
+use models::runtime::Compute;
 use tables::{Cell, TableBuilder};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -27,7 +28,7 @@ pub fn cases(
     let mut cases = Vec::new();
     for (data, with_obstacles) in [(no_obstacles, false), (obstacles, true)] {
         for path in models {
-            let ghost = models::ModelConfig::load(path)?.obstacles == models::ObstacleInput::GhostParticles;
+            let ghost = models::ModelConfig::load(path)?.obstacles() == models::ObstacleInput::GhostParticles;
             if with_obstacles || !ghost {
                 cases.push(Case {
                     dataset: data.to_path_buf(),
@@ -38,6 +39,9 @@ pub fn cases(
     }
     Ok(cases)
 }
+
+/// The model configs the benchmark times, by file stem in the models folder.
+pub const MODELS: [&str; 4] = ["hgn", "hgn-small", "gns", "gns-ghost"];
 
 pub struct BenchOptions {
     pub cases: Vec<Case>,
@@ -80,29 +84,25 @@ pub struct Ratio {
     /// did not fit in memory).
     #[serde(default)]
     pub paper_estimated: bool,
-    /// The target: at least (speed-ups) or at most (memory fractions) this.
-    pub target: f64,
+    /// The target: at least (speed-ups) or at most (memory fractions) this; `None` for a
+    /// comparison the paper reports without a claim to meet.
+    pub target: Option<f64>,
     pub at_least: bool,
     pub note: String,
 }
 
 impl Ratio {
+    /// Whether the target was met; `None` without a value or a target.
     pub fn met(&self) -> Option<bool> {
-        self.value.map(|v| {
-            if self.at_least {
-                v >= self.target
-            } else {
-                v <= self.target
-            }
-        })
+        let (v, target) = (self.value?, self.target?);
+        Some(if self.at_least { v >= target } else { v <= target })
     }
 
     /// ">= 7.040", or "-" for a comparison without a target.
     pub fn target_text(&self) -> String {
-        if self.target == 0.0 {
-            "-".into()
-        } else {
-            format!("{} {:.3}", if self.at_least { ">=" } else { "<=" }, self.target)
+        match self.target {
+            None => "-".into(),
+            Some(t) => format!("{} {t:.3}", if self.at_least { ">=" } else { "<=" }),
         }
     }
 
@@ -119,8 +119,8 @@ impl Ratio {
     /// lower bound, frames skipped for memory, an estimate).
     pub fn met_text(&self) -> String {
         let verdict = match self.met() {
-            None => "n/a".to_string(),
-            Some(_) if self.target == 0.0 => "-".into(),
+            None if self.target.is_none() => "-".to_string(),
+            None => "n/a".into(),
             Some(true) => "yes".into(),
             Some(false) => "**no**".into(),
         };
@@ -181,22 +181,20 @@ fn run_case(opts: &BenchOptions, case: &Case, i: usize) -> Result<ProbeResult, S
     let json = opts.out_dir.join(format!("probe-{i}.json"));
     let log = opts.out_dir.join(format!("probe-{i}.log"));
     let stderr = std::fs::File::create(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+    let args = ProbeArgs {
+        model: case.model.clone(),
+        dataset: case.dataset.clone(),
+        scenes: opts.scenes,
+        stride: opts.stride,
+        seconds_per_phase: opts.seconds_per_phase,
+        out: json.clone(),
+        compute: Compute {
+            device: opts.device.clone(),
+            threads: Some(opts.threads),
+        },
+    };
     let status = Command::new(&opts.exe)
-        .arg("bench-probe")
-        .arg("--model")
-        .arg(&case.model)
-        .arg("--dataset")
-        .arg(&case.dataset)
-        .args([
-            "--scenes",
-            &opts.scenes.to_string(),
-            "--stride",
-            &opts.stride.to_string(),
-        ])
-        .args(["--seconds-per-phase", &opts.seconds_per_phase.to_string()])
-        .args(["--threads", &opts.threads.to_string(), "--device", &opts.device])
-        .arg("--out")
-        .arg(&json)
+        .args(args.to_args())
         .stderr(stderr)
         .status()
         .map_err(|e| format!("cannot start {}: {e}", opts.exe.display()))?;
@@ -226,7 +224,7 @@ impl ModelsBench {
     }
 
     /// The paper's comparisons (section 4). Targets are the paper's own ratios; comparisons the
-    /// paper reports without a claim to meet carry target 0.
+    /// paper reports without a claim to meet carry no target.
     pub fn ratios(&self) -> Vec<Ratio> {
         let mut out = Vec::new();
         for dataset in self.datasets() {
@@ -248,7 +246,7 @@ impl ModelsBench {
                 let Some(base) = self.find(&dataset, other) else {
                     continue;
                 };
-                let target = |paper: f64| if is_target { paper } else { 0.0 };
+                let target = |paper: f64| is_target.then_some(paper);
                 out.push(Ratio {
                     what: format!("{dataset}: inference, {other} / hgn"),
                     value: Some(base.inference.ms_per_frame / hgn.inference.ms_per_frame),
@@ -308,7 +306,7 @@ impl ModelsBench {
                         value: peak(hgn).zip(peak(base)).map(|(h, b)| h / b),
                         paper: 0.93 / 14.04,
                         paper_estimated: false,
-                        target: 1.0 / 15.0,
+                        target: Some(1.0 / 15.0),
                         at_least: false,
                         note: skipped(),
                     });
@@ -320,7 +318,7 @@ impl ModelsBench {
                     value: Some(hgn.inference.ms_per_frame / small.inference.ms_per_frame),
                     paper: 1.35,
                     paper_estimated: false,
-                    target: 0.0,
+                    target: None,
                     at_least: true,
                     note: String::new(),
                 });
@@ -333,7 +331,7 @@ impl ModelsBench {
                         .map(|(h, s)| h.ms_per_frame / s.ms_per_frame),
                     paper: 1.41,
                     paper_estimated: false,
-                    target: 0.0,
+                    target: None,
                     at_least: true,
                     note: String::new(),
                 });

@@ -13,22 +13,22 @@ pub mod stability;
 #[cfg(any(test, feature = "fixtures"))]
 pub mod fixtures {
     pub use crate::bench_models::fixtures::{bench_of, result};
-    use models::{Architecture, Device, LearnedSimulator, ModelConfig, Normaliser, ObstacleInput};
+    use models::{Device, HgnConfig, LearnedSimulator, ModelConfig, NetworkConfig, Normaliser};
 
     /// The tests' small model: an HGN seconds train on, from a fixed seed.
     pub fn tiny_hgn(stats: &dataset::NormalisationStats) -> LearnedSimulator {
         let config = ModelConfig {
             name: "tiny".into(),
-            architecture: Architecture::Hgn,
+            network: NetworkConfig::Hgn(HgnConfig {
+                levels: 2,
+                message_passing: 1,
+                normals: false,
+            }),
             latent: 8,
-            levels: 2,
-            message_passing: 1,
-            obstacles: ObstacleInput::None,
             type_embedding: 2,
             history: 3,
             radius: 0.05,
             wall_clamp_radii: 8.0,
-            ghost_range_radii: 10.0,
         };
         tch::manual_seed(0);
         LearnedSimulator::new(config, Normaliser::from_stats(stats), Device::Cpu)

@@ -77,11 +77,34 @@ pub fn cloud(particles: usize, extent: f32, m: usize, seed: u64) -> (SceneStatic
     (statics, frames)
 }
 
+/// What varies along a scaling series.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    /// The particle count, in a domain that grows with it.
+    Particles,
+    /// The domain's side, the particles fixed.
+    Extent,
+    /// Obstacles in the scene.
+    Obstacles,
+}
+
+impl Axis {
+    pub const ALL: [Axis; 3] = [Axis::Particles, Axis::Extent, Axis::Obstacles];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Axis::Particles => "particles",
+            Axis::Extent => "extent",
+            Axis::Obstacles => "obstacles",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Point {
     pub model: String,
-    /// "particles", "extent" or "obstacles": what varies.
-    pub axis: String,
+    pub axis: Axis,
     pub x: f64,
     pub particles: usize,
     pub nodes: usize,
@@ -99,7 +122,7 @@ pub fn time_point(
     statics: &SceneStatics,
     initial: &[Vec<f32>],
     frames: usize,
-    (axis, x): (&str, f64),
+    (axis, x): (Axis, f64),
     predicted_seconds: Option<f64>,
     max_seconds: f64,
 ) -> Point {
@@ -107,7 +130,7 @@ pub fn time_point(
     let history = History::from_frames(&refs);
     let mut point = Point {
         model: model.config.name.clone(),
-        axis: axis.into(),
+        axis,
         x,
         particles: history.particles(),
         nodes: 0,

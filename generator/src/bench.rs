@@ -7,10 +7,10 @@ use anyhow::Result;
 use serde::Serialize;
 use tables::TableBuilder;
 
-use crate::config::{DatasetConfig, SceneId};
 use crate::cpu_time::process_cpu_seconds;
 use crate::driver::simulate;
 use crate::sampler::{sample_scene, scene_rng};
+use dataset::config::{DatasetConfig, SceneId};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchCase {

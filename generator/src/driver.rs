@@ -11,10 +11,10 @@ use pyo3::buffer::PyBuffer;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
-use crate::config::{DatasetConfig, SolverConfig};
 use crate::geometry::Vec3;
 use crate::sampler::SceneSpec;
 use crate::shapes::Constraint;
+use dataset::config::{DatasetConfig, SolverConfig};
 
 /// Smallest particle capacity of the solver's fields; bigger scenes round up to a power of two.
 const MIN_CAPACITY: usize = 1 << 16;

@@ -2,10 +2,10 @@
 
 use dataset::{Material, Scene, SceneHeader};
 
-use crate::config::{DatasetConfig, SceneId};
 use crate::driver::{SolverError, simulate};
 use crate::sampler::{SamplingError, SceneSpec, sample_scene, scene_rng};
 use crate::surface::obstacle_normal_grid;
+use dataset::config::{DatasetConfig, SceneId};
 
 pub const GENERATOR_VERSION: &str = concat!("hgbench-generator ", env!("CARGO_PKG_VERSION"));
 

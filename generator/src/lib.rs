@@ -3,7 +3,6 @@
 //! touches Python.
 
 pub mod bench;
-pub mod config;
 pub mod cpu_time;
 pub mod driver;
 pub mod generate;
@@ -14,5 +13,3 @@ pub mod sampler;
 pub mod shapes;
 pub mod surface;
 pub mod worker;
-
-pub use config::{DatasetConfig, SceneId};

@@ -10,11 +10,11 @@ use dataset::{Material, ObstacleKind, ObstacleRecord, Split};
 use serde::Serialize;
 use tables::TableBuilder;
 
-use crate::config::{DatasetConfig, SceneId};
 use crate::driver::{SolverError, simulate};
 use crate::geometry::{IDENTITY, Mat3, Vec3, cross, mat_vec, norm, sub};
 use crate::sampler::{Group, GroupShape, SceneSpec};
 use crate::shapes::Solid;
+use dataset::config::{DatasetConfig, SceneId};
 
 /// The dataset's cell and particle spacing (64 cells, 8 particles a cell).
 pub const DX: f32 = 1.0 / 64.0;

@@ -4,6 +4,7 @@
 //! The manifest, with the normalisation statistics, is written once every scene exists.
 
 use std::collections::VecDeque;
+use std::ffi::OsString;
 use std::io::{BufRead, BufReader, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
@@ -15,8 +16,13 @@ use dataset::manifest::{MANIFEST_FILE, compute_stats};
 use dataset::{Manifest, SCHEMA_VERSION, Scene, Split};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::config::{DatasetConfig, SceneId};
 use crate::worker::Report;
+use dataset::config::{DatasetConfig, SceneId};
+
+/// The machine's cores: the default number of workers.
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
 
 /// The config a dataset folder was made with, kept beside its scenes.
 pub const CONFIG_STAMP: &str = "dataset.toml";
@@ -41,21 +47,69 @@ impl std::str::FromStr for Shard {
     }
 }
 
-/// How to start a worker: this program with these leading arguments.
-#[derive(Debug, Clone)]
-pub struct WorkerCommand {
-    pub program: PathBuf,
-    pub args: Vec<String>,
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
 }
 
-#[derive(Debug, Clone)]
-pub struct PoolOptions {
-    pub config_path: PathBuf,
-    /// Defaults to `data/<config name>`.
-    pub out_dir: Option<PathBuf>,
-    pub jobs: usize,
+/// `harness dataset`'s flags: parsed by the binary, written back by the study, which runs it
+/// as a child process (one definition, so the two cannot drift apart).
+#[derive(clap::Args, Debug, Clone, PartialEq)]
+pub struct DatasetArgs {
+    #[arg(long, default_value = "configs/dataset/quick.toml")]
+    pub config: PathBuf,
+    /// Output folder [default: data/<config name>]
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Worker processes [default: one per core]
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Only this slice of the scenes, K/N with K from 0 (cluster array jobs)
+    #[arg(long)]
     pub shard: Option<Shard>,
-    pub worker: WorkerCommand,
+}
+
+impl DatasetArgs {
+    pub const SUBCOMMAND: &'static str = "dataset";
+
+    /// The subcommand and its flags, as `harness` parses them back.
+    pub fn to_args(&self) -> Vec<OsString> {
+        let mut args: Vec<OsString> = vec![Self::SUBCOMMAND.into(), "--config".into(), self.config.clone().into()];
+        if let Some(out) = &self.out {
+            args.extend(["--out".into(), out.clone().into()]);
+        }
+        if let Some(jobs) = self.jobs {
+            args.extend(["--jobs".into(), jobs.to_string().into()]);
+        }
+        if let Some(shard) = self.shard {
+            args.extend(["--shard".into(), shard.to_string().into()]);
+        }
+        args
+    }
+}
+
+/// `harness dataset-worker`'s flags: one worker process, driven over stdin/stdout by the pool.
+#[derive(clap::Args, Debug, Clone, PartialEq)]
+pub struct WorkerArgs {
+    #[arg(long)]
+    pub config: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+impl WorkerArgs {
+    pub const SUBCOMMAND: &'static str = "dataset-worker";
+
+    pub fn to_args(&self) -> Vec<OsString> {
+        vec![
+            Self::SUBCOMMAND.into(),
+            "--config".into(),
+            self.config.clone().into(),
+            "--out".into(),
+            self.out.clone().into(),
+        ]
+    }
 }
 
 #[derive(Debug, Clone, Default)]
@@ -74,20 +128,21 @@ pub struct Summary {
     pub wall_seconds: f64,
 }
 
-pub fn generate_dataset(opts: &PoolOptions) -> Result<Summary> {
-    let (config, text) = DatasetConfig::load(&opts.config_path)?;
-    let out = opts
-        .out_dir
+/// Generates the dataset `args` asks for; `exe` is the binary whose `dataset-worker` runs a worker.
+pub fn generate_dataset(args: &DatasetArgs, exe: &Path) -> Result<Summary> {
+    let (config, text) = DatasetConfig::load(&args.config)?;
+    let out = args
+        .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("data").join(&config.name));
     std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
-    check_stamp(&out, &opts.config_path, &text)?;
+    check_stamp(&out, &args.config, &text)?;
 
     let ids = config.scene_ids();
     let mine: Vec<SceneId> = ids
         .iter()
         .enumerate()
-        .filter(|(i, _)| opts.shard.is_none_or(|s| *i as u32 % s.count == s.index))
+        .filter(|(i, _)| args.shard.is_none_or(|s| *i as u32 % s.count == s.index))
         .map(|(_, id)| *id)
         .collect();
     let todo: Vec<SceneId> = mine
@@ -102,7 +157,7 @@ pub fn generate_dataset(opts: &PoolOptions) -> Result<Summary> {
     };
     let start = Instant::now();
     if !todo.is_empty() {
-        run_workers(opts, &config, &out, &todo, &mut summary)?;
+        run_workers(args, exe, &config, &out, &todo, &mut summary)?;
     }
     summary.wall_seconds = start.elapsed().as_secs_f64();
     summary.missing = ids.iter().filter(|id| !is_complete(&out, **id, &text)).count();
@@ -157,13 +212,14 @@ enum Event {
 }
 
 fn run_workers(
-    opts: &PoolOptions,
+    args: &DatasetArgs,
+    exe: &Path,
     config: &DatasetConfig,
     out: &Path,
     todo: &[SceneId],
     summary: &mut Summary,
 ) -> Result<()> {
-    let jobs = opts.jobs.max(1).min(todo.len());
+    let jobs = args.jobs.unwrap_or_else(cores).max(1).min(todo.len());
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("{}: cannot create", logs.display()))?;
     let (tx, rx) = mpsc::channel();
@@ -171,17 +227,17 @@ fn run_workers(
     for k in 0..jobs {
         let log = logs.join(format!("worker-{k}.log"));
         let log_file = std::fs::File::create(&log).with_context(|| format!("{}: cannot create", log.display()))?;
-        let mut child = Command::new(&opts.worker.program)
-            .args(&opts.worker.args)
-            .arg("--config")
-            .arg(&opts.config_path)
-            .arg("--out")
-            .arg(out)
+        let worker = WorkerArgs {
+            config: args.config.clone(),
+            out: out.to_path_buf(),
+        };
+        let mut child = Command::new(exe)
+            .args(worker.to_args())
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(log_file)
             .spawn()
-            .with_context(|| format!("cannot start worker {}", opts.worker.program.display()))?;
+            .with_context(|| format!("cannot start worker {}", exe.display()))?;
         let stdout = child.stdout.take().expect("piped stdout");
         let tx = tx.clone();
         std::thread::spawn(move || {
@@ -254,7 +310,7 @@ fn run_workers(
                 }
             }
             Event::Report(k, Report::Failed { id, message }) => {
-                failure.get_or_insert(format!("{}: scene {id}: {message}", opts.config_path.display()));
+                failure.get_or_insert(format!("{}: scene {id}: {message}", args.config.display()));
                 queue.clear();
                 workers.iter_mut().for_each(|w| {
                     if w.scene.is_none() {

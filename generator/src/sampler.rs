@@ -5,9 +5,9 @@ use dataset::{Material, ObstacleKind, ObstacleRecord};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{DatasetConfig, SceneConfig, SceneId};
 use crate::geometry::*;
 use crate::shapes::Solid;
+use dataset::config::{DatasetConfig, SceneConfig, SceneId};
 
 /// Scene resamplings (fresh obstacles) before the groups are declared impossible to place.
 const SCENE_TRIES: u32 = 20;

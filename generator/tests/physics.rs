@@ -1,8 +1,8 @@
 //! Physics checks of the Taichi MLS-MPM solver, through the same driver the dataset uses.
 //! One process, one embedded Python: the driver serialises the tests on its solver.
 
+use dataset::config::{DatasetConfig, SceneId};
 use dataset::{Material, ObstacleKind, ObstacleRecord, Split, triples};
-use generator::config::{DatasetConfig, SceneId};
 use generator::driver::simulate;
 use generator::geometry::IDENTITY;
 use generator::physics::{Part, centroid, scene};

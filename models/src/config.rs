@@ -35,39 +35,171 @@ pub enum ObstacleInput {
     None,
     /// The obstacle normal of each particle's cell as a feature (the paper's way).
     Normals,
-    /// Obstacle surface samples within `ghost_range` radii of a particle join the graph as
-    /// static nodes (GNS as published). GNS only.
+    /// Obstacle surface samples near a particle join the graph as static nodes (GNS as
+    /// published). GNS only.
     GhostParticles,
 }
 
+/// A learned simulator's config: what every architecture shares, and its own settings in
+/// `network`. The file is flat (`architecture = "hgn"` beside the other keys); a key of the
+/// other architecture is refused with a message that says whose it is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(try_from = "ModelFile", into = "ModelFile")]
 pub struct ModelConfig {
     pub name: String,
-    pub architecture: Architecture,
+    pub network: NetworkConfig,
     /// Width of every latent vector and hidden layer.
-    #[serde(default = "defaults::latent")]
     pub latent: i64,
-    /// HGN: levels of the hierarchy (L). Ignored by GNS.
-    #[serde(default = "defaults::levels")]
-    pub levels: usize,
-    /// HGN: message-passing iterations per level visit (M). GNS: interaction steps.
-    pub message_passing: usize,
-    pub obstacles: ObstacleInput,
-    #[serde(default = "defaults::type_embedding")]
     pub type_embedding: i64,
     /// Past velocities in the features (m).
-    #[serde(default = "defaults::history")]
     pub history: usize,
     /// HGN: finest cell size; GNS: connectivity radius (R).
-    #[serde(default = "defaults::radius")]
     pub radius: f32,
     /// Wall distances are clamped to `wall_clamp_radii * radius` and divided by it (dmax = 8R).
-    #[serde(default = "defaults::wall_clamp_radii")]
     pub wall_clamp_radii: f32,
-    /// Ghost particles within this many radii of a simulated one join the graph (10 steps of R).
-    #[serde(default = "defaults::ghost_range_radii")]
-    pub ghost_range_radii: f32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NetworkConfig {
+    Hgn(HgnConfig),
+    Gns(GnsConfig),
+}
+
+/// The paper's hierarchical graph network.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HgnConfig {
+    /// Levels of the hierarchy (L).
+    pub levels: usize,
+    /// Message-passing iterations per level visit (M).
+    pub message_passing: usize,
+    /// HGN sees obstacles through the normal grid or not at all.
+    pub normals: bool,
+}
+
+/// Graph network simulator (Sanchez-Gonzalez et al. 2020) on a radius graph.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GnsConfig {
+    /// Interaction steps.
+    pub message_passing: usize,
+    pub obstacles: GnsObstacles,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GnsObstacles {
+    None,
+    Normals,
+    /// Obstacle surface samples within `range_radii` radii of a particle join the graph as
+    /// static nodes (GNS as published).
+    GhostParticles {
+        range_radii: f32,
+    },
+}
+
+/// The file's flat layout, every key of every architecture; `ModelConfig` is what it means.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelFile {
+    name: String,
+    architecture: Architecture,
+    #[serde(default = "defaults::latent")]
+    latent: i64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    levels: Option<usize>,
+    message_passing: usize,
+    obstacles: ObstacleInput,
+    #[serde(default = "defaults::type_embedding")]
+    type_embedding: i64,
+    #[serde(default = "defaults::history")]
+    history: usize,
+    #[serde(default = "defaults::radius")]
+    radius: f32,
+    #[serde(default = "defaults::wall_clamp_radii")]
+    wall_clamp_radii: f32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    ghost_range_radii: Option<f32>,
+}
+
+impl TryFrom<ModelFile> for ModelConfig {
+    type Error = String;
+
+    fn try_from(f: ModelFile) -> Result<ModelConfig, String> {
+        let network = match f.architecture {
+            Architecture::Hgn => {
+                if f.ghost_range_radii.is_some() {
+                    return Err("ghost_range_radii is a setting of GNS with ghost particles; HGN has none".into());
+                }
+                let normals = match f.obstacles {
+                    ObstacleInput::None => false,
+                    ObstacleInput::Normals => true,
+                    ObstacleInput::GhostParticles => {
+                        return Err(
+                            "obstacles = \"ghost-particles\" is a GNS baseline; HGN takes \"normals\" or \"none\""
+                                .into(),
+                        );
+                    }
+                };
+                NetworkConfig::Hgn(HgnConfig {
+                    levels: f.levels.unwrap_or_else(defaults::levels),
+                    message_passing: f.message_passing,
+                    normals,
+                })
+            }
+            Architecture::Gns => {
+                if f.levels.is_some() {
+                    return Err("levels is an HGN setting (the hierarchy's depth); GNS has none".into());
+                }
+                let obstacles = match (f.obstacles, f.ghost_range_radii) {
+                    (ObstacleInput::GhostParticles, range) => GnsObstacles::GhostParticles {
+                        range_radii: range.unwrap_or_else(defaults::ghost_range_radii),
+                    },
+                    (_, Some(_)) => {
+                        return Err("ghost_range_radii applies only with obstacles = \"ghost-particles\"".into());
+                    }
+                    (ObstacleInput::None, None) => GnsObstacles::None,
+                    (ObstacleInput::Normals, None) => GnsObstacles::Normals,
+                };
+                NetworkConfig::Gns(GnsConfig {
+                    message_passing: f.message_passing,
+                    obstacles,
+                })
+            }
+        };
+        Ok(ModelConfig {
+            name: f.name,
+            network,
+            latent: f.latent,
+            type_embedding: f.type_embedding,
+            history: f.history,
+            radius: f.radius,
+            wall_clamp_radii: f.wall_clamp_radii,
+        })
+    }
+}
+
+impl From<ModelConfig> for ModelFile {
+    fn from(c: ModelConfig) -> ModelFile {
+        let (levels, ghost_range_radii) = match c.network {
+            NetworkConfig::Hgn(h) => (Some(h.levels), None),
+            NetworkConfig::Gns(GnsConfig {
+                obstacles: GnsObstacles::GhostParticles { range_radii },
+                ..
+            }) => (None, Some(range_radii)),
+            NetworkConfig::Gns(_) => (None, None),
+        };
+        ModelFile {
+            name: c.name.clone(),
+            architecture: c.architecture(),
+            latent: c.latent,
+            levels,
+            message_passing: c.message_passing(),
+            obstacles: c.obstacles(),
+            type_embedding: c.type_embedding,
+            history: c.history,
+            radius: c.radius,
+            wall_clamp_radii: c.wall_clamp_radii,
+            ghost_range_radii,
+        }
+    }
 }
 
 /// Particle types the embedding knows: the three materials and, for the ghost-particle GNS,
@@ -107,24 +239,80 @@ mod defaults {
 
 impl ModelConfig {
     pub fn validate(&self) -> Result<(), String> {
+        let levels = match self.network {
+            NetworkConfig::Hgn(h) => h.levels,
+            NetworkConfig::Gns(_) => 1,
+        };
         let checks = [
             (self.latent >= 1, "latent must be at least 1".to_string()),
-            (self.levels >= 1, "levels must be at least 1".into()),
-            (self.message_passing >= 1, "message_passing must be at least 1".into()),
+            (levels >= 1, "levels must be at least 1".into()),
+            (self.message_passing() >= 1, "message_passing must be at least 1".into()),
             (self.history >= 1, "history must be at least 1".into()),
             (self.radius > 0.0, "radius must be positive".into()),
             (self.wall_clamp_radii > 0.0, "wall_clamp_radii must be positive".into()),
-            (
-                !(self.architecture == Architecture::Hgn && self.obstacles == ObstacleInput::GhostParticles),
-                "obstacles = \"ghost-particles\" is a GNS baseline; HGN takes \"normals\" or \"none\"".into(),
-            ),
         ];
         checks.into_iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err(m))
     }
 
+    pub fn architecture(&self) -> Architecture {
+        match self.network {
+            NetworkConfig::Hgn(_) => Architecture::Hgn,
+            NetworkConfig::Gns(_) => Architecture::Gns,
+        }
+    }
+
+    /// M: HGN's iterations per level visit, GNS's interaction steps.
+    pub fn message_passing(&self) -> usize {
+        match self.network {
+            NetworkConfig::Hgn(h) => h.message_passing,
+            NetworkConfig::Gns(g) => g.message_passing,
+        }
+    }
+
+    pub fn set_message_passing(&mut self, m: usize) {
+        match &mut self.network {
+            NetworkConfig::Hgn(h) => h.message_passing = m,
+            NetworkConfig::Gns(g) => g.message_passing = m,
+        }
+    }
+
+    /// How the model sees the obstacles.
+    pub fn obstacles(&self) -> ObstacleInput {
+        match self.network {
+            NetworkConfig::Hgn(HgnConfig { normals: true, .. }) => ObstacleInput::Normals,
+            NetworkConfig::Hgn(_) => ObstacleInput::None,
+            NetworkConfig::Gns(g) => match g.obstacles {
+                GnsObstacles::None => ObstacleInput::None,
+                GnsObstacles::Normals => ObstacleInput::Normals,
+                GnsObstacles::GhostParticles { .. } => ObstacleInput::GhostParticles,
+            },
+        }
+    }
+
+    /// The same network blind to obstacles (for the no-obstacle datasets).
+    pub fn without_obstacles(mut self) -> ModelConfig {
+        match &mut self.network {
+            NetworkConfig::Hgn(h) => h.normals = false,
+            NetworkConfig::Gns(g) => g.obstacles = GnsObstacles::None,
+        }
+        self
+    }
+
+    /// The network's shape in a few words, e.g. "HGN M=4 L=4 width=128".
+    pub fn shape(&self) -> String {
+        match self.network {
+            NetworkConfig::Hgn(h) => format!("HGN M={} L={} width={}", h.message_passing, h.levels, self.latent),
+            NetworkConfig::Gns(g) => format!("GNS M={} width={}", g.message_passing, self.latent),
+        }
+    }
+
     /// Features per particle before the type embedding.
     pub fn feature_width(&self) -> i64 {
-        let normal = if self.obstacles == ObstacleInput::Normals { 3 } else { 0 };
+        let normal = if self.obstacles() == ObstacleInput::Normals {
+            3
+        } else {
+            0
+        };
         (3 * self.history + normal + 6) as i64
     }
 
@@ -225,5 +413,60 @@ impl ConfigFile for ModelConfig {
 impl ConfigFile for TrainConfig {
     fn check(&self) -> Result<(), String> {
         self.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<ModelConfig, String> {
+        dataset::config_file::parse(text)
+    }
+
+    #[test]
+    fn every_shipped_model_config_reads_and_writes_back_the_same() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/model");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            let config = ModelConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            let again = parse(&toml::to_string(&config).unwrap()).unwrap();
+            assert_eq!(again, config, "{}", path.display());
+            seen += 1;
+        }
+        assert!(seen >= 4, "hgn, hgn-small, gns, gns-ghost");
+    }
+
+    #[test]
+    fn a_key_of_the_other_architecture_is_refused_with_whose_it_is() {
+        let hgn = "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+        let gns = "name = \"x\"\narchitecture = \"gns\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+        let config = parse(hgn).unwrap();
+        assert_eq!(config.shape(), "HGN M=2 L=4 width=128");
+        assert_eq!(config.obstacles(), ObstacleInput::Normals);
+        let cases = [
+            (format!("{gns}levels = 3\n"), "levels is an HGN setting"),
+            (format!("{hgn}ghost_range_radii = 5.0\n"), "HGN has none"),
+            (
+                gns.replace("\"normals\"", "\"none\"") + "ghost_range_radii = 5.0\n",
+                "only with obstacles",
+            ),
+            (hgn.replace("\"normals\"", "\"ghost-particles\""), "GNS baseline"),
+            (format!("{hgn}level = 3\n"), "unknown field `level`"),
+        ];
+        for (text, expected) in cases {
+            let e = parse(&text).unwrap_err();
+            assert!(e.contains(expected), "{text}: {e}");
+        }
+        let ghost = parse(&gns.replace("\"normals\"", "\"ghost-particles\"")).unwrap();
+        assert_eq!(
+            ghost.network,
+            NetworkConfig::Gns(GnsConfig {
+                message_passing: 2,
+                obstacles: GnsObstacles::GhostParticles { range_radii: 10.0 }
+            })
+        );
+        assert_eq!(ghost.without_obstacles().obstacles(), ObstacleInput::None);
     }
 }

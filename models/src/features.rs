@@ -168,7 +168,7 @@ pub fn particle_features(
             let v = history.velocities[i * history.steps + j];
             out.extend((0..3).map(|k| (v[k] - norm.velocity_mean[k]) / norm.velocity_std[k]));
         }
-        if config.obstacles == ObstacleInput::Normals {
+        if config.obstacles() == ObstacleInput::Normals {
             out.extend(statics.normal_grid.lookup(*p));
         }
         out.extend(wall_distances(*p, statics, dmax));

@@ -19,7 +19,10 @@ pub mod runtime;
 pub mod simulator;
 pub mod train;
 
-pub use config::{Architecture, FrameSampling, ModelConfig, ObstacleInput, TrainConfig};
+pub use config::{
+    Architecture, FrameSampling, GnsConfig, GnsObstacles, HgnConfig, ModelConfig, NetworkConfig, ObstacleInput,
+    TrainConfig,
+};
 pub use features::{History, Normaliser, SceneStatics};
 pub use simulator::LearnedSimulator;
 pub use tch::Device;

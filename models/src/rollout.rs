@@ -3,9 +3,10 @@
 //! particles far outside the domain or speeds beyond a bound stop the rollout with a report;
 //! the frames before the failure are kept.
 
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use dataset::{Scene, SceneHeader};
+use dataset::{DatasetError, Scene, SceneHeader};
 
 use crate::features::{History, SceneStatics};
 use crate::simulator::LearnedSimulator;
@@ -185,5 +186,62 @@ pub fn rollout_scene(truth: &Scene, rollout: &Rollout, model_name: &str) -> Scen
         obstacles: truth.obstacles.clone(),
         normal_grid: truth.normal_grid.clone(),
         obstacle_surface: truth.obstacle_surface.clone(),
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RolloutFileError {
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    #[error("{path}: {frames} frames, a rollout starts from {needed}")]
+    TooShort {
+        path: PathBuf,
+        frames: usize,
+        needed: usize,
+    },
+    #[error("{0}")]
+    Memory(String),
+    #[error("rollout stopped: {reason}; the {frames} good frames before it are in {out}")]
+    BlewUp {
+        reason: String,
+        frames: usize,
+        out: PathBuf,
+    },
+}
+
+/// `harness rollout`: `model` rolled out from the first m + 1 frames of the scene file `truth`
+/// for `frames` frames in all (the scene's by default), written to `out` as a scene file.
+/// A blow-up is an error, after the good frames before it are written. Returns the frames
+/// written and the mean milliseconds a frame.
+pub fn rollout_to_file(
+    model: &LearnedSimulator,
+    truth: &Path,
+    out: &Path,
+    frames: Option<usize>,
+) -> Result<(usize, f64), RolloutFileError> {
+    let scene = Scene::read(truth)?;
+    let m = model.config.history;
+    if scene.header.frames <= m {
+        return Err(RolloutFileError::TooShort {
+            path: truth.into(),
+            frames: scene.header.frames,
+            needed: m + 1,
+        });
+    }
+    let statics = SceneStatics::of(&scene);
+    let initial: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
+    let start = History::from_frames(&initial);
+    crate::memory::check_inference(model, &statics, &start, None).map_err(RolloutFileError::Memory)?;
+    let frames = frames.unwrap_or(scene.header.frames);
+    let r = rollout(model, &statics, &initial, frames, Default::default());
+    rollout_scene(&scene, &r, &model.config.name).write(out)?;
+    let ms = 1e3 * r.step_seconds.iter().sum::<f64>() / r.step_seconds.len().max(1) as f64;
+    match &r.blow_up {
+        None => Ok((r.frames, ms)),
+        Some(b) => Err(RolloutFileError::BlewUp {
+            reason: b.to_string(),
+            frames: r.frames,
+            out: out.into(),
+        }),
     }
 }

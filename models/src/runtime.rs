@@ -2,7 +2,56 @@
 //! (oversubscribed cores made libtorch 10x slower here), and the device is named on the
 //! command line: `cpu`, `cuda`, `cuda:N`, or `auto` (the first GPU if there is one).
 
+use std::ffi::OsString;
+
 use tch::Device;
+
+/// Where and on how many threads a command computes: the `--device` and `--threads` flags of
+/// every command that runs a network, parsed and written back (for child commands) here.
+#[derive(clap::Args, Debug, Clone, PartialEq)]
+pub struct Compute {
+    /// cpu, cuda, cuda:N or auto
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    /// Threads for libtorch and graph building [default: one per core]
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+impl Default for Compute {
+    fn default() -> Compute {
+        Compute {
+            device: "cpu".into(),
+            threads: None,
+        }
+    }
+}
+
+impl Compute {
+    pub fn threads(&self) -> usize {
+        self.threads.unwrap_or_else(cores)
+    }
+
+    /// Sets the thread counts and resolves the device.
+    pub fn setup(&self) -> Result<Device, DeviceError> {
+        set_threads(self.threads());
+        parse_device(&self.device)
+    }
+
+    /// The flags that give a child command the same settings.
+    pub fn to_args(&self) -> Vec<OsString> {
+        let mut args: Vec<OsString> = vec!["--device".into(), self.device.clone().into()];
+        if let Some(t) = self.threads {
+            args.extend(["--threads".into(), t.to_string().into()]);
+        }
+        args
+    }
+}
+
+/// The machine's cores, the default for threads and worker processes.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
 
 pub fn set_threads(threads: usize) {
     let threads = threads.max(1);
@@ -11,22 +60,31 @@ pub fn set_threads(threads: usize) {
     let _ = rayon::ThreadPoolBuilder::new().num_threads(threads).build_global();
 }
 
-pub fn parse_device(name: &str) -> Result<Device, String> {
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DeviceError {
+    #[error("unknown device {0:?}: expected cpu, cuda, cuda:N or auto")]
+    Unknown(String),
+    #[error("device {name}: this machine has {available} CUDA devices visible to libtorch")]
+    Missing { name: String, available: usize },
+}
+
+pub fn parse_device(name: &str) -> Result<Device, DeviceError> {
     let device = match name {
         "cpu" => Device::Cpu,
         "auto" => Device::cuda_if_available(),
         "cuda" => Device::Cuda(0),
         other => match other.strip_prefix("cuda:").and_then(|n| n.parse::<usize>().ok()) {
             Some(n) => Device::Cuda(n),
-            None => return Err(format!("unknown device {other:?}: expected cpu, cuda, cuda:N or auto")),
+            None => return Err(DeviceError::Unknown(other.into())),
         },
     };
     if let Device::Cuda(n) = device {
         let available = tch::Cuda::device_count() as usize;
         if n >= available {
-            return Err(format!(
-                "device {name}: this machine has {available} CUDA devices visible to libtorch"
-            ));
+            return Err(DeviceError::Missing {
+                name: name.into(),
+                available,
+            });
         }
     }
     Ok(device)

@@ -7,7 +7,7 @@ use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
 use crate::checkpoint::{self, CheckpointError};
-use crate::config::{Architecture, ModelConfig, OBSTACLE_TYPE, ObstacleInput, TYPES};
+use crate::config::{GnsObstacles, ModelConfig, NetworkConfig, OBSTACLE_TYPE, ObstacleInput, TYPES};
 use crate::features::{History, Normaliser, SceneStatics, particle_features, wall_distances};
 use crate::ghost::GhostSelector;
 use crate::gns::{Gns, GnsGraph};
@@ -73,15 +73,15 @@ impl LearnedSimulator {
             Default::default(),
         );
         let input = config.feature_width() + config.type_embedding;
-        let network = match config.architecture {
-            Architecture::Hgn => Network::Hgn(Hgn::new(
+        let network = match config.network {
+            NetworkConfig::Hgn(h) => Network::Hgn(Hgn::new(
                 &root / "hgn",
                 input,
                 config.latent,
-                config.levels,
-                config.message_passing,
+                h.levels,
+                h.message_passing,
             )),
-            Architecture::Gns => Network::Gns(Gns::new(&root / "gns", input, config.latent, config.message_passing)),
+            NetworkConfig::Gns(g) => Network::Gns(Gns::new(&root / "gns", input, config.latent, g.message_passing)),
         };
         LearnedSimulator {
             config,
@@ -130,14 +130,14 @@ impl LearnedSimulator {
         let n = history.particles();
         let mut features = particle_features(c, &self.normaliser, statics, history);
         let mut types = statics.types.clone();
-        let graph = match c.architecture {
-            Architecture::Hgn => {
-                let grid = HierarchicalGrid::build(&history.positions, c.radius as f64, c.levels, origin);
+        let graph = match c.network {
+            NetworkConfig::Hgn(h) => {
+                let grid = HierarchicalGrid::build(&history.positions, c.radius as f64, h.levels, origin);
                 Graph::Hgn(HgnGraph::new(&grid, n, device))
             }
-            Architecture::Gns => {
+            NetworkConfig::Gns(g) => {
                 let mut nodes = history.positions.clone();
-                if c.obstacles == ObstacleInput::GhostParticles {
+                if let GnsObstacles::GhostParticles { range_radii } = g.obstacles {
                     let selector;
                     let ghosts = match ghosts {
                         Some(g) => g,
@@ -146,7 +146,7 @@ impl LearnedSimulator {
                             &selector
                         }
                     };
-                    let range = c.ghost_range_radii * c.radius;
+                    let range = range_radii * c.radius;
                     for i in ghosts.select(&statics.obstacle_surface, &history.positions, range) {
                         let p = statics.obstacle_surface[i as usize];
                         nodes.push(p);
@@ -177,7 +177,7 @@ impl LearnedSimulator {
     /// The ghost-particle bucketing of a scene, for models that use it: built once per scene
     /// and passed to `prepare` for every frame.
     pub fn ghost_selector(&self, statics: &SceneStatics) -> Option<GhostSelector> {
-        (self.config.obstacles == ObstacleInput::GhostParticles)
+        (self.config.obstacles() == ObstacleInput::GhostParticles)
             .then(|| GhostSelector::new(&statics.obstacle_surface, self.config.radius as f64))
     }
 

@@ -17,6 +17,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use dataset::config_file::ConfigFile;
+use generator::pool::DatasetArgs;
+use models::runtime::Compute;
+use models::train::TrainArgs;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -176,38 +179,32 @@ impl Study {
     }
 
     fn generate(&self, config: &Path) -> Result<PathBuf> {
-        let name = derive::dataset_name(config)?;
+        let name = dataset::config::DatasetConfig::load(config)?.0.name;
         let out = self.opts.data_root.join(&name);
-        let jobs = self.opts.jobs.to_string();
-        self.harness(vec![
-            "dataset".into(),
-            "--config".into(),
-            config.into(),
-            "--out".into(),
-            out.clone().into(),
-            "--jobs".into(),
-            jobs.into(),
-        ])?;
+        let args = DatasetArgs {
+            config: config.to_path_buf(),
+            out: Some(out.clone()),
+            jobs: Some(self.opts.jobs),
+            shard: None,
+        };
+        self.harness(args.to_args())?;
         dataset::Manifest::read(&out).with_context(|| format!("{name} was generated, yet"))?;
         Ok(out)
     }
 
     fn train(&self, model: &Path, budget: &Path, dataset: &Path, out: &Path) -> Result<()> {
-        self.harness(vec![
-            "train".into(),
-            "--config".into(),
-            model.into(),
-            "--budget".into(),
-            budget.into(),
-            "--dataset".into(),
-            dataset.into(),
-            "--out".into(),
-            out.into(),
-            "--threads".into(),
-            self.opts.threads.to_string().into(),
-            "--device".into(),
-            self.opts.device_arg.clone().into(),
-        ])
+        let args = TrainArgs {
+            config: model.to_path_buf(),
+            budget: budget.to_path_buf(),
+            dataset: dataset.to_path_buf(),
+            out: Some(out.to_path_buf()),
+            compute: Compute {
+                device: self.opts.device_arg.clone(),
+                threads: Some(self.opts.threads),
+            },
+            stop_after: None,
+        };
+        self.harness(args.to_args())
     }
 
     fn dataset_dir(&self, kind: DatasetKind) -> Result<PathBuf> {

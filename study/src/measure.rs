@@ -8,14 +8,15 @@ use dataset::config_file::ConfigFile;
 use dataset::{Manifest, Scene, Split, triples};
 use models::metrics::{EvalScene, mean, mean_squared_error};
 use models::rollout::{BlowUpLimits, rollout, rollout_scene};
-use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, ObstacleInput};
+use models::{Architecture, LearnedSimulator, ModelConfig, NetworkConfig, Normaliser, ObstacleInput};
 use serde::{Deserialize, Serialize};
 
-use crate::derive::{self, derived, get_int, set, validation_only};
+use crate::derive::{self, validation_only};
 use crate::{DatasetKind, Study, TrainedRun};
+use dataset::config::DatasetConfig;
 use eval::accuracy::{Accuracy, AccuracyOptions, accuracy};
 use eval::bench_models::{self, ModelsBench};
-use eval::scaling::{self, cloud, time_point};
+use eval::scaling::{self, Axis, cloud, time_point};
 use eval::stability::{self, Outcome};
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -50,11 +51,28 @@ pub struct SolverRecord {
     pub scenes: Vec<SolverScene>,
 }
 
+/// Which kind of simulator a sweep point is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Family {
+    Learned,
+    Mpm,
+}
+
+impl Family {
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Learned => "learned",
+            Family::Mpm => "mpm",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SweepPoint {
     pub name: String,
     /// "learned" or "mpm".
-    pub family: String,
+    pub family: Family,
     pub settings: String,
     pub ms_per_frame: Option<f64>,
     /// Position MSE against the reference MPM over the same frames.
@@ -189,11 +207,11 @@ impl Study {
         let plan = &self.cfg.solver;
         let record = self.stage("solver", || {
             let base = &self.cfg.datasets.obstacles;
-            let groups = derive::read_table(base).map(|t| get_int(&t, "scene.groups").unwrap_or(4))?;
-            let name = format!("{}-{}x-groups", derive::dataset_name(base)?, plan.groups_factor);
-            let config = derived(base, &self.dir.join("configs"), &name, |t| {
-                validation_only(t, plan.scenes, plan.frames);
-                set(t, "scene.groups", groups * plan.groups_factor as i64);
+            let (base_config, _) = DatasetConfig::load(base)?;
+            let name = format!("{}-{}x-groups", base_config.name, plan.groups_factor);
+            let config = derive::dataset(base, &self.dir.join("configs"), &name, |c| {
+                validation_only(c, plan.scenes, plan.frames);
+                c.scene.groups *= plan.groups_factor;
             })?;
             let data = self.generate(&config)?;
             let run = self.main_run(runs);
@@ -256,7 +274,7 @@ impl Study {
             let blown = a.scenes.iter().filter(|s| s.blow_up.is_some()).count();
             Ok(SweepPoint {
                 name: name.into(),
-                family: "learned".into(),
+                family: Family::Learned,
                 settings,
                 ms_per_frame: Some(mean(&a.scenes.iter().map(|s| s.ms_per_frame).collect::<Vec<_>>())),
                 rollout_mse: Some(mean(&a.scenes.iter().map(|s| s.rollout_mse).collect::<Vec<_>>())),
@@ -270,12 +288,12 @@ impl Study {
                 }),
             })
         };
-        let describe = |c: &ModelConfig| format!("M={} L={} width={}", c.message_passing, c.levels, c.latent);
+        let describe = ModelConfig::shape;
         let mut points = Vec::new();
         // The trained HGNs first, on the same frames. (GNS is left out: at seconds a frame its
         // rollouts over the sweep's frames would cost more than the rest of the study; its time
         // and memory are in the timing stage.)
-        let is_hgn = |r: &TrainedRun| ModelConfig::load(&r.config).is_ok_and(|c| c.architecture == Architecture::Hgn);
+        let is_hgn = |r: &TrainedRun| ModelConfig::load(&r.config).is_ok_and(|c| c.architecture() == Architecture::Hgn);
         for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind && is_hgn(r)) {
             points.push(self.stage(&format!("sweep-trained-{}", run.model), || {
                 let model = load_run(run, self.opts.device)?;
@@ -289,16 +307,23 @@ impl Study {
         let base_config = &main.config;
         for v in &plan.variants {
             points.push(self.stage(&format!("sweep-{}", v.name), || {
-                let config = derived(base_config, &self.dir.join("configs"), &v.name, |t| {
+                let config = derive::model(base_config, &self.dir.join("configs"), &v.name, |c| {
                     if let Some(x) = v.message_passing {
-                        set(t, "message_passing", x as i64);
+                        c.set_message_passing(x);
                     }
                     if let Some(x) = v.levels {
-                        set(t, "levels", x as i64);
+                        match &mut c.network {
+                            NetworkConfig::Hgn(h) => h.levels = x,
+                            NetworkConfig::Gns(_) => anyhow::bail!(
+                                "sweep variant {}: levels is an HGN setting, and the main model is a GNS",
+                                v.name
+                            ),
+                        }
                     }
                     if let Some(x) = v.latent {
-                        set(t, "latent", x);
+                        c.latent = x;
                     }
+                    Ok(())
                 })?;
                 let run_dir = self.dir.join("runs").join("sweep").join(&v.name);
                 self.train(&config, &plan.budget, &main.dataset_dir, &run_dir)?;
@@ -313,7 +338,8 @@ impl Study {
             })?);
         }
         let base = &self.cfg.datasets.obstacles;
-        let base_name = derive::dataset_name(base)?;
+        let (base_config, _) = DatasetConfig::load(base)?;
+        let base_name = &base_config.name;
         let ref_manifest = Manifest::read(&reference)?;
         points.push(self.stage("sweep-mpm-reference", || {
             let cpu: Vec<f64> = ref_manifest
@@ -327,13 +353,8 @@ impl Study {
                 .collect();
             Ok(SweepPoint {
                 name: "mpm (reference)".into(),
-                family: "mpm".into(),
-                settings: derive::read_table(base)
-                    .ok()
-                    .and_then(|t| derive::lookup(&t, "solver.cfl")?.as_float())
-                    .map_or("the dataset's solver settings (default cfl)".into(), |c| {
-                        format!("cfl {c} (the dataset's)")
-                    }),
+                family: Family::Mpm,
+                settings: format!("cfl {} (the dataset's)", base_config.solver.cfl),
                 ms_per_frame: (!cpu.is_empty()).then(|| 1e3 * mean(&cpu)),
                 // (The reference scenes' own solver time, from their files.)
                 rollout_mse: Some(0.0),
@@ -345,14 +366,14 @@ impl Study {
         for v in &plan.mpm {
             points.push(self.stage(&format!("sweep-mpm-{}", v.name), || {
                 let name = format!("{base_name}-mpm-{}", v.name);
-                let config = derived(base, &self.dir.join("configs"), &name, |t| {
-                    validation_only(t, plan.scenes as u32, plan.rollout_frames);
-                    set(t, "solver.cfl", v.cfl as f64);
+                let config = derive::dataset(base, &self.dir.join("configs"), &name, |c| {
+                    validation_only(c, plan.scenes as u32, plan.rollout_frames);
+                    c.solver.cfl = v.cfl;
                 })?;
                 let settings = format!("cfl {}", v.cfl);
                 let point = |ms, mse, note| SweepPoint {
                     name: v.name.clone(),
-                    family: "mpm".into(),
+                    family: Family::Mpm,
                     settings: settings.clone(),
                     ms_per_frame: ms,
                     rollout_mse: mse,
@@ -410,7 +431,7 @@ impl Study {
                 .filter(|r| {
                     r.dataset_kind == main.dataset_kind
                         && r.model != main.model
-                        && ModelConfig::load(&r.config).is_ok_and(|c| c.architecture == Architecture::Gns)
+                        && ModelConfig::load(&r.config).is_ok_and(|c| c.architecture() == Architecture::Gns)
                 })
                 .take(1),
         );
@@ -428,7 +449,7 @@ impl Study {
                         &statics,
                         &frames,
                         plan.frames,
-                        ("particles", n as f64),
+                        (Axis::Particles, n as f64),
                         predicted,
                         plan.max_seconds_per_frame,
                     );
@@ -451,7 +472,7 @@ impl Study {
                         &statics,
                         &frames,
                         plan.frames,
-                        ("extent", e as f64),
+                        (Axis::Extent, e as f64),
                         None,
                         plan.max_seconds_per_frame,
                     );
@@ -471,17 +492,17 @@ impl Study {
             .timing
             .models
             .iter()
-            .find(|p| ModelConfig::load(p).is_ok_and(|c| c.obstacles == ObstacleInput::GhostParticles))
+            .find(|p| ModelConfig::load(p).is_ok_and(|c| c.obstacles() == ObstacleInput::GhostParticles))
             .cloned();
         let base = &self.cfg.datasets.obstacles;
-        let base_name = derive::dataset_name(base)?;
+        let base_name = DatasetConfig::load(base)?.0.name;
         for &k in &plan.obstacles {
             points.extend(self.stage(&format!("scaling-obstacles-{k}"), || {
                 let m = main_history(runs);
                 let name = format!("{base_name}-{k}-obstacles");
-                let config = derived(base, &self.dir.join("configs"), &name, |t| {
-                    validation_only(t, 1, m + 2);
-                    set(t, "scene.obstacles", k as i64);
+                let config = derive::dataset(base, &self.dir.join("configs"), &name, |c| {
+                    validation_only(c, 1, m + 2);
+                    c.scene.obstacles = k;
                 })?;
                 let data = self.generate(&config)?;
                 let manifest = Manifest::read(&data)?;
@@ -499,7 +520,7 @@ impl Study {
                     ));
                 }
                 for model in &models {
-                    let frames_timed = if model.config.obstacles == ObstacleInput::GhostParticles {
+                    let frames_timed = if model.config.obstacles() == ObstacleInput::GhostParticles {
                         1
                     } else {
                         plan.frames
@@ -509,7 +530,7 @@ impl Study {
                         &s.statics,
                         &frames,
                         frames_timed,
-                        ("obstacles", k as f64),
+                        (Axis::Obstacles, k as f64),
                         None,
                         plan.max_seconds_per_frame,
                     );

@@ -10,10 +10,10 @@ use serde::de::DeserializeOwned;
 
 use crate::TrainedRun;
 use crate::figures::{self, LinePlot, Panel, Render, Series, Style};
-use crate::measure::{AccuracyRecord, SolverRecord, SweepPoint};
+use crate::measure::{AccuracyRecord, Family, SolverRecord, SweepPoint};
 use eval::accuracy::HORIZONS;
 use eval::bench_models::ModelsBench;
-use eval::scaling::{Point, log_log_slope};
+use eval::scaling::{Axis, Point, log_log_slope};
 use eval::stability::Outcome;
 use tables::{self, Cell, TableBuilder};
 
@@ -68,29 +68,17 @@ impl Writer {
 
 /// Rows of a run's log.csv: (step, one_step_train, one_step_valid, rollout_train, rollout_valid).
 fn curves(run: &TrainedRun) -> Vec<[f64; 5]> {
-    let Ok(text) = std::fs::read_to_string(run.run_dir.join("log.csv")) else {
-        return Vec::new();
-    };
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name);
-    let cols = [
-        "step",
-        "one_step_train",
-        "one_step_valid",
-        "rollout_train",
-        "rollout_valid",
-    ]
-    .map(col);
-    lines
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            let v = cols.map(|c| {
-                c.and_then(|c| f.get(c))
-                    .and_then(|s| s.parse::<f64>().ok())
-                    .unwrap_or(f64::NAN)
-            });
-            v[0].is_finite().then_some(v)
+    models::train::RunDir::read_log(&run.run_dir)
+        .unwrap_or_default()
+        .into_iter()
+        .map(|r| {
+            [
+                r.step as f64,
+                r.one_step_train,
+                r.one_step_valid,
+                r.rollout_train,
+                r.rollout_valid,
+            ]
         })
         .collect()
 }
@@ -493,7 +481,7 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
     for (p, &f) in points.iter().zip(&front) {
         t.row(vec![
             p.name.clone().into(),
-            p.family.clone().into(),
+            p.family.name().into(),
             p.settings.clone().into(),
             p.ms_per_frame.into(),
             p.rollout_mse.into(),
@@ -504,7 +492,7 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
         ]);
     }
     w.table(t, "sweep")?;
-    let series_of = |family: &str, on_front: bool| -> Series {
+    let series_of = |family: Family, on_front: bool| -> Series {
         let chosen: Vec<(&SweepPoint, (f64, f64))> = points
             .iter()
             .zip(&xy)
@@ -513,7 +501,7 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
             .map(|((p, &q), _)| (p, q))
             .collect();
         Series {
-            label: format!("{family}{}", if on_front { ", on the front" } else { "" }),
+            label: format!("{}{}", family.name(), if on_front { ", on the front" } else { "" }),
             points: chosen.iter().map(|c| c.1).collect(),
             style: Style::Points,
             names: chosen.iter().map(|c| format!("  {}", c.0.name)).collect(),
@@ -533,10 +521,10 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
         log_x: true,
         log_y: true,
         series: vec![
-            series_of("learned", true),
-            series_of("learned", false),
-            series_of("mpm", true),
-            series_of("mpm", false),
+            series_of(Family::Learned, true),
+            series_of(Family::Learned, false),
+            series_of(Family::Mpm, true),
+            series_of(Family::Mpm, false),
             Series {
                 label: "Pareto front".into(),
                 points: front_line,
@@ -570,7 +558,7 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
     for p in &points {
         t.row(vec![
             p.model.clone().into(),
-            p.axis.clone().into(),
+            p.axis.name().into(),
             p.x.into(),
             p.particles.into(),
             p.nodes.into(),
@@ -585,13 +573,14 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
     model_names.sort();
     model_names.dedup();
     for (axis, x_label, log_x) in [
-        ("particles", "particles", true),
-        ("extent", "domain side (particles fixed)", true),
-        ("obstacles", "obstacles in the scene", false),
+        (Axis::Particles, "particles", true),
+        (Axis::Extent, "domain side (particles fixed)", true),
+        (Axis::Obstacles, "obstacles in the scene", false),
     ] {
         let mut time = Vec::new();
         let mut memory = Vec::new();
         let mut slopes = Vec::new();
+        let axis_name = axis.name();
         for m in &model_names {
             let of: Vec<&Point> = points.iter().filter(|p| &p.model == m && p.axis == axis).collect();
             if of.is_empty() {
@@ -599,9 +588,13 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
             }
             let tp: Vec<(f64, f64)> = of.iter().filter_map(|p| Some((p.x, p.ms_per_frame?))).collect();
             let mp: Vec<(f64, f64)> = of.iter().filter_map(|p| Some((p.x, p.peak_mib?))).collect();
-            let slope = if axis == "obstacles" { None } else { log_log_slope(&tp) };
+            let slope = if axis == Axis::Obstacles {
+                None
+            } else {
+                log_log_slope(&tp)
+            };
             if let Some(s) = slope {
-                slopes.push(format!("{m}: time ~ {axis}^{s:.2}"));
+                slopes.push(format!("{m}: time ~ {axis_name}^{s:.2}"));
             }
             let label = match slope {
                 Some(s) => format!("{m} (slope {s:.2})"),
@@ -624,10 +617,14 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
             continue;
         }
         if !slopes.is_empty() {
-            let _ = writeln!(w.md, "Fitted log-log slopes against {axis}: {}.\n", slopes.join("; "));
+            let _ = writeln!(
+                w.md,
+                "Fitted log-log slopes against {axis_name}: {}.\n",
+                slopes.join("; ")
+            );
         }
         let plot = LinePlot {
-            title: format!("inference time against {axis}"),
+            title: format!("inference time against {axis_name}"),
             x_label: x_label.into(),
             y_label: "ms per frame".into(),
             log_x,
@@ -636,11 +633,11 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
         };
         w.figure(
             &plot,
-            &format!("scaling-{axis}-time"),
-            &format!("inference ms per frame against {axis}"),
+            &format!("scaling-{axis_name}-time"),
+            &format!("inference ms per frame against {axis_name}"),
         )?;
         let plot = LinePlot {
-            title: format!("inference peak memory against {axis}"),
+            title: format!("inference peak memory against {axis_name}"),
             x_label: x_label.into(),
             y_label: "peak MiB above baseline".into(),
             log_x,
@@ -649,8 +646,8 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
         };
         w.figure(
             &plot,
-            &format!("scaling-{axis}-memory"),
-            &format!("inference peak memory against {axis}"),
+            &format!("scaling-{axis_name}-memory"),
+            &format!("inference peak memory against {axis_name}"),
         )?;
     }
     Ok(())
@@ -768,7 +765,26 @@ mod tests {
         std::fs::create_dir_all(&stages).unwrap();
         let run_dir = dir.join("runs").join("tiny");
         std::fs::create_dir_all(run_dir.join("last")).unwrap();
-        std::fs::write(run_dir.join("log.csv"), "step,one_step_train,one_step_valid,rollout_train,rollout_valid\n10,2.0,3.0,0.1,0.2\n20,1.5,2.5,0.08,0.15\n").unwrap();
+        let row = |step, one_step_train, one_step_valid, rollout_train, rollout_valid| models::train::LogRow {
+            step,
+            learning_rate: 1e-4,
+            train_loss: 1.0,
+            one_step_train,
+            one_step_valid,
+            rollout_train,
+            rollout_valid,
+            rollout_blow_ups: 0,
+            elapsed_s: 1.0,
+            steps_per_s: 10.0,
+        };
+        let log = [row(10, 2.0, 3.0, 0.1, 0.2), row(20, 1.5, 2.5, 0.08, 0.15)]
+            .map(|r| r.to_line())
+            .join("\n");
+        std::fs::write(
+            run_dir.join("log.csv"),
+            format!("{}\n{log}\n", models::train::LogRow::HEADER),
+        )
+        .unwrap();
         let baselines = models::baselines::EvalBaselines {
             constant_velocity: models::baselines::TrainValid { train: 4.0, valid: 5.0 },
             mean_acceleration: models::baselines::TrainValid { train: 4.0, valid: 5.0 },

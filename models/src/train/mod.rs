@@ -8,6 +8,7 @@
 //! one that never stopped, and ends with the same weights.
 
 pub mod adam;
+mod args;
 pub mod run_dir;
 
 use std::collections::VecDeque;
@@ -23,7 +24,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::baselines::{EvalBaselines, MeanAcceleration};
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT};
-use crate::config::{Architecture, FrameSampling, ModelConfig, ObstacleInput, TrainConfig};
+use crate::config::{Architecture, FrameSampling, ModelConfig, TrainConfig};
 use crate::features::{History, Normaliser, SceneStatics};
 use crate::ghost::GhostSelector;
 use crate::memory::{self, MemoryEstimate};
@@ -31,7 +32,8 @@ use crate::metrics::{EvalScene, one_step_mse, rollout_mse, true_accelerations};
 use crate::rollout::{BlowUpLimits, rollout};
 use crate::simulator::LearnedSimulator;
 use adam::Adam;
-pub use run_dir::{RunDir, RunDirError, RunStamp, TrainState};
+pub use args::TrainArgs;
+pub use run_dir::{LogRow, RunDir, RunDirError, RunStamp, TrainState};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
@@ -84,11 +86,12 @@ static HANDLER: std::sync::Once = std::sync::Once::new();
 
 /// The config a dataset calls for: a set without obstacles gets no obstacle inputs ("model only
 /// what a scene requires").
-pub fn fit_to_dataset(mut model: ModelConfig, manifest: &Manifest) -> ModelConfig {
-    if !manifest.with_obstacles {
-        model.obstacles = ObstacleInput::None;
+pub fn fit_to_dataset(model: ModelConfig, manifest: &Manifest) -> ModelConfig {
+    if manifest.with_obstacles {
+        model
+    } else {
+        model.without_obstacles()
     }
-    model
 }
 
 pub fn train(
@@ -248,17 +251,18 @@ pub fn train(
             } else {
                 f64::NAN
             };
-            let row = format!(
-                "{step},{:.6e},{train_loss:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.1},{:.3}",
-                budget.learning_rate_at(step),
-                e.one_step_train,
-                e.one_step_valid,
-                e.rollout_train,
-                e.rollout_valid,
-                e.blow_ups,
-                state.train_seconds,
-                step as f64 / state.train_seconds.max(1e-9),
-            );
+            let row = LogRow {
+                step,
+                learning_rate: budget.learning_rate_at(step),
+                train_loss,
+                one_step_train: e.one_step_train,
+                one_step_valid: e.one_step_valid,
+                rollout_train: e.rollout_train,
+                rollout_valid: e.rollout_valid,
+                rollout_blow_ups: e.blow_ups,
+                elapsed_s: state.train_seconds,
+                steps_per_s: step as f64 / state.train_seconds.max(1e-9),
+            };
             run.append_log(&row)?;
             let line = format!(
                 "step {step}: loss {train_loss:.3e}, one-step train {:.3e} valid {:.3e} ({:.2}x the better baseline), rollout \
@@ -485,7 +489,7 @@ fn accumulate(
 
 /// HGN's grid jitter radius (its R); GNS has no grid to jitter.
 fn jitter_radius(c: &ModelConfig) -> Option<f64> {
-    match c.architecture {
+    match c.architecture() {
         Architecture::Hgn => Some(c.radius as f64),
         Architecture::Gns => None,
     }
@@ -769,7 +773,7 @@ fn check_memory(
             nodes: estimate.nodes,
             edges: estimate.edges,
             measured: estimate.measured.len(),
-            hint: if model.config.architecture == Architecture::Gns && !budget.checkpoint_activations {
+            hint: if model.config.architecture() == Architecture::Gns && !budget.checkpoint_activations {
                 " (checkpoint_activations = true in the budget keeps only each interaction step's inputs)".into()
             } else {
                 String::new()

@@ -17,7 +17,64 @@ use serde::{Deserialize, Serialize};
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta};
 use crate::config::{ModelConfig, TrainConfig};
 
-pub const LOG_HEADER: &str = "step,learning_rate,train_loss,one_step_train,one_step_valid,rollout_train,rollout_valid,rollout_blow_ups,elapsed_s,steps_per_s";
+/// One row of `log.csv`, an evaluation during training: written, parsed and trimmed only
+/// through this type, so the file's columns are named once (`HEADER`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogRow {
+    pub step: u64,
+    pub learning_rate: f64,
+    /// Mean training loss since the last row.
+    pub train_loss: f64,
+    pub one_step_train: f64,
+    pub one_step_valid: f64,
+    pub rollout_train: f64,
+    pub rollout_valid: f64,
+    pub rollout_blow_ups: usize,
+    /// Training seconds so far (all sessions).
+    pub elapsed_s: f64,
+    pub steps_per_s: f64,
+}
+
+impl LogRow {
+    pub const HEADER: &str = "step,learning_rate,train_loss,one_step_train,one_step_valid,rollout_train,rollout_valid,rollout_blow_ups,elapsed_s,steps_per_s";
+
+    pub fn to_line(&self) -> String {
+        format!(
+            "{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.1},{:.3}",
+            self.step,
+            self.learning_rate,
+            self.train_loss,
+            self.one_step_train,
+            self.one_step_valid,
+            self.rollout_train,
+            self.rollout_valid,
+            self.rollout_blow_ups,
+            self.elapsed_s,
+            self.steps_per_s
+        )
+    }
+
+    /// A line of `HEADER`'s columns; `None` for anything else (a torn last line after a kill).
+    pub fn parse(line: &str) -> Option<LogRow> {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != Self::HEADER.split(',').count() {
+            return None;
+        }
+        let x = |k: usize| f[k].parse::<f64>().ok();
+        Some(LogRow {
+            step: f[0].parse().ok()?,
+            learning_rate: x(1)?,
+            train_loss: x(2)?,
+            one_step_train: x(3)?,
+            one_step_valid: x(4)?,
+            rollout_train: x(5)?,
+            rollout_valid: x(6)?,
+            rollout_blow_ups: f[7].parse().ok()?,
+            elapsed_s: x(8)?,
+            steps_per_s: x(9)?,
+        })
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -174,16 +231,12 @@ impl RunDir {
     pub fn trim_log(&self, step: u64) -> Result<(), RunDirError> {
         let path = self.log_path();
         if !path.exists() {
-            return write_atomic(&path, &format!("{LOG_HEADER}\n"));
+            return write_atomic(&path, &format!("{}\n", LogRow::HEADER));
         }
-        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-        let mut kept = format!("{LOG_HEADER}\n");
-        for line in text.lines().skip(1) {
-            let row_step: Option<u64> = line.split(',').next().and_then(|s| s.parse().ok());
-            if row_step.is_some_and(|s| s <= step) {
-                kept += line;
-                kept.push('\n');
-            }
+        let mut kept = format!("{}\n", LogRow::HEADER);
+        for row in Self::read_log(&self.root)?.into_iter().filter(|r| r.step <= step) {
+            kept += &row.to_line();
+            kept.push('\n');
         }
         write_atomic(&path, &kept)
     }
@@ -201,7 +254,17 @@ impl RunDir {
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("baselines.json")).ok()?).ok()
     }
 
-    pub fn append_log(&self, row: &str) -> Result<(), RunDirError> {
+    /// The rows of a run folder's `log.csv` (none if it has no log yet).
+    pub fn read_log(run_dir: &Path) -> Result<Vec<LogRow>, RunDirError> {
+        let path = run_dir.join("log.csv");
+        match std::fs::read_to_string(&path) {
+            Ok(text) => Ok(text.lines().skip(1).filter_map(LogRow::parse).collect()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+            Err(e) => Err(io(&path)(e)),
+        }
+    }
+
+    pub fn append_log(&self, row: &LogRow) -> Result<(), RunDirError> {
         use std::io::Write;
         let path = self.log_path();
         let mut f = std::fs::OpenOptions::new()
@@ -209,11 +272,47 @@ impl RunDir {
             .create(true)
             .open(&path)
             .map_err(io(&path))?;
-        writeln!(f, "{row}").map_err(io(&path))?;
+        writeln!(f, "{}", row.to_line()).map_err(io(&path))?;
         f.sync_data().map_err(io(&path))
     }
 }
 
 fn write_atomic(path: &Path, text: &str) -> Result<(), RunDirError> {
     dataset::atomic::replace_with(path, |tmp| std::fs::write(tmp, text).map_err(io(tmp)), |p, e| io(p)(e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_log_row_reads_back_and_a_torn_line_is_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = RunDir {
+            root: dir.path().to_path_buf(),
+        };
+        run.trim_log(0).unwrap();
+        let row = |step| LogRow {
+            step,
+            learning_rate: 1e-4,
+            train_loss: 0.5,
+            one_step_train: 2.25,
+            one_step_valid: 3.5,
+            rollout_train: 0.125,
+            rollout_valid: 0.25,
+            rollout_blow_ups: 1,
+            elapsed_s: 12.5,
+            steps_per_s: 2.0,
+        };
+        run.append_log(&row(10)).unwrap();
+        run.append_log(&row(20)).unwrap();
+        // A kill in the middle of a write leaves half a line.
+        let path = run.log_path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::write(&path, format!("{text}30,1.0e-4,0.5")).unwrap();
+        assert_eq!(RunDir::read_log(dir.path()).unwrap(), [row(10), row(20)]);
+        run.trim_log(10).unwrap();
+        assert_eq!(RunDir::read_log(dir.path()).unwrap(), [row(10)]);
+        assert!(std::fs::read_to_string(&path).unwrap().starts_with(LogRow::HEADER));
+    }
 }

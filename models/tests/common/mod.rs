@@ -2,7 +2,7 @@
 
 #![allow(dead_code)]
 
-use models::{Architecture, ModelConfig, ObstacleInput, TrainConfig};
+use models::{Architecture, GnsConfig, GnsObstacles, HgnConfig, ModelConfig, NetworkConfig, TrainConfig};
 
 pub use dataset::synthetic::damped_fall_scene;
 
@@ -13,16 +13,22 @@ pub fn damped_fall_dataset(dir: &std::path::Path, train: u32, valid: u32, partic
 pub fn small_model(architecture: Architecture) -> ModelConfig {
     ModelConfig {
         name: format!("small-{architecture:?}").to_lowercase(),
-        architecture,
+        network: match architecture {
+            Architecture::Hgn => NetworkConfig::Hgn(HgnConfig {
+                levels: 3,
+                message_passing: 2,
+                normals: false,
+            }),
+            Architecture::Gns => NetworkConfig::Gns(GnsConfig {
+                message_passing: 2,
+                obstacles: GnsObstacles::None,
+            }),
+        },
         latent: 32,
-        levels: 3,
-        message_passing: 2,
-        obstacles: ObstacleInput::None,
         type_embedding: 4,
         history: 3,
         radius: 0.05,
         wall_clamp_radii: 8.0,
-        ghost_range_radii: 10.0,
     }
 }
 

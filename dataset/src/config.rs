@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use dataset::config_file::{self, ConfigError, ConfigFile};
-use dataset::{Material, MaterialParams, Split};
+use crate::config_file::{self, ConfigError, ConfigFile};
+use crate::{Material, MaterialParams, Split};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

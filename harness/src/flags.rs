@@ -1,0 +1,296 @@
+//! The command line's flags, and nothing else: each command's flags as a type. Those of the
+//! commands hgbench runs as child processes (`dataset`, `dataset-worker`, `train`,
+//! `bench-probe`) are defined beside the code that writes them back (`DatasetArgs`, ...), so
+//! a flag renamed here cannot leave the study calling the old one.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+use eval::probe::ProbeArgs;
+use generator::pool::{DatasetArgs, WorkerArgs};
+use models::runtime::Compute;
+use models::train::TrainArgs;
+
+/// hgbench: learned 3D multi-material MPM, from dataset to benchmark.
+#[derive(Parser)]
+#[command(version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Generate a dataset: random obstacle scenes simulated with Taichi MLS-MPM, to HDF5.
+    /// Resumable: rerun the same command after an interruption.
+    #[command(name = DatasetArgs::SUBCOMMAND)]
+    Dataset(DatasetArgs),
+    /// (internal) One dataset worker process, driven over stdin/stdout by `dataset`.
+    #[command(name = WorkerArgs::SUBCOMMAND, hide = true)]
+    DatasetWorker(WorkerArgs),
+    /// Export a dataset to another tool's layout (lagrangebench), or one scene or rollout file
+    /// as a VTK time series that ParaView opens (vtk).
+    Export(ExportArgs),
+    /// Print what a scene file holds.
+    Inspect { scene: PathBuf },
+    /// Compare a trained model's training loss with its evaluation on the same frames: the
+    /// one-step error, then the loss without noise or jitter, with HGN's grid jitter, with the
+    /// budget's input noise, and with both (CSV on stdout, means on stderr).
+    LossGap(LossGapArgs),
+    /// Train a learned simulator (HGN, HGN-small, GNS) on a dataset. Resumable: rerun the same
+    /// command after an interruption (Ctrl-C saves a checkpoint first).
+    #[command(name = TrainArgs::SUBCOMMAND)]
+    Train(TrainArgs),
+    /// Roll a trained model out on a scene (the paper's Algorithm 1), to a scene file.
+    Rollout(RolloutArgs),
+    /// Accuracy of a trained model on a split: one-step and rollout MSE, MSE at horizons 1-100,
+    /// Sinkhorn divergence, kinetic-energy error, and whether each rollout survived.
+    Evaluate(EvaluateArgs),
+    /// (internal) Time one model on one dataset, for `bench models`.
+    #[command(name = ProbeArgs::SUBCOMMAND, hide = true)]
+    BenchProbe(ProbeArgs),
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        which: Bench,
+    },
+}
+
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    /// Dataset folder (with manifest.json), for lagrangebench
+    #[arg(long, required_if_eq("format", "lagrangebench"))]
+    pub dataset: Option<PathBuf>,
+    /// Scene or rollout file, for vtk
+    #[arg(long, required_if_eq("format", "vtk"))]
+    pub scene: Option<PathBuf>,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, value_enum, default_value = "lagrangebench")]
+    pub format: ExportFormat,
+    /// vtk: every N-th frame
+    #[arg(long, default_value_t = 1)]
+    pub every: usize,
+}
+
+#[derive(clap::Args)]
+pub struct LossGapArgs {
+    /// Checkpoint folder (a run's best/ or last/)
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Dataset folder (with manifest.json)
+    #[arg(long, default_value = "data/quick")]
+    pub dataset: PathBuf,
+    /// Training budget whose noise to apply
+    #[arg(long, default_value = "configs/train/bench-quick.toml")]
+    pub budget: PathBuf,
+    /// The first N training scenes
+    #[arg(long, default_value_t = 2)]
+    pub scenes: usize,
+    /// Every N-th frame
+    #[arg(long, default_value_t = 10)]
+    pub stride: usize,
+}
+
+#[derive(clap::Args)]
+pub struct RolloutArgs {
+    /// Checkpoint folder (e.g. results/runs/quick/hgn/best) or stem of model.{json,safetensors}
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Ground-truth scene: its first m + 1 frames start the rollout
+    #[arg(long)]
+    pub scene: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frames in all [default: the scene's]
+    #[arg(long)]
+    pub frames: Option<usize>,
+    #[command(flatten)]
+    pub compute: Compute,
+}
+
+#[derive(clap::Args)]
+pub struct EvaluateArgs {
+    /// Checkpoint folder (e.g. results/runs/quick/hgn/best) or stem of model.{json,safetensors}
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    #[arg(long, default_value = "data/quick")]
+    pub dataset: PathBuf,
+    #[arg(long, value_enum, default_value = "valid")]
+    pub split: SplitArg,
+    /// At most this many scenes
+    #[arg(long, default_value_t = 5)]
+    pub scenes: usize,
+    /// One-step MSE over every N-th frame
+    #[arg(long, default_value_t = 1)]
+    pub frame_stride: usize,
+    /// Where the JSON and markdown go [default: beside the checkpoint]
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub compute: Compute,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum SplitArg {
+    Train,
+    Valid,
+    Test,
+}
+
+impl SplitArg {
+    pub fn split(self) -> dataset::Split {
+        match self {
+            SplitArg::Train => dataset::Split::Train,
+            SplitArg::Valid => dataset::Split::Valid,
+            SplitArg::Test => dataset::Split::Test,
+        }
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum ExportFormat {
+    Lagrangebench,
+    Vtk,
+}
+
+#[derive(Subcommand)]
+pub enum Bench {
+    /// The whole study from a bench config: datasets, training, accuracy, timing, the solver
+    /// comparison, the speed/accuracy sweep, scaling, stability, then results/<name>/REPORT.md.
+    /// Resumable: rerun the same command after an interruption.
+    Run {
+        #[arg(long, default_value = "configs/bench/quick.toml")]
+        config: PathBuf,
+        /// Results root: the study writes <results>/<config name>/
+        #[arg(long, default_value = "results")]
+        results: PathBuf,
+        /// Datasets root: each dataset goes to <data>/<dataset name>/
+        #[arg(long, default_value = "data")]
+        data: PathBuf,
+        /// Dataset worker processes [default: one per core]
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[command(flatten)]
+        compute: Compute,
+    },
+    /// Redraw a study's figures and REPORT.md from its saved stage results (no recomputing).
+    Figures {
+        /// The study's folder, e.g. results/quick
+        #[arg(long, default_value = "results/quick")]
+        results: PathBuf,
+    },
+    /// MPM CPU seconds per frame (one worker) at ~3.6k particles and at 10x the groups.
+    Generator {
+        #[arg(long, default_value = "configs/dataset/paper.toml")]
+        config: PathBuf,
+        #[arg(long, default_value_t = 2)]
+        scenes: usize,
+        #[arg(long, default_value_t = 150)]
+        frames: usize,
+        #[arg(long, default_value_t = 60)]
+        frames_large: usize,
+        /// The large case has this many times the paper's groups (10: ~31k particles)
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=100))]
+        large_factor: u32,
+        /// Where the JSON and markdown results go
+        #[arg(long, default_value = "results/bench")]
+        out: PathBuf,
+    },
+    /// The solver's physics checks (heap angles, incline, penetration, water at rest, dam-break
+    /// clumping, angular momentum, snow's rebound) over a longer simulated time than the tests.
+    Physics {
+        /// Simulated seconds per scene (the tests use 1)
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f32,
+        /// Where the JSON and markdown results go
+        #[arg(long, default_value = "results/bench")]
+        out: PathBuf,
+    },
+    /// HGN, HGN-small and GNS (and the ghost-particle GNS on obstacle scenes): inference and
+    /// training ms per frame, peak memory, achieved GFLOP/s against the machine's matmul.
+    Models {
+        /// Dataset without obstacles (HGN, HGN-small, GNS)
+        #[arg(long, default_value = "data/quick-no-obstacles")]
+        no_obstacles: PathBuf,
+        /// Dataset with obstacles (adds GNS with ghost particles)
+        #[arg(long, default_value = "data/quick")]
+        obstacles: PathBuf,
+        /// Folder of the model configs
+        #[arg(long, default_value = "configs/model")]
+        models: PathBuf,
+        /// Validation (inference) and training scenes per dataset
+        #[arg(long, default_value_t = 5)]
+        scenes: usize,
+        /// Time every N-th frame (from frame m)
+        #[arg(long, default_value_t = 25)]
+        stride: usize,
+        /// Stop timing a phase (inference, training) of a model after this long, once it has 3 frames
+        #[arg(long, default_value_t = 120.0)]
+        seconds_per_phase: f64,
+        #[arg(long, default_value = "results/bench")]
+        out: PathBuf,
+        #[command(flatten)]
+        compute: Compute,
+    },
+}
+
+#[cfg(test)]
+mod tests {
+    use std::ffi::OsString;
+
+    use super::*;
+    use generator::pool::Shard;
+
+    fn parse(args: Vec<OsString>) -> Command {
+        let mut argv: Vec<OsString> = vec!["harness".into()];
+        argv.extend(args);
+        Cli::try_parse_from(argv).unwrap_or_else(|e| panic!("{e}")).command
+    }
+
+    #[test]
+    fn the_child_commands_the_study_writes_parse_back_to_the_same_flags() {
+        let compute = Compute {
+            device: "cuda:1".into(),
+            threads: Some(3),
+        };
+        let dataset = DatasetArgs {
+            config: "a b/c.toml".into(),
+            out: Some("data/x".into()),
+            jobs: Some(2),
+            shard: Some(Shard { index: 1, count: 4 }),
+        };
+        assert!(matches!(parse(dataset.to_args()), Command::Dataset(a) if a == dataset));
+        let bare = DatasetArgs {
+            out: None,
+            jobs: None,
+            shard: None,
+            ..dataset
+        };
+        assert!(matches!(parse(bare.to_args()), Command::Dataset(a) if a == bare));
+        let worker = WorkerArgs {
+            config: "c.toml".into(),
+            out: "o".into(),
+        };
+        assert!(matches!(parse(worker.to_args()), Command::DatasetWorker(a) if a == worker));
+        let train = TrainArgs {
+            config: "m.toml".into(),
+            budget: "b.toml".into(),
+            dataset: "d".into(),
+            out: Some("r".into()),
+            compute: compute.clone(),
+            stop_after: Some(7),
+        };
+        assert!(matches!(parse(train.to_args()), Command::Train(a) if a == train));
+        let probe = ProbeArgs {
+            model: "m.toml".into(),
+            dataset: "d".into(),
+            scenes: 5,
+            stride: 25,
+            seconds_per_phase: 0.25,
+            out: "p.json".into(),
+            compute,
+        };
+        assert!(matches!(parse(probe.to_args()), Command::BenchProbe(a) if a == probe));
+    }
+}
