@@ -57,6 +57,15 @@ WALL_LAYERS = 2
 _initialised = False
 
 
+def shutdown():
+    """Finalises Taichi, which writes its offline kernel cache. A plain Python does this at
+    exit; the Rust side embeds an interpreter that never exits and calls this instead."""
+    global _initialised
+    if _initialised:
+        ti.reset()
+        _initialised = False
+
+
 def init_taichi(cache_dir):
     """ti.init once per process, with its banner and log lines kept off our stdout."""
     global _initialised

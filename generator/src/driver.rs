@@ -196,6 +196,26 @@ fn constraint_arrays(spec: &SceneSpec) -> ConstraintArrays {
     c
 }
 
+/// Finalises Taichi in this process, which is when it writes its offline kernel cache
+/// (`HGBENCH_CACHE_DIR`): a plain Python does so at exit, but the embedded interpreter never
+/// exits, so a process that simulated must call this when it is done, or every run compiles
+/// again. A later simulation in the same process starts Taichi afresh.
+pub fn shutdown() -> Result<(), SolverError> {
+    let mut guard = EMBEDDED.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let Some(embedded) = guard.take() else {
+        return Ok(());
+    };
+    Python::attach(|py| {
+        drop(embedded.solver);
+        embedded
+            .module
+            .bind(py)
+            .call_method0("shutdown")
+            .map(|_| ())
+            .map_err(|e| py_err(py, e))
+    })
+}
+
 /// Runs `f` on this process's embedded solver module, importing it (and initialising Taichi)
 /// on the first call; one caller at a time.
 fn with_embedded<T>(f: impl FnOnce(Python<'_>, &mut Embedded) -> Result<T, SolverError>) -> Result<T, SolverError> {

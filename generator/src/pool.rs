@@ -223,39 +223,10 @@ fn run_workers(
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("{}: cannot create", logs.display()))?;
     let (tx, rx) = mpsc::channel();
-    let mut workers = Vec::new();
-    for k in 0..jobs {
-        let log = logs.join(format!("worker-{k}.log"));
-        let log_file = std::fs::File::create(&log).with_context(|| format!("{}: cannot create", log.display()))?;
-        let worker = WorkerArgs {
-            config: args.config.clone(),
-            out: out.to_path_buf(),
-        };
-        let mut child = Command::new(exe)
-            .args(worker.to_args())
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(log_file)
-            .spawn()
-            .with_context(|| format!("cannot start worker {}", exe.display()))?;
-        let stdout = child.stdout.take().expect("piped stdout");
-        let tx = tx.clone();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if let Some(r) = Report::parse(&line) {
-                    let _ = tx.send(Event::Report(k, r));
-                }
-            }
-            let _ = tx.send(Event::Exited(k));
-        });
-        let stdin = child.stdin.take();
-        workers.push(Worker {
-            child,
-            stdin,
-            scene: None,
-            log,
-        });
-    }
+    let workers: Result<Vec<Worker>> = (0..jobs)
+        .map(|k| spawn_worker(k, exe, args, out, &logs, tx.clone()))
+        .collect();
+    let mut workers = workers?;
     drop(tx);
 
     let total_frames = (todo.len() * config.frames) as u64;
@@ -345,6 +316,47 @@ fn run_workers(
         ),
         None => Ok(()),
     }
+}
+
+/// Starts worker `k` (its stderr to `logs/worker-<k>.log`) and a thread that forwards its
+/// reports to `tx`.
+fn spawn_worker(
+    k: usize,
+    exe: &Path,
+    args: &DatasetArgs,
+    out: &Path,
+    logs: &Path,
+    tx: mpsc::Sender<Event>,
+) -> Result<Worker> {
+    let log = logs.join(format!("worker-{k}.log"));
+    let log_file = std::fs::File::create(&log).with_context(|| format!("{}: cannot create", log.display()))?;
+    let worker = WorkerArgs {
+        config: args.config.clone(),
+        out: out.to_path_buf(),
+    };
+    let mut child = Command::new(exe)
+        .args(worker.to_args())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(log_file)
+        .spawn()
+        .with_context(|| format!("cannot start worker {}", exe.display()))?;
+    let stdout = child.stdout.take().expect("piped stdout");
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if let Some(r) = Report::parse(&line) {
+                let _ = tx.send(Event::Report(k, r));
+            }
+        }
+        let _ = tx.send(Event::Exited(k));
+    });
+    let stdin = child.stdin.take();
+    Ok(Worker {
+        child,
+        stdin,
+        scene: None,
+        log,
+    })
 }
 
 fn progress_bar(len: u64) -> ProgressBar {

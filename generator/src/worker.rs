@@ -70,8 +70,22 @@ impl Report {
     }
 }
 
+/// A worker must not outlive its pool. The embedded Python installs its own SIGINT handler,
+/// so a terminal's Ctrl-C stops the pool and not its workers: ask the kernel to send SIGTERM
+/// (which the interpreter leaves alone) when the parent dies, and go at once if it is gone
+/// already.
+fn die_with_parent() {
+    // SAFETY: prctl with PR_SET_PDEATHSIG takes a signal number and touches no memory of ours.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) };
+    // SAFETY: getppid has no preconditions.
+    if unsafe { libc::getppid() } == 1 {
+        std::process::exit(1);
+    }
+}
+
 /// Runs until stdin closes. Returns an error only for a broken pipe to the parent.
 pub fn run_worker(config_path: &Path, out_dir: &Path) -> std::io::Result<()> {
+    die_with_parent();
     let stdout = std::io::stdout();
     let report = |r: Report| -> std::io::Result<()> {
         let mut out = stdout.lock();
@@ -122,6 +136,11 @@ pub fn run_worker(config_path: &Path, out_dir: &Path) -> std::io::Result<()> {
             })?,
             Err(message) => report(Report::Failed { id, message })?,
         }
+    }
+    // Stdin closed: the pool has no more scenes. Finalising writes Taichi's kernel cache for
+    // the next worker and the next run (the worker's log gets the reason if it cannot).
+    if let Err(e) = crate::driver::shutdown() {
+        eprintln!("Taichi's kernel cache was not written: {e}");
     }
     Ok(())
 }

@@ -209,30 +209,33 @@ pub enum Bench {
     },
     /// HGN, HGN-small and GNS (and the ghost-particle GNS on obstacle scenes): inference and
     /// training ms per frame, peak memory, achieved GFLOP/s against the machine's matmul.
-    Models {
-        /// Dataset without obstacles (HGN, HGN-small, GNS)
-        #[arg(long, default_value = "data/quick-no-obstacles")]
-        no_obstacles: PathBuf,
-        /// Dataset with obstacles (adds GNS with ghost particles)
-        #[arg(long, default_value = "data/quick")]
-        obstacles: PathBuf,
-        /// Folder of the model configs
-        #[arg(long, default_value = "configs/model")]
-        models: PathBuf,
-        /// Validation (inference) and training scenes per dataset
-        #[arg(long, default_value_t = 5)]
-        scenes: usize,
-        /// Time every N-th frame (from frame m)
-        #[arg(long, default_value_t = 25)]
-        stride: usize,
-        /// Stop timing a phase (inference, training) of a model after this long, once it has 3 frames
-        #[arg(long, default_value_t = 120.0)]
-        seconds_per_phase: f64,
-        #[arg(long, default_value = "results/bench")]
-        out: PathBuf,
-        #[command(flatten)]
-        compute: Compute,
-    },
+    Models(ModelsArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ModelsArgs {
+    /// Dataset without obstacles (HGN, HGN-small, GNS)
+    #[arg(long, default_value = "data/quick-no-obstacles")]
+    pub no_obstacles: PathBuf,
+    /// Dataset with obstacles (adds GNS with ghost particles)
+    #[arg(long, default_value = "data/quick")]
+    pub obstacles: PathBuf,
+    /// Folder of the model configs
+    #[arg(long, default_value = "configs/model")]
+    pub models: PathBuf,
+    /// Validation (inference) and training scenes per dataset
+    #[arg(long, default_value_t = 5)]
+    pub scenes: usize,
+    /// Time every N-th frame (from frame m)
+    #[arg(long, default_value_t = 25)]
+    pub stride: usize,
+    /// Stop timing a phase (inference, training) of a model after this long, once it has 3 frames
+    #[arg(long, default_value_t = 120.0)]
+    pub seconds_per_phase: f64,
+    #[arg(long, default_value = "results/bench")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub compute: Compute,
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Parser;
 use dataset::config_file::ConfigFile;
-use flags::{Bench, Cli, Command, EvaluateArgs, ExportArgs, ExportFormat, LossGapArgs, RolloutArgs};
+use flags::{Bench, Cli, Command, EvaluateArgs, ExportArgs, ExportFormat, LossGapArgs, ModelsArgs, RolloutArgs};
 use generator::pool::DatasetArgs;
 use models::runtime::{Compute, cores};
 use models::train::TrainArgs;
@@ -193,6 +193,7 @@ fn bench(which: Bench) -> Result<()> {
                 workers: cores(),
             };
             let result = generator::bench::bench_generator(&paper, &opts, |line| eprintln!("{line}"))?;
+            generator::driver::shutdown()?;
             write_bench(
                 &out,
                 "generator",
@@ -200,41 +201,38 @@ fn bench(which: Bench) -> Result<()> {
                 &result.markdown(),
             )?;
         }
-        Bench::Models {
-            no_obstacles,
-            obstacles,
-            models: dir,
-            scenes,
-            stride,
-            seconds_per_phase,
-            out,
-            compute,
-        } => {
-            let device = setup(&compute)?;
-            for data in [&no_obstacles, &obstacles] {
-                dataset::Manifest::read(data)?; // a missing dataset fails here, before any timing
-            }
-            let configs: Vec<PathBuf> = eval::bench_models::MODELS
-                .iter()
-                .map(|n| dir.join(format!("{n}.toml")))
-                .collect();
-            let gflops = eval::matmul::matmul_gflops(2048, 5, device);
-            eprintln!("matmul 2048^3 on {} threads: {gflops:.0} GFLOP/s", compute.threads());
-            let opts = eval::bench_models::BenchOptions {
-                cases: eval::bench_models::cases(&no_obstacles, &obstacles, &configs)?,
-                scenes,
-                stride,
-                seconds_per_phase,
-                threads: compute.threads(),
-                device: compute.device.clone(),
-                exe: exe()?,
-                out_dir: out.join("probes"),
-            };
-            let bench = eval::bench_models::run(&opts, gflops, |l| eprintln!("{l}"));
-            eval::bench_models::write(&bench, &out)?;
-            println!("{}", bench.markdown());
-        }
+        Bench::Models(args) => bench_models(&args)?,
     }
+    Ok(())
+}
+
+fn bench_models(args: &ModelsArgs) -> Result<()> {
+    let device = setup(&args.compute)?;
+    for data in [&args.no_obstacles, &args.obstacles] {
+        dataset::Manifest::read(data)?; // a missing dataset fails here, before any timing
+    }
+    let configs: Vec<PathBuf> = eval::bench_models::MODELS
+        .iter()
+        .map(|n| args.models.join(format!("{n}.toml")))
+        .collect();
+    let gflops = eval::matmul::matmul_gflops(2048, 5, device);
+    eprintln!(
+        "matmul 2048^3 on {} threads: {gflops:.0} GFLOP/s",
+        args.compute.threads()
+    );
+    let opts = eval::bench_models::BenchOptions {
+        cases: eval::bench_models::cases(&args.no_obstacles, &args.obstacles, &configs)?,
+        scenes: args.scenes,
+        stride: args.stride,
+        seconds_per_phase: args.seconds_per_phase,
+        threads: args.compute.threads(),
+        device: args.compute.device.clone(),
+        exe: exe()?,
+        out_dir: args.out.join("probes"),
+    };
+    let bench = eval::bench_models::run(&opts, gflops, |l| eprintln!("{l}"));
+    eval::bench_models::write(&bench, &args.out)?;
+    println!("{}", bench.markdown());
     Ok(())
 }
 
@@ -244,6 +242,7 @@ fn bench_physics(seconds: f32, out: &Path) -> Result<()> {
         "--seconds must be in [0.1, 60], got {seconds}"
     );
     let checks = generator::physics::checks(seconds, |c| eprintln!("{}: {} -> {}", c.scene, c.criterion, c.measured))?;
+    generator::driver::shutdown()?;
     let md = generator::physics::markdown(&checks, seconds);
     write_bench(out, "physics", &serde_json::to_string_pretty(&checks)?, &md)
 }

@@ -328,3 +328,95 @@ fn a_folder_of_another_config_and_a_truncated_scene_are_refused() {
     let err = stderr(&o);
     assert!(err.contains("cut.h5") && err.contains("truncated"), "{err}");
 }
+
+/// Processes whose command line holds `needle` (the workers of one run: its unique out folder).
+fn processes_with(needle: &str) -> Vec<i32> {
+    std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<i32>().ok())
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|c| String::from_utf8_lossy(&c).contains(needle))
+        })
+        .collect()
+}
+
+#[test]
+fn ctrl_c_stops_the_run_and_every_worker_and_the_run_resumes() {
+    use std::os::unix::process::ExitStatusExt;
+    let tmp = tempfile::tempdir().unwrap();
+    let config = write_config(tmp.path(), "tiny.toml", &TINY.replace("frames = 5", "frames = 40"));
+    let out = tmp.path().join("interrupted");
+    let mut child = Command::new(HARNESS)
+        .args([
+            "dataset",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(["--jobs", "2"])
+        .stderr(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .unwrap();
+    let pid = child.id() as i32;
+    let needle = format!("dataset-worker\0--config\0{}", config.display());
+    // Wait for both workers to be up, as a terminal's Ctrl-C would find them.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    let workers = loop {
+        let w = processes_with(&needle);
+        if w.len() == 2 || std::time::Instant::now() > deadline {
+            break w;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    assert_eq!(workers.len(), 2, "two workers started");
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    // SAFETY: signalling the process group we created, as Ctrl-C does.
+    unsafe { libc::kill(-pid, libc::SIGINT) };
+    let status = child.wait().unwrap();
+    assert!(
+        status.signal() == Some(libc::SIGINT) || status.code() == Some(130),
+        "an interrupted run does not exit as a success: {status}"
+    );
+    // The embedded Python in each worker catches SIGINT; the workers must still go.
+    let gone = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while !processes_with(&needle).is_empty() && std::time::Instant::now() < gone {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    assert_eq!(
+        processes_with(&needle),
+        Vec::<i32>::new(),
+        "workers left running after Ctrl-C"
+    );
+    let o = dataset(&config, &out, 2);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn a_dataset_run_leaves_its_compiled_kernels_in_the_cache_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = write_config(tmp.path(), "tiny.toml", TINY);
+    let cache = tmp.path().join("cache");
+    let o = Command::new(HARNESS)
+        .args(["dataset", "--config", config.to_str().unwrap()])
+        .args(["--out", tmp.path().join("data").to_str().unwrap(), "--jobs", "1"])
+        .env("HGBENCH_CACHE_DIR", &cache)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut files = 0;
+    let mut stack = vec![cache.clone()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).unwrap().map(Result::unwrap) {
+            if e.file_type().unwrap().is_dir() {
+                stack.push(e.path());
+            } else if e.metadata().unwrap().len() > 0 {
+                files += 1;
+            }
+        }
+    }
+    // Taichi writes its offline cache only when finalised (a plain Python does so at exit):
+    // the worker must finalise it, or every run and every worker compiles again.
+    assert!(files >= 2, "{} holds {files} cache files", cache.display());
+}

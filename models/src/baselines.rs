@@ -171,6 +171,22 @@ pub struct EvalBaselines {
 }
 
 impl EvalBaselines {
+    /// The baselines in one line, as training prints them before its first step.
+    pub fn describe(&self) -> String {
+        format!(
+            "baselines on the evaluation frames: one-step constant velocity train {:.3e} valid {:.3e}, mean acceleration \
+             train {:.3e} valid {:.3e}; rollout stay train {:.3e} valid {:.3e}, ballistic train {:.3e} valid {:.3e}",
+            self.constant_velocity.train,
+            self.constant_velocity.valid,
+            self.mean_acceleration.train,
+            self.mean_acceleration.valid,
+            self.stay.train,
+            self.stay.valid,
+            self.ballistic.train,
+            self.ballistic.valid
+        )
+    }
+
     /// On `train` and `valid`, every `stride`-th frame and rollouts of `rollout_frames` (0:
     /// the full horizon), for a model of history `m` normalised by `normaliser`.
     pub fn measure(

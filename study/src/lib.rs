@@ -8,6 +8,7 @@ pub mod config;
 mod derive;
 pub mod figures;
 mod measure;
+pub mod records;
 pub mod report;
 
 use std::ffi::OsString;

@@ -9,98 +9,18 @@ use dataset::{Manifest, Scene, Split, triples};
 use models::metrics::{EvalScene, mean, mean_squared_error};
 use models::rollout::{BlowUpLimits, rollout, rollout_scene};
 use models::{Architecture, LearnedSimulator, ModelConfig, NetworkConfig, Normaliser, ObstacleInput};
-use serde::{Deserialize, Serialize};
 
+use crate::config::SweepVariant;
 use crate::derive::{self, validation_only};
+use crate::records::{
+    AccuracyRecord, Family, ScalingRecord, SolverRecord, SolverScene, StabilityRecord, SweepPoint, SweepRecord,
+};
 use crate::{DatasetKind, Study, TrainedRun};
 use dataset::config::DatasetConfig;
-use eval::accuracy::{Accuracy, AccuracyOptions, accuracy};
+use eval::accuracy::{AccuracyOptions, accuracy};
 use eval::bench_models::{self, ModelsBench};
-use eval::scaling::{self, Axis, cloud, time_point};
-use eval::stability::{self, Outcome};
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct AccuracyRecord {
-    pub dataset_kind: DatasetKind,
-    pub accuracy: Accuracy,
-    /// The first scene's rollout, written as a scene file (for renders and VTK export).
-    pub rollout_file: Option<PathBuf>,
-    pub truth_file: Option<PathBuf>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SolverScene {
-    pub scene: String,
-    pub particles: usize,
-    pub frames: usize,
-    /// One worker, one Taichi thread.
-    pub mpm_cpu_seconds_per_frame: Option<f64>,
-    pub mpm_substeps_per_frame: f64,
-    pub model_ms_per_frame: f64,
-    pub model_frames_reached: usize,
-    pub model_rollout_mse: f64,
-    pub blow_up: Option<String>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SolverRecord {
-    pub groups_factor: usize,
-    pub model: String,
-    pub model_threads: usize,
-    pub dataset_dir: PathBuf,
-    pub scenes: Vec<SolverScene>,
-}
-
-/// Which kind of simulator a sweep point is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Family {
-    Learned,
-    Mpm,
-}
-
-impl Family {
-    pub fn name(self) -> &'static str {
-        match self {
-            Family::Learned => "learned",
-            Family::Mpm => "mpm",
-        }
-    }
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SweepPoint {
-    pub name: String,
-    /// "learned" or "mpm".
-    pub family: Family,
-    pub settings: String,
-    pub ms_per_frame: Option<f64>,
-    /// Position MSE against the reference MPM over the same frames.
-    pub rollout_mse: Option<f64>,
-    pub one_step_mse: Option<f64>,
-    /// Rollouts that blew up (scored past it by `metrics::scored_errors`): a point with any is
-    /// never on the Pareto front.
-    #[serde(default)]
-    pub diverged: usize,
-    pub note: Option<String>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SweepRecord {
-    pub scenes: usize,
-    pub rollout_frames: usize,
-    pub points: Vec<SweepPoint>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ScalingRecord {
-    pub points: Vec<scaling::Point>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct StabilityRecord {
-    pub outcomes: Vec<Outcome>,
-}
+use eval::scaling::{Axis, cloud, time_point};
+use eval::stability;
 
 fn load_run(run: &TrainedRun, device: tch::Device) -> Result<LearnedSimulator> {
     let best = run.run_dir.join("best");
@@ -307,24 +227,7 @@ impl Study {
         let base_config = &main.config;
         for v in &plan.variants {
             points.push(self.stage(&format!("sweep-{}", v.name), || {
-                let config = derive::model(base_config, &self.dir.join("configs"), &v.name, |c| {
-                    if let Some(x) = v.message_passing {
-                        c.set_message_passing(x);
-                    }
-                    if let Some(x) = v.levels {
-                        match &mut c.network {
-                            NetworkConfig::Hgn(h) => h.levels = x,
-                            NetworkConfig::Gns(_) => anyhow::bail!(
-                                "sweep variant {}: levels is an HGN setting, and the main model is a GNS",
-                                v.name
-                            ),
-                        }
-                    }
-                    if let Some(x) = v.latent {
-                        c.latent = x;
-                    }
-                    Ok(())
-                })?;
+                let config = derive::model(base_config, &self.dir.join("configs"), &v.name, |c| apply_variant(c, v))?;
                 let run_dir = self.dir.join("runs").join("sweep").join(&v.name);
                 self.train(&config, &plan.budget, &main.dataset_dir, &run_dir)?;
                 let run = TrainedRun {
@@ -337,10 +240,23 @@ impl Study {
                 learned(&v.name, format!("{} (sweep budget)", describe(&model.config)), &model)
             })?);
         }
+        points.extend(self.sweep_mpm(runs, &reference)?);
+        Ok(SweepRecord {
+            scenes: plan.scenes,
+            rollout_frames: plan.rollout_frames,
+            points,
+        })
+    }
+
+    /// The sweep's MPM points: the reference itself, then the solver at other settings, each
+    /// scored against the reference scenes.
+    fn sweep_mpm(&self, runs: &[TrainedRun], reference: &Path) -> Result<Vec<SweepPoint>> {
+        let plan = &self.cfg.sweep;
+        let mut points = Vec::new();
         let base = &self.cfg.datasets.obstacles;
         let (base_config, _) = DatasetConfig::load(base)?;
         let base_name = &base_config.name;
-        let ref_manifest = Manifest::read(&reference)?;
+        let ref_manifest = Manifest::read(reference)?;
         points.push(self.stage("sweep-mpm-reference", || {
             let cpu: Vec<f64> = ref_manifest
                 .split(Split::Valid)
@@ -414,11 +330,7 @@ impl Study {
                 Ok(point((!cpu.is_empty()).then(|| mean(&cpu)), Some(mean(&errors)), None))
             })?);
         }
-        Ok(SweepRecord {
-            scenes: plan.scenes,
-            rollout_frames: plan.rollout_frames,
-            points,
-        })
+        Ok(points)
     }
 
     pub(super) fn scaling(&self, runs: &[TrainedRun]) -> Result<ScalingRecord> {
@@ -595,6 +507,26 @@ impl Study {
         }
         Ok(StabilityRecord { outcomes })
     }
+}
+
+/// A sweep variant's changes to the main model's config.
+fn apply_variant(c: &mut ModelConfig, v: &SweepVariant) -> Result<()> {
+    if let Some(x) = v.message_passing {
+        c.set_message_passing(x);
+    }
+    if let Some(x) = v.levels {
+        match &mut c.network {
+            NetworkConfig::Hgn(h) => h.levels = x,
+            NetworkConfig::Gns(_) => anyhow::bail!(
+                "sweep variant {}: levels is an HGN setting, and the main model is a GNS",
+                v.name
+            ),
+        }
+    }
+    if let Some(x) = v.latent {
+        c.latent = x;
+    }
+    Ok(())
 }
 
 /// The history length every configured model shares (the paper's m = 5).

@@ -10,7 +10,7 @@ use serde::de::DeserializeOwned;
 
 use crate::TrainedRun;
 use crate::figures::{self, LinePlot, Panel, Render, Series, Style};
-use crate::measure::{AccuracyRecord, Family, SolverRecord, SweepPoint};
+use crate::records::{AccuracyRecord, Family, SolverRecord, SweepPoint};
 use eval::accuracy::HORIZONS;
 use eval::bench_models::ModelsBench;
 use eval::scaling::{Axis, Point, log_log_slope};

@@ -103,23 +103,7 @@ pub fn train(
 ) -> Result<TrainOutcome, TrainError> {
     let manifest = Manifest::read(dataset_dir)?;
     let model_config = fit_to_dataset(model_config, &manifest);
-    let data_err = |message: String| TrainError::Data {
-        dataset: dataset_dir.to_path_buf(),
-        message,
-    };
-    if manifest.train.is_empty() || manifest.valid.is_empty() {
-        return Err(data_err(
-            "training needs at least one training and one validation scene".into(),
-        ));
-    }
-    if manifest.frames < model_config.history + 2 {
-        return Err(data_err(format!(
-            "scenes of {} frames are too short for a history of {} (need {})",
-            manifest.frames,
-            model_config.history,
-            model_config.history + 2
-        )));
-    }
+    check_dataset(&manifest, &model_config, dataset_dir)?;
     let stamp = RunStamp {
         model: model_config.clone(),
         train: budget.clone(),
@@ -131,17 +115,7 @@ pub fn train(
     tch::manual_seed(budget.seed as i64);
     let mut model = LearnedSimulator::new(model_config.clone(), normaliser, opts.device);
     let mut adam = Adam::new(&model.vs);
-    let mut state = TrainState::default();
-    if let Some(saved) = run.last_state()? {
-        let last = run.checkpoint("last");
-        checkpoint::load_weights(&mut model.vs, &last.join("model"))?;
-        let optimiser = checkpoint::read_tensors(&last.join("optimizer.safetensors"))?;
-        adam.restore(&optimiser).map_err(|message| TrainError::Resume {
-            path: last.clone(),
-            message,
-        })?;
-        state = saved;
-    }
+    let mut state = resume(&run, &mut model, &mut adam)?;
     run.trim_log(state.step)?;
 
     let load = |paths: &[PathBuf]| -> Result<Vec<EvalScene>, TrainError> {
@@ -172,18 +146,7 @@ pub fn train(
         }
     };
     if opts.progress || state.step == 0 {
-        eprintln!(
-            "baselines on the evaluation frames: one-step constant velocity train {:.3e} valid {:.3e}, mean acceleration \
-             train {:.3e} valid {:.3e}; rollout stay train {:.3e} valid {:.3e}, ballistic train {:.3e} valid {:.3e}",
-            baselines.constant_velocity.train,
-            baselines.constant_velocity.valid,
-            baselines.mean_acceleration.train,
-            baselines.mean_acceleration.valid,
-            baselines.stay.train,
-            baselines.stay.valid,
-            baselines.ballistic.train,
-            baselines.ballistic.valid
-        );
+        eprintln!("{}", baselines.describe());
     }
 
     let memory = if opts.check_memory && state.step == 0 && opts.device == Device::Cpu {
@@ -222,8 +185,8 @@ pub fn train(
             interrupted = true;
             break;
         }
-        // Return the last step's freed blocks: with the allocator caching them (the Makefile's
-        // GLIBC_TUNABLES), frames of other sizes would otherwise pile up fragments.
+        // Return the last step's freed blocks: with the allocator caching them
+        // (runtime::ALLOCATOR_TUNABLES), frames of other sizes would otherwise pile up fragments.
         memory::trim_heap();
         let t0 = Instant::now();
         let loss = train_step(&model, &mut adam, &mut readers, sampler.as_ref(), &budget, step)?;
@@ -246,34 +209,7 @@ pub fn train(
         let last_step = step == budget.steps || opts.stop_after.is_some_and(|n| step - first >= n);
         if step % budget.eval_every == 0 || step == budget.steps {
             let e = evaluate(&model, &train_eval, &valid_eval, plan);
-            let train_loss = if state.loss_count > 0 {
-                state.loss_sum / state.loss_count as f64
-            } else {
-                f64::NAN
-            };
-            let row = LogRow {
-                step,
-                learning_rate: budget.learning_rate_at(step),
-                train_loss,
-                one_step_train: e.one_step_train,
-                one_step_valid: e.one_step_valid,
-                rollout_train: e.rollout_train,
-                rollout_valid: e.rollout_valid,
-                rollout_blow_ups: e.blow_ups,
-                elapsed_s: state.train_seconds,
-                steps_per_s: step as f64 / state.train_seconds.max(1e-9),
-            };
-            run.append_log(&row)?;
-            let line = format!(
-                "step {step}: loss {train_loss:.3e}, one-step train {:.3e} valid {:.3e} ({:.2}x the better baseline), rollout \
-                 train {:.3e} valid {:.3e} ({:.2}x)",
-                e.one_step_train,
-                e.one_step_valid,
-                e.one_step_valid / baselines.one_step_valid(),
-                e.rollout_train,
-                e.rollout_valid,
-                e.rollout_valid / baselines.rollout_valid()
-            );
+            let line = log_evaluation(&run, &e, &state, &budget, &baselines)?;
             if bar.is_hidden() {
                 eprintln!("{line}");
             } else {
@@ -304,6 +240,83 @@ pub fn train(
         memory,
         model: model_config,
     })
+}
+
+/// The dataset can train this model: both splits have scenes, and scenes are longer than the
+/// history plus the frame predicted.
+fn check_dataset(manifest: &Manifest, config: &ModelConfig, dataset_dir: &Path) -> Result<(), TrainError> {
+    let data_err = |message: String| TrainError::Data {
+        dataset: dataset_dir.to_path_buf(),
+        message,
+    };
+    if manifest.train.is_empty() || manifest.valid.is_empty() {
+        return Err(data_err(
+            "training needs at least one training and one validation scene".into(),
+        ));
+    }
+    if manifest.frames < config.history + 2 {
+        return Err(data_err(format!(
+            "scenes of {} frames are too short for a history of {} (need {})",
+            manifest.frames,
+            config.history,
+            config.history + 2
+        )));
+    }
+    Ok(())
+}
+
+/// The state of the run's `last/` checkpoint with its weights and optimiser loaded, or a fresh
+/// state where the run has none.
+fn resume(run: &RunDir, model: &mut LearnedSimulator, adam: &mut Adam) -> Result<TrainState, TrainError> {
+    let Some(saved) = run.last_state()? else {
+        return Ok(TrainState::default());
+    };
+    let last = run.checkpoint("last");
+    checkpoint::load_weights(&mut model.vs, &last.join("model"))?;
+    let optimiser = checkpoint::read_tensors(&last.join("optimizer.safetensors"))?;
+    adam.restore(&optimiser).map_err(|message| TrainError::Resume {
+        path: last.clone(),
+        message,
+    })?;
+    Ok(saved)
+}
+
+/// Appends the evaluation at `state.step` to `log.csv`; returns the line to show.
+fn log_evaluation(
+    run: &RunDir,
+    e: &Evaluation,
+    state: &TrainState,
+    budget: &TrainConfig,
+    baselines: &EvalBaselines,
+) -> Result<String, TrainError> {
+    let step = state.step;
+    let train_loss = if state.loss_count > 0 {
+        state.loss_sum / state.loss_count as f64
+    } else {
+        f64::NAN
+    };
+    run.append_log(&LogRow {
+        step,
+        learning_rate: budget.learning_rate_at(step),
+        train_loss,
+        one_step_train: e.one_step_train,
+        one_step_valid: e.one_step_valid,
+        rollout_train: e.rollout_train,
+        rollout_valid: e.rollout_valid,
+        rollout_blow_ups: e.blow_ups,
+        elapsed_s: state.train_seconds,
+        steps_per_s: step as f64 / state.train_seconds.max(1e-9),
+    })?;
+    Ok(format!(
+        "step {step}: loss {train_loss:.3e}, one-step train {:.3e} valid {:.3e} ({:.2}x the better baseline), rollout \
+         train {:.3e} valid {:.3e} ({:.2}x)",
+        e.one_step_train,
+        e.one_step_valid,
+        e.one_step_valid / baselines.one_step_valid(),
+        e.rollout_train,
+        e.rollout_valid,
+        e.rollout_valid / baselines.rollout_valid()
+    ))
 }
 
 fn progress_bar(len: u64, pos: u64, visible: bool) -> ProgressBar {

@@ -1,0 +1,94 @@
+//! The records each stage of the study leaves in `results/<name>/stages/` (as JSON), read back
+//! by the report; kept apart from the stages that make them so the report depends on the
+//! records alone.
+
+use std::path::PathBuf;
+
+use eval::accuracy::Accuracy;
+use eval::scaling;
+use eval::stability::Outcome;
+use serde::{Deserialize, Serialize};
+
+use crate::DatasetKind;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AccuracyRecord {
+    pub dataset_kind: DatasetKind,
+    pub accuracy: Accuracy,
+    /// The first scene's rollout, written as a scene file (for renders and VTK export).
+    pub rollout_file: Option<PathBuf>,
+    pub truth_file: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SolverScene {
+    pub scene: String,
+    pub particles: usize,
+    pub frames: usize,
+    /// One worker, one Taichi thread.
+    pub mpm_cpu_seconds_per_frame: Option<f64>,
+    pub mpm_substeps_per_frame: f64,
+    pub model_ms_per_frame: f64,
+    pub model_frames_reached: usize,
+    pub model_rollout_mse: f64,
+    pub blow_up: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SolverRecord {
+    pub groups_factor: usize,
+    pub model: String,
+    pub model_threads: usize,
+    pub dataset_dir: PathBuf,
+    pub scenes: Vec<SolverScene>,
+}
+
+/// Which kind of simulator a sweep point is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Family {
+    Learned,
+    Mpm,
+}
+
+impl Family {
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Learned => "learned",
+            Family::Mpm => "mpm",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SweepPoint {
+    pub name: String,
+    pub family: Family,
+    pub settings: String,
+    pub ms_per_frame: Option<f64>,
+    /// Position MSE against the reference MPM over the same frames.
+    pub rollout_mse: Option<f64>,
+    pub one_step_mse: Option<f64>,
+    /// Rollouts that blew up (scored past it by `metrics::scored_errors`): a point with any is
+    /// never on the Pareto front.
+    #[serde(default)]
+    pub diverged: usize,
+    pub note: Option<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SweepRecord {
+    pub scenes: usize,
+    pub rollout_frames: usize,
+    pub points: Vec<SweepPoint>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ScalingRecord {
+    pub points: Vec<scaling::Point>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StabilityRecord {
+    pub outcomes: Vec<Outcome>,
+}
