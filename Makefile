@@ -24,12 +24,13 @@ export HGBENCH_CACHE_DIR ?= $(CURDIR)/.cache/taichi
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 
-.PHONY: setup build lint dataset datasets test train bench figures bench-generator bench-physics bench-models export help
+.PHONY: setup build lint fuzz dataset datasets test train bench figures bench-generator bench-physics bench-models export help
 
 help:
 	@echo "make bench            the whole study on configs/bench/\$$BENCH.toml (default quick): results/\$$BENCH/REPORT.md"
 	@echo "make figures          redraw results/\$$BENCH's figures and report from its saved results"
 	@echo "make test             lints, then all tests (physics, files, errors, resumption)"
+	@echo "make fuzz             the parsers and readers against random input, 50x make test's cases"
 	@echo "make lint             rustfmt, clippy (warnings are errors) and ruff on the Python solver"
 	@echo "make dataset          generate data/\$$CONFIG (default quick; CONFIG=paper for the paper's)"
 	@echo "make train            train \$$MODEL (default hgn) on data/\$$DATASET with configs/train/\$$BUDGET.toml"
@@ -66,6 +67,10 @@ lint: setup
 	cargo clippy --release --workspace --all-targets -- -D warnings
 	$(VENV)/bin/ruff check generator/python
 	$(VENV)/bin/ruff format --check generator/python
+
+# The property tests with 50x their cases (make test runs a few thousand).
+fuzz: build
+	HGBENCH_FUZZ_FACTOR=50 cargo test --release -p dataset -p models --test fuzz
 
 # Ends with one "N passed, N failed" line over all test binaries (cargo's last line is often a
 # crate with no tests).

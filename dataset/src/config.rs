@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::config_file::{self, ConfigError, ConfigFile};
+use crate::config_file::{self, ConfigError, ConfigFile, in_range, positive_up_to};
 use crate::{Material, MaterialParams, Split};
 use serde::{Deserialize, Serialize};
 
@@ -64,6 +64,35 @@ pub struct SceneConfig {
     pub max_tries: u32,
 }
 
+impl SceneConfig {
+    fn validate(&self) -> Result<(), String> {
+        in_range("scene.obstacles", self.obstacles, 0, 100)?;
+        let [lo, hi] = self.obstacle_size;
+        if !(lo > 0.0 && lo <= hi && hi < 1.0) {
+            return Err(format!(
+                "scene.obstacle_size must be [min, max] with 0 < min <= max < 1, got {:?}",
+                self.obstacle_size
+            ));
+        }
+        in_range("scene.groups", self.groups, 1, 1000)?;
+        if !(self.group_size > 0.0 && self.group_size < 1.0) {
+            return Err(format!("scene.group_size must be in (0, 1), got {}", self.group_size));
+        }
+        if ![1, 8, 27, 64].contains(&self.particles_per_cell) {
+            return Err(format!(
+                "scene.particles_per_cell must be a cube (1, 8, 27, 64), got {}",
+                self.particles_per_cell
+            ));
+        }
+        if !(self.jitter >= 0.0 && self.jitter < 0.5) {
+            return Err(format!("scene.jitter must be in [0, 0.5), got {}", self.jitter));
+        }
+        in_range("scene.initial_speed", self.initial_speed, 0.0, 100.0)?;
+        in_range("scene.clearance_cells", self.clearance_cells, 0.0, 64.0)?;
+        in_range("scene.max_tries", self.max_tries, 1, 1_000_000)
+    }
+}
+
 impl Default for SceneConfig {
     fn default() -> Self {
         SceneConfig {
@@ -108,6 +137,15 @@ impl Default for SolverConfig {
 impl SolverConfig {
     pub fn dx(&self) -> f32 {
         1.0 / self.grid_resolution as f32
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        // 512^3 nodes of 16 bytes: 2 GiB of grid per worker.
+        in_range("solver.grid_resolution", self.grid_resolution, 8, 512)?;
+        positive_up_to("solver.frame_dt", self.frame_dt as f64, 1.0)?;
+        positive_up_to("solver.cfl", self.cfl as f64, 1.0)?;
+        in_range("solver.max_substeps", self.max_substeps, 1, 1_000_000)?;
+        in_range("solver.gravity", self.gravity, -100.0, 100.0)
     }
 }
 
@@ -166,6 +204,32 @@ impl Materials {
         ]
     }
 
+    /// Each material's parameters where the solver's formulas are defined: the Lame parameters
+    /// mu = E / (2 (1 + nu)) and lambda = E nu / ((1 + nu) (1 - 2 nu)) need -1 < nu < 0.5, the
+    /// wave speed sqrt((lambda + 2 mu) / rho) a positive density and modulus.
+    fn validate(&self) -> Result<(), String> {
+        for (m, p) in self.each() {
+            let key = |field: &str| format!("materials.{}.{field}", m.name());
+            positive_up_to(&key("density"), p.density, 1e5)?;
+            positive_up_to(&key("youngs_modulus"), p.youngs_modulus, 1e12)?;
+            if !(p.poisson_ratio > -1.0 && p.poisson_ratio < 0.5) {
+                return Err(format!(
+                    "{} must be in (-1, 0.5), got {}",
+                    key("poisson_ratio"),
+                    p.poisson_ratio
+                ));
+            }
+            if !(p.friction_angle_deg >= 0.0 && p.friction_angle_deg < 90.0) {
+                let v = p.friction_angle_deg;
+                return Err(format!("{} must be in [0, 90), got {v}", key("friction_angle_deg")));
+            }
+            in_range(&key("critical_compression"), p.critical_compression, 0.0, 1.0)?;
+            in_range(&key("critical_stretch"), p.critical_stretch, 0.0, 1.0)?;
+            in_range(&key("hardening"), p.hardening, 0.0, 100.0)?;
+        }
+        self.check_friction()
+    }
+
     /// A boundary friction coefficient must be a finite number >= 0 (the solver's Coulomb law
     /// scales the tangential velocity by 1 - mu |v_n| / |v_t|: a negative mu would accelerate it).
     fn check_friction(&self) -> Result<(), String> {
@@ -198,48 +262,27 @@ impl DatasetConfig {
         config_file::parse(text)
     }
 
+    /// Every value range-checked before any work starts: finite, positive where it must be,
+    /// below bounds a machine can hold, and material parameters for which the solver's
+    /// formulas are defined. Each message names the key, the allowed range and the value.
     pub fn validate(&self) -> Result<(), String> {
-        let s = &self.scene;
-        let checks = [
-            (self.frames >= 2, "frames must be at least 2".to_string()),
-            (
-                self.solver.grid_resolution >= 8,
-                "solver.grid_resolution must be at least 8".into(),
-            ),
-            (
-                self.solver.cfl > 0.0 && self.solver.cfl <= 1.0,
-                "solver.cfl must be in (0, 1]".into(),
-            ),
-            (self.solver.frame_dt > 0.0, "solver.frame_dt must be positive".into()),
-            (s.groups >= 1, "scene.groups must be at least 1".into()),
-            (
-                s.group_size > 0.0 && s.group_size < 1.0,
-                "scene.group_size must be in (0, 1)".into(),
-            ),
-            (
-                s.obstacle_size[0] > 0.0 && s.obstacle_size[0] <= s.obstacle_size[1] && s.obstacle_size[1] < 1.0,
-                format!(
-                    "scene.obstacle_size must be [min, max] with 0 < min <= max < 1, got {:?}",
-                    s.obstacle_size
-                ),
-            ),
-            (
-                [1, 8, 27, 64].contains(&s.particles_per_cell),
-                format!(
-                    "scene.particles_per_cell must be a cube (1, 8, 27, 64), got {}",
-                    s.particles_per_cell
-                ),
-            ),
-            (
-                (0.0..0.5).contains(&s.jitter),
-                "scene.jitter must be in [0, 0.5)".into(),
-            ),
-            (s.max_tries >= 1, "scene.max_tries must be at least 1".into()),
-        ];
-        if let Some((_, message)) = checks.into_iter().find(|(ok, _)| !ok) {
-            return Err(message);
+        // A scene is frames x particles x 12 bytes in the worker: 10k frames of the paper's
+        // ~3.6k particles is 0.4 GB.
+        in_range("frames", self.frames, 2, 10_000)?;
+        for split in Split::ALL {
+            in_range(
+                &format!("splits.{}", split.name()),
+                self.splits.count(split),
+                0,
+                100_000,
+            )?;
         }
-        self.materials.check_friction()
+        if self.total_scenes() == 0 {
+            return Err("splits: at least one scene in train, valid or test".into());
+        }
+        self.scene.validate()?;
+        self.solver.validate()?;
+        self.materials.validate()
     }
 
     pub fn total_scenes(&self) -> u32 {
@@ -324,6 +367,56 @@ mod tests {
         let bad = DatasetConfig::parse(&format!("{MINIMAL}{sand}boundary_friction = -0.1\n")).unwrap();
         let err = bad.validate().unwrap_err();
         assert!(err.contains("materials.sand.boundary_friction"), "{err}");
+    }
+
+    #[test]
+    fn values_the_solver_cannot_take_are_refused_naming_the_key() {
+        // (text appended or replaced, key the message must name)
+        let water = "[materials.water]\ndensity = 1000.0\nyoungs_modulus = 1.8e5\n";
+        let cases = [
+            (
+                MINIMAL.replace("frames = 10", "frames = 1000000000"),
+                "frames must be in [2, 10000]",
+            ),
+            (
+                MINIMAL.replace("train = 2\nvalid = 1\ntest = 1", "train = 0\nvalid = 0\ntest = 0"),
+                "splits",
+            ),
+            (
+                format!("{MINIMAL}[scene]\nclearance_cells = nan\n"),
+                "scene.clearance_cells",
+            ),
+            (
+                format!("{MINIMAL}[scene]\ninitial_speed = nan\n"),
+                "scene.initial_speed",
+            ),
+            (format!("{MINIMAL}[scene]\nobstacles = 1000000000\n"), "scene.obstacles"),
+            (
+                format!("{MINIMAL}[solver]\ngrid_resolution = 10000\n"),
+                "solver.grid_resolution",
+            ),
+            (format!("{MINIMAL}[solver]\nframe_dt = inf\n"), "solver.frame_dt"),
+            (
+                format!("{MINIMAL}{water}poisson_ratio = 0.5\n"),
+                "materials.water.poisson_ratio",
+            ),
+            (
+                format!("{MINIMAL}{water}poisson_ratio = 0.2\n").replace("1000.0", "0.0"),
+                "materials.water.density",
+            ),
+            (
+                format!("{MINIMAL}{water}poisson_ratio = 0.2\n").replace("1.8e5", "-1.0"),
+                "materials.water.youngs_modulus",
+            ),
+        ];
+        for (text, expected) in cases {
+            let err = DatasetConfig::parse(&text).and_then(|c| c.validate()).unwrap_err();
+            assert!(err.contains(expected), "{text}\n{err}");
+        }
+        for name in ["quick", "quick-no-obstacles", "paper", "paper-no-obstacles"] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../configs/dataset/{name}.toml"));
+            DatasetConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        }
     }
 
     #[test]

@@ -8,6 +8,7 @@ pub mod config;
 pub mod config_file;
 pub mod error;
 pub mod export;
+pub mod lock;
 pub mod manifest;
 pub mod material;
 pub mod normal_grid;

@@ -224,6 +224,7 @@ impl Scene {
         let header = read_header_of(&file, path)?;
         let (f, n) = (header.frames, header.particles);
         let positions: Vec<f32> = read_array(&file, path, "positions", &[f, n, 3])?;
+        check_positions(path, &positions, n, 0)?;
         read_rest(&file, path, header, positions)
     }
 }
@@ -244,6 +245,7 @@ impl SceneReader {
         let positions = file
             .dataset("positions")
             .map_err(|_| invalid(path, "missing dataset /positions".into()))?;
+        check_dtype::<f32>(&positions, path, "/positions")?;
         if positions.shape() != [f, n, 3] {
             return Err(invalid(
                 path,
@@ -271,7 +273,9 @@ impl SceneReader {
             .positions
             .read_slice((start..start + count, .., ..))
             .at(&self.path, "read /positions (is the file truncated?)")?;
-        Ok(block.iter().copied().collect())
+        let values: Vec<f32> = block.iter().copied().collect();
+        check_positions(&self.path, &values, self.scene.header.particles, start)?;
+        Ok(values)
     }
 }
 
@@ -323,14 +327,41 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
         .group("obstacle_normals")
         .map_err(|_| invalid(path, "missing group /obstacle_normals".into()))?;
     let cells: Vec<i32> = read_array_any(&ng, path, "cells")?;
+    if !cells.len().is_multiple_of(3) {
+        return Err(invalid(
+            path,
+            format!("/obstacle_normals/cells holds {} values, not triples", cells.len()),
+        ));
+    }
     let c = cells.len() / 3;
     let normals: Vec<f32> = read_array(&ng, path, "normals", &[c, 3])?;
     let cell_size: f32 = read_scalar_attr(&ng, path, "cell_size")?;
+    if !(cell_size.is_finite() && cell_size > 0.0) {
+        return Err(invalid(
+            path,
+            format!("/obstacle_normals cell_size must be finite and positive, got {cell_size}"),
+        ));
+    }
+    if normals.iter().any(|v| !v.is_finite()) {
+        return Err(invalid(
+            path,
+            "/obstacle_normals/normals holds non-finite values".into(),
+        ));
+    }
     let normal_grid = NormalGrid::from_cells(cell_size, crate::triples(&cells), crate::triples(&normals));
     let sg = file
         .group("obstacle_surface")
         .map_err(|_| invalid(path, "missing group /obstacle_surface".into()))?;
     let points: Vec<f32> = read_array_any(&sg, path, "points")?;
+    if !points.len().is_multiple_of(3) || points.iter().any(|v| !v.is_finite()) {
+        return Err(invalid(
+            path,
+            format!(
+                "/obstacle_surface/points must be finite x, y, z triples, got {} values",
+                points.len()
+            ),
+        ));
+    }
     let obstacle_surface = crate::triples(&points);
     Ok(Scene {
         header,
@@ -375,7 +406,7 @@ fn read_header_of(file: &hdf5::File, path: &Path) -> Result<SceneHeader> {
             format!("schema version {version}, this build reads {SCHEMA_VERSION}"),
         ));
     }
-    Ok(SceneHeader {
+    let header = SceneHeader {
         split: read_string_attr(file, path, "split")?,
         index: read_scalar_attr(file, path, "index")?,
         seed: read_scalar_attr(file, path, "seed")?,
@@ -393,7 +424,48 @@ fn read_header_of(file: &hdf5::File, path: &Path) -> Result<SceneHeader> {
             .is_ok()
             .then(|| read_scalar_attr(file, path, "solver_cpu_seconds_per_frame"))
             .transpose()?,
-    })
+    };
+    check_header(&header, path)?;
+    Ok(header)
+}
+
+/// The header's numbers as the rest of the file and every reader rely on them.
+fn check_header(h: &SceneHeader, path: &Path) -> Result<()> {
+    let positive = |name: &str, v: f32| {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(invalid(
+                path,
+                format!("attribute {name} must be finite and positive, got {v}"),
+            ))
+        }
+    };
+    positive("dx", h.dx)?;
+    positive("frame_dt", h.frame_dt)?;
+    if !h.gravity.is_finite() {
+        return Err(invalid(
+            path,
+            format!("attribute gravity must be finite, got {}", h.gravity),
+        ));
+    }
+    if h.frames == 0 || h.particles == 0 {
+        return Err(invalid(
+            path,
+            format!(
+                "{} frames of {} particles: a scene has at least one of each",
+                h.frames, h.particles
+            ),
+        ));
+    }
+    let (lo, hi) = (h.domain_min, h.domain_max);
+    if (0..3).any(|k| !(lo[k].is_finite() && hi[k].is_finite() && lo[k] < hi[k])) {
+        return Err(invalid(
+            path,
+            format!("domain_min {lo:?} and domain_max {hi:?} are not a box"),
+        ));
+    }
+    Ok(())
 }
 
 /// Positions `[frames, particles, 3]`: one chunk per frame (readers stream a trajectory frame
@@ -428,6 +500,7 @@ fn read_array<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str, shape: 
     let ds = g
         .dataset(name)
         .map_err(|_| invalid(path, format!("missing dataset {}/{name}", g.name())))?;
+    check_dtype::<T>(&ds, path, &format!("{}/{name}", g.name()))?;
     if ds.shape() != shape {
         return Err(invalid(
             path,
@@ -443,8 +516,41 @@ fn read_array_any<T: hdf5::H5Type>(g: &hdf5::Group, path: &Path, name: &str) -> 
     let ds = g
         .dataset(name)
         .map_err(|_| invalid(path, format!("missing dataset {}/{name}", g.name())))?;
+    check_dtype::<T>(&ds, path, &format!("{}/{name}", g.name()))?;
     ds.read_raw()
         .at(path, &format!("read {}/{name} (is the file truncated?)", g.name()))
+}
+
+/// A dataset must hold exactly the type the schema says: HDF5 would convert another on reading
+/// (int32 positions came back as zeros), so a file written by another tool fails here instead.
+fn check_dtype<T: hdf5::H5Type>(ds: &hdf5::Dataset, path: &Path, name: &str) -> Result<()> {
+    let stored = ds
+        .dtype()
+        .and_then(|t| t.to_descriptor())
+        .at(path, &format!("read the type of {name}"))?;
+    let expected = T::type_descriptor();
+    if stored != expected {
+        return Err(invalid(path, format!("{name} holds {stored:?}, expected {expected:?}")));
+    }
+    Ok(())
+}
+
+/// The first non-finite value of `[frames, particles, 3]` positions starting at frame `start`,
+/// as (frame, particle).
+fn first_non_finite(positions: &[f32], particles: usize, start: usize) -> Option<(usize, usize)> {
+    let i = positions.iter().position(|v| !v.is_finite())?;
+    let per_frame = 3 * particles.max(1);
+    Some((start + i / per_frame, (i % per_frame) / 3))
+}
+
+fn check_positions(path: &Path, positions: &[f32], particles: usize, start: usize) -> Result<()> {
+    match first_non_finite(positions, particles, start) {
+        None => Ok(()),
+        Some((frame, particle)) => Err(invalid(
+            path,
+            format!("/positions is not finite at frame {frame}, particle {particle}"),
+        )),
+    }
 }
 
 fn write_scalar_attr<T: hdf5::H5Type>(g: &hdf5::Location, path: &Path, name: &str, v: T) -> Result<()> {
@@ -489,4 +595,57 @@ fn write_string_attr(g: &hdf5::Location, path: &Path, name: &str, s: &str) -> Re
 fn read_string_attr(g: &hdf5::Location, path: &Path, name: &str) -> Result<String> {
     let v: VarLenUnicode = read_scalar_attr(g, path, name)?;
     Ok(v.as_str().to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::damped_fall_scene;
+
+    #[test]
+    fn non_finite_or_mistyped_values_are_refused_naming_the_file_the_dataset_and_the_first_bad_entry() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = damped_fall_scene(0, 10, 6, "train");
+        let path = dir.path().join("nan.h5");
+        let mut nan = good.clone();
+        // Frame 4, particle 7, its y.
+        nan.positions[(4 * 10 + 7) * 3 + 1] = f32::NAN;
+        nan.write(&path).unwrap();
+        let err = Scene::read(&path).unwrap_err().to_string();
+        assert!(err.contains("nan.h5") && err.contains("frame 4, particle 7"), "{err}");
+        let reader = SceneReader::open(&path).unwrap();
+        assert!(reader.frames(0, 4).is_ok(), "the frames before it read");
+        assert!(
+            reader
+                .frames(3, 2)
+                .unwrap_err()
+                .to_string()
+                .contains("frame 4, particle 7")
+        );
+
+        let mut bad_dx = good.clone();
+        bad_dx.header.dx = f32::NAN;
+        let path = dir.path().join("dx.h5");
+        bad_dx.write(&path).unwrap();
+        let err = Scene::read_header(&path).unwrap_err().to_string();
+        assert!(err.contains("dx.h5") && err.contains("attribute dx"), "{err}");
+
+        // Positions written as int32 by another tool: HDF5 would convert them on reading.
+        let path = dir.path().join("int.h5");
+        good.write(&path).unwrap();
+        let file = hdf5::File::open_rw(&path).unwrap();
+        file.unlink("positions").unwrap();
+        let ints = vec![0i32; 6 * 10 * 3];
+        file.new_dataset::<i32>()
+            .shape([6, 10, 3])
+            .create("positions")
+            .unwrap()
+            .write_raw(&ints)
+            .unwrap();
+        drop(file);
+        let err = Scene::read(&path).unwrap_err().to_string();
+        assert!(err.contains("int.h5") && err.contains("/positions holds"), "{err}");
+        let err = SceneReader::open(&path).err().expect("refused").to_string();
+        assert!(err.contains("/positions holds"), "{err}");
+    }
 }

@@ -66,9 +66,9 @@ pub struct ProbeArgs {
     pub model: PathBuf,
     #[arg(long)]
     pub dataset: PathBuf,
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub scenes: usize,
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub stride: usize,
     #[arg(long)]
     pub seconds_per_phase: f64,

@@ -27,9 +27,13 @@ pub enum SolverError {
     BlowUp { frame: usize, message: String },
 }
 
+/// The exception in one line for the user; its traceback to stderr (a worker's log), where a
+/// developer looks.
 fn py_err(py: Python<'_>, e: PyErr) -> SolverError {
-    let tb = e.traceback(py).and_then(|tb| tb.format().ok()).unwrap_or_default();
-    SolverError::Python(format!("{tb}{e}"))
+    if let Some(tb) = e.traceback(py).and_then(|tb| tb.format().ok()) {
+        eprintln!("{tb}{e}");
+    }
+    SolverError::Python(e.to_string())
 }
 
 /// The simulated frames of one scene.

@@ -63,7 +63,7 @@ pub struct DatasetArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Worker processes [default: one per core]
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1024))]
     pub jobs: Option<usize>,
     /// Only this slice of the scenes, K/N with K from 0 (cluster array jobs)
     #[arg(long)]
@@ -136,6 +136,8 @@ pub fn generate_dataset(args: &DatasetArgs, exe: &Path) -> Result<Summary> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("data").join(&config.name));
     std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+    // One run per dataset folder: a second would generate the same scenes beside the first.
+    let _lock = dataset::lock::FolderLock::acquire(&out)?;
     check_stamp(&out, &args.config, &text)?;
 
     let ids = config.scene_ids();
@@ -281,7 +283,14 @@ fn run_workers(
                 }
             }
             Event::Report(k, Report::Failed { id, message }) => {
-                failure.get_or_insert(format!("{}: scene {id}: {message}", args.config.display()));
+                // The generator's errors name their scene already.
+                let scene = format!("scene {id}: ");
+                let message = if message.starts_with(&scene) {
+                    message
+                } else {
+                    scene + &message
+                };
+                failure.get_or_insert(format!("{}: {message}", args.config.display()));
                 queue.clear();
                 workers.iter_mut().for_each(|w| {
                     if w.scene.is_none() {

@@ -5,6 +5,7 @@
 
 use std::path::PathBuf;
 
+use clap::builder::RangedU64ValueParser;
 use clap::{Parser, Subcommand};
 use eval::probe::ProbeArgs;
 use generator::pool::{DatasetArgs, WorkerArgs};
@@ -12,6 +13,11 @@ use models::runtime::Compute;
 use models::train::TrainArgs;
 
 /// hgbench: learned 3D multi-material MPM, from dataset to benchmark.
+/// Counts, strides and frames of 0 mean nothing: refused when parsed, not taken as 1.
+fn at_least_one() -> RangedU64ValueParser<usize> {
+    RangedU64ValueParser::new().range(1..)
+}
+
 #[derive(Parser)]
 #[command(version, about)]
 pub struct Cli {
@@ -69,7 +75,7 @@ pub struct ExportArgs {
     #[arg(long, value_enum, default_value = "lagrangebench")]
     pub format: ExportFormat,
     /// vtk: every N-th frame
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = at_least_one())]
     pub every: usize,
 }
 
@@ -85,10 +91,10 @@ pub struct LossGapArgs {
     #[arg(long, default_value = "configs/train/bench-quick.toml")]
     pub budget: PathBuf,
     /// The first N training scenes
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = at_least_one())]
     pub scenes: usize,
     /// Every N-th frame
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = at_least_one())]
     pub stride: usize,
 }
 
@@ -103,7 +109,7 @@ pub struct RolloutArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Frames in all [default: the scene's]
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one())]
     pub frames: Option<usize>,
     #[command(flatten)]
     pub compute: Compute,
@@ -119,10 +125,10 @@ pub struct EvaluateArgs {
     #[arg(long, value_enum, default_value = "valid")]
     pub split: SplitArg,
     /// At most this many scenes
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = at_least_one())]
     pub scenes: usize,
     /// One-step MSE over every N-th frame
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = at_least_one())]
     pub frame_stride: usize,
     /// Where the JSON and markdown go [default: beside the checkpoint]
     #[arg(long)]
@@ -184,11 +190,11 @@ pub enum Bench {
     Generator {
         #[arg(long, default_value = "configs/dataset/paper.toml")]
         config: PathBuf,
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = at_least_one())]
         scenes: usize,
-        #[arg(long, default_value_t = 150)]
+        #[arg(long, default_value_t = 150, value_parser = at_least_one())]
         frames: usize,
-        #[arg(long, default_value_t = 60)]
+        #[arg(long, default_value_t = 60, value_parser = at_least_one())]
         frames_large: usize,
         /// The large case has this many times the paper's groups (10: ~31k particles)
         #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=100))]
@@ -224,10 +230,10 @@ pub struct ModelsArgs {
     #[arg(long, default_value = "configs/model")]
     pub models: PathBuf,
     /// Validation (inference) and training scenes per dataset
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = at_least_one())]
     pub scenes: usize,
     /// Time every N-th frame (from frame m)
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = 25, value_parser = at_least_one())]
     pub stride: usize,
     /// Stop timing a phase (inference, training) of a model after this long, once it has 3 frames
     #[arg(long, default_value_t = 120.0)]

@@ -26,10 +26,24 @@ fn main() {
         Ok(Done::Finished) => {}
         Ok(Done::Interrupted) => std::process::exit(INTERRUPTED),
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", message(&e));
             std::process::exit(1);
         }
     }
+}
+
+/// The error and its causes, each once: our errors often print their source already (a
+/// path's "No such file or directory"), and anyhow's `{:#}` would repeat it.
+fn message(e: &anyhow::Error) -> String {
+    let mut text = e.to_string();
+    for cause in e.chain().skip(1) {
+        let cause = cause.to_string();
+        if !text.contains(&cause) {
+            text += ": ";
+            text += &cause;
+        }
+    }
+    text
 }
 
 /// How a command that did not fail ended.

@@ -344,7 +344,11 @@ fn processes_with(needle: &str) -> Vec<i32> {
 fn ctrl_c_stops_the_run_and_every_worker_and_the_run_resumes() {
     use std::os::unix::process::ExitStatusExt;
     let tmp = tempfile::tempdir().unwrap();
-    let config = write_config(tmp.path(), "tiny.toml", &TINY.replace("frames = 5", "frames = 40"));
+    // Two scenes, one a worker, long enough that the signal finds both at work.
+    let long = TINY
+        .replace("frames = 5", "frames = 300")
+        .replace("train = 3\nvalid = 1\ntest = 1", "train = 1\nvalid = 1\ntest = 0");
+    let config = write_config(tmp.path(), "tiny.toml", &long);
     let out = tmp.path().join("interrupted");
     let mut child = Command::new(HARNESS)
         .args([
@@ -371,7 +375,7 @@ fn ctrl_c_stops_the_run_and_every_worker_and_the_run_resumes() {
         std::thread::sleep(std::time::Duration::from_millis(100));
     };
     assert_eq!(workers.len(), 2, "two workers started");
-    std::thread::sleep(std::time::Duration::from_secs(2));
+    std::thread::sleep(std::time::Duration::from_millis(500));
     // SAFETY: signalling the process group we created, as Ctrl-C does.
     unsafe { libc::kill(-pid, libc::SIGINT) };
     let status = child.wait().unwrap();

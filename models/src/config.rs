@@ -1,7 +1,7 @@
 //! Model configs (`configs/model/*.toml`) and training budgets (`configs/train/*.toml`), read
 //! as `dataset::config_file` reads every config: unknown keys are errors.
 
-use dataset::config_file::ConfigFile;
+use dataset::config_file::{ConfigFile, in_range, positive_up_to};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -202,6 +202,9 @@ impl From<ModelConfig> for ModelFile {
     }
 }
 
+/// The largest model `validate` lets through (a width of 10^9 asked libtorch for 48 GB).
+pub const MAX_PARAMETERS: f64 = 2e8;
+
 /// Particle types the embedding knows: the three materials and, for the ghost-particle GNS,
 /// static obstacle particles.
 pub const TYPES: i64 = 4;
@@ -238,20 +241,45 @@ mod defaults {
 }
 
 impl ModelConfig {
+    /// Every value in a range the networks can be built with on a machine (a width of 10^9 or
+    /// a negative embedding would otherwise panic inside libtorch); the message names the key.
     pub fn validate(&self) -> Result<(), String> {
-        let levels = match self.network {
-            NetworkConfig::Hgn(h) => h.levels,
-            NetworkConfig::Gns(_) => 1,
+        in_range("latent", self.latent, 1, 4096)?;
+        in_range("type_embedding", self.type_embedding, 1, 1024)?;
+        in_range("history", self.history, 1, 64)?;
+        in_range("message_passing", self.message_passing(), 1, 64)?;
+        if let NetworkConfig::Hgn(h) = self.network {
+            in_range("levels", h.levels, 1, 12)?;
+        }
+        if let NetworkConfig::Gns(GnsConfig {
+            obstacles: GnsObstacles::GhostParticles { range_radii },
+            ..
+        }) = self.network
+        {
+            positive_up_to("ghost_range_radii", range_radii as f64, 100.0)?;
+        }
+        positive_up_to("radius", self.radius as f64, 1.0)?;
+        positive_up_to("wall_clamp_radii", self.wall_clamp_radii as f64, 1000.0)?;
+        let parameters = self.approx_parameters();
+        if parameters > MAX_PARAMETERS {
+            return Err(format!(
+                "latent {}, message_passing {} and levels make about {parameters:.1e} weights, more than the {MAX_PARAMETERS:.0e} \
+                 (0.8 GB in f32) a model may have here",
+                self.latent,
+                self.message_passing()
+            ));
+        }
+        Ok(())
+    }
+
+    /// Weights, to within a small factor: an MLP of a few latent x latent layers per message
+    /// passing step (per level and direction for HGN) plus the encoders and decoder.
+    pub fn approx_parameters(&self) -> f64 {
+        let steps = match self.network {
+            NetworkConfig::Hgn(h) => 2 * h.levels * h.message_passing,
+            NetworkConfig::Gns(g) => g.message_passing,
         };
-        let checks = [
-            (self.latent >= 1, "latent must be at least 1".to_string()),
-            (levels >= 1, "levels must be at least 1".into()),
-            (self.message_passing() >= 1, "message_passing must be at least 1".into()),
-            (self.history >= 1, "history must be at least 1".into()),
-            (self.radius > 0.0, "radius must be positive".into()),
-            (self.wall_clamp_radii > 0.0, "wall_clamp_radii must be positive".into()),
-        ];
-        checks.into_iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err(m))
+        3.0 * (self.latent as f64).powi(2) * (steps + 10) as f64
     }
 
     pub fn architecture(&self) -> Architecture {
@@ -366,29 +394,23 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
+    /// Every value finite and in range: a learning rate of 1e300 or inf would turn every
+    /// weight non-finite within two steps.
     pub fn validate(&self) -> Result<(), String> {
-        let [a, b] = self.learning_rate;
-        let checks = [
-            (self.steps >= 1, "steps must be at least 1".to_string()),
-            (
-                a > 0.0 && b > 0.0,
-                format!("learning_rate must be two positive rates, got {:?}", self.learning_rate),
-            ),
-            (self.noise_std >= 0.0, "noise_std must not be negative".into()),
-            (self.eval_every >= 1, "eval_every must be at least 1".into()),
-            (self.checkpoint_every >= 1, "checkpoint_every must be at least 1".into()),
-            (self.eval_scenes >= 1, "eval_scenes must be at least 1".into()),
-            (
-                self.eval_frame_stride >= 1,
-                "eval_frame_stride must be at least 1".into(),
-            ),
-            (self.frames_per_step >= 1, "frames_per_step must be at least 1".into()),
-            (
-                self.clip_grad_norm.is_finite() && self.clip_grad_norm >= 0.0,
-                "clip_grad_norm must be finite and >= 0".into(),
-            ),
-        ];
-        checks.into_iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err(m))
+        in_range("steps", self.steps, 1, 1_000_000_000)?;
+        for (k, rate) in self.learning_rate.into_iter().enumerate() {
+            positive_up_to(&format!("learning_rate[{k}]"), rate, 1.0)?;
+        }
+        in_range("noise_std", self.noise_std as f64, 0.0, 1.0)?;
+        in_range("eval_every", self.eval_every, 1, u64::MAX)?;
+        in_range("checkpoint_every", self.checkpoint_every, 1, u64::MAX)?;
+        in_range("eval_scenes", self.eval_scenes, 1, 10_000)?;
+        in_range("eval_frame_stride", self.eval_frame_stride, 1, 100_000)?;
+        in_range("frames_per_step", self.frames_per_step, 1, 1024)?;
+        in_range("clip_grad_norm", self.clip_grad_norm, 0.0, 1e12)?;
+        in_range("warmup_steps", self.warmup_steps, 0, self.steps)?;
+        // 0 = the machine's available memory.
+        in_range("memory_limit_gib", self.memory_limit_gib, 0.0, 1e6)
     }
 
     /// Learning rate at `step`: lr0 * (lr1 / lr0)^(step / steps), times (step + 1) / warmup
@@ -468,5 +490,67 @@ mod tests {
             })
         );
         assert_eq!(ghost.without_obstacles().obstacles(), ObstacleInput::None);
+    }
+
+    #[test]
+    fn sizes_no_machine_can_build_and_non_finite_rates_are_refused_naming_the_key() {
+        let hgn = "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+        for (text, key) in [
+            (format!("{hgn}type_embedding = -1\n"), "type_embedding"),
+            (format!("{hgn}latent = 1000000000\n"), "latent"),
+            (format!("{hgn}levels = 1000000000\n"), "levels"),
+            (
+                hgn.replace("message_passing = 2", "message_passing = 1000000000"),
+                "message_passing",
+            ),
+            (format!("{hgn}radius = inf\n"), "radius"),
+        ] {
+            let e = parse(&text).and_then(|c| c.validate()).unwrap_err();
+            assert!(e.contains(key), "{text}: {e}");
+        }
+        let budget = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/train/quick.toml");
+        let text = std::fs::read_to_string(budget).unwrap();
+        let train: TrainConfig = dataset::config_file::parse(&text).unwrap();
+        train.validate().unwrap();
+        for (edit, key) in [
+            (
+                TrainConfig {
+                    learning_rate: [f64::INFINITY, 1e-4],
+                    ..train.clone()
+                },
+                "learning_rate[0]",
+            ),
+            (
+                TrainConfig {
+                    learning_rate: [1e-3, 1e300],
+                    ..train.clone()
+                },
+                "learning_rate[1]",
+            ),
+            (
+                TrainConfig {
+                    noise_std: f32::INFINITY,
+                    ..train.clone()
+                },
+                "noise_std",
+            ),
+            (
+                TrainConfig {
+                    memory_limit_gib: f64::NAN,
+                    ..train.clone()
+                },
+                "memory_limit_gib",
+            ),
+            (
+                TrainConfig {
+                    memory_limit_gib: -5.0,
+                    ..train.clone()
+                },
+                "memory_limit_gib",
+            ),
+        ] {
+            let e = edit.validate().unwrap_err();
+            assert!(e.contains(key), "{e}");
+        }
     }
 }

@@ -199,6 +199,8 @@ pub enum RolloutFileError {
         frames: usize,
         needed: usize,
     },
+    #[error("a rollout of {frames} frames predicts none: the first {given} are given (m + 1)")]
+    NothingToPredict { frames: usize, given: usize },
     #[error("{0}")]
     Memory(String),
     #[error("rollout stopped: {reason}; the {frames} good frames before it are in {out}")]
@@ -233,6 +235,9 @@ pub fn rollout_to_file(
     let start = History::from_frames(&initial);
     crate::memory::check_inference(model, &statics, &start, None).map_err(RolloutFileError::Memory)?;
     let frames = frames.unwrap_or(scene.header.frames);
+    if frames <= m + 1 {
+        return Err(RolloutFileError::NothingToPredict { frames, given: m + 1 });
+    }
     let r = rollout(model, &statics, &initial, frames, Default::default());
     rollout_scene(&scene, &r, &model.config.name).write(out)?;
     let ms = 1e3 * r.step_seconds.iter().sum::<f64>() / r.step_seconds.len().max(1) as f64;

@@ -14,7 +14,7 @@ pub struct Compute {
     #[arg(long, default_value = "cpu")]
     pub device: String,
     /// Threads for libtorch and graph building [default: one per core]
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=4096))]
     pub threads: Option<usize>,
 }
 

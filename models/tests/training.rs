@@ -271,6 +271,38 @@ fn a_run_folder_of_another_config_is_refused_and_an_oversized_run_never_starts()
     }
     assert!(e.to_string().contains("not started"));
     assert!(!fresh.join("last").exists(), "no step was taken");
+    // That failed start trained nothing: the corrected rerun in the same folder goes ahead.
+    train(
+        common::small_model(Architecture::Hgn),
+        common::budget(2),
+        &big,
+        &fresh,
+        &opts(),
+    )
+    .unwrap();
+}
+
+#[test]
+fn a_second_training_on_a_folder_in_use_is_refused_naming_the_holder() {
+    let _rng = torch_rng();
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    common::damped_fall_dataset(&data, 1, 1, 40, 12);
+    let out = tmp.path().join("run");
+    let _first = dataset::lock::FolderLock::acquire(&out).unwrap();
+    let e = train(
+        common::small_model(Architecture::Hgn),
+        common::budget(2),
+        &data,
+        &out,
+        &opts(),
+    )
+    .unwrap_err();
+    let text = e.to_string();
+    assert!(
+        text.contains(&format!("process {}", std::process::id())) && text.contains("run"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -342,4 +374,32 @@ fn the_training_loss_of_a_frame_without_noise_or_jitter_is_its_evaluation_error(
             "noise and jitter reach the loss: {g:?}"
         );
     }
+}
+
+#[test]
+fn a_non_finite_loss_stops_training_naming_the_step_and_saves_nothing() {
+    let _rng = torch_rng();
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    common::damped_fall_dataset(&data, 1, 1, 40, 14);
+    // A zero acceleration std makes every normalised target infinite: the loss is not finite.
+    let path = data.join(dataset::manifest::MANIFEST_FILE);
+    let mut manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    manifest["stats"]["acceleration"]["std"] = serde_json::json!([0.0, 0.0, 0.0]);
+    std::fs::write(&path, manifest.to_string()).unwrap();
+    let out = tmp.path().join("run");
+    let err = train(
+        common::small_model(Architecture::Hgn),
+        common::budget(5),
+        &data,
+        &out,
+        &opts(),
+    )
+    .unwrap_err();
+    let text = err.to_string();
+    assert!(text.contains("step 1:") && text.contains("not finite"), "{text}");
+    assert!(
+        !out.join("best").exists() && !out.join("last").exists(),
+        "nothing saved"
+    );
 }

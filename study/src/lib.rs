@@ -52,6 +52,8 @@ pub struct Study {
     pub dir: PathBuf,
     opts: StudyOptions,
     started: Instant,
+    /// One study per results folder at a time.
+    _lock: dataset::lock::FolderLock,
 }
 
 /// A trained model: which dataset, which config, where its run folder is.
@@ -107,6 +109,7 @@ impl Study {
         }
         let dir = opts.results_root.join(&cfg.name);
         std::fs::create_dir_all(dir.join("stages")).with_context(|| format!("{}: cannot create", dir.display()))?;
+        let lock = dataset::lock::FolderLock::acquire(&dir)?;
         let stamp = dir.join(INPUTS_STAMP);
         match std::fs::read_to_string(&stamp) {
             Ok(old) if old != inputs_text => bail!(
@@ -126,6 +129,7 @@ impl Study {
             dir,
             opts,
             started: Instant::now(),
+            _lock: lock,
         })
     }
 
@@ -319,6 +323,12 @@ mod tests {
             !study.dir.join("stages/s.json").exists(),
             "a failed stage leaves no result"
         );
+        // A second study on the folder while the first holds it: refused, naming the holder.
+        let err = Study::open(options(config.clone(), dir.path()))
+            .err()
+            .expect("one writer");
+        assert!(err.to_string().contains("is writing this folder"), "{err}");
+        drop(study);
         // Reopened (as a rerun would): the stage runs again, then is kept.
         let study = Study::open(options(config.clone(), dir.path())).unwrap();
         for _ in 0..2 {
@@ -336,6 +346,7 @@ mod tests {
             .unwrap()
             .replace("frames = 8\n[sweep]", "frames = 9\n[sweep]");
         std::fs::write(&config, text).unwrap();
+        drop(study);
         let err = Study::open(options(config, dir.path()))
             .err()
             .expect("another config is refused")

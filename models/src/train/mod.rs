@@ -48,6 +48,11 @@ pub enum TrainError {
     #[error("{dataset}: {message}")]
     Data { dataset: PathBuf, message: String },
     #[error(
+        "step {step}: {what} is not finite: training stopped without saving it (the last good checkpoint is kept; a \
+         lower learning rate or clip_grad_norm may help)"
+    )]
+    NonFinite { step: u64, what: String },
+    #[error(
         "training {model} would need about {needed_gib:.1} GiB per step ({nodes} graph nodes, {edges} edges; fitted to \
          {measured} measured smaller sizes), more than the {limit_gib:.1} GiB allowed: not started{hint}"
     )]
@@ -193,6 +198,12 @@ pub fn train(
         state.train_seconds += t0.elapsed().as_secs_f64();
         state.step = step;
         if let Some(l) = loss {
+            if !l.is_finite() {
+                return Err(TrainError::NonFinite {
+                    step,
+                    what: format!("the training loss ({l})"),
+                });
+            }
             state.loss_sum += l;
             state.loss_count += 1;
         }
@@ -209,6 +220,7 @@ pub fn train(
         let last_step = step == budget.steps || opts.stop_after.is_some_and(|n| step - first >= n);
         if step % budget.eval_every == 0 || step == budget.steps {
             let e = evaluate(&model, &train_eval, &valid_eval, plan);
+            check_finite(&model, step, e.one_step_valid)?;
             let line = log_evaluation(&run, &e, &state, &budget, &baselines)?;
             if bar.is_hidden() {
                 eprintln!("{line}");
@@ -223,6 +235,7 @@ pub fn train(
             }
             run.save("last", &model.vs, &meta(step), Some(&adam.state()), Some(&state))?;
         } else if step % budget.checkpoint_every == 0 || last_step {
+            check_finite(&model, step, 0.0)?;
             run.save("last", &model.vs, &meta(step), Some(&adam.state()), Some(&state))?;
         }
         if last_step {
@@ -230,6 +243,7 @@ pub fn train(
         }
     }
     if interrupted {
+        check_finite(&model, state.step, 0.0)?;
         run.save("last", &model.vs, &meta(state.step), Some(&adam.state()), Some(&state))?;
     }
     bar.finish_and_clear();
@@ -279,6 +293,25 @@ fn resume(run: &RunDir, model: &mut LearnedSimulator, adam: &mut Adam) -> Result
         message,
     })?;
     Ok(saved)
+}
+
+/// Nothing non-finite is saved: every weight and the validation error must be finite.
+fn check_finite(model: &LearnedSimulator, step: u64, one_step_valid: f64) -> Result<(), TrainError> {
+    for (name, t) in model.vs.variables() {
+        if t.isfinite().all().int64_value(&[]) == 0 {
+            return Err(TrainError::NonFinite {
+                step,
+                what: format!("weight {name}"),
+            });
+        }
+    }
+    if !one_step_valid.is_finite() {
+        return Err(TrainError::NonFinite {
+            step,
+            what: format!("the validation one-step MSE ({one_step_valid})"),
+        });
+    }
+    Ok(())
 }
 
 /// Appends the evaluation at `state.step` to `log.csv`; returns the line to show.

@@ -14,6 +14,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use dataset::lock::FolderLock;
+
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta};
 use crate::config::{ModelConfig, TrainConfig};
 
@@ -123,6 +125,8 @@ pub enum RunDirError {
     Corrupt { path: PathBuf, message: String },
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Folder(#[from] dataset::DatasetError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
@@ -134,14 +138,19 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
 
 pub struct RunDir {
     pub root: PathBuf,
+    /// One training per folder at a time.
+    _lock: FolderLock,
 }
 
 impl RunDir {
     /// Opens (or starts) a run folder for `stamp`; a folder of another run is refused.
     pub fn open(root: &Path, stamp: &RunStamp) -> Result<RunDir, RunDirError> {
-        std::fs::create_dir_all(root).map_err(io(root))?;
+        let lock = FolderLock::acquire(root)?;
         let path = root.join("run.json");
-        if path.exists() {
+        // A start that failed before its first checkpoint trained nothing: its stamp does not
+        // hold the folder against a corrected config.
+        let trained = root.join("last").exists() || root.join("last.old").exists();
+        if path.exists() && trained {
             let text = std::fs::read_to_string(&path).map_err(io(&path))?;
             let old: RunStamp = serde_json::from_str(&text).map_err(|e| RunDirError::Corrupt {
                 path: path.clone(),
@@ -162,6 +171,7 @@ impl RunDir {
         }
         let dir = RunDir {
             root: root.to_path_buf(),
+            _lock: lock,
         };
         for name in ["last", "best"] {
             // A crash between the two renames of a checkpoint leaves only `<name>.old/`.
@@ -290,6 +300,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let run = RunDir {
             root: dir.path().to_path_buf(),
+            _lock: FolderLock::acquire(dir.path()).unwrap(),
         };
         run.trim_log(0).unwrap();
         let row = |step| LogRow {
