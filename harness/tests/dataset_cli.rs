@@ -340,17 +340,12 @@ fn processes_with(needle: &str) -> Vec<i32> {
         .collect()
 }
 
-#[test]
-fn ctrl_c_stops_the_run_and_every_worker_and_the_run_resumes() {
-    use std::os::unix::process::ExitStatusExt;
-    let tmp = tempfile::tempdir().unwrap();
-    // Two scenes, one a worker, long enough that the signal finds both at work.
-    let long = TINY
-        .replace("frames = 5", "frames = 300")
-        .replace("train = 3\nvalid = 1\ntest = 1", "train = 1\nvalid = 1\ntest = 0");
-    let config = write_config(tmp.path(), "tiny.toml", &long);
-    let out = tmp.path().join("interrupted");
-    let mut child = Command::new(HARNESS)
+/// `harness dataset --jobs 2` started as a terminal's shell would start it (its own process
+/// group, SIGINT at its default: a test run in the background inherits it ignored), once both
+/// workers are up; returns the run and its workers' command-line marker.
+fn start_two_workers(config: &Path, out: &Path) -> (std::process::Child, String) {
+    let mut command = Command::new(HARNESS);
+    command
         .args([
             "dataset",
             "--config",
@@ -359,40 +354,72 @@ fn ctrl_c_stops_the_run_and_every_worker_and_the_run_resumes() {
             out.to_str().unwrap(),
         ])
         .args(["--jobs", "2"])
-        .stderr(Stdio::piped())
-        .process_group(0)
-        .spawn()
-        .unwrap();
-    let pid = child.id() as i32;
+        .stderr(Stdio::null())
+        .process_group(0);
+    // SAFETY: signal() is async-signal-safe, as pre_exec requires.
+    unsafe {
+        command.pre_exec(|| {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    let child = command.spawn().unwrap();
     let needle = format!("dataset-worker\0--config\0{}", config.display());
-    // Wait for both workers to be up, as a terminal's Ctrl-C would find them.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
-    let workers = loop {
-        let w = processes_with(&needle);
-        if w.len() == 2 || std::time::Instant::now() > deadline {
-            break w;
-        }
+    while processes_with(&needle).len() < 2 && std::time::Instant::now() < deadline {
         std::thread::sleep(std::time::Duration::from_millis(100));
-    };
-    assert_eq!(workers.len(), 2, "two workers started");
+    }
+    assert_eq!(processes_with(&needle).len(), 2, "two workers started");
     std::thread::sleep(std::time::Duration::from_millis(500));
+    (child, needle)
+}
+
+/// Waits up to 5 s for every process with `needle` in its command line to be gone.
+fn assert_gone(needle: &str, after: &str) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while !processes_with(needle).is_empty() && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    assert_eq!(
+        processes_with(needle),
+        Vec::<i32>::new(),
+        "workers left running after {after}"
+    );
+}
+
+#[test]
+fn ctrl_c_or_a_killed_parent_stops_every_worker_and_the_run_resumes() {
+    use std::os::unix::process::ExitStatusExt;
+    let tmp = tempfile::tempdir().unwrap();
+    // Two scenes, one a worker, long enough that the signal finds both at work.
+    let long = TINY
+        .replace("frames = 5", "frames = 300")
+        .replace("train = 3\nvalid = 1\ntest = 1", "train = 1\nvalid = 1\ntest = 0");
+    let config = write_config(tmp.path(), "tiny.toml", &long);
+    let out = tmp.path().join("interrupted");
+
+    let (mut child, needle) = start_two_workers(&config, &out);
     // SAFETY: signalling the process group we created, as Ctrl-C does.
-    unsafe { libc::kill(-pid, libc::SIGINT) };
+    unsafe { libc::kill(-(child.id() as i32), libc::SIGINT) };
     let status = child.wait().unwrap();
     assert!(
         status.signal() == Some(libc::SIGINT) || status.code() == Some(130),
         "an interrupted run does not exit as a success: {status}"
     );
     // The embedded Python in each worker catches SIGINT; the workers must still go.
-    let gone = std::time::Instant::now() + std::time::Duration::from_secs(5);
-    while !processes_with(&needle).is_empty() && std::time::Instant::now() < gone {
-        std::thread::sleep(std::time::Duration::from_millis(100));
-    }
-    assert_eq!(
-        processes_with(&needle),
-        Vec::<i32>::new(),
-        "workers left running after Ctrl-C"
+    assert_gone(&needle, "Ctrl-C");
+
+    // The parent alone killed (no signal reaches the workers): they must not outlive it.
+    let (mut child, needle) = start_two_workers(&config, &out);
+    // SAFETY: signalling the child we started.
+    unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
+    let _ = child.wait();
+    assert_gone(&needle, "the parent was killed");
+    assert!(
+        !out.join("manifest.json").exists(),
+        "the runs were stopped before they finished"
     );
+
     let o = dataset(&config, &out, 2);
     assert!(o.status.success(), "{}", stderr(&o));
 }

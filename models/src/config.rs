@@ -258,7 +258,9 @@ impl ModelConfig {
         {
             positive_up_to("ghost_range_radii", range_radii as f64, 100.0)?;
         }
-        positive_up_to("radius", self.radius as f64, 1.0)?;
+        // Below a thousandth of the domain a graph of the paper's particles has no edges, and
+        // HGN's finest grid holds 10^9 cells.
+        in_range("radius", self.radius as f64, 1e-3, 1.0)?;
         positive_up_to("wall_clamp_radii", self.wall_clamp_radii as f64, 1000.0)?;
         let parameters = self.approx_parameters();
         if parameters > MAX_PARAMETERS {
@@ -504,6 +506,7 @@ mod tests {
                 "message_passing",
             ),
             (format!("{hgn}radius = inf\n"), "radius"),
+            (format!("{hgn}radius = 1e-9\n"), "radius"),
         ] {
             let e = parse(&text).and_then(|c| c.validate()).unwrap_err();
             assert!(e.contains(key), "{text}: {e}");
