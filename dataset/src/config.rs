@@ -52,6 +52,10 @@ pub struct SceneConfig {
     pub groups: usize,
     /// Side of a cube group, diameter of a sphere group.
     pub group_size: f32,
+    /// "random" (the paper's: each group a cube or a sphere at random), "cube" or "sphere":
+    /// with one shape every scene has the same particle count, as LagrangeBench's batching
+    /// needs (the random draw is made either way, so the rest of a scene does not change).
+    pub group_shape: GroupShapes,
     /// Particles per MPM cell (8 = a lattice of spacing dx / 2).
     pub particles_per_cell: u32,
     /// Jitter of each particle off its lattice site, as a fraction of the lattice spacing.
@@ -62,6 +66,16 @@ pub struct SceneConfig {
     pub clearance_cells: f32,
     /// Placement tries per obstacle or group before a scene is called impossible.
     pub max_tries: u32,
+}
+
+/// Which shapes a scene's particle groups take.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GroupShapes {
+    #[default]
+    Random,
+    Cube,
+    Sphere,
 }
 
 impl SceneConfig {
@@ -100,6 +114,7 @@ impl Default for SceneConfig {
             obstacle_size: [0.1, 0.5],
             groups: 4,
             group_size: 0.08,
+            group_shape: GroupShapes::Random,
             particles_per_cell: 8,
             jitter: 0.25,
             initial_speed: 0.0,

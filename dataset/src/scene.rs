@@ -24,6 +24,10 @@ use crate::error::{DatasetError, Hdf5Context, Result, io_at};
 use crate::{Material, MaterialParams, NormalGrid, ObstacleKind, ObstacleRecord, SCHEMA_VERSION};
 
 /// Scalar facts about a scene: everything but the arrays.
+/// The obstacle surface samples (`/obstacle_surface/points`) are area-uniform at about one per
+/// (this x dx)^2 of surface.
+pub const SURFACE_SAMPLE_SPACING_IN_DX: f32 = 0.25;
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct SceneHeader {
     pub split: String,

@@ -29,7 +29,7 @@ pub enum SolverError {
 
 /// The exception in one line for the user; its traceback to stderr (a worker's log), where a
 /// developer looks.
-fn py_err(py: Python<'_>, e: PyErr) -> SolverError {
+pub(crate) fn py_err(py: Python<'_>, e: PyErr) -> SolverError {
     if let Some(tb) = e.traceback(py).and_then(|tb| tb.format().ok()) {
         eprintln!("{tb}{e}");
     }
@@ -94,7 +94,8 @@ fn site_packages() -> PathBuf {
     }
 }
 
-fn import_solver_module(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
+/// Imports one of our Python modules (`python/<name>.py`) with the venv's packages on the path.
+pub(crate) fn import_ours<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyModule>> {
     let site = py.import("site")?;
     let sp = site_packages();
     if !sp.is_dir() {
@@ -105,9 +106,16 @@ fn import_solver_module(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
     }
     site.call_method1("addsitedir", (sp.to_string_lossy().to_string(),))?;
     let sys = py.import("sys")?;
-    sys.getattr("path")?
-        .call_method1("insert", (0, python_dir().to_string_lossy().to_string()))?;
-    let module = py.import("hgbench_mpm")?;
+    let dir = python_dir().to_string_lossy().to_string();
+    let path = sys.getattr("path")?;
+    if !path.contains(dir.as_str())? {
+        path.call_method1("insert", (0, dir))?;
+    }
+    py.import(name)
+}
+
+fn import_solver_module(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
+    let module = import_ours(py, "hgbench_mpm")?;
     check_codes(&module)?;
     let cache = cache_dir();
     std::fs::create_dir_all(&cache).ok();
@@ -145,7 +153,7 @@ fn materials_dict<'py>(py: Python<'py>, config: &DatasetConfig) -> PyResult<Boun
 }
 
 /// A float32 or int32 NumPy array of `shape` holding `data`.
-fn numpy_array<'py, T: Copy>(
+pub(crate) fn numpy_array<'py, T: Copy>(
     py: Python<'py>,
     np: &Bound<'py, PyModule>,
     data: &[T],

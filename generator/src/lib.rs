@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod cpu_time;
 pub mod driver;
+pub mod export_gns;
 pub mod generate;
 pub mod geometry;
 pub mod physics;

@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::geometry::*;
 use crate::shapes::Solid;
-use dataset::config::{DatasetConfig, SceneConfig, SceneId};
+use dataset::config::{DatasetConfig, GroupShapes, SceneConfig, SceneId};
 
 /// Scene resamplings (fresh obstacles) before the groups are declared impossible to place.
 const SCENE_TRIES: u32 = 20;
@@ -177,10 +177,16 @@ fn place_groups(
     let (mut groups, mut positions, mut velocities, mut materials) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let half = sc.group_size / 2.0;
     for g in 0..sc.groups {
-        let shape = if rng.random_bool(0.5) {
+        // Drawn whatever the config says, so a fixed shape leaves the rest of the scene as is.
+        let drawn = if rng.random_bool(0.5) {
             GroupShape::Cube
         } else {
             GroupShape::Sphere
+        };
+        let shape = match sc.group_shape {
+            GroupShapes::Random => drawn,
+            GroupShapes::Cube => GroupShape::Cube,
+            GroupShapes::Sphere => GroupShape::Sphere,
         };
         let material = Material::ALL[rng.random_range(0..Material::ALL.len())];
         let local = group_lattice(shape, sc.group_size, dx, sc.particles_per_cell, sc.jitter, rng);

@@ -58,7 +58,7 @@ pub fn sample_surfaces(solids: &[Solid], spacing: f32, rng: &mut impl Rng) -> Su
 /// The paper's obstacle-normal grid of cell size `dx` from samples `dx / 4` apart, and the
 /// sample points themselves (GNS's ghost particles).
 pub fn obstacle_normal_grid(solids: &[Solid], dx: f32, rng: &mut impl Rng) -> (NormalGrid, Vec<Vec3>) {
-    let s = sample_surfaces(solids, dx / 4.0, rng);
+    let s = sample_surfaces(solids, dx * dataset::scene::SURFACE_SAMPLE_SPACING_IN_DX, rng);
     (NormalGrid::from_surface_samples(dx, &s.points, &s.normals), s.points)
 }
 

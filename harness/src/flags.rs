@@ -34,8 +34,8 @@ pub enum Command {
     /// (internal) One dataset worker process, driven over stdin/stdout by `dataset`.
     #[command(name = WorkerArgs::SUBCOMMAND, hide = true)]
     DatasetWorker(WorkerArgs),
-    /// Export a dataset to another tool's layout (lagrangebench), or one scene or rollout file
-    /// as a VTK time series that ParaView opens (vtk).
+    /// Export a dataset to another tool's layout (lagrangebench, or gns: geoelements/gns's npz),
+    /// or one scene or rollout file as a VTK time series that ParaView opens (vtk).
     Export(ExportArgs),
     /// Print what a scene file holds.
     Inspect { scene: PathBuf },
@@ -64,8 +64,8 @@ pub enum Command {
 
 #[derive(clap::Args)]
 pub struct ExportArgs {
-    /// Dataset folder (with manifest.json), for lagrangebench
-    #[arg(long, required_if_eq("format", "lagrangebench"))]
+    /// Dataset folder (with manifest.json), for lagrangebench and gns
+    #[arg(long, required_if_eq_any([("format", "lagrangebench"), ("format", "gns")]))]
     pub dataset: Option<PathBuf>,
     /// Scene or rollout file, for vtk
     #[arg(long, required_if_eq("format", "vtk"))]
@@ -74,6 +74,10 @@ pub struct ExportArgs {
     pub out: PathBuf,
     #[arg(long, value_enum, default_value = "lagrangebench")]
     pub format: ExportFormat,
+    /// lagrangebench, gns: the connectivity radius its neighbour list is built for (at 0.015 it
+    /// needs ~5.4 GB, up to ~14 GB in a validation rollout, on the quick set)
+    #[arg(long, default_value_t = 0.015)]
+    pub radius: f64,
     /// vtk: every N-th frame
     #[arg(long, default_value_t = 1, value_parser = at_least_one())]
     pub every: usize,
@@ -157,6 +161,8 @@ impl SplitArg {
 #[derive(Clone, Copy, clap::ValueEnum)]
 pub enum ExportFormat {
     Lagrangebench,
+    /// geoelements/gns's npz layout
+    Gns,
     Vtk,
 }
 

@@ -105,7 +105,17 @@ fn export(args: &ExportArgs) -> Result<()> {
                 .dataset
                 .as_ref()
                 .context("--dataset is required for lagrangebench")?;
-            dataset::export::export_lagrangebench(dataset, &args.out)?;
+            let opts = dataset::export::LagrangeBenchOptions { radius: args.radius };
+            let s = dataset::export::export_lagrangebench(dataset, &args.out, &opts)?;
+            eprintln!(
+                "{} trajectories of {} particles ({} of them fixed obstacle particles at spacing {})",
+                s.trajectories, s.particles, s.obstacle_particles, s.particle_spacing
+            );
+        }
+        ExportFormat::Gns => {
+            let dataset = args.dataset.as_ref().context("--dataset is required for gns")?;
+            let n = generator::export_gns::export_gns(dataset, &args.out, args.radius)?;
+            eprintln!("{n} trajectories");
         }
         ExportFormat::Vtk => {
             let path = args.scene.as_ref().context("--scene is required for vtk")?;

@@ -187,7 +187,96 @@ print(json.dumps({
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(scenes_of(&out), scenes_of(&again));
 
-    // LagrangeBench export: what its loaders read.
+    // Groups of random shapes give scenes of several particle counts, which LagrangeBench
+    // cannot batch: the export says so and what to do.
+    let counts: std::collections::BTreeSet<usize> = scenes_of(&out).iter().map(|s| s.header.particles).collect();
+    let lb = tmp.path().join("lb");
+    let o = harness(&[
+        "export",
+        "--dataset",
+        out.to_str().unwrap(),
+        "--out",
+        lb.to_str().unwrap(),
+    ]);
+    if counts.len() > 1 {
+        let err = stderr(&o);
+        assert!(
+            !o.status.success() && err.contains("one particle count") && err.contains("group_shape"),
+            "{err}"
+        );
+    } else {
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+
+    // The GNS layout takes a particle count per trajectory: read as its loader reads it
+    // (geoelements/gns data_loader.load_npz_data), with its codes (3 kinematic).
+    let gns = tmp.path().join("gns");
+    let o = harness(&[
+        "export",
+        "--format",
+        "gns",
+        "--dataset",
+        out.to_str().unwrap(),
+        "--out",
+        gns.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let check = r#"
+import sys, json, numpy as np
+d = sys.argv[1]
+meta = json.load(open(d + "/metadata.json"))
+with np.load(d + "/train.npz", allow_pickle=True) as f:
+    data = [item for _, item in f.items()]
+out = []
+for positions, types in data:
+    kin = types == 3
+    out.append({"shape": list(positions.shape), "types": sorted(set(int(t) for t in types)),
+                "static": bool(np.all(positions[:, kin] == positions[0, kin])), "kinematic": int(kin.sum())})
+print(json.dumps({"trajectories": out, "dim": meta["dim"], "sequence_length": meta["sequence_length"],
+                  "radius": meta["default_connectivity_radius"], "keys": sorted(meta)}))
+"#;
+    let o = Command::new(python())
+        .args(["-c", check, gns.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let trajectories = v["trajectories"].as_array().unwrap();
+    assert_eq!(trajectories.len(), 3);
+    let scenes = scenes_of(&out);
+    for (t, scene) in trajectories.iter().zip(&scenes) {
+        let kinematic = t["kinematic"].as_u64().unwrap() as usize;
+        assert!(kinematic > 0, "the obstacles are exported as kinematic particles");
+        assert_eq!(
+            t["shape"],
+            serde_json::json!([5, scene.header.particles + kinematic, 3])
+        );
+        assert_eq!(t["static"], true, "obstacle particles never move");
+        let types: Vec<i64> = t["types"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_i64().unwrap())
+            .collect();
+        assert!(types.iter().all(|x| [3, 5, 6, 7].contains(x)), "{types:?}");
+    }
+    assert_eq!((v["dim"].as_u64(), v["sequence_length"].as_u64()), (Some(3), Some(4)));
+    assert_eq!(v["radius"], 0.015);
+    for key in ["acc_mean", "acc_std", "bounds", "dt", "vel_mean", "vel_std"] {
+        assert!(
+            v["keys"].as_array().unwrap().iter().any(|k| k == key),
+            "metadata has {key}"
+        );
+    }
+}
+
+#[test]
+fn a_lagrangebench_export_follows_its_loaders_rules() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = write_config(tmp.path(), "cubes.toml", &format!("{TINY}group_shape = \"cube\"\n"));
+    let out = tmp.path().join("data");
+    let o = dataset(&config, &out, 2);
+    assert!(o.status.success(), "{}", stderr(&o));
     let lb = tmp.path().join("lb");
     let o = harness(&[
         "export",
@@ -197,12 +286,31 @@ print(json.dumps({
         lb.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    // Read as LagrangeBench reads it (h5py and its metadata keys), checked against its rules:
+    // one particle count everywhere, walls only as type 1 and never moving, free materials on
+    // codes it does not hold kinematic (not 1, 2 or -1), dx the particle spacing, statistics
+    // as a recomputation over the training frames gives them.
     let check = r#"
-import sys, json, h5py
+import sys, json, h5py, numpy as np
 d = sys.argv[1]
 meta = json.load(open(d + "/metadata.json"))
-f = h5py.File(d + "/train.h5", "r")
-print(json.dumps({"groups": sorted(f.keys()), "pos": list(f["00001"]["position"].shape), "dim": meta["dim"], "vel_std": meta["vel_std"]}))
+shapes, types, static, vels = set(), set(), True, []
+for split in ("train", "valid", "test"):
+    with h5py.File(f"{d}/{split}.h5", "r") as f:
+        for k in f.keys():
+            pos, t = f[k]["position"][()], f[k]["particle_type"][()]
+            shapes.add(pos.shape[1:])
+            types |= set(int(x) for x in np.unique(t))
+            wall = t == 1
+            static &= bool(np.all(pos[:, wall] == pos[0, wall]))
+            if split == "train":
+                vels.append((pos[1:] - pos[:-1])[:, ~wall].reshape(-1, 3))
+v = np.concatenate(vels)
+print(json.dumps({"shapes": [list(s) for s in shapes], "types": sorted(types), "static": static,
+    "max": meta["num_particles_max"], "obstacles": meta["obstacle_particles"], "dx": meta["dx"],
+    "grid_dx": meta["mpm_grid_dx"], "radius": meta["default_connectivity_radius"],
+    "vel_std": meta["vel_std"], "vel_std_recomputed": v.std(axis=0).tolist(),
+    "trajs": [meta["num_trajs_train"], meta["num_trajs_valid"], meta["num_trajs_test"]]}))
 "#;
     let o = Command::new(python())
         .args(["-c", check, lb.to_str().unwrap()])
@@ -210,9 +318,41 @@ print(json.dumps({"groups": sorted(f.keys()), "pos": list(f["00001"]["position"]
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(v["groups"], serde_json::json!(["00000", "00001", "00002"]));
-    assert_eq!(v["pos"], serde_json::json!([5, scene.header.particles, 3]));
-    assert_eq!(v["dim"], 3);
+    let shapes = v["shapes"].as_array().unwrap();
+    assert_eq!(shapes.len(), 1, "one particle count: {shapes:?}");
+    assert_eq!(shapes[0][0], v["max"]);
+    assert!(
+        v["obstacles"].as_u64().unwrap() > 0,
+        "the obstacles are exported as particles"
+    );
+    let types: Vec<i64> = v["types"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_i64().unwrap())
+        .collect();
+    assert!(
+        types.contains(&1) && types.iter().all(|t| [0, 1, 4, 5].contains(t)),
+        "{types:?}"
+    );
+    assert_eq!(v["static"], true, "wall particles never move");
+    let (dx, grid) = (v["dx"].as_f64().unwrap(), v["grid_dx"].as_f64().unwrap());
+    assert!(
+        (dx - grid / 2.0).abs() < 1e-9,
+        "8 particles a cell: spacing dx / 2 ({dx} vs {grid})"
+    );
+    assert_eq!(v["radius"], 0.015);
+    assert_eq!(v["trajs"], serde_json::json!([3, 1, 1]));
+    for k in 0..3 {
+        let (a, b) = (
+            v["vel_std"][k].as_f64().unwrap(),
+            v["vel_std_recomputed"][k].as_f64().unwrap(),
+        );
+        assert!(
+            (a - b).abs() <= 1e-3 * b.abs().max(1e-12),
+            "vel_std[{k}] {a} against {b} recomputed"
+        );
+    }
 }
 
 #[test]
