@@ -175,6 +175,11 @@ fn check_stamp(out: &Path, config_path: &Path, text: &str) -> Result<()> {
     let stamp = out.join(CONFIG_STAMP);
     match std::fs::read_to_string(&stamp) {
         Ok(existing) if existing == text => Ok(()),
+        // A start that made no scene (a config whose groups could not be placed, say) holds
+        // nothing: its stamp does not refuse the corrected config.
+        Ok(_) if !holds_scenes(out) => {
+            std::fs::write(&stamp, text).with_context(|| format!("{}: cannot write", stamp.display()))
+        }
         Ok(_) => bail!(
             "{} holds a dataset made with another config than {} (see {}); choose another --out or remove the folder",
             out.display(),
@@ -183,6 +188,14 @@ fn check_stamp(out: &Path, config_path: &Path, text: &str) -> Result<()> {
         ),
         Err(_) => std::fs::write(&stamp, text).with_context(|| format!("{}: cannot write", stamp.display())),
     }
+}
+
+/// Whether any split folder holds a scene file.
+fn holds_scenes(out: &Path) -> bool {
+    Split::ALL.iter().any(|split| {
+        std::fs::read_dir(out.join(split.name()))
+            .is_ok_and(|mut d| d.any(|e| e.is_ok_and(|e| e.path().extension().is_some_and(|x| x == "h5"))))
+    })
 }
 
 /// A scene is done when its file exists and its header reads back with this config.

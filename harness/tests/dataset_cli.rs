@@ -438,6 +438,10 @@ fn bad_configs_are_named_with_the_problem() {
         err.contains("crowded.toml") && err.contains("could not place particle group"),
         "{err}"
     );
+    // That start made no scene: the corrected config goes ahead in the same folder.
+    let fixed = write_config(tmp.path(), "fixed.toml", TINY);
+    let o = dataset(&fixed, &tmp.path().join("crowded"), 1);
+    assert!(o.status.success(), "{}", stderr(&o));
 }
 
 #[test]

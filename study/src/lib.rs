@@ -111,15 +111,18 @@ impl Study {
         std::fs::create_dir_all(dir.join("stages")).with_context(|| format!("{}: cannot create", dir.display()))?;
         let lock = dataset::lock::FolderLock::acquire(&dir)?;
         let stamp = dir.join(INPUTS_STAMP);
+        // A study that finished no stage holds nothing: its stamp does not refuse corrected inputs.
+        let finished_any = std::fs::read_dir(dir.join("stages"))
+            .is_ok_and(|mut d| d.any(|e| e.is_ok_and(|e| e.path().extension().is_some_and(|x| x == "json"))));
         match std::fs::read_to_string(&stamp) {
-            Ok(old) if old != inputs_text => bail!(
+            Ok(old) if old != inputs_text && finished_any => bail!(
                 "{}: this results folder was made with another bench config or other model, training or dataset \
                  configs (the ones it used are in {}); remove the folder or give the bench config another name",
                 dir.display(),
                 stamp.display()
             ),
-            Ok(_) => {}
-            Err(_) => {
+            Ok(old) if old == inputs_text => {}
+            _ => {
                 std::fs::write(&stamp, &inputs_text).with_context(|| format!("{}", stamp.display()))?;
                 std::fs::write(dir.join(CONFIG_STAMP), &text).with_context(|| format!("{}", dir.display()))?;
             }
@@ -355,10 +358,15 @@ mod tests {
             err.contains("another bench config") && err.contains("results/t"),
             "{err}"
         );
-        // So is the same bench config after one of its model configs changed.
+        // So is the same bench config after one of its model configs changed, once a stage has
+        // finished; before that the folder holds nothing, and the corrected config is taken.
         let dir = tempfile::tempdir().unwrap();
         let config = config_in(dir.path(), "");
-        Study::open(options(config.clone(), dir.path())).unwrap();
+        drop(Study::open(options(config.clone(), dir.path())).unwrap());
+        config_in(dir.path(), "latent = 32\n");
+        let study = Study::open(options(config.clone(), dir.path())).expect("nothing finished yet");
+        let _: u32 = study.stage("s", || Ok(1)).unwrap();
+        drop(study);
         config_in(dir.path(), "latent = 64\n");
         assert!(
             Study::open(options(config, dir.path())).is_err(),
