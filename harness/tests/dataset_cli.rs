@@ -58,6 +58,17 @@ fn dataset(config: &Path, out: &Path, jobs: u32) -> std::process::Output {
     ])
 }
 
+/// Runs `script` with the venv's Python on `arg` (a file or folder it reads as the consumer
+/// would) and parses the JSON it prints.
+fn python_json(script: &str, arg: &Path) -> serde_json::Value {
+    let o = Command::new(python())
+        .args(["-c", script, arg.to_str().unwrap()])
+        .output()
+        .expect("venv python");
+    assert!(o.status.success(), "the Python check failed: {}", stderr(&o));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).to_string()
 }
@@ -110,12 +121,7 @@ print(json.dumps({
     "water_density": float(f["materials"][list(f["materials"].keys())[0]].attrs["density"]),
 }))
 "#;
-    let o = Command::new(python())
-        .args(["-c", script, path.to_str().unwrap()])
-        .output()
-        .expect("venv python");
-    assert!(o.status.success(), "h5py failed: {}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = python_json(script, &path);
     assert_eq!(v["shape"], serde_json::json!([5, scene.header.particles, 3]));
     assert_eq!(v["compression"], "gzip");
     assert_eq!(v["shuffle"], true);
@@ -235,12 +241,7 @@ for positions, types in data:
 print(json.dumps({"trajectories": out, "dim": meta["dim"], "sequence_length": meta["sequence_length"],
                   "radius": meta["default_connectivity_radius"], "keys": sorted(meta)}))
 "#;
-    let o = Command::new(python())
-        .args(["-c", check, gns.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = python_json(check, &gns);
     let trajectories = v["trajectories"].as_array().unwrap();
     assert_eq!(trajectories.len(), 3);
     let scenes = scenes_of(&out);
@@ -312,12 +313,7 @@ print(json.dumps({"shapes": [list(s) for s in shapes], "types": sorted(types), "
     "vel_std": meta["vel_std"], "vel_std_recomputed": v.std(axis=0).tolist(),
     "trajs": [meta["num_trajs_train"], meta["num_trajs_valid"], meta["num_trajs_test"]]}))
 "#;
-    let o = Command::new(python())
-        .args(["-c", check, lb.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = python_json(check, &lb);
     let shapes = v["shapes"].as_array().unwrap();
     assert_eq!(shapes.len(), 1, "one particle count: {shapes:?}");
     assert_eq!(shapes[0][0], v["max"]);
