@@ -19,7 +19,7 @@ use serde_json::json;
 use crate::config::DatasetConfig;
 use crate::error::{DatasetError, Hdf5Context, Result, io_at};
 use crate::scene::{SURFACE_SAMPLE_SPACING_IN_DX, write_trajectory};
-use crate::{Manifest, Material, Scene, SceneHeader, Split};
+use crate::{Manifest, Material, Scene, SceneHeader, SceneReader, Split};
 
 /// LagrangeBench's code for a material's particles.
 pub fn lagrangebench_type(m: Material) -> i32 {
@@ -77,7 +77,9 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path, opts: &LagrangeB
     let spacing = particle_spacing(&headers[0], &dataset_dir.join(scenes[0].1))?;
     let mut obstacles = Vec::with_capacity(scenes.len());
     for (_, rel) in &scenes {
-        obstacles.push(obstacle_particles(&Scene::read(&dataset_dir.join(rel))?, spacing));
+        // Everything but the positions, which the write below reads once.
+        let statics = SceneReader::open(&dataset_dir.join(rel))?.scene;
+        obstacles.push(obstacle_particles(&statics, spacing));
     }
     let obstacle_particles = obstacles.iter().map(Vec::len).max().unwrap_or(0);
 
