@@ -24,7 +24,7 @@ export HGBENCH_CACHE_DIR ?= $(CURDIR)/.cache/taichi
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 
-.PHONY: setup build lint fuzz dataset datasets test train bench figures bench-generator bench-physics bench-models export help
+.PHONY: setup build lint fuzz dataset datasets test train bench figures bench-generator bench-physics bench-models gpu-check export help
 
 help:
 	@echo "make bench            the whole study on configs/bench/\$$BENCH.toml (default quick): results/\$$BENCH/REPORT.md"
@@ -37,6 +37,7 @@ help:
 	@echo "make bench-generator  MPM CPU seconds per frame at ~3.6k and ~40k particles"
 	@echo "make bench-physics    the solver's physics checks over 3 simulated seconds, as a table"
 	@echo "make bench-models     HGN, HGN-small, GNS: inference/training ms, peak memory, GFLOP/s"
+	@echo "make gpu-check        on a CUDA machine: the model benchmark and HGN training in f32 and bf16 (<10 min)"
 
 setup: $(STAMP)
 
@@ -86,6 +87,10 @@ bench-physics: build
 
 bench-models: datasets
 	$(HARNESS) bench models --no-obstacles data/quick-no-obstacles --obstacles data/quick --out results/bench
+
+# The CUDA path (issue 13): scripts/gpu-check.sh, results in results/gpu/.
+gpu-check: datasets
+	scripts/gpu-check.sh
 
 # The main job: datasets, training, every measurement and the report (resumable: rerun it).
 bench: build

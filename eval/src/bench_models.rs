@@ -41,7 +41,7 @@ pub fn cases(
 }
 
 /// The model configs the benchmark times, by file stem in the models folder.
-pub const MODELS: [&str; 4] = ["hgn", "hgn-small", "gns", "gns-ghost"];
+pub const MODELS: [&str; 5] = ["hgn", "hgn-bf16", "hgn-small", "gns", "gns-ghost"];
 
 pub struct BenchOptions {
     pub cases: Vec<Case>,
@@ -340,6 +340,47 @@ impl ModelsBench {
         out
     }
 
+    /// Where a frame's time goes on the first dataset with obstacles (`models::profile`): one
+    /// row per stage, per model its inference and training ms a frame with the share of the
+    /// frame. Stages nest (the network's inside a training step's forward), so shares of one
+    /// column add up to more than 100% only where a stage holds others.
+    pub fn profile_table(&self) -> TableBuilder {
+        let dataset = self
+            .results
+            .iter()
+            .find(|r| r.with_obstacles == Some(true))
+            .map(|r| r.dataset.clone());
+        let results: Vec<&ProbeResult> = self
+            .results
+            .iter()
+            .filter(|r| Some(&r.dataset) == dataset.as_ref() && !r.inference_profile.is_empty())
+            .collect();
+        let mut stages: Vec<String> = Vec::new();
+        for r in &results {
+            for s in r.inference_profile.iter().chain(&r.training_profile) {
+                if !stages.contains(&s.name) {
+                    stages.push(s.name.clone());
+                }
+            }
+        }
+        let mut header = vec!["stage".to_string()];
+        for r in &results {
+            header.push(format!("{} inference ms (share)", r.model));
+            header.push(format!("{} training ms (share)", r.model));
+        }
+        let mut t = TableBuilder::new(&header.iter().map(String::as_str).collect::<Vec<_>>());
+        for stage in &stages {
+            let mut row: Vec<Cell> = vec![stage.clone().into()];
+            for r in &results {
+                for sections in [&r.inference_profile, &r.training_profile] {
+                    row.push(profile_cell(sections, stage).into());
+                }
+            }
+            t.row(row);
+        }
+        t
+    }
+
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "# Model benchmark\n\n{} thread(s) on {}; plain 2048^3 f32 matmul: **{:.0} GFLOP/s**. Up to {} validation \
@@ -411,6 +452,11 @@ impl ModelsBench {
         }
         s += "\n";
         s += &t.markdown();
+        let profile = self.profile_table();
+        if !profile.is_empty() {
+            s += "\nWhere a frame's time goes (each stage timed on its own, over some of the timed frames):\n\n";
+            s += &profile.markdown();
+        }
         let notes: Vec<String> = self
             .results
             .iter()
@@ -436,6 +482,17 @@ impl ModelsBench {
             );
         }
         s
+    }
+}
+
+/// A stage's ms per profiled frame and its share of the frame, "-" where it did not run.
+fn profile_cell(sections: &[models::profile::Section], stage: &str) -> String {
+    let frame = sections.iter().find(|s| s.name == models::profile::FRAME);
+    match (sections.iter().find(|s| s.name == stage), frame) {
+        (Some(s), Some(f)) if f.calls > 0 && f.ms > 0.0 => {
+            format!("{:.1} ({:.0}%)", s.ms / f.calls as f64, 100.0 * s.ms / f.ms)
+        }
+        _ => "-".into(),
     }
 }
 
@@ -465,6 +522,20 @@ pub mod fixtures {
         }
     }
 
+    /// A frame of `ms`: a graph stage of a quarter of it, the network's of the rest.
+    fn profile(ms: f64) -> Vec<models::profile::Section> {
+        let section = |name: &str, ms: f64| models::profile::Section {
+            name: name.into(),
+            ms: 2.0 * ms,
+            calls: 2,
+        };
+        vec![
+            section("graph", 0.25 * ms),
+            section("network", 0.75 * ms),
+            section(models::profile::FRAME, ms),
+        ]
+    }
+
     pub fn result(model: &str, infer_ms: f64, train: Option<f64>, skipped: Option<&str>) -> ProbeResult {
         ProbeResult {
             model: model.into(),
@@ -481,6 +552,8 @@ pub mod fixtures {
             training: train.map(|ms| phase(ms, 100.0)),
             training_skipped: skipped.map(str::to_string),
             training_estimate_gib: None,
+            inference_profile: profile(infer_ms),
+            training_profile: train.map_or(vec![], profile),
         }
     }
 

@@ -14,6 +14,7 @@ use dataset::{Manifest, Scene};
 use models::memory::{self, Pass, PeakMeter};
 use models::metrics::EvalScene;
 use models::metrics::true_accelerations;
+use models::profile;
 use models::runtime::Compute;
 use models::train::adam::Adam;
 use models::train::{UpdateSettings, fit_to_dataset, update};
@@ -31,7 +32,8 @@ pub struct Phase {
     /// Linear-layer FLOPs per frame (training: 3x the forward's, the usual backward estimate).
     pub gflop_per_frame: f64,
     pub achieved_gflops: f64,
-    /// Peak resident memory above the process's baseline during the phase (CPU only).
+    /// Peak resident memory above the process's baseline during the phase (CPU only), freed
+    /// blocks the allocator keeps for the next frame included, as in a rollout.
     pub peak_mib: Option<f64>,
 }
 
@@ -56,6 +58,12 @@ pub struct ProbeResult {
     /// Why training was not measured (it would not fit), with the memory it would need.
     pub training_skipped: Option<String>,
     pub training_estimate_gib: Option<f64>,
+    /// Where an inference frame's time goes (`models::profile`), over some of the timed frames.
+    #[serde(default)]
+    pub inference_profile: Vec<profile::Section>,
+    /// The same for training steps.
+    #[serde(default)]
+    pub training_profile: Vec<profile::Section>,
 }
 
 /// `harness bench-probe`'s flags: one model timed on one dataset in a process of its own (so
@@ -216,8 +224,12 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
         largest_gib: 0.0,
     };
     let mut warmed_up = false;
+    // Frames run back to back, as in a rollout or the trainer: a return of freed memory before
+    // each would time the page faults of its first touch (measured: HGN's inference ~1.8x).
+    memory::trim_heap();
     let meter = peak_meter(opts.device);
     let (mut times, mut particles, mut nodes, mut edges) = (Vec::new(), 0.0, 0.0, 0.0);
+    let mut timed = Vec::new();
     let ghosts: Vec<_> = valid.iter().map(|s| model.ghost_selector(&s.statics)).collect();
     for (i, t) in schedule(&valid, m, opts.stride) {
         let (scene, ghosts) = (&valid[i], &ghosts[i]);
@@ -236,7 +248,6 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
                 edges + p.edges() as f64,
             );
             drop(p);
-            memory::trim_heap(); // as in training, below
             if !warmed_up {
                 // First allocations and kernel choices stay out of the timings.
                 let _ = model.accelerations(&scene.statics, &history, ghosts.as_ref());
@@ -248,13 +259,16 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
             history.advance(&a);
             sync(opts.device);
             times.push(start.elapsed().as_secs_f64() * 1e3);
+            timed.push((i, t));
         }
     }
     let inference = Phase::of(&times, models::fcn::take_flops(), &meter);
+    let inference_profile = profile_inference(&model, &valid, &ghosts, &timed, opts.device);
     let k = times.len().max(1) as f64;
     let inference_note = inference_skipped.note(times.len(), limit);
 
     let (mut training, mut training_skipped, mut training_estimate_gib) = (None, None, None);
+    let mut training_profile = Vec::new();
     if opts.train && !train.is_empty() {
         let estimate = if opts.device == Device::Cpu {
             memory::estimate_densest_frame(&model, &train[0], Pass::Training { checkpoint: false })
@@ -262,9 +276,10 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
             None
         };
         training_estimate_gib = estimate.as_ref().map(|e| e.predicted_gib());
-        let (phase, skipped) = time_training(&model, &train, opts, estimate.as_ref(), limit);
+        let (phase, skipped, profile) = time_training(&model, &train, opts, estimate.as_ref(), limit);
         training_skipped = skipped.note(phase.as_ref().map_or(0, |p| p.frames), limit);
         training = phase;
+        training_profile = profile;
     }
     Ok(ProbeResult {
         model: config.name.clone(),
@@ -281,7 +296,37 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
         training,
         training_skipped,
         training_estimate_gib,
+        inference_profile,
+        training_profile,
     })
+}
+
+/// Frames profiled after the timings (a profile on a GPU synchronises every stage), spread
+/// over the timed ones: a scene's first frames are its most compact, hence its cheapest.
+const PROFILED_FRAMES: usize = 8;
+
+fn profiled(timed: &[(usize, usize)]) -> impl Iterator<Item = &(usize, usize)> {
+    timed.iter().step_by(timed.len().div_ceil(PROFILED_FRAMES).max(1))
+}
+
+/// The stages of Algorithm 1 on some of the timed frames, each stage timed on its own.
+fn profile_inference(
+    model: &LearnedSimulator,
+    scenes: &[EvalScene],
+    ghosts: &[Option<models::ghost::GhostSelector>],
+    timed: &[(usize, usize)],
+    device: Device,
+) -> Vec<profile::Section> {
+    let m = model.config.history;
+    profile::start(device);
+    for &(i, t) in profiled(timed) {
+        let mut history = History::from_frames(&scenes[i].window(t, m));
+        profile::section(profile::FRAME, || {
+            let a = model.accelerations(&scenes[i].statics, &history, ghosts[i].as_ref());
+            history.advance(&a);
+        });
+    }
+    profile::stop()
 }
 
 /// Frames left out because their pass would not fit in memory.
@@ -329,7 +374,7 @@ fn time_training(
     opts: &ProbeOptions,
     estimate: Option<&memory::MemoryEstimate>,
     limit_gib: f64,
-) -> (Option<Phase>, Skipped) {
+) -> (Option<Phase>, Skipped, Vec<profile::Section>) {
     let m = model.config.history;
     let mut adam = Adam::new(&model.vs);
     let mut skipped = Skipped {
@@ -337,8 +382,9 @@ fn time_training(
         largest_gib: 0.0,
     };
     models::fcn::take_flops();
+    memory::trim_heap();
     let meter = peak_meter(opts.device);
-    let mut times = Vec::new();
+    let (mut times, mut timed) = (Vec::new(), Vec::new());
     let ghosts: Vec<_> = scenes.iter().map(|s| model.ghost_selector(&s.statics)).collect();
     for (i, t) in schedule(scenes, m, opts.stride) {
         let (scene, ghosts) = (&scenes[i], &ghosts[i]);
@@ -354,15 +400,7 @@ fn time_training(
                 }
             }
             let target = true_accelerations(&scene.positions, scene.particles, t);
-            // Freed blocks of the last frame go back first: the allocator keeps what it frees
-            // (see models::runtime), and blocks of other sizes would otherwise pile up.
-            memory::trim_heap();
             let start = Instant::now();
-            let settings = UpdateSettings {
-                origin: [0.0; 3],
-                learning_rate: 1e-4,
-                checkpoint: false,
-            };
             update(
                 model,
                 &mut adam,
@@ -370,12 +408,38 @@ fn time_training(
                 ghosts.as_ref(),
                 &history,
                 &target,
-                settings,
+                PROBE_UPDATE,
             );
             sync(opts.device);
             times.push(start.elapsed().as_secs_f64() * 1e3);
+            timed.push((i, t));
         }
     }
     let flops = 3.0 * models::fcn::take_flops();
-    ((!times.is_empty()).then(|| Phase::of(&times, flops, &meter)), skipped)
+    let phase = (!times.is_empty()).then(|| Phase::of(&times, flops, &meter));
+    profile::start(opts.device);
+    for &(i, t) in profiled(&timed) {
+        let (scene, ghosts) = (&scenes[i], &ghosts[i]);
+        let history = History::from_frames(&scene.window(t, m));
+        let target = true_accelerations(&scene.positions, scene.particles, t);
+        profile::section(profile::FRAME, || {
+            update(
+                model,
+                &mut adam,
+                &scene.statics,
+                ghosts.as_ref(),
+                &history,
+                &target,
+                PROBE_UPDATE,
+            )
+        });
+    }
+    (phase, skipped, profile::stop())
 }
+
+/// The timed and profiled training steps' settings: a fixed grid, a small step, no recomputation.
+const PROBE_UPDATE: UpdateSettings = UpdateSettings {
+    origin: [0.0; 3],
+    learning_rate: 1e-4,
+    checkpoint: false,
+};

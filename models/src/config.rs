@@ -27,6 +27,41 @@ pub enum FrameSampling {
     Impact,
 }
 
+/// The number format the network computes in. Features, the integration (velocity, position)
+/// and the loss stay in f32 whatever it is, and so do the weights the optimiser updates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Precision {
+    /// IEEE single precision throughout.
+    #[default]
+    F32,
+    /// bfloat16 linear layers, activations and layer norms (f32's range, 8 significant bits),
+    /// with the sums between layers (residuals, scatters) kept in f32. On a CPU with AMX or a
+    /// GPU with tensor cores its matrix products run several times faster.
+    Bf16,
+}
+
+impl Precision {
+    pub fn kind(self) -> tch::Kind {
+        match self {
+            Precision::F32 => tch::Kind::Float,
+            Precision::Bf16 => tch::Kind::BFloat16,
+        }
+    }
+
+    /// As in the config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::Bf16 => "bf16",
+        }
+    }
+
+    fn is_f32(&self) -> bool {
+        *self == Precision::F32
+    }
+}
+
 /// How a model sees the obstacles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -57,6 +92,7 @@ pub struct ModelConfig {
     pub radius: f32,
     /// Wall distances are clamped to `wall_clamp_radii * radius` and divided by it (dmax = 8R).
     pub wall_clamp_radii: f32,
+    pub precision: Precision,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -117,6 +153,9 @@ struct ModelFile {
     wall_clamp_radii: f32,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     ghost_range_radii: Option<f32>,
+    // Left out when f32, so configs and checkpoints written before it read and write the same.
+    #[serde(default, skip_serializing_if = "Precision::is_f32")]
+    precision: Precision,
 }
 
 impl TryFrom<ModelFile> for ModelConfig {
@@ -172,6 +211,7 @@ impl TryFrom<ModelFile> for ModelConfig {
             history: f.history,
             radius: f.radius,
             wall_clamp_radii: f.wall_clamp_radii,
+            precision: f.precision,
         })
     }
 }
@@ -198,6 +238,7 @@ impl From<ModelConfig> for ModelFile {
             radius: c.radius,
             wall_clamp_radii: c.wall_clamp_radii,
             ghost_range_radii,
+            precision: c.precision,
         }
     }
 }
@@ -492,6 +533,26 @@ mod tests {
             })
         );
         assert_eq!(ghost.without_obstacles().obstacles(), ObstacleInput::None);
+    }
+
+    #[test]
+    fn precision_reads_f32_by_default_and_an_unknown_one_is_refused_with_the_file_and_key() {
+        let hgn = "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+        assert_eq!(parse(hgn).unwrap().precision, Precision::F32);
+        let bf16 = parse(&format!("{hgn}precision = \"bf16\"\n")).unwrap();
+        assert_eq!(bf16.precision, Precision::Bf16);
+        assert!(toml::to_string(&bf16).unwrap().contains("precision = \"bf16\""));
+        assert!(
+            !toml::to_string(&parse(hgn).unwrap()).unwrap().contains("precision"),
+            "f32 is left out, so configs and checkpoints written before the key read and write the same"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("hgn-fp8.toml");
+        std::fs::write(&path, format!("{hgn}precision = \"fp8\"\n")).unwrap();
+        let e = ModelConfig::load(&path).unwrap_err().to_string();
+        for expected in ["hgn-fp8.toml", "precision", "fp8", "`f32` or `bf16`"] {
+            assert!(e.contains(expected), "{expected} not in: {e}");
+        }
     }
 
     #[test]

@@ -113,16 +113,18 @@ impl History {
 
     /// Algorithm 1's update with the predicted acceleration: v' = v + a, x' = x + v'.
     pub fn advance(&mut self, acceleration: &[[f32; 3]]) {
-        let m = self.steps;
-        for (i, a) in acceleration.iter().enumerate() {
-            let v = self.velocities[i * m];
-            let next: [f32; 3] = std::array::from_fn(|k| v[k] + a[k]);
-            self.velocities[i * m..(i + 1) * m].rotate_right(1);
-            self.velocities[i * m] = next;
-            for k in 0..3 {
-                self.positions[i][k] += next[k];
+        crate::profile::section("integration", || {
+            let m = self.steps;
+            for (i, a) in acceleration.iter().enumerate() {
+                let v = self.velocities[i * m];
+                let next: [f32; 3] = std::array::from_fn(|k| v[k] + a[k]);
+                self.velocities[i * m..(i + 1) * m].rotate_right(1);
+                self.velocities[i * m] = next;
+                for k in 0..3 {
+                    self.positions[i][k] += next[k];
+                }
             }
-        }
+        })
     }
 
     /// GNS's random-walk noise: velocity noise accumulates over the history (each step

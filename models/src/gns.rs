@@ -6,6 +6,7 @@ use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
 use crate::fcn::{Fcn, gathered, rows, scatter_sum};
+use crate::profile::section;
 
 /// A radius graph as tensors; the first `simulated` nodes are the particles that move, any
 /// after them are static obstacle (ghost) particles.
@@ -55,24 +56,27 @@ pub struct Gns {
 }
 
 impl Gns {
-    pub fn new(p: nn::Path, input: i64, latent: i64, steps: usize) -> Gns {
-        let fcn = |name: String, i: i64| Fcn::new(&p / name, i, latent, latent, true);
+    /// `kind`: what the layers compute in (`Precision::kind`).
+    pub fn new(p: nn::Path, input: i64, latent: i64, steps: usize, kind: Kind) -> Gns {
+        let fcn = |name: String, i: i64| Fcn::new(&p / name, i, latent, latent, true, kind);
         Gns {
             node_encoder: fcn("node_encoder".into(), input),
             edge_encoder: fcn("edge_encoder".into(), 4),
             edge_updates: (0..steps).map(|k| fcn(format!("edge{k}"), 3 * latent)).collect(),
             node_updates: (0..steps).map(|k| fcn(format!("node{k}"), 2 * latent)).collect(),
-            decoder: Fcn::new(&p / "decoder", latent, latent, 3, false),
+            decoder: Fcn::new(&p / "decoder", latent, latent, 3, false, kind),
         }
     }
 
     /// `nodes`: [nodes, input]. Returns the accelerations of the simulated nodes, [simulated, 3].
     pub fn forward(&self, nodes: &Tensor, g: &GnsGraph) -> Tensor {
-        let (mut v, mut e) = self.encode(nodes, g);
+        let (mut v, mut e) = section("network: encoder", || self.encode(nodes, g));
         for k in 0..self.edge_updates.len() {
-            (v, e) = self.interact(k, &v, &e, g);
+            (v, e) = section("network: message passing", || self.interact(k, &v, &e, g));
         }
-        self.decoder.forward(&v.narrow(0, 0, g.simulated))
+        section("network: decoder", || {
+            self.decoder.forward(&v.narrow(0, 0, g.simulated))
+        })
     }
 
     fn encode(&self, nodes: &Tensor, g: &GnsGraph) -> (Tensor, Tensor) {
@@ -133,7 +137,7 @@ mod tests {
     fn checkpointed_training_gives_the_gradients_of_the_plain_backward_pass() {
         tch::manual_seed(8);
         let vs = VarStore::new(Device::Cpu);
-        let gns = Gns::new(vs.root() / "gns", 5, 16, 3);
+        let gns = Gns::new(vs.root() / "gns", 5, 16, 3, Kind::Float);
         let positions: Vec<[f32; 3]> = (0..30)
             .map(|i| [0.01 * i as f32, 0.005 * (i % 7) as f32, 0.0])
             .collect();

@@ -5,6 +5,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::fcn::{Fcn, gathered, rows, scatter_sum};
 use crate::grid::HierarchicalGrid;
+use crate::profile::section;
 
 /// A hierarchical grid as tensors on the model's device.
 pub struct HgnGraph {
@@ -96,15 +97,22 @@ pub struct MessagePassing {
 }
 
 impl MessagePassing {
-    fn new(p: nn::Path, latent: i64, iterations: usize) -> MessagePassing {
+    fn new(p: nn::Path, latent: i64, iterations: usize, kind: Kind) -> MessagePassing {
         let edge = (0..iterations)
             .map(|k| {
                 let edge_in = if k == 0 { 3 } else { latent };
-                Fcn::new(&p / format!("edge{k}"), 2 * latent + edge_in, latent, latent, true)
+                Fcn::new(
+                    &p / format!("edge{k}"),
+                    2 * latent + edge_in,
+                    latent,
+                    latent,
+                    true,
+                    kind,
+                )
             })
             .collect();
         let node = (0..iterations)
-            .map(|k| Fcn::new(&p / format!("node{k}"), 2 * latent, latent, latent, true))
+            .map(|k| Fcn::new(&p / format!("node{k}"), 2 * latent, latent, latent, true, kind))
             .collect();
         MessagePassing { edge, node }
     }
@@ -131,16 +139,19 @@ pub struct Hgn {
     up: Vec<MessagePassing>,
     grid_to_particle: Fcn,
     decoder: Fcn,
+    /// The profile's section per level ("message passing, level l"), named once.
+    level_sections: Vec<String>,
 }
 
 impl Hgn {
-    pub fn new(p: nn::Path, input: i64, latent: i64, levels: usize, iterations: usize) -> Hgn {
-        let fcn = |name: String, i: i64| Fcn::new(&p / name, i, latent, latent, true);
+    /// `kind`: what the layers compute in (`Precision::kind`).
+    pub fn new(p: nn::Path, input: i64, latent: i64, levels: usize, iterations: usize, kind: Kind) -> Hgn {
+        let fcn = |name: String, i: i64| Fcn::new(&p / name, i, latent, latent, true, kind);
         Hgn {
             encoder: fcn("encoder".into(), input),
             particle_to_grid: fcn("particle_to_grid".into(), latent + 3),
             down: (0..levels)
-                .map(|l| MessagePassing::new(&p / format!("down{l}"), latent, iterations))
+                .map(|l| MessagePassing::new(&p / format!("down{l}"), latent, iterations, kind))
                 .collect(),
             fine_to_coarse: (1..levels)
                 .map(|l| fcn(format!("fine_to_coarse{l}"), latent + 3))
@@ -149,56 +160,67 @@ impl Hgn {
                 .map(|l| fcn(format!("coarse_to_fine{l}"), 2 * latent + 3))
                 .collect(),
             up: (0..levels - 1)
-                .map(|l| MessagePassing::new(&p / format!("up{l}"), latent, iterations))
+                .map(|l| MessagePassing::new(&p / format!("up{l}"), latent, iterations, kind))
                 .collect(),
             grid_to_particle: fcn("grid_to_particle".into(), 2 * latent + 3),
-            decoder: Fcn::new(&p / "decoder", latent, latent, 3, false),
+            decoder: Fcn::new(&p / "decoder", latent, latent, 3, false, kind),
+            level_sections: (0..levels)
+                .map(|l| format!("network: message passing, level {l}"))
+                .collect(),
         }
     }
 
     /// `nodes`: [particles, input] features with the type embedding. Returns [particles, 3].
     pub fn forward(&self, nodes: &Tensor, g: &HgnGraph) -> Tensor {
         // Step 0: particle encoding.
-        let fp = self.encoder.forward(nodes);
+        let fp = section("network: encoder", || self.encoder.forward(nodes));
         // Step 1: particle -> finest cells, weighted by the trilinear weights.
-        let msg = self
-            .particle_to_grid
-            .forward_parts(&[gathered(&fp, &g.pair_particle), rows(&g.pair_offset)])
-            * &g.pair_weight;
-        let mut cells = vec![scatter_sum(&msg, &g.pair_cell, g.levels[0].cells)];
+        let mut cells = vec![section("network: particle to grid", || {
+            let msg = self
+                .particle_to_grid
+                .forward_parts(&[gathered(&fp, &g.pair_particle), rows(&g.pair_offset)])
+                * &g.pair_weight;
+            scatter_sum(&msg, &g.pair_cell, g.levels[0].cells)
+        })];
         // Steps 2-6: message passing at each level on the way down, fine -> coarse between.
-        cells[0] = self.down[0].forward(&cells[0], &g.levels[0]);
+        cells[0] = self.message_passing(&self.down[0], &cells[0], g, 0);
         for l in 1..g.levels.len() {
-            let link = &g.links[l - 1];
-            let child = self.fine_to_coarse[l - 1].forward_parts(&[rows(&cells[l - 1]), rows(&link.offset)]);
-            let coarse = scatter_sum(&child, &link.parent, g.levels[l].cells);
-            cells.push(self.down[l].forward(&coarse, &g.levels[l]));
+            let coarse = section("network: fine to coarse", || {
+                let link = &g.links[l - 1];
+                let child = self.fine_to_coarse[l - 1].forward_parts(&[rows(&cells[l - 1]), rows(&link.offset)]);
+                scatter_sum(&child, &link.parent, g.levels[l].cells)
+            });
+            cells.push(self.message_passing(&self.down[l], &coarse, g, l));
         }
         // Steps 7-10: coarse -> fine refinements, then message passing on the way back up.
         for l in (0..g.levels.len() - 1).rev() {
-            let link = &g.links[l];
-            let flipped = -&link.offset; // coarse centre -> fine centre
-            let refine = self.coarse_to_fine[l].forward_parts(&[
-                gathered(&cells[l + 1], &link.parent),
-                rows(&cells[l]),
-                rows(&flipped),
-            ]);
-            let refined = &cells[l] + refine;
-            cells[l] = self.up[l].forward(&refined, &g.levels[l]);
+            let refined = section("network: coarse to fine", || {
+                let link = &g.links[l];
+                let flipped = -&link.offset; // coarse centre -> fine centre
+                let refine = self.coarse_to_fine[l].forward_parts(&[
+                    gathered(&cells[l + 1], &link.parent),
+                    rows(&cells[l]),
+                    rows(&flipped),
+                ]);
+                &cells[l] + refine
+            });
+            cells[l] = self.message_passing(&self.up[l], &refined, g, l);
         }
         // Step 11: finest cells -> particles, weighted; step 12: decode the acceleration.
-        let flipped = -&g.pair_offset; // cell centre -> particle
-        let back = self.grid_to_particle.forward_parts(&[
-            gathered(&cells[0], &g.pair_cell),
-            gathered(&fp, &g.pair_particle),
-            rows(&flipped),
-        ]) * &g.pair_weight;
-        let delta = Tensor::zeros([g.particles, fp.size()[1]], (Kind::Float, fp.device())).index_add(
-            0,
-            &g.pair_particle,
-            &back,
-        );
-        self.decoder.forward(&(fp + delta))
+        let delta = section("network: grid to particle", || {
+            let flipped = -&g.pair_offset; // cell centre -> particle
+            let back = self.grid_to_particle.forward_parts(&[
+                gathered(&cells[0], &g.pair_cell),
+                gathered(&fp, &g.pair_particle),
+                rows(&flipped),
+            ]) * &g.pair_weight;
+            Tensor::zeros([g.particles, fp.size()[1]], (Kind::Float, fp.device())).index_add(0, &g.pair_particle, &back)
+        });
+        section("network: decoder", || self.decoder.forward(&(fp + delta)))
+    }
+
+    fn message_passing(&self, mp: &MessagePassing, cells: &Tensor, g: &HgnGraph, level: usize) -> Tensor {
+        section(&self.level_sections[level], || mp.forward(cells, &g.levels[level]))
     }
 }
 
@@ -235,13 +257,76 @@ mod tests {
         }
     }
 
+    /// Relative RMS difference of two tensors, |a - b| / |b|.
+    fn relative(a: &Tensor, b: &Tensor) -> f64 {
+        let d = (a - b).norm().double_value(&[]);
+        d / b.norm().double_value(&[])
+    }
+
+    #[test]
+    fn bf16_gives_the_f32_prediction_and_gradients_within_its_resolution() {
+        // bf16 keeps 8 significant bits (2^-9 = 0.2% relative rounding per operation); over
+        // the 4 levels' 2 x 2 x 2 message-passing FCNs, layer norms after each, the rounding
+        // stays a few of those: 3% on the prediction. The backward pass rounds its products in
+        // bf16 too, and sums more of them (measured: 4% relative, cosine 0.9993): 8% and a
+        // cosine of 0.995 on the gradient. A wrong layer, a dropped cast or weights that do
+        // not reach the bf16 network give O(1).
+        tch::manual_seed(3);
+        let positions: Vec<[f32; 3]> = (0..400)
+            .map(|i| {
+                let f = i as f32;
+                [
+                    0.3 + 0.2 * (f * 0.37).sin(),
+                    0.2 + 0.15 * (f * 0.11).cos(),
+                    0.4 + 0.2 * (f * 0.23).sin(),
+                ]
+            })
+            .collect();
+        let grid = HierarchicalGrid::build(&positions, 0.035, 4, [0.0; 3]);
+        let g = HgnGraph::new(&grid, positions.len(), Device::Cpu);
+        let nodes = Tensor::randn([400, 20], (Kind::Float, Device::Cpu));
+        let target = Tensor::randn([400, 3], (Kind::Float, Device::Cpu));
+        let run = |kind: Kind, weights: Option<&VarStore>| {
+            let mut vs = VarStore::new(Device::Cpu);
+            let net = Hgn::new(vs.root() / "hgn", 20, 32, 4, 2, kind);
+            if let Some(w) = weights {
+                vs.copy(w).unwrap();
+            }
+            let out = net.forward(&nodes, &g);
+            assert_eq!(
+                out.kind(),
+                Kind::Float,
+                "the prediction is f32 whatever the network computes in"
+            );
+            (&out - &target).square().mean(Kind::Float).backward();
+            let grads: Vec<Tensor> = {
+                let mut named = vs.variables().into_iter().collect::<Vec<_>>();
+                named.sort_by(|a, b| a.0.cmp(&b.0));
+                named.into_iter().map(|(_, v)| v.grad().flatten(0, -1)).collect()
+            };
+            (out.detach(), Tensor::cat(&grads, 0), vs)
+        };
+        let (out32, grad32, vs) = run(Kind::Float, None);
+        let (out16, grad16, _) = run(Kind::BFloat16, Some(&vs));
+        let (e_out, e_grad) = (relative(&out16, &out32), relative(&grad16, &grad32));
+        let cosine = (&grad16 * &grad32).sum(Kind::Double).double_value(&[])
+            / (grad16.norm().double_value(&[]) * grad32.norm().double_value(&[]));
+        assert!(e_out > 0.0, "the bf16 path computed in f32");
+        assert!(e_out < 0.03, "prediction differs by {e_out:.4} (relative)");
+        assert!(
+            e_grad < 0.08 && cosine > 0.995,
+            "gradient differs by {e_grad:.4}, cosine {cosine:.5}"
+        );
+        eprintln!("bf16 against f32: prediction {e_out:.4}, gradient {e_grad:.4}, cosine {cosine:.6}");
+    }
+
     #[test]
     fn fcn_and_message_passing_gradients_match_finite_differences() {
         tch::manual_seed(5);
         let mut vs = VarStore::new(Device::Cpu);
-        let fcn = Fcn::new(vs.root() / "fcn", 5, 8, 4, true);
+        let fcn = Fcn::new(vs.root() / "fcn", 5, 8, 4, true, Kind::Double);
         let latent = 4;
-        let mp = MessagePassing::new(vs.root() / "mp", latent, 2);
+        let mp = MessagePassing::new(vs.root() / "mp", latent, 2, Kind::Double);
         vs.double();
         check_gradient(|x| fcn.forward(x), &Tensor::randn([3, 5], (Kind::Double, Device::Cpu)));
 

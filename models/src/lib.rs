@@ -14,6 +14,7 @@ pub mod hgn;
 pub mod memory;
 pub mod metrics;
 pub mod neighbours;
+pub mod profile;
 pub mod rollout;
 pub mod runtime;
 pub mod simulator;
@@ -21,7 +22,7 @@ pub mod train;
 
 pub use config::{
     Architecture, FrameSampling, GnsConfig, GnsObstacles, HgnConfig, ModelConfig, NetworkConfig, ObstacleInput,
-    TrainConfig,
+    Precision, TrainConfig,
 };
 pub use features::{History, Normaliser, SceneStatics};
 pub use simulator::LearnedSimulator;

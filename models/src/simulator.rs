@@ -7,13 +7,14 @@ use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
 use crate::checkpoint::{self, CheckpointError};
-use crate::config::{GnsObstacles, ModelConfig, NetworkConfig, OBSTACLE_TYPE, ObstacleInput, TYPES};
+use crate::config::{GnsObstacles, ModelConfig, NetworkConfig, OBSTACLE_TYPE, ObstacleInput, Precision, TYPES};
 use crate::features::{History, Normaliser, SceneStatics, particle_features, wall_distances};
 use crate::ghost::GhostSelector;
 use crate::gns::{Gns, GnsGraph};
 use crate::grid::HierarchicalGrid;
 use crate::hgn::{Hgn, HgnGraph};
 use crate::neighbours::radius_graph;
+use crate::profile::section;
 
 // One network per simulator, never moved: its size does not matter.
 #[allow(clippy::large_enum_variant)]
@@ -73,6 +74,7 @@ impl LearnedSimulator {
             Default::default(),
         );
         let input = config.feature_width() + config.type_embedding;
+        let kind = config.precision.kind();
         let network = match config.network {
             NetworkConfig::Hgn(h) => Network::Hgn(Hgn::new(
                 &root / "hgn",
@@ -80,8 +82,11 @@ impl LearnedSimulator {
                 config.latent,
                 h.levels,
                 h.message_passing,
+                kind,
             )),
-            NetworkConfig::Gns(g) => Network::Gns(Gns::new(&root / "gns", input, config.latent, g.message_passing)),
+            NetworkConfig::Gns(g) => {
+                Network::Gns(Gns::new(&root / "gns", input, config.latent, g.message_passing, kind))
+            }
         };
         LearnedSimulator {
             config,
@@ -108,6 +113,17 @@ impl LearnedSimulator {
         Ok(model)
     }
 
+    /// The same weights computing in another precision (the study's precision points).
+    pub fn with_precision(&self, precision: Precision) -> LearnedSimulator {
+        let config = ModelConfig {
+            precision,
+            ..self.config.clone()
+        };
+        let mut other = LearnedSimulator::new(config, self.normaliser, self.device());
+        other.vs.copy(&self.vs).expect("the same network's variables");
+        other
+    }
+
     pub fn device(&self) -> Device {
         self.vs.device()
     }
@@ -128,12 +144,14 @@ impl LearnedSimulator {
         let c = &self.config;
         let device = self.device();
         let n = history.particles();
-        let mut features = particle_features(c, &self.normaliser, statics, history);
+        let mut features = section("features", || particle_features(c, &self.normaliser, statics, history));
         let mut types = statics.types.clone();
         let graph = match c.network {
             NetworkConfig::Hgn(h) => {
-                let grid = HierarchicalGrid::build(&history.positions, c.radius as f64, h.levels, origin);
-                Graph::Hgn(HgnGraph::new(&grid, n, device))
+                let grid = section("graph: hierarchical grid", || {
+                    HierarchicalGrid::build(&history.positions, c.radius as f64, h.levels, origin)
+                });
+                Graph::Hgn(section("graph: to tensors", || HgnGraph::new(&grid, n, device)))
             }
             NetworkConfig::Gns(g) => {
                 let mut nodes = history.positions.clone();
@@ -160,8 +178,10 @@ impl LearnedSimulator {
                         features.extend(wall_distances(p, statics, c.wall_clamp()));
                     }
                 }
-                let (senders, receivers) = radius_graph(&nodes, c.radius);
-                Graph::Gns(GnsGraph::new(&nodes, n, &senders, &receivers, c.radius, device))
+                let (senders, receivers) = section("graph: radius graph", || radius_graph(&nodes, c.radius));
+                Graph::Gns(section("graph: to tensors", || {
+                    GnsGraph::new(&nodes, n, &senders, &receivers, c.radius, device)
+                }))
             }
         };
         Prepared {
@@ -195,7 +215,7 @@ impl LearnedSimulator {
             }
             _ => {
                 let loss = loss_of(&self.forward(p));
-                loss.backward();
+                section("training: backward", || loss.backward());
                 loss
             }
         }
@@ -223,10 +243,12 @@ impl LearnedSimulator {
     ) -> Vec<[f32; 3]> {
         let prepared = self.prepare(statics, history, [0.0; 3], ghosts);
         let out = tch::no_grad(|| self.forward(&prepared));
-        let flat: Vec<f32> =
-            Vec::<f32>::try_from(out.to_kind(Kind::Float).to(Device::Cpu).flatten(0, -1)).expect("f32 output");
-        flat.chunks_exact(3)
-            .map(|a| self.normaliser.denormalise_acceleration([a[0], a[1], a[2]]))
-            .collect()
+        section("output to frame units", || {
+            let flat: Vec<f32> =
+                Vec::<f32>::try_from(out.to_kind(Kind::Float).to(Device::Cpu).flatten(0, -1)).expect("f32 output");
+            flat.chunks_exact(3)
+                .map(|a| self.normaliser.denormalise_acceleration([a[0], a[1], a[2]]))
+                .collect()
+        })
     }
 }

@@ -101,6 +101,9 @@ pub struct SweepPlan {
     pub variants: Vec<SweepVariant>,
     /// The MPM at coarser settings, against the dataset's own.
     pub mpm: Vec<MpmVariant>,
+    /// Each trained HGN again in these precisions, on its own weights (no training).
+    #[serde(default)]
+    pub precisions: Vec<models::Precision>,
     /// Validation scenes the sweep's errors are taken on, and rollout frames.
     pub scenes: usize,
     pub rollout_frames: usize,

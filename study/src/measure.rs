@@ -223,6 +223,18 @@ impl Study {
                     &model,
                 )
             })?);
+            for &precision in &plan.precisions {
+                let name = format!("{}-{}", run.model, precision.name());
+                points.push(self.stage(&format!("sweep-trained-{name}"), || {
+                    let model = load_run(run, self.opts.device)?.with_precision(precision);
+                    let settings = format!(
+                        "{} (trained budget, its weights in {})",
+                        describe(&model.config),
+                        precision.name()
+                    );
+                    learned(&name, settings, &model)
+                })?);
+            }
         }
         let base_config = &main.config;
         for v in &plan.variants {

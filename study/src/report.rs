@@ -385,6 +385,13 @@ fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
         ]);
     }
     w.table(t, "ratios")?;
+    let profile = bench.profile_table();
+    if !profile.is_empty() {
+        w.md += "Where a frame's time goes (`models::profile`): each stage timed on its own over some of the timed frames, \
+                 ms a frame and share of the frame. The network's stages of a training step are its forward pass; the \
+                 backward pass and the optimiser's update follow them.\n\n";
+        w.table(profile, "profile")?;
+    }
     for f in &bench.failures {
         let _ = writeln!(
             w.md,
@@ -856,6 +863,10 @@ mod tests {
         }
         assert!(md.contains("| 20 | 12.5"), "the run's steps and training seconds: {md}");
         assert!(md.contains("a lower bound"), "the timing caveat reaches the report");
+        assert!(
+            md.contains("| graph | ") && md.contains("(25%)"),
+            "the profile's stages with their share of the frame: {md}"
+        );
         assert!(
             md.contains("11.260 (estimated)"),
             "the paper's estimated figure is marked"

@@ -190,9 +190,12 @@ pub fn train(
             interrupted = true;
             break;
         }
-        // Return the last step's freed blocks: with the allocator caching them
+        // Return the freed blocks now and then: with the allocator caching them
         // (runtime::ALLOCATOR_TUNABLES), frames of other sizes would otherwise pile up fragments.
-        memory::trim_heap();
+        // Not every step: the pages handed back fault in again on the next step's first touch.
+        if step % TRIM_EVERY == 0 {
+            memory::trim_heap();
+        }
         let t0 = Instant::now();
         let loss = train_step(&model, &mut adam, &mut readers, sampler.as_ref(), &budget, step)?;
         state.train_seconds += t0.elapsed().as_secs_f64();
@@ -533,6 +536,10 @@ fn accumulate(
     loss.double_value(&[]) / weight
 }
 
+/// Steps between returns of freed memory to the kernel. Measured on the quick set, HGN, 2
+/// threads: a return before every step cost ~30% of the step (page faults).
+const TRIM_EVERY: u64 = 20;
+
 /// HGN's grid jitter radius (its R); GNS has no grid to jitter.
 fn jitter_radius(c: &ModelConfig) -> Option<f64> {
     match c.architecture() {
@@ -669,7 +676,7 @@ pub fn update(
     };
     adam.zero_grad();
     let loss = accumulate(model, statics, ghosts, &ex, 1.0, settings.checkpoint);
-    adam.step(settings.learning_rate);
+    crate::profile::section("training: optimiser update", || adam.step(settings.learning_rate));
     loss
 }
 

@@ -28,6 +28,7 @@ pub fn small_model(architecture: Architecture) -> ModelConfig {
         type_embedding: 4,
         history: 3,
         radius: 0.05,
+        precision: Default::default(),
         wall_clamp_radii: 8.0,
     }
 }
