@@ -55,6 +55,9 @@ pub struct SceneConfig {
     /// "random" (the paper's: each group a cube or a sphere at random), "cube" or "sphere":
     /// with one shape every scene has the same particle count, as LagrangeBench's batching
     /// needs (the random draw is made either way, so the rest of a scene does not change).
+    /// Left out of a written config when random, so a derived config (the study writes its
+    /// datasets' configs) reads as it did before the key, and the folders made from it stay its.
+    #[serde(skip_serializing_if = "GroupShapes::is_random")]
     pub group_shape: GroupShapes,
     /// Particles per MPM cell (8 = a lattice of spacing dx / 2).
     pub particles_per_cell: u32,
@@ -76,6 +79,12 @@ pub enum GroupShapes {
     Random,
     Cube,
     Sphere,
+}
+
+impl GroupShapes {
+    fn is_random(&self) -> bool {
+        *self == GroupShapes::Random
+    }
 }
 
 impl SceneConfig {

@@ -263,7 +263,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
         }
     }
     let inference = Phase::of(&times, models::fcn::take_flops(), &meter);
-    let inference_profile = profile_inference(&model, &valid, &ghosts, &timed, opts.device);
+    let inference_profile = profile_inference(&model, &valid, &ghosts, &timed, &times, opts);
     let k = times.len().max(1) as f64;
     let inference_note = inference_skipped.note(times.len(), limit);
 
@@ -305,8 +305,19 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
 /// over the timed ones: a scene's first frames are its most compact, hence its cheapest.
 const PROFILED_FRAMES: usize = 8;
 
-fn profiled(timed: &[(usize, usize)]) -> impl Iterator<Item = &(usize, usize)> {
-    timed.iter().step_by(timed.len().div_ceil(PROFILED_FRAMES).max(1))
+/// A third of a phase's time at most (GNS's frames take seconds each), and one frame at least:
+/// `times_ms` are the timed frames' own.
+fn profiled(timed: &[(usize, usize)], times_ms: &[f64], seconds_per_phase: f64) -> Vec<(usize, usize)> {
+    let mut spent_ms = 0.0;
+    let mut out = Vec::new();
+    for k in (0..timed.len()).step_by(timed.len().div_ceil(PROFILED_FRAMES).max(1)) {
+        if !out.is_empty() && spent_ms > 1e3 * seconds_per_phase / 3.0 {
+            break;
+        }
+        spent_ms += times_ms.get(k).copied().unwrap_or(0.0);
+        out.push(timed[k]);
+    }
+    out
 }
 
 /// The stages of Algorithm 1 on some of the timed frames, each stage timed on its own.
@@ -315,11 +326,12 @@ fn profile_inference(
     scenes: &[EvalScene],
     ghosts: &[Option<models::ghost::GhostSelector>],
     timed: &[(usize, usize)],
-    device: Device,
+    times_ms: &[f64],
+    opts: &ProbeOptions,
 ) -> Vec<profile::Section> {
     let m = model.config.history;
-    profile::start(device);
-    for &(i, t) in profiled(timed) {
+    profile::start(opts.device);
+    for (i, t) in profiled(timed, times_ms, opts.seconds_per_phase) {
         let mut history = History::from_frames(&scenes[i].window(t, m));
         profile::section(profile::FRAME, || {
             let a = model.accelerations(&scenes[i].statics, &history, ghosts[i].as_ref());
@@ -418,7 +430,7 @@ fn time_training(
     let flops = 3.0 * models::fcn::take_flops();
     let phase = (!times.is_empty()).then(|| Phase::of(&times, flops, &meter));
     profile::start(opts.device);
-    for &(i, t) in profiled(&timed) {
+    for (i, t) in profiled(&timed, &times, opts.seconds_per_phase) {
         let (scene, ghosts) = (&scenes[i], &ghosts[i]);
         let history = History::from_frames(&scene.window(t, m));
         let target = true_accelerations(&scene.positions, scene.particles, t);
@@ -443,3 +455,20 @@ const PROBE_UPDATE: UpdateSettings = UpdateSettings {
     learning_rate: 1e-4,
     checkpoint: false,
 };
+
+#[cfg(test)]
+mod tests {
+    use super::profiled;
+
+    #[test]
+    fn the_profile_spreads_over_the_timed_frames_within_a_third_of_the_phase() {
+        let timed: Vec<(usize, usize)> = (0..20).map(|k| (k % 5, 5 + k)).collect();
+        // Fast frames: eight of them, spread (every third timed frame).
+        let fast = profiled(&timed, &[10.0; 20], 6.0);
+        assert_eq!(fast.len(), 7, "every third of 20: frames 0, 3, ..., 18");
+        assert_eq!(fast[1], timed[3]);
+        // Frames of 7 s (GNS) against a 6 s phase: the first alone, not 8 x 7 s.
+        assert_eq!(profiled(&timed[..3], &[7000.0; 3], 6.0), vec![timed[0]]);
+        assert!(profiled(&[], &[], 6.0).is_empty());
+    }
+}

@@ -7,7 +7,7 @@
 use std::collections::HashMap;
 
 use dataset::{Material, ObstacleKind, ObstacleRecord, Split};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use tables::TableBuilder;
 
 use crate::driver::{SolverError, simulate};
@@ -444,7 +444,7 @@ pub fn snow_bounce(seconds: f32) -> Result<Bounce, SolverError> {
 
 /// One row of `harness bench physics`: what was simulated, the law's criterion, the measured
 /// value and whether it holds (None for a row that only reports).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Check {
     pub scene: String,
     pub criterion: String,
@@ -567,8 +567,39 @@ pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, S
     Ok(out)
 }
 
-/// The checks as a markdown table.
-pub fn markdown(checks: &[Check], seconds: f32) -> String {
+/// `harness bench physics`'s flags, parsed by the binary and written by the study's physics
+/// stage (which runs it as a child process: the solver's Python stays out of the study).
+#[derive(clap::Args, Debug, Clone, PartialEq)]
+pub struct PhysicsArgs {
+    /// Simulated seconds per scene (the tests use 1)
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f32,
+    /// Where the JSON and markdown results go
+    #[arg(long, default_value = "results/bench")]
+    pub out: std::path::PathBuf,
+}
+
+impl PhysicsArgs {
+    /// The command and its flags, as `harness` parses them back.
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        vec![
+            "bench".into(),
+            "physics".into(),
+            "--seconds".into(),
+            self.seconds.to_string().into(),
+            "--out".into(),
+            self.out.clone().into(),
+        ]
+    }
+
+    /// The checks this command writes (`<out>/physics.json`).
+    pub fn results(&self) -> std::path::PathBuf {
+        self.out.join("physics.json")
+    }
+}
+
+/// The checks as a table: what was simulated, the criterion, the value, whether it holds.
+pub fn table(checks: &[Check]) -> TableBuilder {
     let mut t = TableBuilder::new(&["scene", "criterion", "measured", "holds"]);
     for c in checks {
         let holds = match c.holds {
@@ -583,6 +614,12 @@ pub fn markdown(checks: &[Check], seconds: f32) -> String {
             holds.into(),
         ]);
     }
+    t
+}
+
+/// The checks as a markdown table.
+pub fn markdown(checks: &[Check], seconds: f32) -> String {
+    let t = table(checks);
     let mut s = format!("Physics checks over {seconds} s of simulated time (`harness bench physics`).\n\n");
     s += &t.markdown();
     s

@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use clap::builder::RangedU64ValueParser;
 use clap::{Parser, Subcommand};
 use eval::probe::ProbeArgs;
+use generator::physics::PhysicsArgs;
 use generator::pool::{DatasetArgs, WorkerArgs};
 use models::runtime::Compute;
 use models::train::TrainArgs;
@@ -211,14 +212,7 @@ pub enum Bench {
     },
     /// The solver's physics checks (heap angles, incline, penetration, water at rest, dam-break
     /// clumping, angular momentum, snow's rebound) over a longer simulated time than the tests.
-    Physics {
-        /// Simulated seconds per scene (the tests use 1)
-        #[arg(long, default_value_t = 3.0)]
-        seconds: f32,
-        /// Where the JSON and markdown results go
-        #[arg(long, default_value = "results/bench")]
-        out: PathBuf,
-    },
+    Physics(PhysicsArgs),
     /// HGN, HGN-small and GNS (and the ghost-particle GNS on obstacle scenes): inference and
     /// training ms per frame, peak memory, achieved GFLOP/s against the machine's matmul.
     Models(ModelsArgs),
@@ -307,5 +301,13 @@ mod tests {
             compute,
         };
         assert!(matches!(parse(probe.to_args()), Command::BenchProbe(a) if a == probe));
+        let physics = PhysicsArgs {
+            seconds: 1.5,
+            out: "r s/physics".into(),
+        };
+        assert!(matches!(
+            parse(physics.to_args()),
+            Command::Bench { which: Bench::Physics(a) } if a == physics
+        ));
     }
 }

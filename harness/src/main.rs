@@ -199,7 +199,7 @@ fn bench(which: Bench) -> Result<()> {
             );
             println!("{}", study::report::write(&results)?.display());
         }
-        Bench::Physics { seconds, out } => bench_physics(seconds, &out)?,
+        Bench::Physics(args) => bench_physics(args.seconds, &args.out)?,
         Bench::Generator {
             config,
             scenes,

@@ -22,6 +22,16 @@ pub struct BenchConfig {
     pub sweep: SweepPlan,
     pub scaling: ScalingPlan,
     pub stability: StabilityPlan,
+    /// The solver's physics checks (`harness bench physics`); none without the table.
+    #[serde(default)]
+    pub physics: Option<PhysicsPlan>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhysicsPlan {
+    /// Simulated seconds per scene (the tests use 1).
+    pub seconds: f32,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -186,6 +196,9 @@ impl ConfigFile for BenchConfig {
             if v == 0 {
                 return Err(format!("{what} must be at least 1"));
             }
+        }
+        if let Some(p) = &self.physics {
+            dataset::config_file::in_range("physics.seconds", p.seconds as f64, 0.1, 60.0)?;
         }
         if self.solver.scenes == 0 {
             return Err("solver.scenes must be at least 1".into());

@@ -261,6 +261,7 @@ pub fn run(opts: StudyOptions) -> Result<PathBuf> {
     study.sweep(&runs)?;
     study.scaling(&runs)?;
     study.stability(&runs, large.as_deref())?;
+    study.physics()?;
     let report = report::write(&study.dir)?;
     study.log(&format!("report: {}", report.display()));
     Ok(report)

@@ -472,6 +472,25 @@ impl Study {
         Ok(ScalingRecord { points })
     }
 
+    /// The solver's physics checks, in a child process (the solver's Python stays out of the
+    /// study); `None` where the config plans none.
+    pub(super) fn physics(&self) -> Result<Option<Vec<generator::physics::Check>>> {
+        let Some(plan) = &self.cfg.physics else {
+            return Ok(None);
+        };
+        self.stage("physics", || {
+            let args = generator::physics::PhysicsArgs {
+                seconds: plan.seconds,
+                out: self.dir.join("physics"),
+            };
+            self.harness(args.to_args())?;
+            let path = args.results();
+            let text = std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("{}: not the physics checks", path.display()))
+        })
+        .map(Some)
+    }
+
     pub(super) fn stability(&self, runs: &[TrainedRun], large: Option<&Path>) -> Result<StabilityRecord> {
         let plan = &self.cfg.stability;
         let main = self.main_run(runs);

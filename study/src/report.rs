@@ -8,9 +8,9 @@ use anyhow::{Context, Result};
 use dataset::{Scene, triples};
 use serde::de::DeserializeOwned;
 
-use crate::TrainedRun;
 use crate::figures::{self, LinePlot, Panel, Render, Series, Style};
 use crate::records::{AccuracyRecord, Family, SolverRecord, SweepPoint};
+use crate::{DatasetKind, TrainedRun};
 use eval::accuracy::HORIZONS;
 use eval::bench_models::ModelsBench;
 use eval::scaling::{Axis, Point, log_log_slope};
@@ -67,7 +67,8 @@ impl Writer {
 }
 
 /// Rows of a run's log.csv: (step, one_step_train, one_step_valid, rollout_train, rollout_valid).
-fn curves(run: &TrainedRun) -> Vec<[f64; 5]> {
+/// A run's evaluations: step, one-step train and valid, rollout train and valid, training seconds.
+fn curves(run: &TrainedRun) -> Vec<[f64; 6]> {
     models::train::RunDir::read_log(&run.run_dir)
         .unwrap_or_default()
         .into_iter()
@@ -78,6 +79,7 @@ fn curves(run: &TrainedRun) -> Vec<[f64; 5]> {
                 r.one_step_valid,
                 r.rollout_train,
                 r.rollout_valid,
+                r.elapsed_s,
             ]
         })
         .collect()
@@ -110,6 +112,7 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     accuracy_section(&mut w, dir, &runs)?;
     timing_section(&mut w, dir)?;
     solver_section(&mut w, dir)?;
+    physics_section(&mut w, dir)?;
     sweep_section(&mut w, dir)?;
     scaling_section(&mut w, dir)?;
     stability_section(&mut w, dir)?;
@@ -258,7 +261,7 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
     w.table(roll, "accuracy-rollouts")?;
     w.md += "Per scene:\n\n";
     w.table(per_scene, "accuracy-scenes")?;
-    w.md += "### Training curves (paper figures 6, 7, 9, 10)\n\nSolid: the fixed validation scenes; dashed: the fixed training scenes (the budget's `eval_scenes` of each).\n\n";
+    w.md += "### Training curves (paper figures 6, 7, 9, 10)\n\nSolid: the fixed validation scenes; dashed: the fixed training scenes (the budget's `eval_scenes` of each); one colour per model. Against training steps, then against training seconds on this machine (a GNS step costs many of HGN's).\n\n";
     let mut kinds: Vec<_> = runs.iter().map(|r| r.dataset_kind).collect();
     kinds.dedup();
     for kind in kinds {
@@ -266,64 +269,84 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
             ("one-step", (1, 2), "one-step MSE (normalised acceleration)"),
             ("rollout", (3, 4), "rollout position MSE"),
         ] {
-            let mut series = Vec::new();
-            let mut span = (f64::INFINITY, f64::NEG_INFINITY);
-            let mut baseline = None;
-            for run in runs.iter().filter(|r| r.dataset_kind == kind) {
-                let rows = curves(run);
-                for r in &rows {
-                    span = (span.0.min(r[0]), span.1.max(r[0]));
-                }
-                series.push(Series {
-                    label: format!("{} valid", run.model),
-                    points: rows.iter().map(|r| (r[0], r[cols.1])).collect(),
-                    style: Style::LineAndPoints,
-                    names: vec![],
-                });
-                series.push(Series {
-                    label: format!("{} train", run.model),
-                    points: rows.iter().map(|r| (r[0], r[cols.0])).collect(),
-                    style: Style::Dashed,
-                    names: vec![],
-                });
-                // Runs of one study evaluate on the same scenes and frames unless their budgets
-                // differ: the first run's baseline is drawn, the others' are in their folders.
-                baseline = baseline.or_else(|| models::train::RunDir::read_baselines(&run.run_dir));
+            // Against steps (the paper's axis) and against training seconds (what a budget buys).
+            for (x, x_label, suffix) in [(0, "training step", ""), (5, "training seconds", "-time")] {
+                let plot = curve_plot(runs, kind, metric, cols, y, (x, x_label));
+                w.figure(
+                    &plot,
+                    &format!("curves-{}-{metric}{suffix}", kind.label()),
+                    &format!("{metric} MSE against {x_label}, {}", kind.label()),
+                )?;
             }
-            if let Some(b) = baseline.filter(|_| span.0 <= span.1) {
-                let (label, value) = if metric == "one-step" {
-                    (
-                        "better baseline (valid): constant velocity / mean acceleration",
-                        b.one_step_valid(),
-                    )
-                } else {
-                    ("better baseline (valid): stay / ballistic", b.rollout_valid())
-                };
-                series.push(Series {
-                    label: label.into(),
-                    points: vec![(span.0, value), (span.1, value)],
-                    style: Style::Line,
-                    names: vec![],
-                });
-            }
-            // Same colour for a model's two lines: pair them.
-            let plot = LinePlot {
-                title: format!("{metric} MSE during training, {} dataset", kind.label()),
-                x_label: "training step".into(),
-                y_label: y.into(),
-                log_x: false,
-                log_y: true,
-                series,
-            };
-            w.figure(
-                &plot,
-                &format!("curves-{}-{metric}", kind.label()),
-                &format!("{metric} MSE against training step, {}", kind.label()),
-            )?;
         }
     }
     Ok(())
 }
+
+/// One training-curve figure: each run's validation (solid) and training (dashed) error in one
+/// colour per model, against column `x.0` of `curves` (step or training seconds), with the
+/// first run's better baseline.
+fn curve_plot(
+    runs: &[TrainedRun],
+    kind: DatasetKind,
+    metric: &str,
+    cols: (usize, usize),
+    y: &str,
+    x: (usize, &str),
+) -> LinePlot {
+    let mut series = Vec::new();
+    let mut span = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut baseline = None;
+    for (model, run) in runs.iter().filter(|r| r.dataset_kind == kind).enumerate() {
+        let rows = curves(run);
+        for r in &rows {
+            span = (span.0.min(r[x.0]), span.1.max(r[x.0]));
+        }
+        for (split, col, style) in [
+            ("valid", cols.1, Style::LineAndPoints),
+            ("train", cols.0, Style::Dashed),
+        ] {
+            series.push(Series {
+                label: format!("{} {split}", run.model),
+                points: rows.iter().map(|r| (r[x.0], r[col])).collect(),
+                style,
+                names: vec![],
+                colour: Some(model),
+            });
+        }
+        // Runs of one study evaluate on the same scenes and frames unless their budgets
+        // differ: the first run's baseline is drawn, the others' are in their folders.
+        baseline = baseline.or_else(|| models::train::RunDir::read_baselines(&run.run_dir));
+    }
+    if let Some(b) = baseline.filter(|_| span.0 <= span.1) {
+        let (label, value) = if metric == "one-step" {
+            (
+                "better baseline (valid): constant velocity / mean acceleration",
+                b.one_step_valid(),
+            )
+        } else {
+            ("better baseline (valid): stay / ballistic", b.rollout_valid())
+        };
+        series.push(Series {
+            label: label.into(),
+            points: vec![(span.0, value), (span.1, value)],
+            style: Style::Line,
+            names: vec![],
+            colour: Some(BASELINE_COLOUR),
+        });
+    }
+    LinePlot {
+        title: format!("{metric} MSE during training, {} dataset", kind.label()),
+        x_label: x.1.into(),
+        y_label: y.into(),
+        log_x: false,
+        log_y: true,
+        series,
+    }
+}
+
+/// The training curves' baseline: grey (tab10's 8th), never a model's colour below it.
+const BASELINE_COLOUR: usize = 7;
 
 fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## Timing and memory\n\n";
@@ -512,6 +535,7 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
             points: chosen.iter().map(|c| c.1).collect(),
             style: Style::Points,
             names: chosen.iter().map(|c| format!("  {}", c.0.name)).collect(),
+            colour: None,
         }
     };
     let mut front_line: Vec<(f64, f64)> = xy
@@ -537,6 +561,7 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
                 points: front_line,
                 style: Style::Dashed,
                 names: vec![],
+                colour: None,
             },
         ],
     };
@@ -612,12 +637,14 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
                 points: tp,
                 style: Style::LineAndPoints,
                 names: vec![],
+                colour: None,
             });
             memory.push(Series {
                 label: m.clone(),
                 points: mp,
                 style: Style::LineAndPoints,
                 names: vec![],
+                colour: None,
             });
         }
         if time.is_empty() {
@@ -658,6 +685,29 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// The solver's physics checks, where the study ran them (`[physics]` in its config).
+fn physics_section(w: &mut Writer, dir: &Path) -> Result<()> {
+    let path = dir.join("stages").join("physics.json");
+    if !path.exists() {
+        return Ok(());
+    }
+    use dataset::config_file::ConfigFile;
+    let checks: Vec<generator::physics::Check> = read(&path)?;
+    let seconds = crate::config::BenchConfig::load(&dir.join(crate::CONFIG_STAMP))
+        .ok()
+        .and_then(|c| c.physics)
+        .map_or("the planned".to_string(), |p| format!("{}", p.seconds));
+    let _ = write!(
+        w.md,
+        "## The solver's physics
+
+The data's solver against laws it must obey (`generator::physics`, the longer runs of \
+         the physics tests): {seconds} s of simulated time per scene. A criterion states the law; `holds` is blank where a \
+         row only reports.\n\n"
+    );
+    w.table(generator::physics::table(&checks), "physics")
 }
 
 fn stability_section(w: &mut Writer, dir: &Path) -> Result<()> {
@@ -839,6 +889,13 @@ mod tests {
             result("gns-ghost", 80.0, None, Some("would need 40 GiB")),
         ]);
         std::fs::write(stages.join("timing.json"), serde_json::to_string(&bench).unwrap()).unwrap();
+        let checks = vec![generator::physics::Check {
+            scene: "sand column on the floor".into(),
+            criterion: "flank angle in [20, 34] degrees".into(),
+            measured: "26.1 degrees".into(),
+            holds: Some(true),
+        }];
+        std::fs::write(stages.join("physics.json"), serde_json::to_string(&checks).unwrap()).unwrap();
     }
 
     #[test]
@@ -864,6 +921,10 @@ mod tests {
         assert!(md.contains("| 20 | 12.5"), "the run's steps and training seconds: {md}");
         assert!(md.contains("a lower bound"), "the timing caveat reaches the report");
         assert!(
+            md.contains("## The solver's physics") && md.contains("| sand column on the floor | flank angle"),
+            "the physics checks reach the report"
+        );
+        assert!(
             md.contains("| graph | ") && md.contains("(25%)"),
             "the profile's stages with their share of the frame: {md}"
         );
@@ -877,6 +938,12 @@ mod tests {
                 .join("figures")
                 .join("curves-obstacles-one-step.png")
                 .exists()
+                && tmp
+                    .path()
+                    .join("figures")
+                    .join("curves-obstacles-one-step-time.png")
+                    .exists(),
+            "the training curves against steps and against training seconds"
         );
     }
 

@@ -89,12 +89,14 @@ mod tests {
                     points: vec![(4e3, 100.0), (4e4, 900.0), (4e5, 9500.0)],
                     style: Style::LineAndPoints,
                     names: vec![],
+                    colour: None,
                 },
                 Series {
                     label: "front".into(),
                     points: vec![(4e3, 50.0)],
                     style: Style::Points,
                     names: vec!["a".into()],
+                    colour: None,
                 },
             ],
         };

@@ -23,6 +23,9 @@ pub struct Series {
     pub style: Style,
     /// Text beside each point (empty: none).
     pub names: Vec<String>,
+    /// Palette index: series that share one differ by their style (a model's validation line
+    /// and its dashed training line). None: the series' own position.
+    pub colour: Option<usize>,
 }
 
 #[derive(Debug, Clone)]
@@ -46,6 +49,43 @@ fn free_offset(placed: &mut Vec<[i32; 4]>, at: (i32, i32), w: i32, h: i32) -> i3
     let dy = (0..=8).map(|k| k * h).find(|&dy| !overlaps(dy)).unwrap_or(8 * h);
     placed.push([at.0, at.1 + dy, at.0 + w, at.1 + dy + h]);
     dy
+}
+
+/// Where a legend goes: plotters' corners, in the order preferred on a tie.
+const CORNERS: [SeriesLabelPosition; 4] = [
+    SeriesLabelPosition::UpperRight,
+    SeriesLabelPosition::UpperLeft,
+    SeriesLabelPosition::LowerRight,
+    SeriesLabelPosition::LowerLeft,
+];
+
+/// The corner of the plotting area `[x0, y0, x1, y1]` (pixels) whose `w` x `h` legend box
+/// covers the fewest of `drawn` (pixel positions of markers and of points along the lines).
+fn legend_corner(drawn: &[(i32, i32)], area: [i32; 4], w: i32, h: i32) -> usize {
+    let [x0, y0, x1, y1] = area;
+    let boxes = [
+        [x1 - w, y0, x1, y0 + h],
+        [x0, y0, x0 + w, y0 + h],
+        [x1 - w, y1 - h, x1, y1],
+        [x0, y1 - h, x0 + w, y1],
+    ];
+    let covered = |b: &[i32; 4]| {
+        drawn
+            .iter()
+            .filter(|(x, y)| *x >= b[0] && *x <= b[2] && *y >= b[1] && *y <= b[3])
+            .count()
+    };
+    (0..boxes.len()).min_by_key(|&k| (covered(&boxes[k]), k)).unwrap_or(0)
+}
+
+/// Pixel positions along a polyline, a few per segment, for `legend_corner`.
+fn along(points: &[(i32, i32)]) -> Vec<(i32, i32)> {
+    let mut out: Vec<(i32, i32)> = points.to_vec();
+    for pair in points.windows(2) {
+        let ((ax, ay), (bx, by)) = (pair[0], pair[1]);
+        out.extend((1..16).map(|k| (ax + (bx - ax) * k / 16, ay + (by - ay) * k / 16)));
+    }
+    out
 }
 
 fn bounds(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
@@ -178,12 +218,20 @@ impl LinePlot {
                 placed.push([x - 5, y - 5, x + 6, y + 6]);
             }
         }
+        // Every drawn point in pixels, for the legend to avoid.
+        let mut drawn: Vec<(i32, i32)> = Vec::new();
         for (k, s) in self.series.iter().enumerate() {
-            let c = colour(k);
+            let c = colour(s.colour.unwrap_or(k));
             let kept: Vec<usize> = (0..s.points.len())
                 .filter(|&i| shown(s.points[i].0, s.points[i].1))
                 .collect();
             let finite: Vec<(f64, f64)> = kept.iter().map(|&i| s.points[i]).collect();
+            let pixels: Vec<(i32, i32)> = finite.iter().map(|p| chart.backend_coord(p)).collect();
+            drawn.extend(if s.style == Style::Points {
+                pixels
+            } else {
+                along(&pixels)
+            });
             let legend =
                 |c: RGBColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2));
             match s.style {
@@ -229,12 +277,18 @@ impl LinePlot {
             }
         }
         if labelled {
+            // The legend's size as plotters lays it out at 14 px: a row per labelled series.
+            let labels: Vec<&Series> = self.series.iter().filter(|s| !s.label.is_empty()).collect();
+            let widest = labels.iter().map(|s| s.label.chars().count()).max().unwrap_or(0) as i32;
+            let (w, h) = (40 + 8 * widest, 10 + 19 * labels.len() as i32);
+            let (xs, ys) = chart.plotting_area().get_pixel_range();
+            let corner = legend_corner(&drawn, [xs.start, ys.start, xs.end, ys.end], w, h);
             chart
                 .configure_series_labels()
                 .label_font((FONT, 14))
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperRight)
+                .position(CORNERS[corner].clone())
                 .draw()
                 .map_err(e)?;
         }
@@ -244,7 +298,22 @@ impl LinePlot {
 
 #[cfg(test)]
 mod tests {
-    use super::{free_offset, log_ticks};
+    use super::{along, free_offset, legend_corner, log_ticks};
+
+    #[test]
+    fn the_legend_goes_to_the_corner_that_covers_the_fewest_drawn_points() {
+        let area = [0, 0, 800, 500];
+        assert_eq!(legend_corner(&[], area, 200, 80), 0, "nothing drawn: upper right");
+        // A curve falling from the upper left to a plateau along the bottom (a learning curve):
+        // only the upper right is free.
+        let curve = along(&[(10, 10), (200, 400), (790, 480)]);
+        assert_eq!(legend_corner(&curve, area, 200, 80), 0);
+        // A rising curve through the upper right: a lower or left corner instead.
+        let rising = along(&[(10, 490), (790, 10)]);
+        let k = legend_corner(&rising, area, 200, 80);
+        assert!(k == 1 || k == 2, "upper left or lower right, not on the line: {k}");
+        assert!(along(&[(0, 0), (160, 0)]).contains(&(80, 0)), "points along a segment");
+    }
 
     #[test]
     fn a_log_axis_within_one_decade_still_gets_labelled_ticks() {
