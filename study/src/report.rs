@@ -296,7 +296,8 @@ fn curve_plot(
 ) -> LinePlot {
     let mut series = Vec::new();
     let mut span = (f64::INFINITY, f64::NEG_INFINITY);
-    let mut baseline = None;
+    // (value, models evaluated on frames with that baseline)
+    let mut baselines: Vec<(f64, Vec<String>)> = Vec::new();
     for (model, run) in runs.iter().filter(|r| r.dataset_kind == kind).enumerate() {
         let rows = curves(run);
         for r in &rows {
@@ -314,26 +315,42 @@ fn curve_plot(
                 colour: Some(model),
             });
         }
-        // Runs of one study evaluate on the same scenes and frames unless their budgets
-        // differ: the first run's baseline is drawn, the others' are in their folders.
-        baseline = baseline.or_else(|| models::train::RunDir::read_baselines(&run.run_dir));
+        // Budgets that evaluate on other scenes or frames (GNS's fewer) have other baselines:
+        // each is drawn, named by the models it belongs to.
+        if let Some(b) = models::train::RunDir::read_baselines(&run.run_dir) {
+            let value = if metric == "one-step" {
+                b.one_step_valid()
+            } else {
+                b.rollout_valid()
+            };
+            match baselines
+                .iter_mut()
+                .find(|(v, _)| (v - value).abs() <= 1e-9 * value.abs())
+            {
+                Some((_, names)) => names.push(run.model.clone()),
+                None => baselines.push((value, vec![run.model.clone()])),
+            }
+        }
     }
-    if let Some(b) = baseline.filter(|_| span.0 <= span.1) {
-        let (label, value) = if metric == "one-step" {
-            (
-                "better baseline (valid): constant velocity / mean acceleration",
-                b.one_step_valid(),
-            )
-        } else {
-            ("better baseline (valid): stay / ballistic", b.rollout_valid())
-        };
-        series.push(Series {
-            label: label.into(),
-            points: vec![(span.0, value), (span.1, value)],
-            style: Style::Line,
-            names: vec![],
-            colour: Some(BASELINE_COLOUR),
-        });
+    if span.0 <= span.1 {
+        for (k, (value, names)) in baselines.into_iter().enumerate() {
+            let which = if metric == "one-step" {
+                "constant velocity / mean acceleration"
+            } else {
+                "stay / ballistic"
+            };
+            series.push(Series {
+                label: if k == 0 {
+                    format!("better baseline (valid, on each model's frames): {which}")
+                } else {
+                    String::new()
+                },
+                points: vec![(span.0, value), (span.1, value)],
+                style: Style::Line,
+                names: vec![format!("baseline on {}'s frames", names.join(", ")), String::new()],
+                colour: Some(BASELINE_COLOUR),
+            });
+        }
     }
     LinePlot {
         title: format!("{metric} MSE during training, {} dataset", kind.label()),

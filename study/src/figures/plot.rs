@@ -51,41 +51,21 @@ fn free_offset(placed: &mut Vec<[i32; 4]>, at: (i32, i32), w: i32, h: i32) -> i3
     dy
 }
 
-/// Where a legend goes: plotters' corners, in the order preferred on a tie.
-const CORNERS: [SeriesLabelPosition; 4] = [
-    SeriesLabelPosition::UpperRight,
-    SeriesLabelPosition::UpperLeft,
-    SeriesLabelPosition::LowerRight,
-    SeriesLabelPosition::LowerLeft,
-];
-
-/// The corner of the plotting area `[x0, y0, x1, y1]` (pixels) whose `w` x `h` legend box
-/// covers the fewest of `drawn` (pixel positions of markers and of points along the lines).
-fn legend_corner(drawn: &[(i32, i32)], area: [i32; 4], w: i32, h: i32) -> usize {
-    let [x0, y0, x1, y1] = area;
-    let boxes = [
-        [x1 - w, y0, x1, y0 + h],
-        [x0, y0, x0 + w, y0 + h],
-        [x1 - w, y1 - h, x1, y1],
-        [x0, y1 - h, x0 + w, y1],
-    ];
-    let covered = |b: &[i32; 4]| {
-        drawn
-            .iter()
-            .filter(|(x, y)| *x >= b[0] && *x <= b[2] && *y >= b[1] && *y <= b[3])
-            .count()
-    };
-    (0..boxes.len()).min_by_key(|&k| (covered(&boxes[k]), k)).unwrap_or(0)
+/// The upper bound that leaves the top `fraction` of the axis free of data (on a log axis in
+/// log space), so the legend drawn there covers nothing.
+fn headroom(lo: f64, hi: f64, log: bool, fraction: f64) -> f64 {
+    let stretch = 1.0 / (1.0 - fraction.clamp(0.0, 0.8));
+    if log {
+        lo * (hi / lo).powf(stretch)
+    } else {
+        lo + (hi - lo) * stretch
+    }
 }
 
-/// Pixel positions along a polyline, a few per segment, for `legend_corner`.
-fn along(points: &[(i32, i32)]) -> Vec<(i32, i32)> {
-    let mut out: Vec<(i32, i32)> = points.to_vec();
-    for pair in points.windows(2) {
-        let ((ax, ay), (bx, by)) = (pair[0], pair[1]);
-        out.extend((1..16).map(|k| (ax + (bx - ax) * k / 16, ay + (by - ay) * k / 16)));
-    }
-    out
+/// The legend's height in pixels as plotters lays it out at 14 px: a row per labelled series.
+fn legend_height(series: &[Series]) -> f64 {
+    let rows = series.iter().filter(|s| !s.label.is_empty()).count();
+    if rows == 0 { 0.0 } else { 16.0 + 19.0 * rows as f64 }
 }
 
 fn bounds(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
@@ -164,6 +144,13 @@ impl Figure for LinePlot {
         let points = || self.series.iter().flat_map(|s| s.points.iter().copied());
         let (x0, x1) = bounds(points().map(|p| p.0), self.log_x);
         let (y0, y1) = bounds(points().map(|p| p.1), self.log_y);
+        // The plotting area is the figure less the caption, margins and x labels (~115 px).
+        let y1 = headroom(
+            y0,
+            y1,
+            self.log_y,
+            legend_height(&self.series) / (self.size().1 as f64 - 115.0),
+        );
         // Log axes get their own ticks: plotters' own label only powers of ten, and a range
         // within a decade (one-step errors of 3-8) would show none or one.
         let log = |a: f64, b: f64| (a..b).log_scale().with_key_points(log_ticks(a, b));
@@ -218,29 +205,23 @@ impl LinePlot {
                 placed.push([x - 5, y - 5, x + 6, y + 6]);
             }
         }
-        // Every drawn point in pixels, for the legend to avoid.
-        let mut drawn: Vec<(i32, i32)> = Vec::new();
         for (k, s) in self.series.iter().enumerate() {
             let c = colour(s.colour.unwrap_or(k));
             let kept: Vec<usize> = (0..s.points.len())
                 .filter(|&i| shown(s.points[i].0, s.points[i].1))
                 .collect();
             let finite: Vec<(f64, f64)> = kept.iter().map(|&i| s.points[i]).collect();
-            let pixels: Vec<(i32, i32)> = finite.iter().map(|p| chart.backend_coord(p)).collect();
-            drawn.extend(if s.style == Style::Points {
-                pixels
-            } else {
-                along(&pixels)
-            });
             let legend =
                 |c: RGBColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2));
             match s.style {
                 Style::Line | Style::LineAndPoints => {
-                    chart
+                    let anno = chart
                         .draw_series(LineSeries::new(finite.clone(), c.stroke_width(2)))
-                        .map_err(e)?
-                        .label(&s.label)
-                        .legend(legend(c));
+                        .map_err(e)?;
+                    // An unlabelled series (a second baseline, named on the plot) has no entry.
+                    if !s.label.is_empty() {
+                        anno.label(&s.label).legend(legend(c));
+                    }
                     if s.style == Style::LineAndPoints {
                         chart
                             .draw_series(finite.iter().map(|&p| Circle::new(p, 4, c.filled())))
@@ -248,11 +229,17 @@ impl LinePlot {
                     }
                 }
                 Style::Dashed => {
-                    chart
+                    let anno = chart
                         .draw_series(DashedLineSeries::new(finite.clone(), 6, 4, c.stroke_width(2)))
-                        .map_err(e)?
-                        .label(&s.label)
-                        .legend(legend(c));
+                        .map_err(e)?;
+                    if !s.label.is_empty() {
+                        // Dashed in the legend too, or it reads as the solid line of its colour.
+                        anno.label(&s.label).legend(move |(x, y)| {
+                            EmptyElement::at((x, y))
+                                + PathElement::new(vec![(0, 0), (6, 0)], c.stroke_width(2))
+                                + PathElement::new(vec![(10, 0), (16, 0)], c.stroke_width(2))
+                        });
+                    }
                 }
                 Style::Points => {
                     chart
@@ -277,18 +264,13 @@ impl LinePlot {
             }
         }
         if labelled {
-            // The legend's size as plotters lays it out at 14 px: a row per labelled series.
-            let labels: Vec<&Series> = self.series.iter().filter(|s| !s.label.is_empty()).collect();
-            let widest = labels.iter().map(|s| s.label.chars().count()).max().unwrap_or(0) as i32;
-            let (w, h) = (40 + 8 * widest, 10 + 19 * labels.len() as i32);
-            let (xs, ys) = chart.plotting_area().get_pixel_range();
-            let corner = legend_corner(&drawn, [xs.start, ys.start, xs.end, ys.end], w, h);
+            // In the band `headroom` kept free above the data.
             chart
                 .configure_series_labels()
                 .label_font((FONT, 14))
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
-                .position(CORNERS[corner].clone())
+                .position(SeriesLabelPosition::UpperRight)
                 .draw()
                 .map_err(e)?;
         }
@@ -298,21 +280,17 @@ impl LinePlot {
 
 #[cfg(test)]
 mod tests {
-    use super::{along, free_offset, legend_corner, log_ticks};
+    use super::{free_offset, headroom, log_ticks};
 
     #[test]
-    fn the_legend_goes_to_the_corner_that_covers_the_fewest_drawn_points() {
-        let area = [0, 0, 800, 500];
-        assert_eq!(legend_corner(&[], area, 200, 80), 0, "nothing drawn: upper right");
-        // A curve falling from the upper left to a plateau along the bottom (a learning curve):
-        // only the upper right is free.
-        let curve = along(&[(10, 10), (200, 400), (790, 480)]);
-        assert_eq!(legend_corner(&curve, area, 200, 80), 0);
-        // A rising curve through the upper right: a lower or left corner instead.
-        let rising = along(&[(10, 490), (790, 10)]);
-        let k = legend_corner(&rising, area, 200, 80);
-        assert!(k == 1 || k == 2, "upper left or lower right, not on the line: {k}");
-        assert!(along(&[(0, 0), (160, 0)]).contains(&(80, 0)), "points along a segment");
+    fn the_legend_band_at_the_top_holds_no_data() {
+        // The highest point must sit below the top 30% of the axis, on linear and log axes.
+        let hi = headroom(0.0, 10.0, false, 0.3);
+        assert!((10.0 / hi - 0.7).abs() < 1e-9, "{hi}");
+        let hi = headroom(2.0, 20.0, true, 0.3);
+        let at = (20f64 / 2.0).log10() / (hi / 2.0).log10();
+        assert!((at - 0.7).abs() < 1e-9, "{at}");
+        assert_eq!(headroom(1.0, 5.0, false, 0.0), 5.0, "no legend, no headroom");
     }
 
     #[test]
