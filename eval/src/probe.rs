@@ -11,6 +11,7 @@ use std::time::Instant;
 use dataset::config_file::ConfigFile;
 
 use dataset::{Manifest, Scene};
+use models::ghost::GhostSelector;
 use models::memory::{self, Pass, PeakMeter};
 use models::metrics::EvalScene;
 use models::metrics::true_accelerations;
@@ -324,7 +325,7 @@ fn profiled(timed: &[(usize, usize)], times_ms: &[f64], seconds_per_phase: f64) 
 fn profile_inference(
     model: &LearnedSimulator,
     scenes: &[EvalScene],
-    ghosts: &[Option<models::ghost::GhostSelector>],
+    ghosts: &[Option<GhostSelector>],
     timed: &[(usize, usize)],
     times_ms: &[f64],
     opts: &ProbeOptions,
@@ -404,24 +405,15 @@ fn time_training(
             break;
         }
         {
-            let history = History::from_frames(&scene.window(t, m));
             if estimate.is_some() {
+                let history = History::from_frames(&scene.window(t, m));
                 let p = model.prepare(&scene.statics, &history, [0.0; 3], ghosts.as_ref());
                 if !skipped.admits(estimate, &p, limit_gib) {
                     continue;
                 }
             }
-            let target = true_accelerations(&scene.positions, scene.particles, t);
             let start = Instant::now();
-            update(
-                model,
-                &mut adam,
-                &scene.statics,
-                ghosts.as_ref(),
-                &history,
-                &target,
-                PROBE_UPDATE,
-            );
+            train_on(model, &mut adam, scene, ghosts.as_ref(), t);
             sync(opts.device);
             times.push(start.elapsed().as_secs_f64() * 1e3);
             timed.push((i, t));
@@ -431,22 +423,19 @@ fn time_training(
     let phase = (!times.is_empty()).then(|| Phase::of(&times, flops, &meter));
     profile::start(opts.device);
     for (i, t) in profiled(&timed, &times, opts.seconds_per_phase) {
-        let (scene, ghosts) = (&scenes[i], &ghosts[i]);
-        let history = History::from_frames(&scene.window(t, m));
-        let target = true_accelerations(&scene.positions, scene.particles, t);
         profile::section(profile::FRAME, || {
-            update(
-                model,
-                &mut adam,
-                &scene.statics,
-                ghosts.as_ref(),
-                &history,
-                &target,
-                PROBE_UPDATE,
-            )
+            train_on(model, &mut adam, &scenes[i], ghosts[i].as_ref(), t)
         });
     }
     (phase, skipped, profile::stop())
+}
+
+/// One training step on frame `t` of `scene`, its input window and target included (well
+/// under a millisecond of the step's time).
+fn train_on(model: &LearnedSimulator, adam: &mut Adam, scene: &EvalScene, ghosts: Option<&GhostSelector>, t: usize) {
+    let history = History::from_frames(&scene.window(t, model.config.history));
+    let target = true_accelerations(&scene.positions, scene.particles, t);
+    update(model, adam, &scene.statics, ghosts, &history, &target, PROBE_UPDATE);
 }
 
 /// The timed and profiled training steps' settings: a fixed grid, a small step, no recomputation.
