@@ -720,9 +720,9 @@ fn physics_section(w: &mut Writer, dir: &Path) -> Result<()> {
         w.md,
         "## The solver's physics
 
-The data's solver against laws it must obey (`generator::physics`, the longer runs of \
-         the physics tests): {seconds} s of simulated time per scene. A criterion states the law; `holds` is blank where a \
-         row only reports.\n\n"
+The data's solver against laws it must obey (`generator::physics`, the scenes of the \
+         physics tests): {seconds} s of simulated time per scene. A criterion states the law; `holds` is `-` where a row \
+         only reports.\n\n"
     );
     w.table(generator::physics::table(&checks), "physics")
 }

@@ -190,12 +190,13 @@ pub fn train(
             interrupted = true;
             break;
         }
-        // Return the freed blocks now and then: with the allocator caching them
+        // Return the last step's freed blocks: with the allocator caching them
         // (runtime::ALLOCATOR_TUNABLES), frames of other sizes would otherwise pile up fragments.
-        // Not every step: the pages handed back fault in again on the next step's first touch.
-        if step % TRIM_EVERY == 0 {
-            memory::trim_heap();
-        }
+        // Every step, though the pages fault in again (measured: returning them every 20 steps
+        // made HGN's steps 1.17-1.38x faster): a resumed run is bit for bit the uninterrupted one
+        // only if each step starts from the same heap, since MKL's products depend on their
+        // buffers' alignment. (Returning them every 20 steps failed the resumption test.)
+        memory::trim_heap();
         let t0 = Instant::now();
         let loss = train_step(&model, &mut adam, &mut readers, sampler.as_ref(), &budget, step)?;
         state.train_seconds += t0.elapsed().as_secs_f64();
@@ -535,10 +536,6 @@ fn accumulate(
     });
     loss.double_value(&[]) / weight
 }
-
-/// Steps between returns of freed memory to the kernel. Measured on the quick set, HGN, 2
-/// threads: a return before every step cost ~30% of the step (page faults).
-const TRIM_EVERY: u64 = 20;
 
 /// HGN's grid jitter radius (its R); GNS has no grid to jitter.
 fn jitter_radius(c: &ModelConfig) -> Option<f64> {
