@@ -23,9 +23,4 @@ pub fn matmul_gflops(n: i64, reps: usize, device: Device) -> f64 {
     2.0 * (n as f64).powi(3) / best / 1e9
 }
 
-/// Waits for queued GPU work, so wall-clock timings mean something there.
-pub fn sync(device: Device) {
-    if let Device::Cuda(n) = device {
-        tch::Cuda::synchronize(n as i64);
-    }
-}
+pub use models::runtime::sync;

@@ -60,6 +60,19 @@ fn dataset(config: &Path, out: &Path, jobs: u32) -> std::process::Output {
 
 /// Runs `script` with the venv's Python on `arg` (a file or folder it reads as the consumer
 /// would) and parses the JSON it prints.
+/// `harness export --format <format> --dataset <dataset> --out <out>`.
+fn export(format: &str, dataset: &Path, out: &Path) -> std::process::Output {
+    harness(&[
+        "export",
+        "--format",
+        format,
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 fn python_json(script: &str, arg: &Path) -> serde_json::Value {
     let o = Command::new(python())
         .args(["-c", script, arg.to_str().unwrap()])
@@ -197,13 +210,7 @@ print(json.dumps({
     // cannot batch: the export says so and what to do.
     let counts: std::collections::BTreeSet<usize> = scenes_of(&out).iter().map(|s| s.header.particles).collect();
     let lb = tmp.path().join("lb");
-    let o = harness(&[
-        "export",
-        "--dataset",
-        out.to_str().unwrap(),
-        "--out",
-        lb.to_str().unwrap(),
-    ]);
+    let o = export("lagrangebench", &out, &lb);
     if counts.len() > 1 {
         let err = stderr(&o);
         assert!(
@@ -217,15 +224,7 @@ print(json.dumps({
     // The GNS layout takes a particle count per trajectory: read as its loader reads it
     // (geoelements/gns data_loader.load_npz_data), with its codes (3 kinematic).
     let gns = tmp.path().join("gns");
-    let o = harness(&[
-        "export",
-        "--format",
-        "gns",
-        "--dataset",
-        out.to_str().unwrap(),
-        "--out",
-        gns.to_str().unwrap(),
-    ]);
+    let o = export("gns", &out, &gns);
     assert!(o.status.success(), "{}", stderr(&o));
     let check = r#"
 import sys, json, numpy as np
@@ -279,13 +278,7 @@ fn a_lagrangebench_export_follows_its_loaders_rules() {
     let o = dataset(&config, &out, 2);
     assert!(o.status.success(), "{}", stderr(&o));
     let lb = tmp.path().join("lb");
-    let o = harness(&[
-        "export",
-        "--dataset",
-        out.to_str().unwrap(),
-        "--out",
-        lb.to_str().unwrap(),
-    ]);
+    let o = export("lagrangebench", &out, &lb);
     assert!(o.status.success(), "{}", stderr(&o));
     // Read as LagrangeBench reads it (h5py and its metadata keys), checked against its rules:
     // one particle count everywhere, walls only as type 1 and never moving, free materials on

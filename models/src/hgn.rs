@@ -214,7 +214,7 @@ impl Hgn {
                 gathered(&fp, &g.pair_particle),
                 rows(&flipped),
             ]) * &g.pair_weight;
-            Tensor::zeros([g.particles, fp.size()[1]], (Kind::Float, fp.device())).index_add(0, &g.pair_particle, &back)
+            scatter_sum(&back, &g.pair_particle, g.particles)
         });
         section("network: decoder", || self.decoder.forward(&(fp + delta)))
     }

@@ -10,6 +10,8 @@ use std::time::Instant;
 
 use tch::Device;
 
+use crate::runtime::sync;
+
 /// The section a profiled frame runs in: the others' shares are of its time.
 pub const FRAME: &str = "frame";
 
@@ -54,12 +56,6 @@ pub fn stop() -> Vec<Section> {
 
 pub fn is_on() -> bool {
     ON.load(Ordering::Acquire)
-}
-
-fn sync(device: Device) {
-    if let Device::Cuda(n) = device {
-        tch::Cuda::synchronize(n as i64);
-    }
 }
 
 /// Runs `f`, adding its time to the section `name` when a profile is on. Sections nest: an

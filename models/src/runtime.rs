@@ -49,6 +49,13 @@ impl Compute {
 }
 
 /// The machine's cores, the default for threads and worker processes.
+/// Waits for queued GPU work, so wall-clock timings mean something there.
+pub fn sync(device: Device) {
+    if let Device::Cuda(n) = device {
+        tch::Cuda::synchronize(n as i64);
+    }
+}
+
 pub fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
