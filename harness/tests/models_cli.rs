@@ -31,6 +31,8 @@ eval_scenes = 1
 eval_rollout_frames = 10
 checkpoint_every = 20
 seed = 5
+snapshot_every = 100
+snapshot_at = [30]
 "#;
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
@@ -103,6 +105,30 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
         a.keys().all(|k| a[k].equal(&b[k])),
         "the resumed run ends with other weights"
     );
+    // The kept snapshots (for the bench's equal-budget comparisons) survive the kill too: the
+    // same steps, the same weights, and training seconds that grow with the steps.
+    let (kept, kept_again) = (
+        models::train::snapshots(&straight).unwrap(),
+        models::train::snapshots(&killed).unwrap(),
+    );
+    let steps = |s: &[models::train::Snapshot]| s.iter().map(|s| s.step).collect::<Vec<_>>();
+    assert_eq!(steps(&kept), [30, 100, 200, 300]);
+    assert_eq!(steps(&kept_again), steps(&kept));
+    assert!(
+        kept.windows(2).all(|w| w[0].train_seconds < w[1].train_seconds),
+        "{kept:?}"
+    );
+    for (x, y) in kept.iter().zip(&kept_again) {
+        let (a, b) = (
+            models::checkpoint::read_tensors(&x.dir.join("model.safetensors")).unwrap(),
+            models::checkpoint::read_tensors(&y.dir.join("model.safetensors")).unwrap(),
+        );
+        assert!(
+            a.keys().all(|k| a[k].equal(&b[k])),
+            "snapshot at step {} differs",
+            x.step
+        );
+    }
     let rows = |p: &Path| std::fs::read_to_string(p.join("log.csv")).unwrap().lines().count();
     assert_eq!(rows(&straight), 3, "header + evaluations at 150 and 300");
     assert_eq!(rows(&killed), 3);

@@ -434,6 +434,18 @@ pub struct TrainConfig {
     /// How frames are drawn: "uniform" (the paper's) or "impact" (importance sampling).
     #[serde(default)]
     pub sampling: FrameSampling,
+    /// Keep the weights every N steps in `snapshots/step-NNNNNNN/`, with the steps and the
+    /// training seconds behind them (the bench compares models at equal steps and at equal
+    /// wall time from these); 0 = none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub snapshot_every: u64,
+    /// And at these steps.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub snapshot_at: Vec<u64>,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 impl TrainConfig {
@@ -452,8 +464,16 @@ impl TrainConfig {
         in_range("frames_per_step", self.frames_per_step, 1, 1024)?;
         in_range("clip_grad_norm", self.clip_grad_norm, 0.0, 1e12)?;
         in_range("warmup_steps", self.warmup_steps, 0, self.steps)?;
+        for &step in &self.snapshot_at {
+            in_range("snapshot_at", step, 1, self.steps)?;
+        }
         // 0 = the machine's available memory.
         in_range("memory_limit_gib", self.memory_limit_gib, 0.0, 1e6)
+    }
+
+    /// Whether the weights after `step` are kept as a snapshot.
+    pub fn snapshot_due(&self, step: u64) -> bool {
+        (self.snapshot_every > 0 && step % self.snapshot_every == 0) || self.snapshot_at.contains(&step)
     }
 
     /// Learning rate at `step`: lr0 * (lr1 / lr0)^(step / steps), times (step + 1) / warmup

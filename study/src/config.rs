@@ -25,6 +25,26 @@ pub struct BenchConfig {
     /// The solver's physics checks (`harness bench physics`); none without the table.
     #[serde(default)]
     pub physics: Option<PhysicsPlan>,
+    /// The models again at equal training steps and at equal training seconds, on one set of
+    /// frames for all; none without the table.
+    #[serde(default)]
+    pub budgets: Option<BudgetsPlan>,
+}
+
+/// Every trained model at the smallest budget's steps and at the quickest run's training
+/// seconds, from the weights its run kept on the way (`snapshot_every`, `snapshot_at`, which
+/// the bench sets), each evaluated on the same scenes and frames: few enough for GNS's cost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BudgetsPlan {
+    pub split: dataset::Split,
+    pub scenes: usize,
+    /// One-step MSE over every N-th frame.
+    pub frame_stride: usize,
+    /// Frames of each rollout, the given ones included.
+    pub rollout_frames: usize,
+    /// Steps between the kept weights of every run: how finely a wall time can be matched.
+    pub snapshot_every: u64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -195,6 +215,18 @@ impl ConfigFile for BenchConfig {
         ] {
             if v == 0 {
                 return Err(format!("{what} must be at least 1"));
+            }
+        }
+        if let Some(b) = &self.budgets {
+            for (what, v) in [
+                ("budgets.scenes", b.scenes as u64),
+                ("budgets.frame_stride", b.frame_stride as u64),
+                ("budgets.rollout_frames", b.rollout_frames as u64),
+                ("budgets.snapshot_every", b.snapshot_every),
+            ] {
+                if v == 0 {
+                    return Err(format!("{what} must be at least 1"));
+                }
             }
         }
         if let Some(p) = &self.physics {

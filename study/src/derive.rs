@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use dataset::config::DatasetConfig;
 use dataset::config_file::ConfigFile;
-use models::ModelConfig;
+use models::{ModelConfig, TrainConfig};
 use serde::Serialize;
 
 /// `base` with `edit` applied, named `name`, written to `dir/<name>.toml`.
@@ -30,6 +30,13 @@ pub fn model(
     let mut config = ModelConfig::load(base)?;
     config.name = name.to_string();
     edit(&mut config)?;
+    write(base, dir, name, &config)
+}
+
+/// The training budget `base` with `edit` applied, written to `dir/<name>.toml`.
+pub fn budget(base: &Path, dir: &Path, name: &str, edit: impl FnOnce(&mut TrainConfig)) -> Result<PathBuf> {
+    let mut config = TrainConfig::load(base)?;
+    edit(&mut config);
     write(base, dir, name, &config)
 }
 

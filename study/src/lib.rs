@@ -4,6 +4,7 @@
 //! killed bench resumes at the first stage without a result, and `make figures` redraws the
 //! report from those files alone.
 
+mod budgets;
 pub mod config;
 mod derive;
 pub mod figures;
@@ -223,15 +224,50 @@ impl Study {
         self.stage(&format!("dataset-{}", kind.label()), || self.generate(config))
     }
 
+    /// Each model's budget, with the snapshots the equal-budget comparison reads where the
+    /// bench makes one: every `snapshot_every` steps, and at the smallest budget's steps.
+    fn budgets(&self) -> Result<Vec<PathBuf>> {
+        let Some(plan) = &self.cfg.budgets else {
+            return Ok(self.cfg.models.iter().map(|m| m.budget.clone()).collect());
+        };
+        let smallest = self.smallest_steps()?;
+        let mut out = Vec::new();
+        for entry in &self.cfg.models {
+            let model = models::ModelConfig::load(&entry.config)?.name;
+            out.push(derive::budget(
+                &entry.budget,
+                &self.dir.join("configs"),
+                &format!("budget-{model}"),
+                |b| {
+                    b.snapshot_every = plan.snapshot_every;
+                    if smallest < b.steps && !b.snapshot_at.contains(&smallest) {
+                        b.snapshot_at.push(smallest);
+                    }
+                },
+            )?);
+        }
+        Ok(out)
+    }
+
+    /// The fewest training steps among the models' budgets.
+    fn smallest_steps(&self) -> Result<u64> {
+        let mut steps = Vec::new();
+        for entry in &self.cfg.models {
+            steps.push(models::TrainConfig::load(&entry.budget)?.steps);
+        }
+        Ok(steps.into_iter().min().expect("the config names a model"))
+    }
+
     fn train_all(&self) -> Result<Vec<TrainedRun>> {
         let mut runs = Vec::new();
+        let budgets = self.budgets()?;
         for &kind in &self.cfg.train_on {
             let data = self.dataset_dir(kind)?;
-            for entry in &self.cfg.models {
+            for (entry, budget) in self.cfg.models.iter().zip(&budgets) {
                 let model = models::ModelConfig::load(&entry.config)?.name;
                 let run = self.stage(&format!("train-{}-{model}", kind.label()), || {
                     let run_dir = self.dir.join("runs").join(kind.label()).join(&model);
-                    self.train(&entry.config, &entry.budget, &data, &run_dir)?;
+                    self.train(&entry.config, budget, &data, &run_dir)?;
                     Ok(TrainedRun {
                         dataset_kind: kind,
                         dataset_dir: data.clone(),
@@ -256,6 +292,7 @@ pub fn run(opts: StudyOptions) -> Result<PathBuf> {
     }
     let runs = study.train_all()?;
     study.accuracy(&runs)?;
+    study.budgets_stage(&runs)?;
     study.timing()?;
     let large = study.solver(&runs)?;
     study.sweep(&runs)?;

@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use eval::accuracy::Accuracy;
+use eval::accuracy::{Accuracy, Summary};
 use eval::scaling;
 use eval::stability::Outcome;
 use serde::{Deserialize, Serialize};
@@ -91,4 +91,48 @@ pub struct ScalingRecord {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StabilityRecord {
     pub outcomes: Vec<Outcome>,
+}
+
+/// The two budgets the models are compared at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Budget {
+    /// The smallest budget's training steps.
+    EqualSteps,
+    /// The quickest run's training seconds (evaluations excluded).
+    EqualSeconds,
+}
+
+impl Budget {
+    pub fn name(self) -> &'static str {
+        match self {
+            Budget::EqualSteps => "equal steps",
+            Budget::EqualSeconds => "equal training seconds",
+        }
+    }
+}
+
+/// One model at one budget: the weights its run had then, on the comparison's frames.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BudgetRow {
+    pub model: String,
+    pub budget: Budget,
+    /// The snapshot's steps and training seconds; `None` where the run kept no weights within
+    /// the budget (its first snapshot came later).
+    pub step: Option<u64>,
+    pub train_seconds: Option<f64>,
+    pub summary: Option<Summary>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BudgetsRecord {
+    pub dataset_kind: DatasetKind,
+    pub split: dataset::Split,
+    pub scenes: usize,
+    pub frame_stride: usize,
+    pub rollout_frames: usize,
+    /// The budgets: the fewest steps any run trained, and the fewest training seconds.
+    pub steps: u64,
+    pub seconds: f64,
+    pub rows: Vec<BudgetRow>,
 }

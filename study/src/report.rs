@@ -9,7 +9,7 @@ use dataset::{Scene, triples};
 use serde::de::DeserializeOwned;
 
 use crate::figures::{self, LinePlot, Panel, Render, Series, Style};
-use crate::records::{AccuracyRecord, Family, SolverRecord, SweepPoint};
+use crate::records::{AccuracyRecord, BudgetsRecord, Family, SolverRecord, SweepPoint};
 use crate::{DatasetKind, TrainedRun};
 use eval::accuracy::HORIZONS;
 use eval::bench_models::ModelsBench;
@@ -110,6 +110,7 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     );
     let runs: Vec<TrainedRun> = stages(dir, "train-")?;
     accuracy_section(&mut w, dir, &runs)?;
+    budgets_section(&mut w, dir)?;
     timing_section(&mut w, dir)?;
     solver_section(&mut w, dir)?;
     physics_section(&mut w, dir)?;
@@ -705,6 +706,68 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
 }
 
 /// The solver's physics checks, where the study ran them (`[physics]` in its config).
+fn budgets_section(w: &mut Writer, dir: &Path) -> Result<()> {
+    let records: Vec<BudgetsRecord> = stages(dir, "budgets-")?;
+    if records.is_empty() {
+        return Ok(());
+    }
+    w.md += "## Equal budgets\n\nEvery model at the fewest training steps any model had and at the fewest training \
+             seconds (evaluations excluded), from the weights its run kept on the way (its last ones within the budget), \
+             all on the same scenes and frames. `-` where a run kept no weights within the budget. Ratios are over the \
+             better baseline on these frames, as in the accuracy tables.\n\n";
+    for r in &records {
+        let _ = write!(
+            w.md,
+            "On {} ({}: {} scene(s), one step every {}th frame, {}-frame rollouts): {} steps, {:.0} training seconds.\n\n",
+            r.dataset_kind.label(),
+            r.split.name(),
+            r.scenes,
+            r.frame_stride,
+            r.rollout_frames,
+            r.steps,
+            r.seconds
+        );
+    }
+    let mut t = TableBuilder::new(&[
+        "dataset",
+        "budget",
+        "model",
+        "steps",
+        "train s",
+        "one-step MSE",
+        "constant velocity",
+        "one-step ratio",
+        "rollout MSE (m^2)",
+        "ballistic",
+        "rollout ratio",
+        "survived",
+    ]);
+    for r in &records {
+        for row in &r.rows {
+            let s = row.summary.as_ref();
+            t.row(vec![
+                r.dataset_kind.label().into(),
+                row.budget.name().into(),
+                row.model.clone().into(),
+                row.step.map(|n| n as usize).into(),
+                row.train_seconds.into(),
+                s.map(|s| s.one_step.text()).unwrap_or_else(|| "-".into()).into(),
+                s.map(|s| s.constant_velocity.text())
+                    .unwrap_or_else(|| "-".into())
+                    .into(),
+                s.map(|s| s.one_step_ratio).into(),
+                s.map(|s| s.rollout.text()).unwrap_or_else(|| "-".into()).into(),
+                s.map(|s| s.ballistic.text()).unwrap_or_else(|| "-".into()).into(),
+                s.map(|s| s.rollout_ratio).into(),
+                s.map(|s| format!("{}/{}", s.survived, s.scenes))
+                    .unwrap_or_else(|| "-".into())
+                    .into(),
+            ]);
+        }
+    }
+    w.table(t, "budgets")
+}
+
 fn physics_section(w: &mut Writer, dir: &Path) -> Result<()> {
     let path = dir.join("stages").join("physics.json");
     if !path.exists() {
@@ -889,6 +952,31 @@ mod tests {
         };
         std::fs::write(stages.join("train-tiny.json"), serde_json::to_string(&run).unwrap()).unwrap();
         let a = accuracy(&model, &data, &AccuracyOptions::default()).unwrap();
+        let budget_row = |model: &str, budget, step: Option<u64>, summary| crate::records::BudgetRow {
+            model: model.into(),
+            budget,
+            step,
+            train_seconds: step.map(|s| s as f64 * 0.625),
+            summary,
+        };
+        let budgets = BudgetsRecord {
+            dataset_kind: DatasetKind::Obstacles,
+            split: dataset::Split::Valid,
+            scenes: 1,
+            frame_stride: 20,
+            rollout_frames: 12,
+            steps: 20,
+            seconds: 12.5,
+            rows: vec![
+                budget_row("tiny", crate::records::Budget::EqualSteps, Some(20), Some(a.summary())),
+                budget_row("late", crate::records::Budget::EqualSeconds, None, None),
+            ],
+        };
+        std::fs::write(
+            stages.join("budgets-obstacles.json"),
+            serde_json::to_string(&budgets).unwrap(),
+        )
+        .unwrap();
         let record = AccuracyRecord {
             dataset_kind: DatasetKind::Obstacles,
             accuracy: a,
@@ -937,6 +1025,12 @@ mod tests {
         }
         assert!(md.contains("| 20 | 12.5"), "the run's steps and training seconds: {md}");
         assert!(md.contains("a lower bound"), "the timing caveat reaches the report");
+        assert!(
+            md.contains("## Equal budgets")
+                && md.contains("| obstacles | equal steps | tiny | 20 | 12.5")
+                && md.contains("| obstacles | equal training seconds | late | - | - | - |"),
+            "each model at each budget, and a run with no weights within it shown as such: {md}"
+        );
         assert!(
             md.contains("## The solver's physics") && md.contains("| sand column on the floor | flank angle"),
             "the physics checks reach the report"

@@ -33,7 +33,7 @@ use crate::rollout::{BlowUpLimits, rollout};
 use crate::simulator::LearnedSimulator;
 use adam::Adam;
 pub use args::TrainArgs;
-pub use run_dir::{LogRow, RunDir, RunDirError, RunStamp, TrainState};
+pub use run_dir::{LogRow, RunDir, RunDirError, RunStamp, Snapshot, TrainState, snapshots};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
@@ -122,6 +122,7 @@ pub fn train(
     let mut adam = Adam::new(&model.vs);
     let mut state = resume(&run, &mut model, &mut adam)?;
     run.trim_log(state.step)?;
+    run.drop_snapshots_after(state.step)?;
 
     let load = |paths: &[PathBuf]| -> Result<Vec<EvalScene>, TrainError> {
         paths
@@ -241,6 +242,15 @@ pub fn train(
         } else if step % budget.checkpoint_every == 0 || last_step {
             check_finite(&model, step, 0.0)?;
             run.save("last", &model.vs, &meta(step), Some(&adam.state()), Some(&state))?;
+        }
+        if budget.snapshot_due(step) {
+            run.save(
+                &run_dir::snapshot_name(step),
+                &model.vs,
+                &meta(step),
+                None,
+                Some(&state),
+            )?;
         }
         if last_step {
             break;

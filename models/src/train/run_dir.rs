@@ -5,6 +5,8 @@
 //! log.csv      one row per evaluation
 //! last/        the latest checkpoint: model.safetensors, model.json, optimizer.safetensors, state.json
 //! best/        the checkpoint with the best validation one-step MSE: model.safetensors, model.json
+//! snapshots/   step-NNNNNNN/ for each step the budget keeps (`snapshot_every`, `snapshot_at`):
+//!              model.safetensors, model.json, state.json
 //! ```
 //!
 //! Checkpoint folders are written as `<name>.tmp/` and renamed into place (the one they replace
@@ -103,7 +105,12 @@ impl TrainState {
     /// The state of a run folder's `last/` checkpoint (for readers of a finished run: its
     /// steps and training seconds), `None` before the first checkpoint.
     pub fn read(run_dir: &Path) -> Result<Option<TrainState>, RunDirError> {
-        let path = run_dir.join("last").join("state.json");
+        Self::read_in(&run_dir.join("last"))
+    }
+
+    /// The state saved in a checkpoint folder, `None` where it has none.
+    fn read_in(checkpoint: &Path) -> Result<Option<TrainState>, RunDirError> {
+        let path = checkpoint.join("state.json");
         if !path.exists() {
             return Ok(None);
         }
@@ -113,6 +120,48 @@ impl TrainState {
             message: e.to_string(),
         })
     }
+}
+
+/// Weights a run kept on the way, with the steps and training seconds behind them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    pub dir: PathBuf,
+    pub step: u64,
+    pub train_seconds: f64,
+}
+
+/// The folder, relative to the run's, of the snapshot after `step`.
+pub fn snapshot_name(step: u64) -> String {
+    format!("snapshots/step-{step:07}")
+}
+
+/// A run's snapshots and its `last/` checkpoint, by step (one per step: `last/` where both).
+pub fn snapshots(run_dir: &Path) -> Result<Vec<Snapshot>, RunDirError> {
+    let mut dirs = vec![run_dir.join("last")];
+    let folder = run_dir.join("snapshots");
+    if folder.is_dir() {
+        for entry in std::fs::read_dir(&folder).map_err(io(&folder))? {
+            let dir = entry.map_err(io(&folder))?.path();
+            // A snapshot being written (or torn by a kill) is `<name>.tmp/` or `<name>.old/`.
+            if dir.extension().is_none() {
+                dirs.push(dir);
+            }
+        }
+    }
+    let mut out: Vec<Snapshot> = Vec::new();
+    for dir in dirs {
+        if let Some(state) = TrainState::read_in(&dir)? {
+            if !out.iter().any(|s| s.step == state.step) {
+                out.push(Snapshot {
+                    dir,
+                    step: state.step,
+                    train_seconds: state.train_seconds,
+                });
+            }
+        }
+    }
+    out.sort_by_key(|s| s.step);
+    Ok(out)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -233,6 +282,18 @@ impl RunDir {
         std::fs::rename(&tmp, &cur).map_err(io(&cur))?;
         if old.exists() {
             std::fs::remove_dir_all(&old).map_err(io(&old))?;
+        }
+        Ok(())
+    }
+
+    /// Removes the snapshots past `step`: a resumed run writes them again, and a fresh start
+    /// in a folder whose first start failed keeps none of that start's.
+    pub fn drop_snapshots_after(&self, step: u64) -> Result<(), RunDirError> {
+        for s in snapshots(&self.root)?
+            .into_iter()
+            .filter(|s| s.step > step && !s.dir.ends_with("last"))
+        {
+            std::fs::remove_dir_all(&s.dir).map_err(io(&s.dir))?;
         }
         Ok(())
     }

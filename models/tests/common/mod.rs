@@ -50,5 +50,7 @@ pub fn budget(steps: u64) -> TrainConfig {
         clip_grad_norm: 0.0,
         warmup_steps: 0,
         sampling: Default::default(),
+        snapshot_every: 0,
+        snapshot_at: Vec::new(),
     }
 }
