@@ -24,7 +24,7 @@ export HGBENCH_CACHE_DIR ?= $(CURDIR)/.cache/taichi
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 
-.PHONY: setup build lint fuzz dataset datasets test train bench figures bench-generator bench-physics bench-models gpu-check export help
+.PHONY: setup build lint fuzz dataset datasets test train bench figures bench-generator bench-physics bench-models gpu-check export check-lagrangebench help
 
 help:
 	@echo "make bench            the whole study on configs/bench/\$$BENCH.toml (default quick): results/\$$BENCH/REPORT.md"
@@ -37,6 +37,7 @@ help:
 	@echo "make bench-generator  MPM CPU seconds per frame at ~3.6k and ~40k particles"
 	@echo "make bench-physics    the solver's physics checks over 3 simulated seconds, as a table"
 	@echo "make bench-models     HGN, HGN-small, GNS: inference/training ms, peak memory, GFLOP/s"
+	@echo "make check-lagrangebench  LagrangeBench 0.2.0 trains its GNS on our export (its own venv, .venv-lb)"
 	@echo "make gpu-check        on a CUDA machine: the model benchmark and HGN training in f32 and bf16 (<10 min)"
 
 setup: $(STAMP)
@@ -66,8 +67,8 @@ train: build
 lint: setup
 	cargo fmt --all --check
 	cargo clippy --release --workspace --all-targets -- -D warnings
-	$(VENV)/bin/ruff check generator/python
-	$(VENV)/bin/ruff format --check generator/python
+	$(VENV)/bin/ruff check generator/python scripts
+	$(VENV)/bin/ruff format --check generator/python scripts
 
 # The property tests with 50x their cases (make test runs a few thousand).
 fuzz: build
@@ -101,3 +102,26 @@ figures: build
 
 export: build
 	$(HARNESS) export --dataset data/$(CONFIG) --out data/$(CONFIG)-lagrangebench
+
+# Issue 16: LagrangeBench 0.2.0 trains its own GNS on our export, unmodified, a few steps, then
+# runs its inference (scripts/lagrangebench_check.py). It gets a venv of its own, pinned in
+# scripts/lagrangebench-requirements.txt, that borrows the project venv's torch, numpy and h5py
+# through a .pth file: LagrangeBench pins torch 2.3.1+cpu, which only PyTorch's own index has.
+# It declares Python <= 3.11, so 3.11.x needs --ignore-requires-python.
+LB_VENV := .venv-lb
+LB_REQ := scripts/lagrangebench-requirements.txt
+LB_STAMP := $(LB_VENV)/.installed-$(shell sha256sum $(LB_REQ) | cut -c1-16)
+PURELIB := import sysconfig; print(sysconfig.get_paths()["purelib"])
+
+$(LB_STAMP): $(LB_REQ) $(STAMP)
+	@test -x $(LB_VENV)/bin/python || python3 -m venv $(LB_VENV)
+	$(PY) -c '$(PURELIB)' > "$$($(LB_VENV)/bin/python -c '$(PURELIB)')/hgbench-project-venv.pth"
+	$(LB_VENV)/bin/pip install --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+		--no-binary=wget --ignore-requires-python -r $(LB_REQ)
+	@rm -f $(LB_VENV)/.installed-*
+	@touch $@
+
+check-lagrangebench: build $(LB_STAMP)
+	$(HARNESS) dataset --config configs/dataset/lagrangebench.toml --jobs $(JOBS)
+	$(HARNESS) export --dataset data/lagrangebench --out data/lagrangebench-lb
+	$(LB_VENV)/bin/python scripts/lagrangebench_check.py data/lagrangebench-lb --out results/lagrangebench-check

@@ -473,7 +473,7 @@ impl TrainConfig {
 
     /// Whether the weights after `step` are kept as a snapshot.
     pub fn snapshot_due(&self, step: u64) -> bool {
-        (self.snapshot_every > 0 && step % self.snapshot_every == 0) || self.snapshot_at.contains(&step)
+        (self.snapshot_every > 0 && step.is_multiple_of(self.snapshot_every)) || self.snapshot_at.contains(&step)
     }
 
     /// Learning rate at `step`: lr0 * (lr1 / lr0)^(step / steps), times (step + 1) / warmup

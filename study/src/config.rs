@@ -43,8 +43,10 @@ pub struct BudgetsPlan {
     pub frame_stride: usize,
     /// Frames of each rollout, the given ones included.
     pub rollout_frames: usize,
-    /// Steps between the kept weights of every run: how finely a wall time can be matched.
-    pub snapshot_every: u64,
+    /// Weights each run keeps, evenly spaced over its steps (and at the smallest budget's
+    /// steps): how finely a wall time can be matched, the same for a run of 12 steps as for
+    /// one of 500.
+    pub snapshots: u64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -222,7 +224,7 @@ impl ConfigFile for BenchConfig {
                 ("budgets.scenes", b.scenes as u64),
                 ("budgets.frame_stride", b.frame_stride as u64),
                 ("budgets.rollout_frames", b.rollout_frames as u64),
-                ("budgets.snapshot_every", b.snapshot_every),
+                ("budgets.snapshots", b.snapshots),
             ] {
                 if v == 0 {
                     return Err(format!("{what} must be at least 1"));

@@ -225,7 +225,8 @@ impl Study {
     }
 
     /// Each model's budget, with the snapshots the equal-budget comparison reads where the
-    /// bench makes one: every `snapshot_every` steps, and at the smallest budget's steps.
+    /// bench makes one: `budgets.snapshots` of them evenly spaced, and at the smallest
+    /// budget's steps.
     fn budgets(&self) -> Result<Vec<PathBuf>> {
         let Some(plan) = &self.cfg.budgets else {
             return Ok(self.cfg.models.iter().map(|m| m.budget.clone()).collect());
@@ -239,7 +240,7 @@ impl Study {
                 &self.dir.join("configs"),
                 &format!("budget-{model}"),
                 |b| {
-                    b.snapshot_every = plan.snapshot_every;
+                    b.snapshot_every = (b.steps / plan.snapshots).max(1);
                     if smallest < b.steps && !b.snapshot_at.contains(&smallest) {
                         b.snapshot_at.push(smallest);
                     }

@@ -150,14 +150,14 @@ pub fn snapshots(run_dir: &Path) -> Result<Vec<Snapshot>, RunDirError> {
     }
     let mut out: Vec<Snapshot> = Vec::new();
     for dir in dirs {
-        if let Some(state) = TrainState::read_in(&dir)? {
-            if !out.iter().any(|s| s.step == state.step) {
-                out.push(Snapshot {
-                    dir,
-                    step: state.step,
-                    train_seconds: state.train_seconds,
-                });
-            }
+        if let Some(state) = TrainState::read_in(&dir)?
+            && !out.iter().any(|s| s.step == state.step)
+        {
+            out.push(Snapshot {
+                dir,
+                step: state.step,
+                train_seconds: state.train_seconds,
+            });
         }
     }
     out.sort_by_key(|s| s.step);
