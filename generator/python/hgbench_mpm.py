@@ -5,7 +5,8 @@ Written for hgbench from the published equations:
     point method with displacement discontinuity and two-way rigid body coupling" (quadratic
     B-splines, APIC affine momentum of Jiang et al. 2015).
   - water: weakly compressible, Kirchhoff pressure tau = K J (J - 1) I on the tracked volume
-    ratio J (fixed-corotated model with mu = 0).
+    ratio J (fixed-corotated model with mu = 0); pairs closer than half a particle spacing are
+    pushed apart once a frame against tensile clumping (`separate_water`).
   - snow: fixed-corotated elasticity with the plasticity clamp and hardening of Stomakhin et al.
     2013, "A material point method for snow simulation".
   - sand: Hencky elasticity with the Drucker-Prager return mapping of Klar et al. 2016,
@@ -53,6 +54,9 @@ SVD_MAX_SWEEPS = 6
 # rest lost 4-6% of its depth against 1.3% with two layers): measured in generator/tests/boundaries.rs.
 OBSTACLE_BAND = 0.5
 WALL_LAYERS = 2
+# Water pairs closer than this many particle spacings (dx / 2) are pushed apart at the end of
+# each frame, each particle by half the overlap (see `separate_water`).
+WATER_SEPARATION = 0.5
 
 _initialised = False
 
@@ -151,6 +155,13 @@ class Solver:
         # cleared (a scene's groups are far apart, so their bounding box is mostly empty grid).
         self.touched = ti.Vector.field(3, ti.i32, nodes**3)
         self.n_touched = ti.field(ti.i32, ())
+        # Water particles binned by cells of one particle spacing (a linked list per cell, -1
+        # ends it), for `separate_water`; one empty cell of margin on each side.
+        self.sep_cells = 2 * res + 3
+        self.sep_head = ti.field(ti.i32, (self.sep_cells,) * 3)
+        self.sep_next = ti.field(ti.i32, capacity)
+        self.sep_shift = ti.Vector.field(3, ti.f32, capacity)
+        self.sep_head.fill(-1)
         self.n = 0
 
     def set_materials(self, m):
@@ -360,6 +371,8 @@ class Solver:
                     remaining = ti.max(remaining - dt, 0.0)
                     left -= 1
                     count += 1
+            if count > 0:
+                self.separate_water(n)
             self.frame_substeps[None] = count
 
     @ti.func
@@ -377,6 +390,54 @@ class Solver:
         for p in range(n):
             v2max = ti.max(v2max, self.g2p(p, dt))
         self.speed[None] = [ti.sqrt(v2max), cmax]
+
+    @ti.func
+    def sep_cell(self, xp):
+        c = ti.cast(xp * (2.0 * self.inv_dx), ti.i32) + 1
+        return ti.max(ti.min(c, self.sep_cells - 2), 1)
+
+    @ti.func
+    def separate_water(self, n):
+        """Pushes apart water particles closer than WATER_SEPARATION spacings, each by half the
+        overlap (pairwise and symmetric, so the centroid stays), then back out of any boundary.
+        Against tensile clumping: the grid cannot see how particles sit within a cell, and in
+        tension they pair up (a 2 s dam break left 9.7% of 20k particles with a neighbour within
+        a quarter spacing; with this, none). Positions only: G2P sets the velocities from the
+        grid each substep. Once a frame, at its end: after every substep it cost 1.6-1.8x a
+        substep of an all-water scene, after every 4th 1.2-1.3x, once a frame 1.0-1.1x, and all
+        three left no clumps and the same accelerations in the resting pool (median 0.39 m/s^2,
+        0.36 without), on a 20k-particle dam break (the commit that added it has the figures)."""
+        r0 = WATER_SEPARATION * 0.5 * self.dx
+        for p in range(n):
+            if self.material[p] == WATER:
+                c = self.sep_cell(self.x[p])
+                self.sep_next[p] = self.sep_head[c]
+                self.sep_head[c] = p
+        for p in range(n):
+            shift = ti.Vector([0.0, 0.0, 0.0])
+            if self.material[p] == WATER:
+                c = self.sep_cell(self.x[p])
+                for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+                    q = self.sep_head[c + ti.Vector([i - 1, j - 1, k - 1])]
+                    while q >= 0:
+                        r = self.x[p] - self.x[q]
+                        d2 = r.norm_sqr()
+                        # q == p gives d2 == 0; coincident pairs have no direction to part in.
+                        if d2 < r0 * r0 and d2 > 1e-12 * r0 * r0:
+                            d = ti.sqrt(d2)
+                            shift += (0.5 * (r0 - d) / d) * r
+                        q = self.sep_next[q]
+            self.sep_shift[p] = shift
+        for p in range(n):
+            if self.material[p] == WATER:
+                self.sep_head[self.sep_cell(self.x[p])] = -1
+                shift = self.sep_shift[p]
+                length = shift.norm()
+                if length > 0.5 * r0:  # a particle in a dense clump moves at most this per substep
+                    shift *= 0.5 * r0 / length
+                x, v = self.project_out(self.x[p] + shift, self.v[p])
+                self.x[p] = x
+                self.v[p] = v
 
     @ti.func
     def base_node(self, xp):

@@ -2,7 +2,7 @@
 //! quantities the laws speak of (a heap's flank angle, the share of a block left on an incline,
 //! the depth of the deepest particle inside an obstacle, ...). `generator/tests/boundaries.rs`
 //! asserts the laws on one simulated second; `harness bench physics` runs longer versions and
-//! tabulates them, with the dam-break clumping that no test asserts yet.
+//! tabulates them.
 
 use std::collections::HashMap;
 
@@ -452,8 +452,8 @@ pub struct Check {
     pub holds: Option<bool>,
 }
 
-/// The physics checks over `seconds` of simulated time (the tests use 1 s), with the dam-break
-/// clumping no test asserts; `log` gets each row as it is measured.
+/// The physics checks over `seconds` of simulated time (the tests use 1 s; the dam break runs at
+/// least 2 s); `log` gets each row as it is measured.
 pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, SolverError> {
     let mut out = Vec::new();
     let mut add = |scene: &str, criterion: &str, measured: String, holds: Option<bool>| {

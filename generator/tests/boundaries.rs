@@ -5,7 +5,8 @@
 
 use dataset::{Material, ObstacleKind};
 use generator::physics::{
-    Heap, deepest_inside, drop_on_floor, left_on_incline, sand_collapse, snow_bounce, spin_change, water_at_rest,
+    Heap, dam_break_clumps, deepest_inside, drop_on_floor, left_on_incline, sand_collapse, snow_bounce, spin_change,
+    water_at_rest,
 };
 
 fn heap(friction_angle: f64, width: f32, height: f32) -> Heap {
@@ -118,6 +119,21 @@ fn water_at_rest_in_a_tank_stays_flat_and_keeps_its_volume() {
         change.abs() < 0.02,
         "volume changed by {:.2}% ({rest:?})",
         100.0 * change
+    );
+}
+
+#[test]
+fn a_dam_break_leaves_no_tensile_clumps() {
+    // Tensile instability: where the water is stretched (J > 1) its pressure pulls, and
+    // particles pair up inside a cell, where the grid cannot see how they sit. Without a remedy
+    // a 1 s dam break leaves ~12% of its particles with a neighbour within a quarter of the
+    // initial spacing; a fluid should leave almost none (the solver's separation keeps water
+    // pairs half a spacing apart).
+    let clumps = dam_break_clumps(1.0).unwrap();
+    assert!(
+        clumps < 0.01,
+        "{:.1}% of the water particles are clumped after a dam break",
+        100.0 * clumps
     );
 }
 
