@@ -109,99 +109,167 @@ pub fn train(
     let manifest = Manifest::read(dataset_dir)?;
     let model_config = fit_to_dataset(model_config, &manifest);
     check_dataset(&manifest, &model_config, dataset_dir)?;
-    let stamp = RunStamp {
-        model: model_config.clone(),
-        train: budget.clone(),
-        dataset: manifest.name.clone(),
-    };
-    let run = RunDir::open(out, &stamp)?;
-    let normaliser = Normaliser::from_stats(&manifest.stats);
-    // Initial weights from the run's seed (libtorch's generator is global to the process).
-    tch::manual_seed(budget.seed as i64);
-    let mut model = LearnedSimulator::new(model_config.clone(), normaliser, opts.device);
-    let mut adam = Adam::new(&model.vs);
-    let mut state = resume(&run, &mut model, &mut adam)?;
-    run.trim_log(state.step)?;
-    run.drop_snapshots_after(state.step)?;
-
-    let load = |paths: &[PathBuf]| -> Result<Vec<EvalScene>, TrainError> {
-        paths
-            .iter()
-            .take(budget.eval_scenes)
-            .map(|p| Ok(EvalScene::of(Scene::read(&dataset_dir.join(p))?)))
-            .collect()
-    };
-    let (train_eval, valid_eval) = (load(&manifest.train)?, load(&manifest.valid)?);
-    let plan = EvalPlan::of(&budget);
-    // Measured once per run folder: the run's stamp fixes the scenes and frames they depend on.
-    let baselines = match RunDir::read_baselines(out) {
-        Some(b) => b,
-        None => {
-            let mean_acceleration = MeanAcceleration::of_training_split(dataset_dir, 50)?;
-            let b = EvalBaselines::measure(
-                &train_eval,
-                &valid_eval,
-                model_config.history,
-                plan.frame_stride,
-                plan.rollout_frames,
-                &normaliser,
-                &mean_acceleration,
-            );
-            run.write_baselines(&b)?;
-            b
-        }
-    };
-    if opts.progress || state.step == 0 {
-        eprintln!("{}", baselines.describe());
-    }
-
-    let memory = if opts.check_memory && state.step == 0 && opts.device == Device::Cpu {
-        check_memory(&model, &train_eval, &budget)?
+    let mut session = Session::open(model_config, &budget, dataset_dir, &manifest, out, opts)?;
+    let memory = if opts.check_memory && session.state.step == 0 && opts.device == Device::Cpu {
+        check_memory(&session.model, &session.train_eval, &budget)?
     } else {
         None
     };
+    watch_for_interrupts();
+    let interrupted = session.run(dataset_dir, &manifest, opts)?;
+    Ok(TrainOutcome {
+        finished: session.state.step == budget.steps,
+        state: session.state,
+        interrupted,
+        memory,
+        model: session.config,
+    })
+}
 
+/// Ctrl-C sets INTERRUPTED (the handler is installed once per process), which the step loop
+/// reads between steps: the run stops with a checkpoint instead of losing the steps since the
+/// last one.
+fn watch_for_interrupts() {
     HANDLER.call_once(|| {
         let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::SeqCst));
     });
     INTERRUPTED.store(false, Ordering::SeqCst);
+}
 
-    let bar = progress_bar(budget.steps, state.step, opts.progress);
-    let mut readers = ReaderCache::new(dataset_dir, &manifest.train, 64);
-    let sampler = match budget.sampling {
-        FrameSampling::Uniform => None,
-        FrameSampling::Impact => Some(ImpactSampler::of_training_split(
+/// A run between its steps: its folder, the model and optimiser as of `state.step`, and the
+/// fixed evaluation scenes with their baselines.
+struct Session<'a> {
+    budget: &'a TrainConfig,
+    config: ModelConfig,
+    normaliser: Normaliser,
+    run: RunDir,
+    model: LearnedSimulator,
+    adam: Adam,
+    state: TrainState,
+    train_eval: Vec<EvalScene>,
+    valid_eval: Vec<EvalScene>,
+    baselines: EvalBaselines,
+}
+
+impl<'a> Session<'a> {
+    /// Opens (or resumes) the run folder: a new run's initial weights come from its seed, a
+    /// resumed one's from `last/`; log lines and snapshots past the resumed step are dropped.
+    fn open(
+        config: ModelConfig,
+        budget: &'a TrainConfig,
+        dataset_dir: &Path,
+        manifest: &Manifest,
+        out: &Path,
+        opts: &TrainOptions,
+    ) -> Result<Session<'a>, TrainError> {
+        let stamp = RunStamp {
+            model: config.clone(),
+            train: budget.clone(),
+            dataset: manifest.name.clone(),
+        };
+        let run = RunDir::open(out, &stamp)?;
+        let normaliser = Normaliser::from_stats(&manifest.stats);
+        // Initial weights from the run's seed (libtorch's generator is global to the process).
+        tch::manual_seed(budget.seed as i64);
+        let mut model = LearnedSimulator::new(config.clone(), normaliser, opts.device);
+        let mut adam = Adam::new(&model.vs);
+        let state = resume(&run, &mut model, &mut adam)?;
+        run.trim_log(state.step)?;
+        run.drop_snapshots_after(state.step)?;
+        let train_eval = eval_scenes(dataset_dir, &manifest.train, budget.eval_scenes)?;
+        let valid_eval = eval_scenes(dataset_dir, &manifest.valid, budget.eval_scenes)?;
+        let baselines = run_baselines(
+            &run,
+            dataset_dir,
+            (&train_eval, &valid_eval),
+            &config,
+            budget,
+            &normaliser,
+        )?;
+        if opts.progress || state.step == 0 {
+            eprintln!("{}", baselines.describe());
+        }
+        Ok(Session {
+            budget,
+            config,
+            normaliser,
+            run,
+            model,
+            adam,
+            state,
+            train_eval,
+            valid_eval,
+            baselines,
+        })
+    }
+
+    fn meta(&self, step: u64) -> CheckpointMeta {
+        CheckpointMeta {
+            format: FORMAT.into(),
+            model: self.config.clone(),
+            normaliser: self.normaliser,
+            step,
+        }
+    }
+
+    /// Steps until the budget, `stop_after` or Ctrl-C; returns whether Ctrl-C stopped it.
+    fn run(&mut self, dataset_dir: &Path, manifest: &Manifest, opts: &TrainOptions) -> Result<bool, TrainError> {
+        let budget = self.budget;
+        let bar = progress_bar(budget.steps, self.state.step, opts.progress);
+        let mut readers = ReaderCache::new(dataset_dir, &manifest.train, 64);
+        let sampler = frame_sampler(
+            budget.sampling,
             dataset_dir,
             &manifest.train,
-            model_config.history,
-            &normaliser,
-        )?),
-    };
-    let meta = |step: u64| CheckpointMeta {
-        format: FORMAT.into(),
-        model: model_config.clone(),
-        normaliser,
-        step,
-    };
-    let first = state.step;
-    let session_start = Instant::now();
-    let mut interrupted = false;
-    for step in state.step + 1..=budget.steps {
-        if INTERRUPTED.load(Ordering::SeqCst) {
-            interrupted = true;
-            break;
+            self.config.history,
+            &self.normaliser,
+        )?;
+        let (first, session_start) = (self.state.step, Instant::now());
+        let mut interrupted = false;
+        for step in first + 1..=budget.steps {
+            if INTERRUPTED.load(Ordering::SeqCst) {
+                interrupted = true;
+                break;
+            }
+            // Return the last step's freed blocks: with the allocator caching them
+            // (runtime::ALLOCATOR_TUNABLES), frames of other sizes would otherwise pile up
+            // fragments. Every step, though the pages fault in again (measured: returning them
+            // every 20 steps made HGN's steps 1.17-1.38x faster): a resumed run is bit for bit
+            // the uninterrupted one only if each step starts from the same heap, since MKL's
+            // products depend on their buffers' alignment. (Returning them every 20 steps failed
+            // the resumption test.)
+            memory::trim_heap();
+            let t0 = Instant::now();
+            let loss = train_step(
+                &self.model,
+                &mut self.adam,
+                &mut readers,
+                sampler.as_ref(),
+                budget,
+                step,
+            )?;
+            self.record(step, loss, t0.elapsed().as_secs_f64())?;
+            bar.set_position(step);
+            let rate = (step - first) as f64 / session_start.elapsed().as_secs_f64().max(1e-9);
+            show_progress(&bar, step, budget.steps, loss, rate);
+            let last_step = step == budget.steps || opts.stop_after.is_some_and(|n| step - first >= n);
+            self.checkpoint(step, last_step, &bar)?;
+            if last_step {
+                break;
+            }
         }
-        // Return the last step's freed blocks: with the allocator caching them
-        // (runtime::ALLOCATOR_TUNABLES), frames of other sizes would otherwise pile up fragments.
-        // Every step, though the pages fault in again (measured: returning them every 20 steps
-        // made HGN's steps 1.17-1.38x faster): a resumed run is bit for bit the uninterrupted one
-        // only if each step starts from the same heap, since MKL's products depend on their
-        // buffers' alignment. (Returning them every 20 steps failed the resumption test.)
-        memory::trim_heap();
-        let t0 = Instant::now();
-        let loss = train_step(&model, &mut adam, &mut readers, sampler.as_ref(), &budget, step)?;
-        state.train_seconds += t0.elapsed().as_secs_f64();
-        state.step = step;
+        if interrupted {
+            check_finite(&self.model, self.state.step, 0.0)?;
+            self.save_last(self.state.step)?;
+        }
+        bar.finish_and_clear();
+        Ok(interrupted)
+    }
+
+    /// Books a finished step: its time, and its loss into the mean the next evaluation logs.
+    fn record(&mut self, step: u64, loss: Option<f64>, seconds: f64) -> Result<(), TrainError> {
+        self.state.train_seconds += seconds;
+        self.state.step = step;
         if let Some(l) = loss {
             if !l.is_finite() {
                 return Err(TrainError::NonFinite {
@@ -209,65 +277,136 @@ pub fn train(
                     what: format!("the training loss ({l})"),
                 });
             }
-            state.loss_sum += l;
-            state.loss_count += 1;
+            self.state.loss_sum += l;
+            self.state.loss_count += 1;
         }
-        bar.set_position(step);
-        if step % 10 == 0 || step == budget.steps {
-            let rate = (step - first) as f64 / session_start.elapsed().as_secs_f64().max(1e-9);
-            let message = format!("loss {:.3e}, {rate:.1} steps/s", loss.unwrap_or(f64::NAN));
-            // Without a terminal (a log file, a batch job) a plain line every 5% of the run.
-            if bar.is_hidden() && step % (budget.steps / 20).max(1) < 10 {
-                eprintln!("step {step}/{}: {message}", budget.steps);
-            }
-            bar.set_message(message);
-        }
-        let last_step = step == budget.steps || opts.stop_after.is_some_and(|n| step - first >= n);
-        if step % budget.eval_every == 0 || step == budget.steps {
-            let e = evaluate(&model, &train_eval, &valid_eval, plan);
-            check_finite(&model, step, e.one_step_valid)?;
-            let line = log_evaluation(&run, &e, &state, &budget, &baselines)?;
-            if bar.is_hidden() {
-                eprintln!("{line}");
-            } else {
-                bar.println(line);
-            }
-            (state.loss_sum, state.loss_count) = (0.0, 0);
-            if state.best_valid.is_none_or(|b| e.one_step_valid < b) {
-                state.best_valid = Some(e.one_step_valid);
-                state.best_step = Some(step);
-                run.save("best", &model.vs, &meta(step), None, None)?;
-            }
-            run.save("last", &model.vs, &meta(step), Some(&adam.state()), Some(&state))?;
-        } else if step % budget.checkpoint_every == 0 || last_step {
-            check_finite(&model, step, 0.0)?;
-            run.save("last", &model.vs, &meta(step), Some(&adam.state()), Some(&state))?;
+        Ok(())
+    }
+
+    /// After step `step`: the evaluation (every `eval_every` and at the end), `last/` (with
+    /// each evaluation, every `checkpoint_every` and at the session's last step) and a
+    /// snapshot where the budget asks for one.
+    fn checkpoint(&mut self, step: u64, last_step: bool, bar: &ProgressBar) -> Result<(), TrainError> {
+        let budget = self.budget;
+        if step.is_multiple_of(budget.eval_every) || step == budget.steps {
+            self.evaluate(step, bar)?;
+            self.save_last(step)?;
+        } else if step.is_multiple_of(budget.checkpoint_every) || last_step {
+            check_finite(&self.model, step, 0.0)?;
+            self.save_last(step)?;
         }
         if budget.snapshot_due(step) {
-            run.save(
-                &run_dir::snapshot_name(step),
-                &model.vs,
-                &meta(step),
-                None,
-                Some(&state),
-            )?;
+            let name = run_dir::snapshot_name(step);
+            self.run
+                .save(&name, &self.model.vs, &self.meta(step), None, Some(&self.state))?;
         }
-        if last_step {
-            break;
+        Ok(())
+    }
+
+    /// Evaluates on the fixed scenes, logs it, and keeps `best/` when validation improved.
+    fn evaluate(&mut self, step: u64, bar: &ProgressBar) -> Result<(), TrainError> {
+        let e = evaluate(
+            &self.model,
+            &self.train_eval,
+            &self.valid_eval,
+            EvalPlan::of(self.budget),
+        );
+        check_finite(&self.model, step, e.one_step_valid)?;
+        let line = log_evaluation(&self.run, &e, &self.state, self.budget, &self.baselines)?;
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
         }
+        (self.state.loss_sum, self.state.loss_count) = (0.0, 0);
+        if self.state.best_valid.is_none_or(|b| e.one_step_valid < b) {
+            self.state.best_valid = Some(e.one_step_valid);
+            self.state.best_step = Some(step);
+            self.run.save("best", &self.model.vs, &self.meta(step), None, None)?;
+        }
+        Ok(())
     }
-    if interrupted {
-        check_finite(&model, state.step, 0.0)?;
-        run.save("last", &model.vs, &meta(state.step), Some(&adam.state()), Some(&state))?;
+
+    fn save_last(&self, step: u64) -> Result<(), TrainError> {
+        let optimiser = self.adam.state();
+        self.run.save(
+            "last",
+            &self.model.vs,
+            &self.meta(step),
+            Some(&optimiser),
+            Some(&self.state),
+        )?;
+        Ok(())
     }
-    bar.finish_and_clear();
-    Ok(TrainOutcome {
-        finished: state.step == budget.steps,
-        state,
-        interrupted,
-        memory,
-        model: model_config,
+}
+
+/// The first `n` scenes of a split, read whole: the fixed scenes every evaluation uses.
+fn eval_scenes(dataset_dir: &Path, paths: &[PathBuf], n: usize) -> Result<Vec<EvalScene>, TrainError> {
+    paths
+        .iter()
+        .take(n)
+        .map(|p| Ok(EvalScene::of(Scene::read(&dataset_dir.join(p))?)))
+        .collect()
+}
+
+/// The baselines on the run's evaluation frames, measured once per run folder (its stamp fixes
+/// the scenes and frames they depend on) and read back on resumption.
+fn run_baselines(
+    run: &RunDir,
+    dataset_dir: &Path,
+    (train_eval, valid_eval): (&[EvalScene], &[EvalScene]),
+    config: &ModelConfig,
+    budget: &TrainConfig,
+    normaliser: &Normaliser,
+) -> Result<EvalBaselines, TrainError> {
+    if let Some(b) = RunDir::read_baselines(&run.root) {
+        return Ok(b);
+    }
+    let plan = EvalPlan::of(budget);
+    let mean_acceleration = MeanAcceleration::of_training_split(dataset_dir, 50)?;
+    let b = EvalBaselines::measure(
+        train_eval,
+        valid_eval,
+        config.history,
+        plan.frame_stride,
+        plan.rollout_frames,
+        normaliser,
+        &mean_acceleration,
+    );
+    run.write_baselines(&b)?;
+    Ok(b)
+}
+
+/// The frame sampler a budget asks for: `None` draws uniformly.
+fn frame_sampler(
+    sampling: FrameSampling,
+    dataset_dir: &Path,
+    train: &[PathBuf],
+    history: usize,
+    normaliser: &Normaliser,
+) -> Result<Option<ImpactSampler>, TrainError> {
+    Ok(match sampling {
+        FrameSampling::Uniform => None,
+        FrameSampling::Impact => Some(ImpactSampler::of_training_split(
+            dataset_dir,
+            train,
+            history,
+            normaliser,
+        )?),
     })
+}
+
+/// The bar's message every 10 steps; without a terminal (a log file, a batch job) a plain line
+/// every 5% of the run instead.
+fn show_progress(bar: &ProgressBar, step: u64, steps: u64, loss: Option<f64>, rate: f64) {
+    if !step.is_multiple_of(10) && step != steps {
+        return;
+    }
+    let message = format!("loss {:.3e}, {rate:.1} steps/s", loss.unwrap_or(f64::NAN));
+    if bar.is_hidden() && step % (steps / 20).max(1) < 10 {
+        eprintln!("step {step}/{steps}: {message}");
+    }
+    bar.set_message(message);
 }
 
 /// The dataset can train this model: both splits have scenes, and scenes are longer than the
