@@ -24,7 +24,7 @@ export HGBENCH_CACHE_DIR ?= $(CURDIR)/.cache/taichi
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 
-.PHONY: setup build lint fuzz dataset datasets test train bench figures bench-generator bench-physics bench-models gpu-check export check-lagrangebench help
+.PHONY: setup build lint fuzz dataset datasets test train bench figures bench-generator bench-physics bench-models gpu-check export check-lagrangebench check-gns help
 
 help:
 	@echo "make bench            the whole study on configs/bench/\$$BENCH.toml (default quick): results/\$$BENCH/REPORT.md"
@@ -38,6 +38,7 @@ help:
 	@echo "make bench-physics    the solver's physics checks over 3 simulated seconds, as a table"
 	@echo "make bench-models     HGN, HGN-small, GNS: inference/training ms, peak memory, GFLOP/s"
 	@echo "make check-lagrangebench  LagrangeBench 0.2.0 trains its GNS on our export (its own venv, .venv-lb)"
+	@echo "make check-gns         geoelements/gns trains on our npz export (its venv .venv-gns, GNS_DIR=its checkout)"
 	@echo "make gpu-check        on a CUDA machine: the model benchmark and HGN training in f32 and bf16 (<10 min)"
 
 setup: $(STAMP)
@@ -125,3 +126,33 @@ check-lagrangebench: build $(LB_STAMP)
 	$(HARNESS) dataset --config configs/dataset/lagrangebench.toml --jobs $(JOBS)
 	$(HARNESS) export --dataset data/lagrangebench --out data/lagrangebench-lb
 	$(LB_VENV)/bin/python scripts/lagrangebench_check.py data/lagrangebench-lb --out results/lagrangebench-check
+
+# Issue 16: geoelements/gns (its train.py, unmodified, from its own tree) trains on our npz
+# export a few steps, then rolls out the test split (scripts/gns_check.py). GNS is not on
+# PyPI: GNS_DIR is a checkout of it (cloned at GNS_COMMIT when absent). Its venv, .venv-gns,
+# borrows the project venv's torch and numpy through a .pth file like .venv-lb; torch-cluster
+# (its radius graph) is source-only on PyPI, so it is built against that torch.
+GNS_DIR ?= .gns
+GNS_COMMIT := 3b8fb5cc143690f061a721b63bde3e49eb8f8520
+GNS_VENV := .venv-gns
+GNS_REQ := scripts/gns-requirements.txt
+GNS_STAMP := $(GNS_VENV)/.installed-$(shell sha256sum $(GNS_REQ) | cut -c1-16)
+
+$(GNS_STAMP): $(GNS_REQ) $(STAMP)
+	@test -x $(GNS_VENV)/bin/python || python3 -m venv $(GNS_VENV)
+	$(PY) -c '$(PURELIB)' > "$$($(GNS_VENV)/bin/python -c '$(PURELIB)')/hgbench-project-venv.pth"
+	$(GNS_VENV)/bin/pip install --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+		-r $(GNS_REQ)
+	MAX_JOBS=$(JOBS) $(GNS_VENV)/bin/pip install --quiet --disable-pip-version-check --no-deps \
+		--no-build-isolation --no-binary=torch-cluster torch-cluster==1.6.3
+	@rm -f $(GNS_VENV)/.installed-*
+	@touch $@
+
+$(GNS_DIR)/gns/train.py:
+	git clone --quiet https://github.com/geoelements/gns $(GNS_DIR)
+	git -C $(GNS_DIR) checkout --quiet $(GNS_COMMIT)
+
+check-gns: build $(GNS_STAMP) $(GNS_DIR)/gns/train.py
+	$(HARNESS) dataset --config configs/dataset/$(CONFIG).toml --jobs $(JOBS)
+	$(HARNESS) export --format gns --dataset data/$(CONFIG) --out data/$(CONFIG)-gns
+	$(GNS_VENV)/bin/python scripts/gns_check.py $(GNS_DIR) data/$(CONFIG)-gns --out results/gns-check

@@ -27,6 +27,8 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", "0.75")
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
+from check_report import finish  # noqa: E402
+
 
 class Tee(io.TextIOBase):
     """Echo LagrangeBench's prints and keep them, to read its losses back."""
@@ -141,9 +143,7 @@ def main():
         )
     if counts["free"] == 0:
         problems.append("no particle is free: LagrangeBench would learn nothing")
-    for problem in problems:
-        print(f"lagrangebench check: {problem}", file=sys.stderr)
-    return 1 if problems else 0
+    return finish("lagrangebench", problems)
 
 
 if __name__ == "__main__":

@@ -87,8 +87,10 @@ pub fn export_gns(dataset_dir: &Path, out_dir: &Path, radius: f64) -> Result<usi
     let s = &manifest.stats;
     let metadata = json!({
         "bounds": (0..3).map(|k| [lo[k], hi[k]]).collect::<Vec<_>>(),
-        // DeepMind's convention: the frames after the first.
-        "sequence_length": manifest.frames.saturating_sub(1),
+        // Its convention (docs/gns_data.md: "number of timesteps in your trajectory"), not
+        // DeepMind's frames - 1: its rollout predicts sequence_length - 6 frames against the
+        // frames after the first 6, and failed on a size mismatch with frames - 1.
+        "sequence_length": manifest.frames,
         "default_connectivity_radius": radius,
         "dim": 3,
         "dt": manifest.frame_dt,

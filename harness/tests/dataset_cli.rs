@@ -260,7 +260,9 @@ print(json.dumps({"trajectories": out, "dim": meta["dim"], "sequence_length": me
             .collect();
         assert!(types.iter().all(|x| [3, 5, 6, 7].contains(x)), "{types:?}");
     }
-    assert_eq!((v["dim"].as_u64(), v["sequence_length"].as_u64()), (Some(3), Some(4)));
+    // GNS's rollout predicts sequence_length - 6 frames against positions[6:]: its
+    // sequence_length is the number of frames (its docs/gns_data.md), not DeepMind's frames - 1.
+    assert_eq!((v["dim"].as_u64(), v["sequence_length"].as_u64()), (Some(3), Some(5)));
     assert_eq!(v["radius"], 0.015);
     for key in ["acc_mean", "acc_std", "bounds", "dt", "vel_mean", "vel_std"] {
         assert!(
