@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from check_report import finish
+from check_report import finish, loss_summary
 
 # geoelements/gns's train.py: particles of this type follow their recorded positions.
 KINEMATIC_PARTICLE_ID = 3
@@ -110,10 +110,7 @@ def main():
     written = sorted(f for f in os.listdir(rollouts) if f.endswith(".pkl")) if os.path.isdir(rollouts) else []
     children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20
     summary = {
-        "steps_logged": len(losses),
-        "first_loss": losses[0] if losses else None,
-        "last_loss": losses[-1] if losses else None,
-        "mean_loss_last_5": float(np.mean(losses[-5:])) if losses else None,
+        **loss_summary(losses),
         "validation_losses": valid,
         "particles": counts,
         "export_codes": codes,

@@ -27,7 +27,7 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", "0.75")
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from check_report import finish  # noqa: E402
+from check_report import finish, loss_summary  # noqa: E402
 
 
 class Tee(io.TextIOBase):
@@ -119,10 +119,7 @@ def main():
     losses = [float(m.group(1)) for m in map(re.compile(r"train/loss: (\S+)\.$").search, tee.lines) if m]
     metrics = [line for line in tee.lines if line.startswith("{") and "val/" in line]
     summary = {
-        "steps_logged": len(losses),
-        "first_loss": losses[0] if losses else None,
-        "last_loss": losses[-1] if losses else None,
-        "mean_loss_last_5": float(np.mean(losses[-5:])) if losses else None,
+        **loss_summary(losses),
         "particles": counts,
         "obstacle_particles": walls,
         "valid_metrics": metrics[-1] if metrics else None,

@@ -433,7 +433,7 @@ class Solver:
                 self.sep_head[self.sep_cell(self.x[p])] = -1
                 shift = self.sep_shift[p]
                 length = shift.norm()
-                if length > 0.5 * r0:  # a particle in a dense clump moves at most this per substep
+                if length > 0.5 * r0:  # a particle in a dense clump moves at most this a frame
                     shift *= 0.5 * r0 / length
                 x, v = self.project_out(self.x[p] + shift, self.v[p])
                 self.x[p] = x
