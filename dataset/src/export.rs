@@ -104,31 +104,61 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path, opts: &LagrangeB
                         format!("no obstacle surface, where other scenes have {obstacle_particles} points"),
                     ));
                 }
-                let n = h.particles + fixed.len();
-                let mut positions = Vec::with_capacity(h.frames * n * 3);
-                for t in 0..h.frames {
-                    positions.extend_from_slice(scene.frame(t));
-                    positions.extend(fixed.iter().flatten());
-                }
-                let mut types: Vec<i32> = scene.particle_type.iter().map(|&m| lagrangebench_type(m)).collect();
-                types.resize(n, LAGRANGEBENCH_OBSTACLE);
                 let g = file
                     .create_group(&format!("{i:05}"))
                     .at(tmp, "create trajectory group")?;
-                write_trajectory(&g, tmp, "position", &positions, h.frames, n)?;
-                g.new_dataset::<i32>()
-                    .shape([n])
-                    .create("particle_type")
-                    .and_then(|d| d.write_raw(&types))
-                    .at(tmp, "write particle_type")?;
+                write_lagrangebench_trajectory(&g, tmp, &scene, &fixed)?;
             }
             file.close().at(tmp, "close")
         };
         crate::atomic::replace_with(&path, write, |p, e| io_at(p)(e))?;
     }
-    let s = &manifest.stats;
     let total = particles + obstacle_particles;
-    let metadata = json!({
+    let metadata = lagrangebench_metadata(&manifest, spacing, (lo, hi), opts, total, obstacle_particles);
+    crate::atomic::write(
+        &out_dir.join("metadata.json"),
+        serde_json::to_string_pretty(&metadata).expect("json"),
+    )?;
+    Ok(ExportSummary {
+        trajectories: scenes.len(),
+        particles: total,
+        obstacle_particles,
+        particle_spacing: spacing,
+    })
+}
+
+/// One trajectory's group: every frame's positions with the fixed obstacle points after the
+/// simulated ones, and each particle's LagrangeBench type.
+fn write_lagrangebench_trajectory(g: &hdf5::Group, file: &Path, scene: &Scene, fixed: &[[f32; 3]]) -> Result<()> {
+    let h = &scene.header;
+    let n = h.particles + fixed.len();
+    let mut positions = Vec::with_capacity(h.frames * n * 3);
+    for t in 0..h.frames {
+        positions.extend_from_slice(scene.frame(t));
+        positions.extend(fixed.iter().flatten());
+    }
+    let mut types: Vec<i32> = scene.particle_type.iter().map(|&m| lagrangebench_type(m)).collect();
+    types.resize(n, LAGRANGEBENCH_OBSTACLE);
+    write_trajectory(g, file, "position", &positions, h.frames, n)?;
+    g.new_dataset::<i32>()
+        .shape([n])
+        .create("particle_type")
+        .and_then(|d| d.write_raw(&types))
+        .at(file, "write particle_type")
+}
+
+/// LagrangeBench's `metadata.json`: its keys, with our particle spacing as `dx` and the MPM
+/// cell beside it.
+fn lagrangebench_metadata(
+    manifest: &Manifest,
+    spacing: f32,
+    (lo, hi): ([f32; 3], [f32; 3]),
+    opts: &LagrangeBenchOptions,
+    total: usize,
+    obstacle_particles: usize,
+) -> serde_json::Value {
+    let s = &manifest.stats;
+    json!({
         "case": "MPM",
         "solver": "hgbench MLS-MPM (Taichi)",
         "dim": 3,
@@ -157,16 +187,6 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path, opts: &LagrangeB
             "snow": lagrangebench_type(Material::Snow),
             "obstacle": LAGRANGEBENCH_OBSTACLE,
         },
-    });
-    crate::atomic::write(
-        &out_dir.join("metadata.json"),
-        serde_json::to_string_pretty(&metadata).expect("json"),
-    )?;
-    Ok(ExportSummary {
-        trajectories: scenes.len(),
-        particles: total,
-        obstacle_particles,
-        particle_spacing: spacing,
     })
 }
 

@@ -291,11 +291,28 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
         .map(|c| Material::from_code(c).ok_or_else(|| invalid(path, format!("/particle_type holds unknown code {c}"))))
         .collect::<Result<Vec<_>>>()?;
     let substeps = read_array(file, path, "substeps", &[f])?;
+    Ok(Scene {
+        header,
+        particle_type,
+        positions,
+        substeps,
+        materials: read_materials(file, path)?,
+        obstacles: read_obstacles(file, path)?,
+        normal_grid: read_normal_grid(file, path)?,
+        obstacle_surface: read_obstacle_surface(file, path)?,
+    })
+}
 
+/// A group of the file, or an error naming it.
+fn group(file: &hdf5::File, path: &Path, name: &str) -> Result<hdf5::Group> {
+    file.group(name)
+        .map_err(|_| invalid(path, format!("missing group /{name}")))
+}
+
+/// `/materials/<name>`'s parameters for each material the scene holds.
+fn read_materials(file: &hdf5::File, path: &Path) -> Result<Vec<(Material, MaterialParams)>> {
+    let group = group(file, path, "materials")?;
     let mut materials = Vec::new();
-    let group = file
-        .group("materials")
-        .map_err(|_| invalid(path, "missing group /materials".into()))?;
     for m in Material::ALL {
         if let Ok(g) = group.group(m.name()) {
             let mut a = [0.0; 8];
@@ -305,16 +322,17 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
             materials.push((m, MaterialParams::from_array(a)));
         }
     }
+    Ok(materials)
+}
 
-    let og = file
-        .group("obstacles")
-        .map_err(|_| invalid(path, "missing group /obstacles".into()))?;
+fn read_obstacles(file: &hdf5::File, path: &Path) -> Result<Vec<ObstacleRecord>> {
+    let og = group(file, path, "obstacles")?;
     let kinds: Vec<u8> = read_array_any(&og, path, "kind")?;
     let k = kinds.len();
     let centres: Vec<f32> = read_array(&og, path, "centre", &[k, 3])?;
     let sizes: Vec<f32> = read_array(&og, path, "size", &[k, 3])?;
     let rotations: Vec<f32> = read_array(&og, path, "rotation", &[k, 3, 3])?;
-    let obstacles = (0..k)
+    (0..k)
         .map(|i| {
             let kind = ObstacleKind::from_code(kinds[i])
                 .ok_or_else(|| invalid(path, format!("/obstacles/kind holds unknown code {}", kinds[i])))?;
@@ -325,11 +343,12 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
                 rotation: std::array::from_fn(|r| std::array::from_fn(|c| rotations[9 * i + 3 * r + c])),
             })
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect()
+}
 
-    let ng = file
-        .group("obstacle_normals")
-        .map_err(|_| invalid(path, "missing group /obstacle_normals".into()))?;
+/// `/obstacle_normals`: cell triples, a finite normal per cell, and a positive cell size.
+fn read_normal_grid(file: &hdf5::File, path: &Path) -> Result<NormalGrid> {
+    let ng = group(file, path, "obstacle_normals")?;
     let cells: Vec<i32> = read_array_any(&ng, path, "cells")?;
     if !cells.len().is_multiple_of(3) {
         return Err(invalid(
@@ -352,10 +371,16 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
             "/obstacle_normals/normals holds non-finite values".into(),
         ));
     }
-    let normal_grid = NormalGrid::from_cells(cell_size, crate::triples(&cells), crate::triples(&normals));
-    let sg = file
-        .group("obstacle_surface")
-        .map_err(|_| invalid(path, "missing group /obstacle_surface".into()))?;
+    Ok(NormalGrid::from_cells(
+        cell_size,
+        crate::triples(&cells),
+        crate::triples(&normals),
+    ))
+}
+
+/// `/obstacle_surface/points`: finite x, y, z triples.
+fn read_obstacle_surface(file: &hdf5::File, path: &Path) -> Result<Vec<[f32; 3]>> {
+    let sg = group(file, path, "obstacle_surface")?;
     let points: Vec<f32> = read_array_any(&sg, path, "points")?;
     if !points.len().is_multiple_of(3) || points.iter().any(|v| !v.is_finite()) {
         return Err(invalid(
@@ -366,17 +391,7 @@ fn read_rest(file: &hdf5::File, path: &Path, header: SceneHeader, positions: Vec
             ),
         ));
     }
-    let obstacle_surface = crate::triples(&points);
-    Ok(Scene {
-        header,
-        particle_type,
-        positions,
-        substeps,
-        materials,
-        obstacles,
-        normal_grid,
-        obstacle_surface,
-    })
+    Ok(crate::triples(&points))
 }
 
 fn invalid(path: &Path, what: String) -> DatasetError {

@@ -236,106 +236,105 @@ impl ModelsBench {
             let with_obstacles = hgn
                 .with_obstacles
                 .unwrap_or_else(|| self.find(&dataset, "gns-ghost").is_some());
-            // (baseline, paper inference, paper training, whether they are targets)
-            let comparisons: &[(&str, f64, f64, bool)] = if with_obstacles {
-                &[("gns-ghost", 11.26, 7.04, true), ("gns", 4.41, 2.96, false)]
-            } else {
-                &[("gns", 4.31, 2.84, true)]
-            };
-            for &(other, paper_inference, paper_training, is_target) in comparisons {
-                let Some(base) = self.find(&dataset, other) else {
-                    continue;
-                };
-                let target = |paper: f64| is_target.then_some(paper);
-                out.push(Ratio {
-                    what: format!("{dataset}: inference, {other} / hgn"),
-                    value: Some(base.inference.ms_per_frame / hgn.inference.ms_per_frame),
-                    paper: paper_inference,
-                    paper_estimated: other == "gns-ghost",
-                    target: target(paper_inference),
-                    at_least: true,
-                    note: String::new(),
-                });
-                let skipped = || {
-                    base.training_skipped
-                        .clone()
-                        .or(hgn.training_skipped.clone())
-                        .unwrap_or_default()
-                };
-                if base.training.is_none() && other == "gns-ghost" {
-                    // Not measurable: estimate it the way the paper did (its section 4), from
-                    // GNS's cost scaled by graph size, here per edge (the cost driver).
-                    let gns = self.find(&dataset, "gns").and_then(|g| Some((g, g.training.as_ref()?)));
-                    if let (Some((g, gt)), Some(h)) = (gns, hgn.training.as_ref()) {
-                        out.push(Ratio {
-                            what: format!("{dataset}: training, {other} / hgn, estimated"),
-                            value: Some(gt.ms_per_frame / g.edges_mean * base.edges_mean / h.ms_per_frame),
-                            paper: paper_training,
-                            paper_estimated: true,
-                            target: target(paper_training),
-                            at_least: true,
-                            note: "gns's training ms per graph edge x gns-ghost's edges".into(),
-                        });
-                    }
-                }
-                let partial = base.training_skipped.as_ref().map_or(String::new(), |_| {
-                    format!("{other} timed only on the frames that fit (the sparser ones): a lower bound")
-                });
-                out.push(Ratio {
-                    what: format!("{dataset}: training, {other} / hgn"),
-                    value: base
-                        .training
-                        .as_ref()
-                        .zip(hgn.training.as_ref())
-                        .map(|(b, h)| b.ms_per_frame / h.ms_per_frame),
-                    paper: paper_training,
-                    paper_estimated: other == "gns-ghost",
-                    target: target(paper_training),
-                    at_least: true,
-                    note: if base.training.is_some() {
-                        partial.clone()
-                    } else {
-                        skipped()
+            let comparisons: &[Paper] = if with_obstacles {
+                &[
+                    Paper {
+                        other: "gns-ghost",
+                        inference: 11.26,
+                        training: 7.04,
+                        is_target: true,
                     },
-                });
-                if other == "gns" {
-                    // The paper's memory figures: 0.93 GB for HGN against 14.04 GB for GNS.
-                    let peak = |r: &ProbeResult| r.training.as_ref().and_then(|t| t.peak_mib);
-                    out.push(Ratio {
-                        what: format!("{dataset}: training peak memory, hgn / {other}"),
-                        value: peak(hgn).zip(peak(base)).map(|(h, b)| h / b),
-                        paper: 0.93 / 14.04,
-                        paper_estimated: false,
-                        target: Some(1.0 / 15.0),
-                        at_least: false,
-                        note: skipped(),
-                    });
+                    Paper {
+                        other: "gns",
+                        inference: 4.41,
+                        training: 2.96,
+                        is_target: false,
+                    },
+                ]
+            } else {
+                &[Paper {
+                    other: "gns",
+                    inference: 4.31,
+                    training: 2.84,
+                    is_target: true,
+                }]
+            };
+            for paper in comparisons {
+                if let Some(base) = self.find(&dataset, paper.other) {
+                    out.extend(self.against(&dataset, hgn, base, paper));
                 }
             }
             if let Some(small) = self.find(&dataset, "hgn-small") {
+                out.extend(against_small(&dataset, hgn, small));
+            }
+        }
+        out
+    }
+
+    /// HGN against one baseline: inference, training (estimated as the paper did where the
+    /// ghost GNS could not be trained), and against GNS the training memory.
+    fn against(&self, dataset: &str, hgn: &ProbeResult, base: &ProbeResult, paper: &Paper) -> Vec<Ratio> {
+        let other = paper.other;
+        let target = |v: f64| paper.is_target.then_some(v);
+        let mut out = vec![Ratio {
+            what: format!("{dataset}: inference, {other} / hgn"),
+            value: Some(base.inference.ms_per_frame / hgn.inference.ms_per_frame),
+            paper: paper.inference,
+            paper_estimated: other == "gns-ghost",
+            target: target(paper.inference),
+            at_least: true,
+            note: String::new(),
+        }];
+        let skipped = || {
+            base.training_skipped
+                .clone()
+                .or(hgn.training_skipped.clone())
+                .unwrap_or_default()
+        };
+        if base.training.is_none() && other == "gns-ghost" {
+            // Not measurable: estimate it the way the paper did (its section 4), from
+            // GNS's cost scaled by graph size, here per edge (the cost driver).
+            let gns = self.find(dataset, "gns").and_then(|g| Some((g, g.training.as_ref()?)));
+            if let (Some((g, gt)), Some(h)) = (gns, hgn.training.as_ref()) {
                 out.push(Ratio {
-                    what: format!("{dataset}: inference, hgn / hgn-small"),
-                    value: Some(hgn.inference.ms_per_frame / small.inference.ms_per_frame),
-                    paper: 1.35,
-                    paper_estimated: false,
-                    target: None,
+                    what: format!("{dataset}: training, {other} / hgn, estimated"),
+                    value: Some(gt.ms_per_frame / g.edges_mean * base.edges_mean / h.ms_per_frame),
+                    paper: paper.training,
+                    paper_estimated: true,
+                    target: target(paper.training),
                     at_least: true,
-                    note: String::new(),
-                });
-                out.push(Ratio {
-                    what: format!("{dataset}: training, hgn / hgn-small"),
-                    value: hgn
-                        .training
-                        .as_ref()
-                        .zip(small.training.as_ref())
-                        .map(|(h, s)| h.ms_per_frame / s.ms_per_frame),
-                    paper: 1.41,
-                    paper_estimated: false,
-                    target: None,
-                    at_least: true,
-                    note: String::new(),
+                    note: "gns's training ms per graph edge x gns-ghost's edges".into(),
                 });
             }
+        }
+        let partial = base.training_skipped.as_ref().map_or(String::new(), |_| {
+            format!("{other} timed only on the frames that fit (the sparser ones): a lower bound")
+        });
+        out.push(Ratio {
+            what: format!("{dataset}: training, {other} / hgn"),
+            value: base
+                .training
+                .as_ref()
+                .zip(hgn.training.as_ref())
+                .map(|(b, h)| b.ms_per_frame / h.ms_per_frame),
+            paper: paper.training,
+            paper_estimated: other == "gns-ghost",
+            target: target(paper.training),
+            at_least: true,
+            note: if base.training.is_some() { partial } else { skipped() },
+        });
+        if other == "gns" {
+            // The paper's memory figures: 0.93 GB for HGN against 14.04 GB for GNS.
+            let peak = |r: &ProbeResult| r.training.as_ref().and_then(|t| t.peak_mib);
+            out.push(Ratio {
+                what: format!("{dataset}: training peak memory, hgn / {other}"),
+                value: peak(hgn).zip(peak(base)).map(|(h, b)| h / b),
+                paper: 0.93 / 14.04,
+                paper_estimated: false,
+                target: Some(1.0 / 15.0),
+                at_least: false,
+                note: skipped(),
+            });
         }
         out
     }
@@ -394,6 +393,30 @@ impl ModelsBench {
             self.stride,
             self.seconds_per_phase
         );
+        s += &self.results_table().markdown();
+        let mut t = TableBuilder::new(&["ratio", "here", "paper", "target", "met"]);
+        for r in self.ratios() {
+            t.row(vec![
+                r.what.clone().into(),
+                fixed(r.value, 3).into(),
+                r.paper_text().into(),
+                r.target_text().into(),
+                r.met_text().into(),
+            ]);
+        }
+        s += "\n";
+        s += &t.markdown();
+        let profile = self.profile_table();
+        if !profile.is_empty() {
+            s += "\nWhere a frame's time goes (each stage timed on its own, over some of the timed frames):\n\n";
+            s += &profile.markdown();
+        }
+        s += &self.notes();
+        s
+    }
+
+    /// One row per model and dataset: graph sizes, inference and training time and memory.
+    fn results_table(&self) -> TableBuilder {
         let mut t = TableBuilder::new(&[
             "dataset",
             "model",
@@ -409,14 +432,13 @@ impl ModelsBench {
             "GFLOP/s (3x forward FLOPs)",
             "peak MiB",
         ]);
-        let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
         for r in &self.results {
             let training: [String; 4] = match &r.training {
                 Some(t) => [
                     t.frames.to_string(),
                     format!("{:.1} ± {:.1}", t.ms_per_frame, t.ms_std),
                     format!("{:.0}", t.achieved_gflops),
-                    opt(t.peak_mib, 0),
+                    fixed(t.peak_mib, 0),
                 ],
                 None => [
                     "0".into(),
@@ -435,28 +457,16 @@ impl ModelsBench {
                 r.inference.frames.to_string(),
                 format!("{:.1} ± {:.1}", r.inference.ms_per_frame, r.inference.ms_std),
                 format!("{:.0}", r.inference.achieved_gflops),
-                opt(r.inference.peak_mib, 0),
+                fixed(r.inference.peak_mib, 0),
             ];
             t.row(inference.into_iter().chain(training).map(Cell::from).collect());
         }
-        s += &t.markdown();
-        let mut t = TableBuilder::new(&["ratio", "here", "paper", "target", "met"]);
-        for r in self.ratios() {
-            t.row(vec![
-                r.what.clone().into(),
-                opt(r.value, 3).into(),
-                r.paper_text().into(),
-                r.target_text().into(),
-                r.met_text().into(),
-            ]);
-        }
-        s += "\n";
-        s += &t.markdown();
-        let profile = self.profile_table();
-        if !profile.is_empty() {
-            s += "\nWhere a frame's time goes (each stage timed on its own, over some of the timed frames):\n\n";
-            s += &profile.markdown();
-        }
+        t
+    }
+
+    /// The frames a phase skipped and the cases that failed, as a markdown list.
+    fn notes(&self) -> String {
+        let mut s = String::new();
         let notes: Vec<String> = self
             .results
             .iter()
@@ -483,6 +493,49 @@ impl ModelsBench {
         }
         s
     }
+}
+
+/// The paper's figures for one comparison of HGN against a baseline (section 4).
+struct Paper {
+    other: &'static str,
+    /// Its inference and training speed-ups of HGN over `other`.
+    inference: f64,
+    training: f64,
+    /// Whether the study must meet them (the paper claims them) or only reports them.
+    is_target: bool,
+}
+
+/// HGN against HGN-small: the paper's speed-ups, reported without a target.
+fn against_small(dataset: &str, hgn: &ProbeResult, small: &ProbeResult) -> [Ratio; 2] {
+    [
+        Ratio {
+            what: format!("{dataset}: inference, hgn / hgn-small"),
+            value: Some(hgn.inference.ms_per_frame / small.inference.ms_per_frame),
+            paper: 1.35,
+            paper_estimated: false,
+            target: None,
+            at_least: true,
+            note: String::new(),
+        },
+        Ratio {
+            what: format!("{dataset}: training, hgn / hgn-small"),
+            value: hgn
+                .training
+                .as_ref()
+                .zip(small.training.as_ref())
+                .map(|(h, s)| h.ms_per_frame / s.ms_per_frame),
+            paper: 1.41,
+            paper_estimated: false,
+            target: None,
+            at_least: true,
+            note: String::new(),
+        },
+    ]
+}
+
+/// `v` with `p` decimals, "-" where absent.
+fn fixed(v: Option<f64>, p: usize) -> String {
+    v.map_or("-".to_string(), |x| format!("{x:.p$}"))
 }
 
 /// A stage's ms per profiled frame and its share of the frame, "-" where it did not run.

@@ -211,7 +211,6 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
     }
     tch::manual_seed(0);
     let model = LearnedSimulator::new(config.clone(), Normaliser::from_stats(&manifest.stats), opts.device);
-    let m = config.history;
 
     let limit = memory::default_limit_gib();
     let on_cpu = opts.device == Device::Cpu;
@@ -220,53 +219,12 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
     } else {
         None
     };
-    let mut inference_skipped = Skipped {
-        count: 0,
-        largest_gib: 0.0,
-    };
-    let mut warmed_up = false;
-    // Frames run back to back, as in a rollout or the trainer: a return of freed memory before
-    // each would time the page faults of its first touch (measured: HGN's inference ~1.8x).
-    memory::trim_heap();
-    let meter = peak_meter(opts.device);
-    let (mut times, mut particles, mut nodes, mut edges) = (Vec::new(), 0.0, 0.0, 0.0);
-    let mut timed = Vec::new();
-    let ghosts: Vec<_> = valid.iter().map(|s| model.ghost_selector(&s.statics)).collect();
-    for (i, t) in schedule(&valid, m, opts.stride) {
-        let (scene, ghosts) = (&valid[i], &ghosts[i]);
-        if out_of_time(&times, opts) {
-            break;
-        }
-        {
-            let mut history = History::from_frames(&scene.window(t, m));
-            let p = model.prepare(&scene.statics, &history, [0.0; 3], ghosts.as_ref());
-            if !inference_skipped.admits(inference_estimate.as_ref(), &p, limit) {
-                continue;
-            }
-            (particles, nodes, edges) = (
-                particles + scene.particles as f64,
-                nodes + p.nodes() as f64,
-                edges + p.edges() as f64,
-            );
-            drop(p);
-            if !warmed_up {
-                // First allocations and kernel choices stay out of the timings.
-                let _ = model.accelerations(&scene.statics, &history, ghosts.as_ref());
-                models::fcn::take_flops();
-                warmed_up = true;
-            }
-            let start = Instant::now();
-            let a = model.accelerations(&scene.statics, &history, ghosts.as_ref());
-            history.advance(&a);
-            sync(opts.device);
-            times.push(start.elapsed().as_secs_f64() * 1e3);
-            timed.push((i, t));
-        }
-    }
-    let inference = Phase::of(&times, models::fcn::take_flops(), &meter);
-    let inference_profile = profile_inference(&model, &valid, &ghosts, &timed, &times, opts);
+    let timing = time_inference(&model, &valid, opts, inference_estimate.as_ref(), limit);
+    let (times, sizes) = (&timing.times, timing.sizes);
+    let inference = timing.phase;
+    let inference_profile = profile_inference(&model, &valid, &timing.ghosts, &timing.timed, times, opts);
     let k = times.len().max(1) as f64;
-    let inference_note = inference_skipped.note(times.len(), limit);
+    let inference_note = timing.skipped.note(times.len(), limit);
 
     let (mut training, mut training_skipped, mut training_estimate_gib) = (None, None, None);
     let mut training_profile = Vec::new();
@@ -289,9 +247,9 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
         device: models::runtime::device_name(opts.device),
         threads: opts.threads,
         parameters: model.parameters(),
-        particles_mean: particles / k,
-        nodes_mean: nodes / k,
-        edges_mean: edges / k,
+        particles_mean: sizes[0] / k,
+        nodes_mean: sizes[1] / k,
+        edges_mean: sizes[2] / k,
         inference,
         inference_skipped: inference_note,
         training,
@@ -381,6 +339,76 @@ impl Skipped {
 
 /// Times training steps on the frames whose predicted memory fits `limit_gib` (all of them
 /// where there is no estimate); `None` when none fits.
+/// The inference phase's timed frames and what they cost.
+struct InferenceTiming {
+    phase: Phase,
+    /// Each timed frame's ms and its (scene, frame).
+    times: Vec<f64>,
+    timed: Vec<(usize, usize)>,
+    /// Particles, graph nodes and graph edges summed over the timed frames.
+    sizes: [f64; 3],
+    skipped: Skipped,
+    ghosts: Vec<Option<GhostSelector>>,
+}
+
+/// Times one prediction per scheduled frame until the phase's time is spent, skipping frames
+/// whose predicted memory would pass `limit_gib`; one untimed frame first.
+fn time_inference(
+    model: &LearnedSimulator,
+    scenes: &[EvalScene],
+    opts: &ProbeOptions,
+    estimate: Option<&memory::MemoryEstimate>,
+    limit_gib: f64,
+) -> InferenceTiming {
+    let m = model.config.history;
+    let mut skipped = Skipped {
+        count: 0,
+        largest_gib: 0.0,
+    };
+    let mut warmed_up = false;
+    // Frames run back to back, as in a rollout or the trainer: a return of freed memory before
+    // each would time the page faults of its first touch (measured: HGN's inference ~1.8x).
+    memory::trim_heap();
+    let meter = peak_meter(opts.device);
+    let (mut times, mut timed, mut sizes) = (Vec::new(), Vec::new(), [0.0; 3]);
+    let ghosts: Vec<_> = scenes.iter().map(|s| model.ghost_selector(&s.statics)).collect();
+    for (i, t) in schedule(scenes, m, opts.stride) {
+        let (scene, ghosts) = (&scenes[i], &ghosts[i]);
+        if out_of_time(&times, opts) {
+            break;
+        }
+        let mut history = History::from_frames(&scene.window(t, m));
+        let p = model.prepare(&scene.statics, &history, [0.0; 3], ghosts.as_ref());
+        if !skipped.admits(estimate, &p, limit_gib) {
+            continue;
+        }
+        sizes[0] += scene.particles as f64;
+        sizes[1] += p.nodes() as f64;
+        sizes[2] += p.edges() as f64;
+        drop(p);
+        if !warmed_up {
+            // First allocations and kernel choices stay out of the timings.
+            let _ = model.accelerations(&scene.statics, &history, ghosts.as_ref());
+            models::fcn::take_flops();
+            warmed_up = true;
+        }
+        let start = Instant::now();
+        let a = model.accelerations(&scene.statics, &history, ghosts.as_ref());
+        history.advance(&a);
+        sync(opts.device);
+        times.push(start.elapsed().as_secs_f64() * 1e3);
+        timed.push((i, t));
+    }
+    InferenceTiming {
+        phase: Phase::of(&times, models::fcn::take_flops(), &meter),
+        times,
+        timed,
+        sizes,
+        skipped,
+        ghosts,
+    }
+}
+
 fn time_training(
     model: &LearnedSimulator,
     scenes: &[EvalScene],

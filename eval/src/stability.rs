@@ -151,124 +151,123 @@ fn bounds(frame: &[f32]) -> ([f32; 3], [f32; 3]) {
 /// `frames` frames each, the long rollout `long_frames`.
 pub fn cases(scene: &EvalScene, large: Option<&EvalScene>, m: usize, frames: usize, long_frames: usize) -> Vec<Case> {
     let start = window(scene, m);
-    let statics = || scene.statics.clone();
+    let case = |name: String, statics: SceneStatics, initial: Vec<Vec<f32>>| Case {
+        name,
+        statics,
+        initial,
+        frames,
+    };
     let mut out = vec![Case {
         name: format!("long rollout ({long_frames} frames)"),
-        statics: statics(),
+        statics: scene.statics.clone(),
         initial: start.clone(),
         frames: long_frames,
     }];
     if let Some(large) = large {
-        out.push(Case {
-            name: format!("10x particles ({})", large.particles),
-            statics: large.statics.clone(),
-            initial: window(large, m),
-            frames,
-        });
+        out.push(case(
+            format!("10x particles ({})", large.particles),
+            large.statics.clone(),
+            window(large, m),
+        ));
     }
-    // Against the walls: the cloud moved to touch the floor and the x = min wall.
+    out.push(case(
+        "packed against walls".into(),
+        scene.statics.clone(),
+        against_walls(scene, &start, m),
+    ));
+    if let Some(on) = on_an_obstacle(scene, &start, m) {
+        out.push(case("packed on an obstacle".into(), scene.statics.clone(), on));
+    }
+    out.push(case(
+        "high initial speed".into(),
+        scene.statics.clone(),
+        fast(&start, m),
+    ));
+    let mut single_statics = scene.statics.clone();
+    single_statics.types.truncate(1);
+    out.push(case(
+        "single particle".into(),
+        single_statics,
+        start.iter().map(|f| f[..3].to_vec()).collect(),
+    ));
+    let mut empty_statics = scene.statics.clone();
+    empty_statics.types.clear();
+    out.push(case("empty scene".into(), empty_statics, vec![Vec::new(); m + 1]));
+    let (shift, far_statics, far) = far_from_the_origin(scene, &start);
+    out.push(case(format!("far from the origin (+{shift:?})"), far_statics, far));
+    out
+}
+
+/// How close a moved cloud comes to the wall or obstacle it is set against.
+const TOUCH: f32 = 1e-4;
+
+/// The cloud moved to touch the floor and the x = min wall.
+fn against_walls(scene: &EvalScene, start: &[Vec<f32>], m: usize) -> Vec<Vec<f32>> {
     let (lo, _) = bounds(&start[m]);
-    let (dmin, eps) = (scene.statics.domain_min, 1e-4);
-    let mut walls = start.clone();
+    let dmin = scene.statics.domain_min;
+    let mut walls = start.to_vec();
     map_points(&mut walls, |_, _, p| {
-        p[0] += dmin[0] + eps - lo[0];
-        p[1] += dmin[1] + eps - lo[1];
+        p[0] += dmin[0] + TOUCH - lo[0];
+        p[1] += dmin[1] + TOUCH - lo[1];
     });
-    out.push(Case {
-        name: "packed against walls".into(),
-        statics: statics(),
-        initial: walls,
-        frames,
-    });
-    // On an obstacle: the cloud's lowest point set on the highest upward-facing obstacle cell.
-    let top = scene
-        .statics
-        .normal_grid
+    walls
+}
+
+/// The cloud's lowest point set on the highest upward-facing obstacle cell; `None` without one.
+fn on_an_obstacle(scene: &EvalScene, start: &[Vec<f32>], m: usize) -> Option<Vec<Vec<f32>>> {
+    let grid = &scene.statics.normal_grid;
+    let top = grid
         .cells
         .iter()
-        .zip(&scene.statics.normal_grid.normals)
+        .zip(&grid.normals)
         .filter(|(_, n)| n[1] > 0.7)
         .max_by_key(|(c, _)| c[1])
-        .map(|(c, _)| c.map(|v| (v as f32 + 0.5) * scene.statics.normal_grid.cell_size));
-    if let Some(top) = top {
-        let (lo, hi) = bounds(&start[m]);
-        let centre = [(lo[0] + hi[0]) / 2.0, (lo[2] + hi[2]) / 2.0];
-        let mut on = start.clone();
-        map_points(&mut on, |_, _, p| {
-            p[0] += top[0] - centre[0];
-            p[1] += top[1] + eps - lo[1];
-            p[2] += top[2] - centre[1];
-        });
-        out.push(Case {
-            name: "packed on an obstacle".into(),
-            statics: statics(),
-            initial: on,
-            frames,
-        });
-    }
-    // Fast: 0.03 of the domain per frame sideways (~1.8 m/s) on top of the motion, 5x the
-    // quick set's typical speed.
-    let mut fast = start.clone();
+        .map(|(c, _)| c.map(|v| (v as f32 + 0.5) * grid.cell_size))?;
+    let (lo, hi) = bounds(&start[m]);
+    let centre = [(lo[0] + hi[0]) / 2.0, (lo[2] + hi[2]) / 2.0];
+    let mut on = start.to_vec();
+    map_points(&mut on, |_, _, p| {
+        p[0] += top[0] - centre[0];
+        p[1] += top[1] + TOUCH - lo[1];
+        p[2] += top[2] - centre[1];
+    });
+    Some(on)
+}
+
+/// 0.03 of the domain per frame sideways (~1.8 m/s) on top of the motion, 5x the quick set's
+/// typical speed.
+fn fast(start: &[Vec<f32>], m: usize) -> Vec<Vec<f32>> {
+    let mut fast = start.to_vec();
     map_points(&mut fast, |t, _, p| {
         let dt = t as f32 - m as f32;
         p[0] += 0.03 * dt;
         p[2] -= 0.02 * dt;
     });
-    out.push(Case {
-        name: "high initial speed".into(),
-        statics: statics(),
-        initial: fast,
-        frames,
-    });
-    let mut single_statics = statics();
-    single_statics.types.truncate(1);
-    out.push(Case {
-        name: "single particle".into(),
-        statics: single_statics,
-        initial: start.iter().map(|f| f[..3].to_vec()).collect(),
-        frames,
-    });
-    let mut empty_statics = statics();
-    empty_statics.types.clear();
-    out.push(Case {
-        name: "empty scene".into(),
-        statics: empty_statics,
-        initial: vec![Vec::new(); m + 1],
-        frames,
-    });
-    // Far away: everything moved by a whole number of MPM cells (the normal grid's too).
+    fast
+}
+
+/// Everything moved by a whole number of MPM cells (the normal grid's too): the shift, the
+/// moved statics and the moved history.
+fn far_from_the_origin(scene: &EvalScene, start: &[Vec<f32>]) -> ([f32; 3], SceneStatics, Vec<Vec<f32>>) {
     let shift_cells = [6400i32, -3200, 12800];
-    let cell = scene.statics.normal_grid.cell_size;
-    let shift = shift_cells.map(|c| c as f32 * cell);
-    let mut far_statics = statics();
-    far_statics.domain_min = std::array::from_fn(|k| far_statics.domain_min[k] + shift[k]);
-    far_statics.domain_max = std::array::from_fn(|k| far_statics.domain_max[k] + shift[k]);
+    let grid = &scene.statics.normal_grid;
+    let shift = shift_cells.map(|c| c as f32 * grid.cell_size);
+    let moved = |p: &[f32; 3]| -> [f32; 3] { std::array::from_fn(|k| p[k] + shift[k]) };
+    let mut far_statics = scene.statics.clone();
+    far_statics.domain_min = moved(&far_statics.domain_min);
+    far_statics.domain_max = moved(&far_statics.domain_max);
     far_statics.normal_grid = dataset::NormalGrid::from_cells(
-        cell,
-        scene
-            .statics
-            .normal_grid
-            .cells
+        grid.cell_size,
+        grid.cells
             .iter()
             .map(|c| std::array::from_fn(|k| c[k] + shift_cells[k]))
             .collect(),
-        scene.statics.normal_grid.normals.clone(),
+        grid.normals.clone(),
     );
-    far_statics.obstacle_surface = scene
-        .statics
-        .obstacle_surface
-        .iter()
-        .map(|p| std::array::from_fn(|k| p[k] + shift[k]))
-        .collect();
-    let mut far = start.clone();
+    far_statics.obstacle_surface = scene.statics.obstacle_surface.iter().map(moved).collect();
+    let mut far = start.to_vec();
     map_points(&mut far, |_, _, p| (0..3).for_each(|k| p[k] += shift[k]));
-    out.push(Case {
-        name: format!("far from the origin (+{shift:?})"),
-        statics: far_statics,
-        initial: far,
-        frames,
-    });
-    out
+    (shift, far_statics, far)
 }
 
 #[cfg(test)]

@@ -295,53 +295,9 @@ pub fn simulate(
         let e = |err| py_err(py, err);
         let np = py.import("numpy").map_err(e)?;
         let materials = materials_dict(py, config).map_err(e)?;
-        let reuse = embedded
-            .solver
-            .as_ref()
-            .is_some_and(|l| l.capacity >= n && l.resolution == solver_cfg.grid_resolution);
-        let solver = if reuse {
-            let solver = embedded.solver.as_ref().expect("solver loaded").solver.bind(py).clone();
-            solver.call_method1("set_materials", (&materials,)).map_err(e)?;
-            solver
-        } else {
-            let capacity = n.next_power_of_two().max(MIN_CAPACITY);
-            let solver = embedded
-                .module
-                .bind(py)
-                .getattr("Solver")
-                .and_then(|cls| cls.call1((capacity, solver_cfg.grid_resolution, &materials)))
-                .map_err(e)?;
-            let resolution = solver_cfg.grid_resolution;
-            embedded.solver = Some(Loaded {
-                solver: solver.clone().unbind(),
-                capacity,
-                resolution,
-            });
-            solver
-        };
-
+        let solver = solver_for(py, embedded, n, solver_cfg.grid_resolution, &materials).map_err(e)?;
+        load_scene(py, &np, &solver, spec).map_err(e)?;
         let initial: Vec<f32> = spec.positions.iter().flatten().copied().collect();
-        let velocities: Vec<f32> = spec.velocities.iter().flatten().copied().collect();
-        let x = numpy_array(py, &np, &initial, "float32", &[n, 3]).map_err(e)?;
-        let v = numpy_array(py, &np, &velocities, "float32", &[n, 3]).map_err(e)?;
-        let mats: Vec<i32> = spec.materials.iter().map(|m| m.code() as i32).collect();
-        let m = numpy_array(py, &np, &mats, "int32", &[n]).map_err(e)?;
-        let c = constraint_arrays(spec);
-        let k = c.start.len();
-        let nc = c.kind.len();
-        let args = (
-            x,
-            v,
-            m,
-            numpy_array(py, &np, &c.start, "int32", &[k]).map_err(e)?,
-            numpy_array(py, &np, &c.count, "int32", &[k]).map_err(e)?,
-            numpy_array(py, &np, &c.bound, "float32", &[k, 4]).map_err(e)?,
-            numpy_array(py, &np, &c.kind, "int32", &[nc]).map_err(e)?,
-            numpy_array(py, &np, &c.a, "float32", &[nc, 3]).map_err(e)?,
-            numpy_array(py, &np, &c.b, "float32", &[nc, 3]).map_err(e)?,
-            numpy_array(py, &np, &c.s, "float32", &[nc, 2]).map_err(e)?,
-        );
-        solver.call_method1("load", args).map_err(e)?;
 
         let out = np.call_method1("zeros", ((n, 3), "float32")).map_err(e)?;
         let mut positions = vec![0.0f32; frames * n * 3];
@@ -386,6 +342,67 @@ pub fn simulate(
             grid_mass,
         })
     })
+}
+
+/// The process's solver when its fields hold `n` particles at this resolution (fields of a new
+/// shape recompile every kernel, ~25 s), else a new one that later scenes reuse.
+fn solver_for<'py>(
+    py: Python<'py>,
+    embedded: &mut Embedded,
+    n: usize,
+    resolution: u32,
+    materials: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyAny>> {
+    if let Some(l) = embedded
+        .solver
+        .as_ref()
+        .filter(|l| l.capacity >= n && l.resolution == resolution)
+    {
+        let solver = l.solver.bind(py).clone();
+        solver.call_method1("set_materials", (materials,))?;
+        return Ok(solver);
+    }
+    let capacity = n.next_power_of_two().max(MIN_CAPACITY);
+    let solver = embedded
+        .module
+        .bind(py)
+        .getattr("Solver")
+        .and_then(|cls| cls.call1((capacity, resolution, materials)))?;
+    embedded.solver = Some(Loaded {
+        solver: solver.clone().unbind(),
+        capacity,
+        resolution,
+    });
+    Ok(solver)
+}
+
+/// Gives the solver the scene's particles (positions, velocities, materials) and obstacles.
+fn load_scene<'py>(
+    py: Python<'py>,
+    np: &Bound<'py, PyModule>,
+    solver: &Bound<'py, PyAny>,
+    spec: &SceneSpec,
+) -> PyResult<()> {
+    let n = spec.positions.len();
+    let initial: Vec<f32> = spec.positions.iter().flatten().copied().collect();
+    let velocities: Vec<f32> = spec.velocities.iter().flatten().copied().collect();
+    let mats: Vec<i32> = spec.materials.iter().map(|m| m.code() as i32).collect();
+    let c = constraint_arrays(spec);
+    let (k, nc) = (c.start.len(), c.kind.len());
+    let args = (
+        numpy_array(py, np, &initial, "float32", &[n, 3])?,
+        numpy_array(py, np, &velocities, "float32", &[n, 3])?,
+        numpy_array(py, np, &mats, "int32", &[n])?,
+        numpy_array(py, np, &c.start, "int32", &[k])?,
+        numpy_array(py, np, &c.count, "int32", &[k])?,
+        numpy_array(py, np, &c.bound, "float32", &[k, 4])?,
+        numpy_array(py, np, &c.kind, "int32", &[nc])?,
+        numpy_array(py, np, &c.a, "float32", &[nc, 3])?,
+        numpy_array(py, np, &c.b, "float32", &[nc, 3])?,
+        numpy_array(py, np, &c.s, "float32", &[nc, 2])?,
+    );
+    solver.call_method1("load", args)?;
+    Ok(())
 }
 
 /// A frame with NaN or with particles far outside the unit cube is a blow-up.

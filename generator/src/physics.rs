@@ -455,29 +455,51 @@ pub struct Check {
 /// The physics checks over `seconds` of simulated time (the tests use 1 s; the dam break runs at
 /// least 2 s); `log` gets each row as it is measured.
 pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, SolverError> {
-    let mut out = Vec::new();
-    let mut add = |scene: &str, criterion: &str, measured: String, holds: Option<bool>| {
+    let mut rows = Rows {
+        out: Vec::new(),
+        log: &mut log,
+    };
+    sand_rows(&mut rows, seconds)?;
+    drop_and_incline_rows(&mut rows, seconds)?;
+    obstacle_rows(&mut rows, seconds)?;
+    water_rows(&mut rows, seconds)?;
+    snow_rows(&mut rows, seconds)?;
+    Ok(rows.out)
+}
+
+/// The checks measured so far, each also given to the log as it comes.
+struct Rows<'a> {
+    out: Vec<Check>,
+    log: &'a mut dyn FnMut(&Check),
+}
+
+impl Rows<'_> {
+    fn add(&mut self, scene: &str, criterion: &str, measured: String, holds: Option<bool>) {
         let c = Check {
             scene: scene.into(),
             criterion: criterion.into(),
             measured,
             holds,
         };
-        log(&c);
-        out.push(c);
-    };
+        (self.log)(&c);
+        self.out.push(c);
+    }
+}
+
+/// Heaps: the flank at three friction angles, and a tall column's heap.
+fn sand_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     let angles: Vec<f32> = [20.0, 30.0, 40.0]
         .into_iter()
         .map(|phi| sand_collapse(phi, 0.24, 0.144, seconds).map(|h| h.map_or(f32::NAN, |h| h.angle_deg)))
         .collect::<Result<_, _>>()?;
     let grows = angles[0] < angles[1] && angles[1] < angles[2];
-    add(
+    rows.add(
         "sand column h/w 0.6 on the floor",
         "flank in [20, 34] deg at friction angle 30",
         format!("{:.1} deg", angles[1]),
         Some((20.0..=34.0).contains(&angles[1])),
     );
-    add(
+    rows.add(
         "same, friction angle 20 / 30 / 40",
         "flank grows with the angle",
         format!("{:.1} / {:.1} / {:.1} deg", angles[0], angles[1], angles[2]),
@@ -485,23 +507,28 @@ pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, S
     );
     let tall = sand_collapse(30.0, 0.16, 0.24, seconds)?;
     let (angle, top) = tall.map_or((f32::NAN, 0.0), |h| (h.angle_deg, h.top));
-    add(
+    rows.add(
         "sand column h/w 1.5",
         "a heap: top > 0.25 width, flank > 10 deg",
         format!("top {top:.3} m, flank {angle:.1} deg"),
         Some(top > 0.04 && angle > 10.0),
     );
+    Ok(())
+}
+
+/// Spreading on the floor by material, and sliding off a 15-degree incline.
+fn drop_and_incline_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     let (sand, water) = (
         drop_on_floor(Material::Sand, seconds)?,
         drop_on_floor(Material::Water, seconds)?,
     );
-    add(
+    rows.add(
         "0.1 m cube dropped 0.3 m",
         "sand spreads < 0.7 x water",
         format!("{:.3} against {:.3} m", sand.spread, water.spread),
         Some(sand.spread < 0.7 * water.spread),
     );
-    add(
+    rows.add(
         "same",
         "lowest particle above the floor (no criterion)",
         format!("sand {:.2}, water {:.2} cells", sand.lowest_cells, water.lowest_cells),
@@ -511,60 +538,75 @@ pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, S
         left_on_incline(Material::Water, seconds)?,
         left_on_incline(Material::Sand, seconds)?,
     );
-    add(
+    rows.add(
         "15-degree incline",
         "water left <= 50%, sand left >= 90%",
         format!("water {:.1}%, sand {:.1}%", 100.0 * w, 100.0 * s),
         Some(w <= 0.5 && s >= 0.9),
     );
+    Ok(())
+}
+
+/// Penetration into each obstacle shape at several alignments with the grid.
+fn obstacle_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     let mut deepest = 0.0f32;
     for kind in ObstacleKind::ALL {
         for shift in [0.0, 0.25, 0.5] {
             deepest = deepest.max(deepest_inside(kind, shift, seconds)?);
         }
     }
-    add(
+    rows.add(
         "5 shapes x 3 grid alignments",
         "no particle deeper than 0.25 dx",
         format!("{deepest:.2e} dx"),
         Some(deepest <= 0.25),
     );
+    Ok(())
+}
+
+/// Water at rest (level, volume) and after a dam break (no tensile clumps).
+fn water_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     let rest = water_at_rest(seconds)?;
     let change = rest.depth_end / rest.depth_start - 1.0;
-    add(
+    rows.add(
         "water layer at rest in a tank",
         "surface sd < 0.5 dx",
         format!("{:.2} dx", rest.surface_sd_cells),
         Some(rest.surface_sd_cells < 0.5),
     );
-    add(
+    rows.add(
         "same",
         "depth within 1% (the test allows 2%)",
         format!("{:+.2}%", 100.0 * change),
         Some(change.abs() < 0.01),
     );
     let clumps = dam_break_clumps(seconds.max(2.0))?;
-    add(
+    rows.add(
         "dam break in the tank (at least 2 s)",
         "< 1% of particles within spacing / 4 of another",
         format!("{:.1}%", 100.0 * clumps),
         Some(clumps < 0.01),
     );
+    Ok(())
+}
+
+/// Snow: angular momentum in free flight (APIC) and a plastic landing.
+fn snow_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     let spin = spin_change(seconds)?;
-    add(
+    rows.add(
         "spinning snow block, no gravity",
         "angular momentum within 1%",
         format!("{:.1e}", spin),
         Some(spin < 0.01),
     );
     let b = snow_bounce(seconds)?;
-    add(
+    rows.add(
         "snow cube dropped 0.4 m",
         "rebound < 0.2 x impact, spread < 0.12 m",
         format!("{:.2} of {:.2} m/s, {:.3} m", b.rebound, b.impact, b.spread),
         Some(b.rebound < 0.2 * b.impact && b.spread < 0.12),
     );
-    Ok(out)
+    Ok(())
 }
 
 /// `harness bench physics`'s flags, parsed by the binary and written by the study's physics

@@ -241,32 +241,27 @@ fn run_workers(
     let workers: Result<Vec<Worker>> = (0..jobs)
         .map(|k| spawn_worker(k, exe, args, out, &logs, tx.clone()))
         .collect();
-    let mut workers = workers?;
     drop(tx);
-
-    let total_frames = (todo.len() * config.frames) as u64;
-    let bar = progress_bar(total_frames);
-    let interactive = std::io::stderr().is_terminal();
-    let mut queue: VecDeque<SceneId> = todo.iter().copied().collect();
-    for w in workers.iter_mut() {
-        if let Some(id) = queue.pop_front() {
-            w.send(id)?;
+    let mut d = Dispatch {
+        workers: workers?,
+        queue: todo.iter().copied().collect(),
+        scenes: todo.len(),
+        failure: None,
+        bar: progress_bar((todo.len() * config.frames) as u64),
+        interactive: std::io::stderr().is_terminal(),
+        started: Instant::now(),
+        summary,
+    };
+    for k in 0..d.workers.len() {
+        if let Some(id) = d.queue.pop_front() {
+            d.workers[k].send(id)?;
         }
     }
-    let (mut failure, mut live, started) = (None::<String>, workers.len(), Instant::now());
+    let mut live = d.workers.len();
     while live > 0 {
         let Ok(event) = rx.recv() else { break };
         match event {
-            Event::Report(_, Report::Frame { .. }) => {
-                bar.inc(1);
-                summary.frames += 1;
-                let fps = summary.frames as f64 / started.elapsed().as_secs_f64().max(1e-9);
-                bar.set_message(format!(
-                    "{}/{} scenes, {fps:.1} frames/s",
-                    summary.generated,
-                    todo.len()
-                ));
-            }
+            Event::Report(_, Report::Frame { .. }) => d.frame(),
             Event::Report(
                 k,
                 Report::Done {
@@ -274,69 +269,106 @@ fn run_workers(
                     frames,
                     cpu_seconds,
                 },
-            ) => {
-                summary.generated += 1;
-                summary.cpu_seconds += cpu_seconds;
-                let simulated = frames.saturating_sub(1);
-                summary.simulated_frames += simulated;
-                let line = format!(
-                    "scene {id}: {frames} frames, {:.3} CPU-s per frame",
-                    cpu_seconds / simulated.max(1) as f64
-                );
-                if interactive {
-                    bar.println(line);
-                } else {
-                    eprintln!("[{}/{}] {line}", summary.generated, todo.len());
-                }
-                let w = &mut workers[k];
-                w.scene = None;
-                match queue.pop_front() {
-                    Some(next) if failure.is_none() => w.send(next)?,
-                    _ => w.stdin = None, // EOF: the worker exits
-                }
-            }
-            Event::Report(k, Report::Failed { id, message }) => {
-                // The generator's errors name their scene already.
-                let scene = format!("scene {id}: ");
-                let message = if message.starts_with(&scene) {
-                    message
-                } else {
-                    scene + &message
-                };
-                failure.get_or_insert(format!("{}: {message}", args.config.display()));
-                queue.clear();
-                workers.iter_mut().for_each(|w| {
-                    if w.scene.is_none() {
-                        w.stdin = None
-                    }
-                });
-                workers[k].scene = None;
-                workers[k].stdin = None;
-            }
+            ) => d.done(k, id, frames, cpu_seconds)?,
+            Event::Report(k, Report::Failed { id, message }) => d.failed(k, id, message, &args.config),
             Event::Exited(k) => {
                 live -= 1;
-                let w = &mut workers[k];
-                if let Some(id) = w.scene.take() {
-                    failure.get_or_insert(format!(
-                        "worker {k} died while generating scene {id}; its log: {}",
-                        w.log.display()
-                    ));
-                    queue.clear();
-                }
-                w.stdin = None;
+                d.exited(k);
             }
         }
     }
-    for w in workers.iter_mut() {
-        let _ = w.child.wait();
+    d.finish()
+}
+
+/// The workers, the scenes not yet handed out, and the first failure: after one, no new scene
+/// is handed out and idle workers are told to exit, while busy ones finish theirs.
+struct Dispatch<'a> {
+    workers: Vec<Worker>,
+    queue: VecDeque<SceneId>,
+    scenes: usize,
+    failure: Option<String>,
+    bar: ProgressBar,
+    interactive: bool,
+    started: Instant,
+    summary: &'a mut Summary,
+}
+
+impl Dispatch<'_> {
+    fn frame(&mut self) {
+        self.bar.inc(1);
+        self.summary.frames += 1;
+        let fps = self.summary.frames as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+        self.bar.set_message(format!(
+            "{}/{} scenes, {fps:.1} frames/s",
+            self.summary.generated, self.scenes
+        ));
     }
-    bar.finish_and_clear();
-    match failure {
-        Some(f) => bail!(
-            "{f}\n({} scenes finished and kept; rerun the same command to resume)",
-            summary.generated
-        ),
-        None => Ok(()),
+
+    fn done(&mut self, k: usize, id: SceneId, frames: usize, cpu_seconds: f64) -> Result<()> {
+        let summary = &mut *self.summary;
+        summary.generated += 1;
+        summary.cpu_seconds += cpu_seconds;
+        let simulated = frames.saturating_sub(1);
+        summary.simulated_frames += simulated;
+        let line = format!(
+            "scene {id}: {frames} frames, {:.3} CPU-s per frame",
+            cpu_seconds / simulated.max(1) as f64
+        );
+        if self.interactive {
+            self.bar.println(line);
+        } else {
+            eprintln!("[{}/{}] {line}", summary.generated, self.scenes);
+        }
+        let w = &mut self.workers[k];
+        w.scene = None;
+        match self.queue.pop_front() {
+            Some(next) if self.failure.is_none() => w.send(next)?,
+            _ => w.stdin = None, // EOF: the worker exits
+        }
+        Ok(())
+    }
+
+    fn failed(&mut self, k: usize, id: SceneId, message: String, config: &Path) {
+        // The generator's errors name their scene already.
+        let scene = format!("scene {id}: ");
+        let message = if message.starts_with(&scene) {
+            message
+        } else {
+            scene + &message
+        };
+        self.failure.get_or_insert(format!("{}: {message}", config.display()));
+        self.queue.clear();
+        for w in self.workers.iter_mut().filter(|w| w.scene.is_none()) {
+            w.stdin = None;
+        }
+        self.workers[k].scene = None;
+        self.workers[k].stdin = None;
+    }
+
+    fn exited(&mut self, k: usize) {
+        let w = &mut self.workers[k];
+        if let Some(id) = w.scene.take() {
+            self.failure.get_or_insert(format!(
+                "worker {k} died while generating scene {id}; its log: {}",
+                w.log.display()
+            ));
+            self.queue.clear();
+        }
+        w.stdin = None;
+    }
+
+    fn finish(mut self) -> Result<()> {
+        for w in self.workers.iter_mut() {
+            let _ = w.child.wait();
+        }
+        self.bar.finish_and_clear();
+        match self.failure {
+            Some(f) => bail!(
+                "{f}\n({} scenes finished and kept; rerun the same command to resume)",
+                self.summary.generated
+            ),
+            None => Ok(()),
+        }
     }
 }
 

@@ -217,159 +217,172 @@ impl Solid {
     }
 }
 
+/// A shape's constraints (what the solver keeps particles out of), its surface patches (for
+/// normals and surface points) and its extreme points (for its bounding box after rotation).
+type LocalShape = (Vec<Constraint>, Vec<Patch>, Vec<Vec3>);
+
 /// The shape of `kind` with bounding-box extents `size`, centred on the origin, in local axes
 /// (y up: flat faces of half spheres, cones and pyramids at the bottom).
-fn local_shape(kind: ObstacleKind, size: Vec3) -> (Vec<Constraint>, Vec<Patch>, Vec<Vec3>) {
-    let [hx, hy, hz] = scale(size, 0.5);
-    let box_corners = |keep: &dyn Fn(Vec3) -> bool| -> Vec<Vec3> {
-        let mut v = Vec::new();
-        for sx in [-1.0, 1.0] {
-            for sy in [-1.0, 1.0] {
-                for sz in [-1.0, 1.0] {
-                    let p = [sx * hx, sy * hy, sz * hz];
-                    if keep(p) {
-                        v.push(p);
-                    }
-                }
-            }
-        }
-        v
-    };
+fn local_shape(kind: ObstacleKind, size: Vec3) -> LocalShape {
+    let h = scale(size, 0.5);
     match kind {
-        ObstacleKind::Box => {
-            let c = box_corners(&|_| true);
-            // Corner index: x*4 + y*2 + z, with 0 = negative side.
-            let quad = |a: usize, b: usize, cc: usize, d: usize| {
-                [
-                    Patch::Triangle {
-                        a: c[a],
-                        b: c[b],
-                        c: c[cc],
-                    },
-                    Patch::Triangle {
-                        a: c[a],
-                        b: c[cc],
-                        c: c[d],
-                    },
-                ]
-            };
-            let patches = [
-                quad(4, 6, 7, 5), // +x
-                quad(0, 1, 3, 2), // -x
-                quad(2, 3, 7, 6), // +y
-                quad(0, 4, 5, 1), // -y
-                quad(1, 5, 7, 3), // +z
-                quad(0, 2, 6, 4), // -z
-            ]
-            .concat();
-            let planes = planes_of(&patches);
-            (planes, patches, c)
-        }
-        ObstacleKind::HalfBox => {
-            // The box cut by the plane through its edges (-hx, +hy, z) and (+hx, -hy, z):
-            // what remains is the wedge with x / hx + y / hy <= 0.
-            let a0 = [-hx, -hy, -hz];
-            let b0 = [hx, -hy, -hz];
-            let c0 = [-hx, hy, -hz];
-            let (a1, b1, c1) = ([-hx, -hy, hz], [hx, -hy, hz], [-hx, hy, hz]);
-            let patches = vec![
-                Patch::Triangle { a: a0, b: c0, c: b0 }, // -z
-                Patch::Triangle { a: a1, b: b1, c: c1 }, // +z
-                Patch::Triangle { a: a0, b: b0, c: b1 }, // -y
-                Patch::Triangle { a: a0, b: b1, c: a1 },
-                Patch::Triangle { a: a0, b: a1, c: c1 }, // -x
-                Patch::Triangle { a: a0, b: c1, c: c0 },
-                Patch::Triangle { a: b0, b: c0, c: c1 }, // the diagonal cut
-                Patch::Triangle { a: b0, b: c1, c: b1 },
-            ];
-            let planes = planes_of(&patches);
-            (planes, patches, vec![a0, b0, c0, a1, b1, c1])
-        }
-        ObstacleKind::SquarePyramid => {
-            let apex = [0.0, hy, 0.0];
-            let base = [[-hx, -hy, -hz], [hx, -hy, -hz], [hx, -hy, hz], [-hx, -hy, hz]];
-            let mut patches = vec![
-                Patch::Triangle {
-                    a: base[0],
-                    b: base[1],
-                    c: base[2],
-                },
-                Patch::Triangle {
-                    a: base[0],
-                    b: base[2],
-                    c: base[3],
-                },
-            ];
-            for i in 0..4 {
-                patches.push(Patch::Triangle {
-                    a: base[(i + 1) % 4],
-                    b: base[i],
-                    c: apex,
-                });
+        ObstacleKind::Box => local_box(h),
+        ObstacleKind::HalfBox => local_half_box(h),
+        ObstacleKind::SquarePyramid => local_square_pyramid(h),
+        ObstacleKind::HalfSphere => local_half_sphere(h),
+        ObstacleKind::Cone => local_cone(h),
+    }
+}
+
+/// The 8 corners of the box of half extents `h`; index x*4 + y*2 + z, with 0 = negative side.
+fn box_corners([hx, hy, hz]: Vec3) -> Vec<Vec3> {
+    let mut v = Vec::new();
+    for sx in [-1.0, 1.0] {
+        for sy in [-1.0, 1.0] {
+            for sz in [-1.0, 1.0] {
+                v.push([sx * hx, sy * hy, sz * hz]);
             }
-            let planes = planes_of(&patches);
-            let mut extremes = base.to_vec();
-            extremes.push(apex);
-            (planes, patches, extremes)
-        }
-        ObstacleKind::HalfSphere => {
-            // size = (2r, r, 2r); r from the x extent so the record stays self-consistent.
-            let r = hx;
-            let c = [0.0, -hy, 0.0];
-            let up = [0.0, 1.0, 0.0];
-            let constraints = vec![
-                Constraint::Ball { c, r },
-                Constraint::Plane {
-                    n: [0.0, -1.0, 0.0],
-                    d: hy,
-                },
-            ];
-            let patches = vec![
-                Patch::Disk {
-                    c,
-                    n: [0.0, -1.0, 0.0],
-                    r,
-                },
-                Patch::Hemisphere { c, up, r },
-            ];
-            let extremes = vec![
-                [r, -hy, 0.0],
-                [-r, -hy, 0.0],
-                [0.0, -hy, r],
-                [0.0, -hy, -r],
-                [0.0, -hy + r, 0.0],
-            ];
-            (constraints, patches, extremes)
-        }
-        ObstacleKind::Cone => {
-            let (r, h) = (hx, 2.0 * hy);
-            let apex = [0.0, hy, 0.0];
-            let axis = [0.0, -1.0, 0.0];
-            let slant = (r * r + h * h).sqrt();
-            let constraints = vec![
-                Constraint::Cone {
-                    apex,
-                    axis,
-                    cos: h / slant,
-                    sin: r / slant,
-                },
-                Constraint::Plane {
-                    n: [0.0, -1.0, 0.0],
-                    d: hy,
-                },
-            ];
-            let patches = vec![
-                Patch::Disk {
-                    c: [0.0, -hy, 0.0],
-                    n: axis,
-                    r,
-                },
-                Patch::ConeSide { apex, axis, h, r },
-            ];
-            let extremes = vec![apex, [r, -hy, 0.0], [-r, -hy, 0.0], [0.0, -hy, r], [0.0, -hy, -r]];
-            (constraints, patches, extremes)
         }
     }
+    v
+}
+
+fn local_box(h: Vec3) -> LocalShape {
+    let c = box_corners(h);
+    // Corner index: x*4 + y*2 + z, with 0 = negative side.
+    let quad = |a: usize, b: usize, cc: usize, d: usize| {
+        [
+            Patch::Triangle {
+                a: c[a],
+                b: c[b],
+                c: c[cc],
+            },
+            Patch::Triangle {
+                a: c[a],
+                b: c[cc],
+                c: c[d],
+            },
+        ]
+    };
+    let patches = [
+        quad(4, 6, 7, 5), // +x
+        quad(0, 1, 3, 2), // -x
+        quad(2, 3, 7, 6), // +y
+        quad(0, 4, 5, 1), // -y
+        quad(1, 5, 7, 3), // +z
+        quad(0, 2, 6, 4), // -z
+    ]
+    .concat();
+    let planes = planes_of(&patches);
+    (planes, patches, c)
+}
+
+fn local_half_box([hx, hy, hz]: Vec3) -> LocalShape {
+    // The box cut by the plane through its edges (-hx, +hy, z) and (+hx, -hy, z):
+    // what remains is the wedge with x / hx + y / hy <= 0.
+    let a0 = [-hx, -hy, -hz];
+    let b0 = [hx, -hy, -hz];
+    let c0 = [-hx, hy, -hz];
+    let (a1, b1, c1) = ([-hx, -hy, hz], [hx, -hy, hz], [-hx, hy, hz]);
+    let patches = vec![
+        Patch::Triangle { a: a0, b: c0, c: b0 }, // -z
+        Patch::Triangle { a: a1, b: b1, c: c1 }, // +z
+        Patch::Triangle { a: a0, b: b0, c: b1 }, // -y
+        Patch::Triangle { a: a0, b: b1, c: a1 },
+        Patch::Triangle { a: a0, b: a1, c: c1 }, // -x
+        Patch::Triangle { a: a0, b: c1, c: c0 },
+        Patch::Triangle { a: b0, b: c0, c: c1 }, // the diagonal cut
+        Patch::Triangle { a: b0, b: c1, c: b1 },
+    ];
+    let planes = planes_of(&patches);
+    (planes, patches, vec![a0, b0, c0, a1, b1, c1])
+}
+
+fn local_square_pyramid([hx, hy, hz]: Vec3) -> LocalShape {
+    let apex = [0.0, hy, 0.0];
+    let base = [[-hx, -hy, -hz], [hx, -hy, -hz], [hx, -hy, hz], [-hx, -hy, hz]];
+    let mut patches = vec![
+        Patch::Triangle {
+            a: base[0],
+            b: base[1],
+            c: base[2],
+        },
+        Patch::Triangle {
+            a: base[0],
+            b: base[2],
+            c: base[3],
+        },
+    ];
+    for i in 0..4 {
+        patches.push(Patch::Triangle {
+            a: base[(i + 1) % 4],
+            b: base[i],
+            c: apex,
+        });
+    }
+    let planes = planes_of(&patches);
+    let mut extremes = base.to_vec();
+    extremes.push(apex);
+    (planes, patches, extremes)
+}
+
+fn local_half_sphere([hx, hy, _]: Vec3) -> LocalShape {
+    // size = (2r, r, 2r); r from the x extent so the record stays self-consistent.
+    let r = hx;
+    let c = [0.0, -hy, 0.0];
+    let up = [0.0, 1.0, 0.0];
+    let constraints = vec![
+        Constraint::Ball { c, r },
+        Constraint::Plane {
+            n: [0.0, -1.0, 0.0],
+            d: hy,
+        },
+    ];
+    let patches = vec![
+        Patch::Disk {
+            c,
+            n: [0.0, -1.0, 0.0],
+            r,
+        },
+        Patch::Hemisphere { c, up, r },
+    ];
+    let extremes = vec![
+        [r, -hy, 0.0],
+        [-r, -hy, 0.0],
+        [0.0, -hy, r],
+        [0.0, -hy, -r],
+        [0.0, -hy + r, 0.0],
+    ];
+    (constraints, patches, extremes)
+}
+
+fn local_cone([hx, hy, _]: Vec3) -> LocalShape {
+    let (r, h) = (hx, 2.0 * hy);
+    let apex = [0.0, hy, 0.0];
+    let axis = [0.0, -1.0, 0.0];
+    let slant = (r * r + h * h).sqrt();
+    let constraints = vec![
+        Constraint::Cone {
+            apex,
+            axis,
+            cos: h / slant,
+            sin: r / slant,
+        },
+        Constraint::Plane {
+            n: [0.0, -1.0, 0.0],
+            d: hy,
+        },
+    ];
+    let patches = vec![
+        Patch::Disk {
+            c: [0.0, -hy, 0.0],
+            n: axis,
+            r,
+        },
+        Patch::ConeSide { apex, axis, h, r },
+    ];
+    let extremes = vec![apex, [r, -hy, 0.0], [-r, -hy, 0.0], [0.0, -hy, r], [0.0, -hy, -r]];
+    (constraints, patches, extremes)
 }
 
 /// One plane constraint per distinct face plane of a polyhedron's triangles.

@@ -10,7 +10,7 @@ use models::metrics::{EvalScene, mean, mean_squared_error};
 use models::rollout::{BlowUpLimits, rollout, rollout_scene};
 use models::{Architecture, LearnedSimulator, ModelConfig, NetworkConfig, Normaliser, ObstacleInput};
 
-use crate::config::SweepVariant;
+use crate::config::{MpmVariant, SweepVariant};
 use crate::derive::{self, validation_only};
 use crate::records::{
     AccuracyRecord, Family, ScalingRecord, SolverRecord, SolverScene, StabilityRecord, SweepPoint, SweepRecord,
@@ -19,7 +19,7 @@ use crate::{DatasetKind, Study, TrainedRun};
 use dataset::config::DatasetConfig;
 use eval::accuracy::{AccuracyOptions, accuracy};
 use eval::bench_models::{self, ModelsBench};
-use eval::scaling::{Axis, cloud, time_point};
+use eval::scaling::{Axis, Point, cloud, time_point};
 use eval::stability;
 
 fn load_run(run: &TrainedRun, device: tch::Device) -> Result<LearnedSimulator> {
@@ -190,23 +190,7 @@ impl Study {
             ..Default::default()
         };
         let learned = |name: &str, settings: String, model: &LearnedSimulator| -> Result<SweepPoint> {
-            let a = accuracy(model, &reference, &eval_opts)?;
-            let blown = a.scenes.iter().filter(|s| s.blow_up.is_some()).count();
-            Ok(SweepPoint {
-                name: name.into(),
-                family: Family::Learned,
-                settings,
-                ms_per_frame: Some(mean(&a.scenes.iter().map(|s| s.ms_per_frame).collect::<Vec<_>>())),
-                rollout_mse: Some(mean(&a.scenes.iter().map(|s| s.rollout_mse).collect::<Vec<_>>())),
-                one_step_mse: Some(mean(&a.scenes.iter().map(|s| s.one_step_mse).collect::<Vec<_>>())),
-                diverged: blown,
-                note: (blown > 0).then(|| {
-                    format!(
-                        "{blown} of {} rollouts blew up (scored past it; off the front)",
-                        a.scenes.len()
-                    )
-                }),
-            })
+            Ok(learned_point(name, settings, &accuracy(model, &reference, &eval_opts)?))
         };
         let describe = ModelConfig::shape;
         let mut points = Vec::new();
@@ -236,19 +220,9 @@ impl Study {
                 })?);
             }
         }
-        let base_config = &main.config;
         for v in &plan.variants {
             points.push(self.stage(&format!("sweep-{}", v.name), || {
-                let config = derive::model(base_config, &self.dir.join("configs"), &v.name, |c| apply_variant(c, v))?;
-                let run_dir = self.dir.join("runs").join("sweep").join(&v.name);
-                self.train(&config, &plan.budget, &main.dataset_dir, &run_dir)?;
-                let run = TrainedRun {
-                    run_dir,
-                    config,
-                    model: v.name.clone(),
-                    ..main.clone()
-                };
-                let model = load_run(&run, self.opts.device)?;
+                let model = self.train_variant(main, v)?;
                 learned(&v.name, format!("{} (sweep budget)", describe(&model.config)), &model)
             })?);
         }
@@ -260,14 +234,28 @@ impl Study {
         })
     }
 
+    /// The main model's config changed by a sweep variant, trained on the sweep's budget.
+    fn train_variant(&self, main: &TrainedRun, v: &SweepVariant) -> Result<LearnedSimulator> {
+        let config = derive::model(&main.config, &self.dir.join("configs"), &v.name, |c| {
+            apply_variant(c, v)
+        })?;
+        let run_dir = self.dir.join("runs").join("sweep").join(&v.name);
+        self.train(&config, &self.cfg.sweep.budget, &main.dataset_dir, &run_dir)?;
+        let run = TrainedRun {
+            run_dir,
+            config,
+            model: v.name.clone(),
+            ..main.clone()
+        };
+        load_run(&run, self.opts.device)
+    }
+
     /// The sweep's MPM points: the reference itself, then the solver at other settings, each
     /// scored against the reference scenes.
     fn sweep_mpm(&self, runs: &[TrainedRun], reference: &Path) -> Result<Vec<SweepPoint>> {
         let plan = &self.cfg.sweep;
         let mut points = Vec::new();
-        let base = &self.cfg.datasets.obstacles;
-        let (base_config, _) = DatasetConfig::load(base)?;
-        let base_name = &base_config.name;
+        let (base_config, _) = DatasetConfig::load(&self.cfg.datasets.obstacles)?;
         let ref_manifest = Manifest::read(reference)?;
         points.push(self.stage("sweep-mpm-reference", || {
             let cpu: Vec<f64> = ref_manifest
@@ -293,60 +281,69 @@ impl Study {
         })?);
         for v in &plan.mpm {
             points.push(self.stage(&format!("sweep-mpm-{}", v.name), || {
-                let name = format!("{base_name}-mpm-{}", v.name);
-                let config = derive::dataset(base, &self.dir.join("configs"), &name, |c| {
-                    validation_only(c, plan.scenes as u32, plan.rollout_frames);
-                    c.solver.cfl = v.cfl;
-                })?;
-                let settings = format!("cfl {}", v.cfl);
-                let point = |ms, mse, note| SweepPoint {
-                    name: v.name.clone(),
-                    family: Family::Mpm,
-                    settings: settings.clone(),
-                    ms_per_frame: ms,
-                    rollout_mse: mse,
-                    one_step_mse: None,
-                    diverged: 0,
-                    note,
-                };
-                let data = match self.generate(&config) {
-                    Ok(d) => d,
-                    Err(e) => return Ok(point(None, None, Some(format!("diverged or failed: {e:#}")))),
-                };
-                let manifest = Manifest::read(&data)?;
-                let (mut errors, mut cpu) = (Vec::new(), Vec::new());
-                let m = main_history(runs);
-                for (rel, ref_rel) in manifest
-                    .split(Split::Valid)
-                    .iter()
-                    .zip(ref_manifest.split(Split::Valid))
-                {
-                    let (a, b) = (Scene::read(&data.join(rel))?, Scene::read(&reference.join(ref_rel))?);
-                    if a.header.particles != b.header.particles
-                        || a.frame(0).iter().zip(b.frame(0)).any(|(x, y)| (x - y).abs() > 1e-6)
-                    {
-                        return Ok(point(
-                            None,
-                            None,
-                            Some(format!(
-                                "{}: other initial particles than the reference; not comparable",
-                                rel.display()
-                            )),
-                        ));
-                    }
-                    for t in m + 1..a.header.frames.min(b.header.frames) {
-                        errors.push(mean_squared_error(&triples(a.frame(t)), &triples(b.frame(t))));
-                    }
-                    cpu.extend(a.header.solver_cpu_seconds_per_frame.map(|c| 1e3 * c));
-                }
-                Ok(point((!cpu.is_empty()).then(|| mean(&cpu)), Some(mean(&errors)), None))
+                self.mpm_point(v, &base_config.name, main_history(runs), reference, &ref_manifest)
             })?);
         }
         Ok(points)
     }
 
+    /// The solver at a variant's CFL on the reference's validation scenes: its CPU time a frame
+    /// and its position error against the reference past the models' history (a variant that
+    /// fails or starts from other particles is a point with a note and no values).
+    fn mpm_point(
+        &self,
+        v: &MpmVariant,
+        base_name: &str,
+        history: usize,
+        reference: &Path,
+        ref_manifest: &Manifest,
+    ) -> Result<SweepPoint> {
+        let plan = &self.cfg.sweep;
+        let name = format!("{base_name}-mpm-{}", v.name);
+        let config = derive::dataset(&self.cfg.datasets.obstacles, &self.dir.join("configs"), &name, |c| {
+            validation_only(c, plan.scenes as u32, plan.rollout_frames);
+            c.solver.cfl = v.cfl;
+        })?;
+        let point = |ms, mse, note| SweepPoint {
+            name: v.name.clone(),
+            family: Family::Mpm,
+            settings: format!("cfl {}", v.cfl),
+            ms_per_frame: ms,
+            rollout_mse: mse,
+            one_step_mse: None,
+            diverged: 0,
+            note,
+        };
+        let data = match self.generate(&config) {
+            Ok(d) => d,
+            Err(e) => return Ok(point(None, None, Some(format!("diverged or failed: {e:#}")))),
+        };
+        let manifest = Manifest::read(&data)?;
+        let (mut errors, mut cpu) = (Vec::new(), Vec::new());
+        for (rel, ref_rel) in manifest
+            .split(Split::Valid)
+            .iter()
+            .zip(ref_manifest.split(Split::Valid))
+        {
+            let (a, b) = (Scene::read(&data.join(rel))?, Scene::read(&reference.join(ref_rel))?);
+            if a.header.particles != b.header.particles
+                || a.frame(0).iter().zip(b.frame(0)).any(|(x, y)| (x - y).abs() > 1e-6)
+            {
+                let note = format!(
+                    "{}: other initial particles than the reference; not comparable",
+                    rel.display()
+                );
+                return Ok(point(None, None, Some(note)));
+            }
+            for t in history + 1..a.header.frames.min(b.header.frames) {
+                errors.push(mean_squared_error(&triples(a.frame(t)), &triples(b.frame(t))));
+            }
+            cpu.extend(a.header.solver_cpu_seconds_per_frame.map(|c| 1e3 * c));
+        }
+        Ok(point((!cpu.is_empty()).then(|| mean(&cpu)), Some(mean(&errors)), None))
+    }
+
     pub(super) fn scaling(&self, runs: &[TrainedRun]) -> Result<ScalingRecord> {
-        let plan = &self.cfg.scaling;
         let main = self.main_run(runs);
         let mut points = Vec::new();
         let mut learned: Vec<&TrainedRun> = vec![main];
@@ -360,55 +357,7 @@ impl Study {
                 .take(1),
         );
         for run in learned {
-            points.extend(self.stage(&format!("scaling-{}", run.model), || {
-                let model = load_run(run, self.opts.device)?;
-                let m = model.config.history;
-                let mut out = Vec::new();
-                let mut last: Option<(usize, f64)> = None;
-                for &n in &plan.particles {
-                    let (statics, frames) = cloud(n, 1.0, m, 11);
-                    let predicted = last.map(|(n0, ms)| ms / 1e3 * n as f64 / n0 as f64);
-                    let p = time_point(
-                        &model,
-                        &statics,
-                        &frames,
-                        plan.frames,
-                        (Axis::Particles, n as f64),
-                        predicted,
-                        plan.max_seconds_per_frame,
-                    );
-                    self.log(&format!(
-                        "  {} at {n} particles: {}",
-                        run.model,
-                        p.ms_per_frame
-                            .map_or_else(|| p.note.clone().unwrap_or_default(), |ms| format!("{ms:.0} ms/frame"))
-                    ));
-                    if let Some(ms) = p.ms_per_frame {
-                        last = Some((n, ms));
-                    }
-                    out.push(p);
-                }
-                let n = plan.extent_particles;
-                for &e in &plan.extents {
-                    let (statics, frames) = cloud(n, e, m, 12);
-                    let p = time_point(
-                        &model,
-                        &statics,
-                        &frames,
-                        plan.frames,
-                        (Axis::Extent, e as f64),
-                        None,
-                        plan.max_seconds_per_frame,
-                    );
-                    self.log(&format!(
-                        "  {} at extent {e}: {:?} ms/frame",
-                        run.model,
-                        p.ms_per_frame.map(|v| v.round())
-                    ));
-                    out.push(p);
-                }
-                Ok(out)
-            })?);
+            points.extend(self.stage(&format!("scaling-{}", run.model), || self.scaling_clouds(run))?);
         }
         // Obstacle count: a one-scene dataset each; HGN against the ghost-particle GNS.
         let ghost = self
@@ -418,58 +367,124 @@ impl Study {
             .iter()
             .find(|p| ModelConfig::load(p).is_ok_and(|c| c.obstacles() == ObstacleInput::GhostParticles))
             .cloned();
-        let base = &self.cfg.datasets.obstacles;
-        let base_name = DatasetConfig::load(base)?.0.name;
-        for &k in &plan.obstacles {
+        let base_name = DatasetConfig::load(&self.cfg.datasets.obstacles)?.0.name;
+        for &k in &self.cfg.scaling.obstacles {
             points.extend(self.stage(&format!("scaling-obstacles-{k}"), || {
-                let m = main_history(runs);
-                let name = format!("{base_name}-{k}-obstacles");
-                let config = derive::dataset(base, &self.dir.join("configs"), &name, |c| {
-                    validation_only(c, 1, m + 2);
-                    c.scene.obstacles = k;
-                })?;
-                let data = self.generate(&config)?;
-                let manifest = Manifest::read(&data)?;
-                let s = EvalScene::of(Scene::read(&data.join(&manifest.valid[0]))?);
-                let frames: Vec<Vec<f32>> = s.window(m, m).into_iter().map(|f| f.to_vec()).collect();
-                let mut out = Vec::new();
-                let mut models = vec![load_run(main, self.opts.device)?];
-                if let Some(path) = &ghost {
-                    let config = ModelConfig::load(path)?;
-                    tch::manual_seed(0);
-                    models.push(LearnedSimulator::new(
-                        config,
-                        Normaliser::from_stats(&manifest.stats),
-                        self.opts.device,
-                    ));
-                }
-                for model in &models {
-                    let frames_timed = if model.config.obstacles() == ObstacleInput::GhostParticles {
-                        1
-                    } else {
-                        plan.frames
-                    };
-                    let p = time_point(
-                        model,
-                        &s.statics,
-                        &frames,
-                        frames_timed,
-                        (Axis::Obstacles, k as f64),
-                        None,
-                        plan.max_seconds_per_frame,
-                    );
-                    self.log(&format!(
-                        "  {} with {k} obstacles: {:?} ms/frame, {} nodes",
-                        model.config.name,
-                        p.ms_per_frame.map(|v| v.round()),
-                        p.nodes
-                    ));
-                    out.push(p);
-                }
-                Ok(out)
+                self.scaling_obstacles(runs, k, &base_name, ghost.as_deref())
             })?);
         }
         Ok(ScalingRecord { points })
+    }
+
+    /// A trained model on synthetic clouds: more particles in the unit domain (each count's
+    /// time predicted from the last, so a count that would pass the time limit is skipped),
+    /// then the same particles over larger domains.
+    fn scaling_clouds(&self, run: &TrainedRun) -> Result<Vec<Point>> {
+        let plan = &self.cfg.scaling;
+        let model = load_run(run, self.opts.device)?;
+        let m = model.config.history;
+        let mut out = Vec::new();
+        let mut last: Option<(usize, f64)> = None;
+        for &n in &plan.particles {
+            let (statics, frames) = cloud(n, 1.0, m, 11);
+            let predicted = last.map(|(n0, ms)| ms / 1e3 * n as f64 / n0 as f64);
+            let p = time_point(
+                &model,
+                &statics,
+                &frames,
+                plan.frames,
+                (Axis::Particles, n as f64),
+                predicted,
+                plan.max_seconds_per_frame,
+            );
+            self.log(&format!(
+                "  {} at {n} particles: {}",
+                run.model,
+                p.ms_per_frame
+                    .map_or_else(|| p.note.clone().unwrap_or_default(), |ms| format!("{ms:.0} ms/frame"))
+            ));
+            if let Some(ms) = p.ms_per_frame {
+                last = Some((n, ms));
+            }
+            out.push(p);
+        }
+        let n = plan.extent_particles;
+        for &e in &plan.extents {
+            let (statics, frames) = cloud(n, e, m, 12);
+            let p = time_point(
+                &model,
+                &statics,
+                &frames,
+                plan.frames,
+                (Axis::Extent, e as f64),
+                None,
+                plan.max_seconds_per_frame,
+            );
+            self.log(&format!(
+                "  {} at extent {e}: {:?} ms/frame",
+                run.model,
+                p.ms_per_frame.map(|v| v.round())
+            ));
+            out.push(p);
+        }
+        Ok(out)
+    }
+
+    /// The main model, and the ghost-particle GNS untrained (time only), on a one-scene dataset
+    /// with `k` obstacles.
+    fn scaling_obstacles(
+        &self,
+        runs: &[TrainedRun],
+        k: usize,
+        base_name: &str,
+        ghost: Option<&Path>,
+    ) -> Result<Vec<Point>> {
+        let plan = &self.cfg.scaling;
+        let m = main_history(runs);
+        let name = format!("{base_name}-{k}-obstacles");
+        let config = derive::dataset(&self.cfg.datasets.obstacles, &self.dir.join("configs"), &name, |c| {
+            validation_only(c, 1, m + 2);
+            c.scene.obstacles = k;
+        })?;
+        let data = self.generate(&config)?;
+        let manifest = Manifest::read(&data)?;
+        let s = EvalScene::of(Scene::read(&data.join(&manifest.valid[0]))?);
+        let frames: Vec<Vec<f32>> = s.window(m, m).into_iter().map(|f| f.to_vec()).collect();
+        let mut out = Vec::new();
+        let mut models = vec![load_run(self.main_run(runs), self.opts.device)?];
+        if let Some(path) = ghost {
+            let config = ModelConfig::load(path)?;
+            tch::manual_seed(0);
+            models.push(LearnedSimulator::new(
+                config,
+                Normaliser::from_stats(&manifest.stats),
+                self.opts.device,
+            ));
+        }
+        for model in &models {
+            let frames_timed = if model.config.obstacles() == ObstacleInput::GhostParticles {
+                1
+            } else {
+                plan.frames
+            };
+            let p = time_point(
+                model,
+                &s.statics,
+                &frames,
+                frames_timed,
+                (Axis::Obstacles, k as f64),
+                None,
+                plan.max_seconds_per_frame,
+            );
+            self.log(&format!(
+                "  {} with {k} obstacles: {:?} ms/frame, {} nodes",
+                model.config.name,
+                p.ms_per_frame.map(|v| v.round()),
+                p.nodes
+            ));
+            out.push(p);
+        }
+        Ok(out)
     }
 
     /// The solver's physics checks, in a child process (the solver's Python stays out of the
@@ -541,6 +556,28 @@ impl Study {
 }
 
 /// A sweep variant's changes to the main model's config.
+/// A learned model's sweep point from its accuracy on the sweep's frames; a blown-up rollout
+/// is scored past it (by `accuracy`) and keeps the point off the front.
+fn learned_point(name: &str, settings: String, a: &eval::accuracy::Accuracy) -> SweepPoint {
+    let blown = a.scenes.iter().filter(|s| s.blow_up.is_some()).count();
+    let avg = |f: fn(&eval::accuracy::SceneAccuracy) -> f64| Some(mean(&a.scenes.iter().map(f).collect::<Vec<_>>()));
+    SweepPoint {
+        name: name.into(),
+        family: Family::Learned,
+        settings,
+        ms_per_frame: avg(|s| s.ms_per_frame),
+        rollout_mse: avg(|s| s.rollout_mse),
+        one_step_mse: avg(|s| s.one_step_mse),
+        diverged: blown,
+        note: (blown > 0).then(|| {
+            format!(
+                "{blown} of {} rollouts blew up (scored past it; off the front)",
+                a.scenes.len()
+            )
+        }),
+    }
+}
+
 fn apply_variant(c: &mut ModelConfig, v: &SweepVariant) -> Result<()> {
     if let Some(x) = v.message_passing {
         c.set_message_passing(x);

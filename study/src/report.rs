@@ -123,8 +123,8 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     Ok(path)
 }
 
-fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
-    w.md += "## Accuracy\n\nEvery model beside the baselines it must beat (`models::baselines`). One step: constant velocity \
+/// What the accuracy tables hold and how each measure is defined.
+const ACCURACY_INTRO: &str = "## Accuracy\n\nEvery model beside the baselines it must beat (`models::baselines`). One step: constant velocity \
              (zero acceleration) and each material's mean acceleration over the training scenes; rollouts: every particle \
              staying where the last given frame left it, and every particle falling ballistically and stopping at the floor, \
              walls and obstacle cells. `ratio` is the model's error over the better baseline's (below 1: it learned \
@@ -138,8 +138,33 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
              10th frame as LagrangeBench does, with eps = (dx/2)^2 rather than ott's default; KE error (LB): LagrangeBench's \
              kinetic-energy error. `steps` and `train s` give each model's training budget: rows are comparable only at \
              equal budgets.\n\n";
+
+fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
+    w.md += ACCURACY_INTRO;
     let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
-    let one_step_cols = [
+    let (mut one_step, mut roll, mut per_scene) = (one_step_table(), rollout_table(), per_scene_table());
+    for r in &records {
+        let run = runs
+            .iter()
+            .find(|t| t.model == r.accuracy.model && t.dataset_kind == r.dataset_kind);
+        let state = run.and_then(|t| models::train::TrainState::read(&t.run_dir).ok().flatten());
+        one_step.row(one_step_row(r, state.as_ref()));
+        roll.row(rollout_row(r));
+        for s in &r.accuracy.scenes {
+            per_scene.row(scene_row(r, s));
+        }
+    }
+    w.md += "One step:\n\n";
+    w.table(one_step, "accuracy")?;
+    w.md += "Rollouts:\n\n";
+    w.table(roll, "accuracy-rollouts")?;
+    w.md += "Per scene:\n\n";
+    w.table(per_scene, "accuracy-scenes")?;
+    curve_figures(w, runs)
+}
+
+fn one_step_table() -> TableBuilder {
+    TableBuilder::new(&[
         "dataset",
         "model",
         "split",
@@ -154,9 +179,11 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
         "frame p90",
         "frame max",
         "one-step MSE (m/s^2)^2",
-    ];
-    let mut one_step = TableBuilder::new(&one_step_cols);
-    let mut cols = vec![
+    ])
+}
+
+fn rollout_table() -> TableBuilder {
+    let mut cols: Vec<String> = [
         "dataset",
         "model",
         "split",
@@ -167,12 +194,16 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
         "stay",
         "ballistic",
         "ratio",
-    ];
-    let horizon_names: Vec<String> = HORIZONS.iter().map(|h| format!("MSE@{h} (LB)")).collect();
-    cols.extend(horizon_names.iter().map(|s| s.as_str()));
-    cols.extend(["Sinkhorn (eps fixed)", "KE error (LB)", "ms/frame"]);
-    let mut roll = TableBuilder::new(&cols);
-    let mut per_scene = TableBuilder::new(&[
+    ]
+    .map(String::from)
+    .into();
+    cols.extend(HORIZONS.iter().map(|h| format!("MSE@{h} (LB)")));
+    cols.extend(["Sinkhorn (eps fixed)", "KE error (LB)", "ms/frame"].map(String::from));
+    TableBuilder::new(&cols.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+fn per_scene_table() -> TableBuilder {
+    TableBuilder::new(&[
         "dataset",
         "model",
         "split",
@@ -186,82 +217,85 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
         "frames reached",
         "frames",
         "blow-up",
+    ])
+}
+
+/// The dataset, model and split every accuracy row starts with.
+fn accuracy_head(r: &AccuracyRecord) -> Vec<Cell> {
+    vec![
+        r.dataset_kind.label().into(),
+        r.accuracy.model.clone().into(),
+        r.accuracy.split.clone().into(),
+    ]
+}
+
+fn one_step_row(r: &AccuracyRecord, state: Option<&models::train::TrainState>) -> Vec<Cell> {
+    let sum = r.accuracy.summary();
+    let mut row = accuracy_head(r);
+    row.extend([
+        state.map(|s| s.step as usize).into(),
+        state.map(|s| s.train_seconds).into(),
+        sum.scenes.into(),
+        sum.one_step.text().into(),
+        sum.constant_velocity.text().into(),
+        sum.mean_acceleration.text().into(),
+        sum.one_step_ratio.into(),
+        sum.frame_median.into(),
+        sum.frame_p90.into(),
+        sum.frame_max.into(),
+        sum.one_step_physical.text().into(),
     ]);
-    for r in &records {
-        let a = &r.accuracy;
-        let sum = a.summary();
-        let run = runs
-            .iter()
-            .find(|t| t.model == a.model && t.dataset_kind == r.dataset_kind);
-        let state = run.and_then(|t| models::train::TrainState::read(&t.run_dir).ok().flatten());
-        let head = || -> Vec<Cell> {
-            vec![
-                r.dataset_kind.label().into(),
-                a.model.clone().into(),
-                a.split.clone().into(),
-            ]
-        };
-        let mut row = head();
-        row.extend([
-            state.as_ref().map(|s| s.step as usize).into(),
-            state.as_ref().map(|s| s.train_seconds).into(),
-            sum.scenes.into(),
-            sum.one_step.text().into(),
-            sum.constant_velocity.text().into(),
-            sum.mean_acceleration.text().into(),
-            sum.one_step_ratio.into(),
-            sum.frame_median.into(),
-            sum.frame_p90.into(),
-            sum.frame_max.into(),
-            sum.one_step_physical.text().into(),
-        ]);
-        one_step.row(row);
-        let avg = |f: &dyn Fn(&eval::accuracy::SceneAccuracy) -> Option<f64>| -> Option<f64> {
-            let v: Vec<f64> = a.scenes.iter().filter_map(f).collect();
-            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
-        };
-        let mut row = head();
-        row.extend([
-            sum.scenes.into(),
-            a.scenes.first().map(|s| s.frames).into(),
-            format!("{}/{}", sum.survived, sum.scenes).into(),
-            sum.rollout.text().into(),
-            sum.stay.text().into(),
-            sum.ballistic.text().into(),
-            sum.rollout_ratio.into(),
-        ]);
-        for k in 0..HORIZONS.len() {
-            row.push(avg(&|s| s.horizon_mse.get(k).and_then(|h| h.1)).into());
-        }
-        row.extend([
-            avg(&|s| Some(s.sinkhorn)).into(),
-            avg(&|s| Some(s.kinetic_energy_error)).into(),
-            avg(&|s| Some(s.ms_per_frame)).into(),
-        ]);
-        roll.row(row);
-        for s in &a.scenes {
-            let mut row = head();
-            row.extend([
-                s.scene.clone().into(),
-                s.particles.into(),
-                s.one_step_mse.into(),
-                models::metrics::mean_normalised(&s.constant_velocity).into(),
-                s.rollout_mse.into(),
-                models::metrics::mean(&s.stay_errors).into(),
-                models::metrics::mean(&s.ballistic_errors).into(),
-                s.frames_reached.into(),
-                s.frames.into(),
-                s.blow_up.clone().unwrap_or_default().into(),
-            ]);
-            per_scene.row(row);
-        }
+    row
+}
+
+fn rollout_row(r: &AccuracyRecord) -> Vec<Cell> {
+    let a = &r.accuracy;
+    let sum = a.summary();
+    // Over the scenes that have the measure (MSE@h only where more than h frames were predicted).
+    let avg = |f: &dyn Fn(&eval::accuracy::SceneAccuracy) -> Option<f64>| -> Option<f64> {
+        let v: Vec<f64> = a.scenes.iter().filter_map(f).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let mut row = accuracy_head(r);
+    row.extend([
+        sum.scenes.into(),
+        a.scenes.first().map(|s| s.frames).into(),
+        format!("{}/{}", sum.survived, sum.scenes).into(),
+        sum.rollout.text().into(),
+        sum.stay.text().into(),
+        sum.ballistic.text().into(),
+        sum.rollout_ratio.into(),
+    ]);
+    for k in 0..HORIZONS.len() {
+        row.push(avg(&|s| s.horizon_mse.get(k).and_then(|h| h.1)).into());
     }
-    w.md += "One step:\n\n";
-    w.table(one_step, "accuracy")?;
-    w.md += "Rollouts:\n\n";
-    w.table(roll, "accuracy-rollouts")?;
-    w.md += "Per scene:\n\n";
-    w.table(per_scene, "accuracy-scenes")?;
+    row.extend([
+        avg(&|s| Some(s.sinkhorn)).into(),
+        avg(&|s| Some(s.kinetic_energy_error)).into(),
+        avg(&|s| Some(s.ms_per_frame)).into(),
+    ]);
+    row
+}
+
+fn scene_row(r: &AccuracyRecord, s: &eval::accuracy::SceneAccuracy) -> Vec<Cell> {
+    let mut row = accuracy_head(r);
+    row.extend([
+        s.scene.clone().into(),
+        s.particles.into(),
+        s.one_step_mse.into(),
+        models::metrics::mean_normalised(&s.constant_velocity).into(),
+        s.rollout_mse.into(),
+        models::metrics::mean(&s.stay_errors).into(),
+        models::metrics::mean(&s.ballistic_errors).into(),
+        s.frames_reached.into(),
+        s.frames.into(),
+        s.blow_up.clone().unwrap_or_default().into(),
+    ]);
+    row
+}
+
+/// Each dataset's one-step and rollout curves, against steps and against training seconds.
+fn curve_figures(w: &mut Writer, runs: &[TrainedRun]) -> Result<()> {
     w.md += "### Training curves (paper figures 6, 7, 9, 10)\n\nSolid: the fixed validation scenes; dashed: the fixed training scenes (the budget's `eval_scenes` of each); one colour per model. Against training steps, then against training seconds on this machine (a GNS step costs many of HGN's).\n\n";
     let mut kinds: Vec<_> = runs.iter().map(|r| r.dataset_kind).collect();
     kinds.dedup();
@@ -381,6 +415,39 @@ fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
          Peak memory: the resident set above the process's baseline.\n\n",
         bench.threads, bench.device, bench.matmul_gflops, bench.stride, bench.scenes
     );
+    w.table(timing_table(&bench), "timing")?;
+    let mut t = TableBuilder::new(&["ratio", "here", "paper", "target", "met"]);
+    for r in bench.ratios() {
+        t.row(vec![
+            r.what.clone().into(),
+            r.value.into(),
+            r.paper_text().into(),
+            r.target_text().into(),
+            r.met_text().into(),
+        ]);
+    }
+    w.table(t, "ratios")?;
+    let profile = bench.profile_table();
+    if !profile.is_empty() {
+        w.md += "Where a frame's time goes (`models::profile`): each stage timed on its own over some of the timed frames, \
+                 ms a frame and share of the frame. The network's stages of a training step are its forward pass; the \
+                 backward pass and the optimiser's update follow them.\n\n";
+        w.table(profile, "profile")?;
+    }
+    for f in &bench.failures {
+        let _ = writeln!(
+            w.md,
+            "- {} on {}: {}",
+            f.case.model.display(),
+            f.case.dataset.display(),
+            f.message
+        );
+    }
+    Ok(())
+}
+
+/// One row per model and dataset of the timing stage, with the note of a skipped phase.
+fn timing_table(bench: &ModelsBench) -> TableBuilder {
     let mut t = TableBuilder::new(&[
         "dataset",
         "model",
@@ -414,35 +481,7 @@ fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
                 .into(),
         ]);
     }
-    w.table(t, "timing")?;
-    let mut t = TableBuilder::new(&["ratio", "here", "paper", "target", "met"]);
-    for r in bench.ratios() {
-        t.row(vec![
-            r.what.clone().into(),
-            r.value.into(),
-            r.paper_text().into(),
-            r.target_text().into(),
-            r.met_text().into(),
-        ]);
-    }
-    w.table(t, "ratios")?;
-    let profile = bench.profile_table();
-    if !profile.is_empty() {
-        w.md += "Where a frame's time goes (`models::profile`): each stage timed on its own over some of the timed frames, \
-                 ms a frame and share of the frame. The network's stages of a training step are its forward pass; the \
-                 backward pass and the optimiser's update follow them.\n\n";
-        w.table(profile, "profile")?;
-    }
-    for f in &bench.failures {
-        let _ = writeln!(
-            w.md,
-            "- {} on {}: {}",
-            f.case.model.display(),
-            f.case.dataset.display(),
-            f.message
-        );
-    }
-    Ok(())
+    t
 }
 
 fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
@@ -503,18 +542,33 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
              worker). The Pareto front is the points no other beats on both, among those whose every rollout survived (a \
              diverged rollout is scored on its missing frames at the larger of its last error and the stay baseline's).\n\n";
     let points: Vec<SweepPoint> = stages(dir, "sweep-")?;
+    let (xy, front) = pareto_front(&points);
+    w.table(sweep_table(&points, &front), "sweep")?;
+    w.figure(
+        &pareto_plot(&points, &xy, &front),
+        "pareto",
+        "error against ms per frame; the reference MPM (zero error) is off the log axis",
+    )
+}
+
+/// Each point's (ms a frame, rollout MSE), NaN where unmeasured, and whether it is on the
+/// Pareto front. Only points whose every rollout survived compete for the front: a model that
+/// diverged cannot beat a stable one by having fewer frames.
+fn pareto_front(points: &[SweepPoint]) -> (Vec<(f64, f64)>, Vec<bool>) {
     let xy: Vec<(f64, f64)> = points
         .iter()
         .map(|p| (p.ms_per_frame.unwrap_or(f64::NAN), p.rollout_mse.unwrap_or(f64::NAN)))
         .collect();
-    // Only points whose every rollout survived compete for the front: a model that diverged
-    // cannot beat a stable one by having fewer frames.
     let eligible = |k: usize| xy[k].0.is_finite() && xy[k].1.is_finite() && points[k].diverged == 0;
     let valid: Vec<(f64, f64)> = (0..xy.len()).filter(|&k| eligible(k)).map(|k| xy[k]).collect();
     let on_front = pareto(&valid);
     let front: Vec<bool> = (0..xy.len())
         .map(|k| eligible(k) && on_front[valid.iter().position(|&q| q == xy[k]).expect("kept")])
         .collect();
+    (xy, front)
+}
+
+fn sweep_table(points: &[SweepPoint], front: &[bool]) -> TableBuilder {
     let mut t = TableBuilder::new(&[
         "point",
         "family",
@@ -526,7 +580,7 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
         "Pareto front",
         "note",
     ]);
-    for (p, &f) in points.iter().zip(&front) {
+    for (p, &f) in points.iter().zip(front) {
         t.row(vec![
             p.name.clone().into(),
             p.family.name().into(),
@@ -539,12 +593,16 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
             p.note.clone().unwrap_or_default().into(),
         ]);
     }
-    w.table(t, "sweep")?;
+    t
+}
+
+/// Error against time, learned and MPM points on and off the front, the front as a line.
+fn pareto_plot(points: &[SweepPoint], xy: &[(f64, f64)], front: &[bool]) -> LinePlot {
     let series_of = |family: Family, on_front: bool| -> Series {
         let chosen: Vec<(&SweepPoint, (f64, f64))> = points
             .iter()
-            .zip(&xy)
-            .zip(&front)
+            .zip(xy)
+            .zip(front)
             .filter(|((p, _), f)| p.family == family && **f == on_front)
             .map(|((p, &q), _)| (p, q))
             .collect();
@@ -558,12 +616,12 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
     };
     let mut front_line: Vec<(f64, f64)> = xy
         .iter()
-        .zip(&front)
+        .zip(front)
         .filter(|(q, f)| **f && q.1 > 0.0)
         .map(|(q, _)| *q)
         .collect();
     front_line.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let plot = LinePlot {
+    LinePlot {
         title: "error against time per frame".into(),
         x_label: "ms per frame".into(),
         y_label: "rollout position MSE".into(),
@@ -574,26 +632,30 @@ fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
             series_of(Family::Learned, false),
             series_of(Family::Mpm, true),
             series_of(Family::Mpm, false),
-            Series {
-                label: "Pareto front".into(),
-                points: front_line,
-                style: Style::Dashed,
-                names: vec![],
-                colour: None,
-            },
+            Series::new("Pareto front", front_line, Style::Dashed),
         ],
-    };
-    w.figure(
-        &plot,
-        "pareto",
-        "error against ms per frame; the reference MPM (zero error) is off the log axis",
-    )
+    }
 }
 
 fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## Scaling\n\nSynthetic clouds (cubes of particles at the datasets' spacing) for particle count and domain extent; \
              generated one-scene datasets for obstacle count. Inference, graph building included, median of the timed frames.\n\n";
     let points: Vec<Point> = flatten(stages(dir, "scaling-")?);
+    w.table(scaling_table(&points), "scaling")?;
+    let mut model_names: Vec<String> = points.iter().map(|p| p.model.clone()).collect();
+    model_names.sort();
+    model_names.dedup();
+    for (axis, x_label, log_x) in [
+        (Axis::Particles, "particles", true),
+        (Axis::Extent, "domain side (particles fixed)", true),
+        (Axis::Obstacles, "obstacles in the scene", false),
+    ] {
+        scaling_axis(w, &points, &model_names, axis, x_label, log_x)?;
+    }
+    Ok(())
+}
+
+fn scaling_table(points: &[Point]) -> TableBuilder {
     let mut t = TableBuilder::new(&[
         "model",
         "axis",
@@ -605,7 +667,7 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
         "peak MiB",
         "note",
     ]);
-    for p in &points {
+    for p in points {
         t.row(vec![
             p.model.clone().into(),
             p.axis.name().into(),
@@ -618,88 +680,75 @@ fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
             p.note.clone().unwrap_or_default().into(),
         ]);
     }
-    w.table(t, "scaling")?;
-    let mut model_names: Vec<String> = points.iter().map(|p| p.model.clone()).collect();
-    model_names.sort();
-    model_names.dedup();
-    for (axis, x_label, log_x) in [
-        (Axis::Particles, "particles", true),
-        (Axis::Extent, "domain side (particles fixed)", true),
-        (Axis::Obstacles, "obstacles in the scene", false),
-    ] {
-        let mut time = Vec::new();
-        let mut memory = Vec::new();
-        let mut slopes = Vec::new();
-        let axis_name = axis.name();
-        for m in &model_names {
-            let of: Vec<&Point> = points.iter().filter(|p| &p.model == m && p.axis == axis).collect();
-            if of.is_empty() {
-                continue;
-            }
-            let tp: Vec<(f64, f64)> = of.iter().filter_map(|p| Some((p.x, p.ms_per_frame?))).collect();
-            let mp: Vec<(f64, f64)> = of.iter().filter_map(|p| Some((p.x, p.peak_mib?))).collect();
-            let slope = if axis == Axis::Obstacles {
-                None
-            } else {
-                log_log_slope(&tp)
-            };
-            if let Some(s) = slope {
-                slopes.push(format!("{m}: time ~ {axis_name}^{s:.2}"));
-            }
-            let label = match slope {
-                Some(s) => format!("{m} (slope {s:.2})"),
-                None => m.clone(),
-            };
-            time.push(Series {
-                label: label.clone(),
-                points: tp,
-                style: Style::LineAndPoints,
-                names: vec![],
-                colour: None,
-            });
-            memory.push(Series {
-                label: m.clone(),
-                points: mp,
-                style: Style::LineAndPoints,
-                names: vec![],
-                colour: None,
-            });
-        }
-        if time.is_empty() {
+    t
+}
+
+/// One axis's time and memory figures, each model's time with its fitted log-log slope (none
+/// for the obstacle count, whose axis is linear and starts at 0).
+fn scaling_axis(
+    w: &mut Writer,
+    points: &[Point],
+    model_names: &[String],
+    axis: Axis,
+    x_label: &str,
+    log_x: bool,
+) -> Result<()> {
+    let (mut time, mut memory, mut slopes) = (Vec::new(), Vec::new(), Vec::new());
+    let axis_name = axis.name();
+    for m in model_names {
+        let of: Vec<&Point> = points.iter().filter(|p| &p.model == m && p.axis == axis).collect();
+        if of.is_empty() {
             continue;
         }
-        if !slopes.is_empty() {
-            let _ = writeln!(
-                w.md,
-                "Fitted log-log slopes against {axis_name}: {}.\n",
-                slopes.join("; ")
-            );
-        }
+        let tp: Vec<(f64, f64)> = of.iter().filter_map(|p| Some((p.x, p.ms_per_frame?))).collect();
+        let mp: Vec<(f64, f64)> = of.iter().filter_map(|p| Some((p.x, p.peak_mib?))).collect();
+        let slope = if axis == Axis::Obstacles {
+            None
+        } else {
+            log_log_slope(&tp)
+        };
+        let label = match slope {
+            Some(s) => {
+                slopes.push(format!("{m}: time ~ {axis_name}^{s:.2}"));
+                format!("{m} (slope {s:.2})")
+            }
+            None => m.clone(),
+        };
+        time.push(Series::new(label, tp, Style::LineAndPoints));
+        memory.push(Series::new(m.clone(), mp, Style::LineAndPoints));
+    }
+    if time.is_empty() {
+        return Ok(());
+    }
+    if !slopes.is_empty() {
+        let _ = writeln!(
+            w.md,
+            "Fitted log-log slopes against {axis_name}: {}.\n",
+            slopes.join("; ")
+        );
+    }
+    for (series, what, y_label, stem) in [
+        (time, "time", "ms per frame", "inference ms per frame"),
+        (
+            memory,
+            "peak memory",
+            "peak MiB above baseline",
+            "inference peak memory",
+        ),
+    ] {
         let plot = LinePlot {
-            title: format!("inference time against {axis_name}"),
+            title: format!("inference {what} against {axis_name}"),
             x_label: x_label.into(),
-            y_label: "ms per frame".into(),
+            y_label: y_label.into(),
             log_x,
             log_y: true,
-            series: time,
+            series,
         };
+        let file = if what == "time" { "time" } else { "memory" };
         w.figure(
             &plot,
-            &format!("scaling-{axis_name}-time"),
-            &format!("inference ms per frame against {axis_name}"),
-        )?;
-        let plot = LinePlot {
-            title: format!("inference peak memory against {axis_name}"),
-            x_label: x_label.into(),
-            y_label: "peak MiB above baseline".into(),
-            log_x,
-            log_y: true,
-            series: memory,
-        };
-        w.figure(
-            &plot,
-            &format!("scaling-{axis_name}-memory"),
-            &format!("inference peak memory against {axis_name}"),
+            &format!("scaling-{axis_name}-{file}"),
+            &format!("{stem} against {axis_name}"),
         )?;
     }
     Ok(())

@@ -28,6 +28,19 @@ pub struct Series {
     pub colour: Option<usize>,
 }
 
+impl Series {
+    /// A series in its own colour with no point labels.
+    pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>, style: Style) -> Series {
+        Series {
+            label: label.into(),
+            points,
+            style,
+            names: vec![],
+            colour: None,
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct LinePlot {
     pub title: String,
