@@ -890,22 +890,29 @@ fn renders_section(w: &mut Writer, dir: &Path) -> Result<()> {
             .iter()
             .filter_map(|r| Some((r.accuracy.model.clone(), Scene::read(r.rollout_file.as_ref()?).ok()?)))
             .collect();
-        let reached = rollouts
+        // Frames spread over the longest rollout, so the late frames show; a shorter rollout
+        // (GNS's few frames) shows its last frame there, labelled as such.
+        let longest = rollouts
             .iter()
             .map(|r| r.1.header.frames)
-            .min()
+            .max()
             .unwrap_or(truth.header.frames)
             .min(truth.header.frames);
-        let frames: Vec<usize> = (0..4).map(|k| k * (reached - 1) / 3).collect();
+        let frames: Vec<usize> = (0..4).map(|k| k * (longest - 1) / 3).collect();
         let materials: Vec<u8> = truth.particle_type.iter().map(|m| m.code()).collect();
         let mut panels = Vec::new();
         for (label, scene) in
             std::iter::once(("ground truth".to_string(), &truth)).chain(rollouts.iter().map(|(n, s)| (n.clone(), s)))
         {
             for &f in &frames {
+                let shown = f.min(scene.header.frames.saturating_sub(1));
                 panels.push(Panel {
-                    label: format!("{label}, frame {f}"),
-                    points: triples(scene.frame(f)),
+                    label: if shown < f {
+                        format!("{label}, frame {shown} (its last)")
+                    } else {
+                        format!("{label}, frame {f}")
+                    },
+                    points: triples(scene.frame(shown)),
                     materials: materials.clone(),
                 });
             }
