@@ -219,10 +219,11 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
     } else {
         None
     };
-    let timing = time_inference(&model, &valid, opts, inference_estimate.as_ref(), limit);
+    let ghosts: Vec<_> = valid.iter().map(|s| model.ghost_selector(&s.statics)).collect();
+    let timing = time_inference(&model, &valid, &ghosts, opts, inference_estimate.as_ref(), limit);
     let (times, sizes) = (&timing.times, timing.sizes);
     let inference = timing.phase;
-    let inference_profile = profile_inference(&model, &valid, &timing.ghosts, &timing.timed, times, opts);
+    let inference_profile = profile_inference(&model, &valid, &ghosts, &timing.timed, times, opts);
     let k = times.len().max(1) as f64;
     let inference_note = timing.skipped.note(times.len(), limit);
 
@@ -348,7 +349,6 @@ struct InferenceTiming {
     /// Particles, graph nodes and graph edges summed over the timed frames.
     sizes: [f64; 3],
     skipped: Skipped,
-    ghosts: Vec<Option<GhostSelector>>,
 }
 
 /// Times one prediction per scheduled frame until the phase's time is spent, skipping frames
@@ -356,6 +356,7 @@ struct InferenceTiming {
 fn time_inference(
     model: &LearnedSimulator,
     scenes: &[EvalScene],
+    ghosts: &[Option<GhostSelector>],
     opts: &ProbeOptions,
     estimate: Option<&memory::MemoryEstimate>,
     limit_gib: f64,
@@ -371,7 +372,6 @@ fn time_inference(
     memory::trim_heap();
     let meter = peak_meter(opts.device);
     let (mut times, mut timed, mut sizes) = (Vec::new(), Vec::new(), [0.0; 3]);
-    let ghosts: Vec<_> = scenes.iter().map(|s| model.ghost_selector(&s.statics)).collect();
     for (i, t) in schedule(scenes, m, opts.stride) {
         let (scene, ghosts) = (&scenes[i], &ghosts[i]);
         if out_of_time(&times, opts) {
@@ -405,7 +405,6 @@ fn time_inference(
         timed,
         sizes,
         skipped,
-        ghosts,
     }
 }
 

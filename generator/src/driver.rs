@@ -296,8 +296,8 @@ pub fn simulate(
         let np = py.import("numpy").map_err(e)?;
         let materials = materials_dict(py, config).map_err(e)?;
         let solver = solver_for(py, embedded, n, solver_cfg.grid_resolution, &materials).map_err(e)?;
-        load_scene(py, &np, &solver, spec).map_err(e)?;
         let initial: Vec<f32> = spec.positions.iter().flatten().copied().collect();
+        load_scene(py, &np, &solver, spec, &initial).map_err(e)?;
 
         let out = np.call_method1("zeros", ((n, 3), "float32")).map_err(e)?;
         let mut positions = vec![0.0f32; frames * n * 3];
@@ -376,21 +376,22 @@ fn solver_for<'py>(
     Ok(solver)
 }
 
-/// Gives the solver the scene's particles (positions, velocities, materials) and obstacles.
+/// Gives the solver the scene's particles (`initial`: its positions flattened; velocities,
+/// materials) and obstacles.
 fn load_scene<'py>(
     py: Python<'py>,
     np: &Bound<'py, PyModule>,
     solver: &Bound<'py, PyAny>,
     spec: &SceneSpec,
+    initial: &[f32],
 ) -> PyResult<()> {
     let n = spec.positions.len();
-    let initial: Vec<f32> = spec.positions.iter().flatten().copied().collect();
     let velocities: Vec<f32> = spec.velocities.iter().flatten().copied().collect();
     let mats: Vec<i32> = spec.materials.iter().map(|m| m.code() as i32).collect();
     let c = constraint_arrays(spec);
     let (k, nc) = (c.start.len(), c.kind.len());
     let args = (
-        numpy_array(py, np, &initial, "float32", &[n, 3])?,
+        numpy_array(py, np, initial, "float32", &[n, 3])?,
         numpy_array(py, np, &velocities, "float32", &[n, 3])?,
         numpy_array(py, np, &mats, "int32", &[n])?,
         numpy_array(py, np, &c.start, "int32", &[k])?,

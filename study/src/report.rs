@@ -11,7 +11,7 @@ use serde::de::DeserializeOwned;
 use crate::figures::{self, LinePlot, Panel, Render, Series, Style};
 use crate::records::{AccuracyRecord, BudgetsRecord, Family, SolverRecord, SweepPoint};
 use crate::{DatasetKind, TrainedRun};
-use eval::accuracy::HORIZONS;
+use eval::accuracy::{HORIZONS, Summary};
 use eval::bench_models::ModelsBench;
 use eval::scaling::{Axis, Point, log_log_slope};
 use eval::stability::Outcome;
@@ -148,8 +148,9 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
             .iter()
             .find(|t| t.model == r.accuracy.model && t.dataset_kind == r.dataset_kind);
         let state = run.and_then(|t| models::train::TrainState::read(&t.run_dir).ok().flatten());
-        one_step.row(one_step_row(r, state.as_ref()));
-        roll.row(rollout_row(r));
+        let sum = r.accuracy.summary();
+        one_step.row(one_step_row(r, &sum, state.as_ref()));
+        roll.row(rollout_row(r, &sum));
         for s in &r.accuracy.scenes {
             per_scene.row(scene_row(r, s));
         }
@@ -229,8 +230,7 @@ fn accuracy_head(r: &AccuracyRecord) -> Vec<Cell> {
     ]
 }
 
-fn one_step_row(r: &AccuracyRecord, state: Option<&models::train::TrainState>) -> Vec<Cell> {
-    let sum = r.accuracy.summary();
+fn one_step_row(r: &AccuracyRecord, sum: &Summary, state: Option<&models::train::TrainState>) -> Vec<Cell> {
     let mut row = accuracy_head(r);
     row.extend([
         state.map(|s| s.step as usize).into(),
@@ -248,9 +248,8 @@ fn one_step_row(r: &AccuracyRecord, state: Option<&models::train::TrainState>) -
     row
 }
 
-fn rollout_row(r: &AccuracyRecord) -> Vec<Cell> {
+fn rollout_row(r: &AccuracyRecord, sum: &Summary) -> Vec<Cell> {
     let a = &r.accuracy;
-    let sum = a.summary();
     // Over the scenes that have the measure (MSE@h only where more than h frames were predicted).
     let avg = |f: &dyn Fn(&eval::accuracy::SceneAccuracy) -> Option<f64>| -> Option<f64> {
         let v: Vec<f64> = a.scenes.iter().filter_map(f).collect();
