@@ -30,6 +30,7 @@ pub mod fixtures {
             radius: 0.05,
             wall_clamp_radii: 8.0,
             precision: Default::default(),
+            walls: Default::default(),
         };
         tch::manual_seed(0);
         LearnedSimulator::new(config, Normaliser::from_stats(stats), Device::Cpu)

@@ -323,11 +323,15 @@ pub struct Rest {
 
 /// A 6 cm water layer at rest in a 20 cm square tank, `seconds` later.
 pub fn water_at_rest(seconds: f32) -> Result<Rest, SolverError> {
-    let inner = 0.2;
+    // The tank's inside is the block's own width (26 spacings, 0.203 m), so the outermost
+    // particles sit half a spacing off its walls as the lowest sit off the floor. A wider tank
+    // lets the layer spread and lose depth that is no loss of volume (with 0.204 m: -2.36% at
+    // 3 s, against -1.66% fitted).
+    let inner = (0.2 / SPACING).round() * SPACING;
     let lo = [0.5 - inner / 2.0, 0.0, 0.5 - inner / 2.0];
     let spec = scene(
         vec![Part::at_rest(block(lo, [inner, 0.06, inner]), Material::Water)],
-        tank(inner + 0.004),
+        tank(inner),
     );
     let r = run(&config(seconds, ""), &spec)?;
     let (h0, _) = mean_std(&surface_heights(&r.frames[0]));

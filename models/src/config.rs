@@ -62,6 +62,35 @@ impl Precision {
     }
 }
 
+/// What a rollout does with a predicted position outside the domain's box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Walls {
+    /// Moved onto the nearest face, its newest velocity made the step it actually took: the
+    /// solver's walls keep every particle inside, and the network's wall distances are
+    /// clamped at dmax, so a particle that slips out gets no signal back. Measured on the
+    /// medium weights (stop 22): HGN's 100-frame rollouts 1/5 -> 5/5 surviving, 1.82x -> 1.11x
+    /// the ballistic baseline's MSE. Obstacles are not projected on.
+    #[default]
+    Project,
+    /// The network's prediction as it is (the paper's rollout).
+    None,
+}
+
+impl Walls {
+    /// As in the config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Walls::Project => "project",
+            Walls::None => "none",
+        }
+    }
+
+    fn is_project(&self) -> bool {
+        *self == Walls::Project
+    }
+}
+
 /// How a model sees the obstacles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -93,6 +122,8 @@ pub struct ModelConfig {
     /// Wall distances are clamped to `wall_clamp_radii * radius` and divided by it (dmax = 8R).
     pub wall_clamp_radii: f32,
     pub precision: Precision,
+    /// Rollouts only: one-step predictions and training are the network's alone.
+    pub walls: Walls,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -156,6 +187,9 @@ struct ModelFile {
     // Left out when f32, so configs and checkpoints written before it read and write the same.
     #[serde(default, skip_serializing_if = "Precision::is_f32")]
     precision: Precision,
+    // Left out when "project"; checkpoints written before it roll out with the projection.
+    #[serde(default, skip_serializing_if = "Walls::is_project")]
+    walls: Walls,
 }
 
 impl TryFrom<ModelFile> for ModelConfig {
@@ -212,6 +246,7 @@ impl TryFrom<ModelFile> for ModelConfig {
             radius: f.radius,
             wall_clamp_radii: f.wall_clamp_radii,
             precision: f.precision,
+            walls: f.walls,
         })
     }
 }
@@ -239,6 +274,7 @@ impl From<ModelConfig> for ModelFile {
             wall_clamp_radii: c.wall_clamp_radii,
             ghost_range_radii,
             precision: c.precision,
+            walls: c.walls,
         }
     }
 }
@@ -553,6 +589,18 @@ mod tests {
             })
         );
         assert_eq!(ghost.without_obstacles().obstacles(), ObstacleInput::None);
+    }
+
+    #[test]
+    fn walls_project_by_default_none_round_trips_and_an_unknown_value_is_refused() {
+        let hgn = "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+        assert_eq!(parse(hgn).unwrap().walls, Walls::Project);
+        let free = parse(&format!("{hgn}walls = \"none\"\n")).unwrap();
+        assert_eq!(free.walls, Walls::None);
+        assert_eq!(parse(&toml::to_string(&free).unwrap()).unwrap(), free);
+        assert!(!toml::to_string(&parse(hgn).unwrap()).unwrap().contains("walls"));
+        let e = parse(&format!("{hgn}walls = \"bounce\"\n")).unwrap_err();
+        assert!(e.contains("bounce") && e.contains("`project` or `none`"), "{e}");
     }
 
     #[test]

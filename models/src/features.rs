@@ -127,6 +127,26 @@ impl History {
         })
     }
 
+    /// Moves every position outside the box `[lo, hi]` onto it, and makes the newest velocity
+    /// the step the particle then took (x - x_prev), so the next frame starts from a velocity
+    /// the walls allowed. Returns how many particles it moved.
+    pub fn project_into_box(&mut self, lo: [f32; 3], hi: [f32; 3]) -> usize {
+        let m = self.steps;
+        let mut moved = 0;
+        for (i, x) in self.positions.iter_mut().enumerate() {
+            let clamped: [f32; 3] = std::array::from_fn(|k| x[k].clamp(lo[k], hi[k]));
+            if clamped != *x {
+                let v = &mut self.velocities[i * m];
+                for k in 0..3 {
+                    v[k] += clamped[k] - x[k];
+                }
+                *x = clamped;
+                moved += 1;
+            }
+        }
+        moved
+    }
+
     /// GNS's random-walk noise: velocity noise accumulates over the history (each step
     /// N(0, std / sqrt(m))) and positions by its running sum, so noisy velocities stay the
     /// differences of noisy positions. Returns the noise on each particle's most recent
@@ -212,6 +232,22 @@ mod tests {
             (h.positions[0][0] - 0.55).abs() < 1e-6 && (h.positions[0][1] + 0.01).abs() < 1e-6,
             "x' = x + v'"
         );
+    }
+
+    #[test]
+    fn projection_into_the_box_moves_only_the_escaped_and_makes_their_velocity_the_step_taken() {
+        // x_prev = 0.9, v = 0.3 -> x = 1.2 beyond the face at 1: projected to 1.0 with
+        // v = 1.0 - 0.9 = 0.1, so the next frame's velocity is x - x_prev as Algorithm 1 has it.
+        let inside = [0.5, 0.5, 0.5, 0.5, 0.5, 0.5];
+        let mut h = History::from_frames(&[&[0.6, 0.5, 0.5, 0.5, 0.5, 0.5], &[0.9, 0.5, 0.5, 0.5, 0.5, 0.5]]);
+        h.advance(&[[0.0; 3], [0.0; 3]]);
+        assert!((h.positions[0][0] - 1.2).abs() < 1e-6);
+        let before = h.positions[1];
+        assert_eq!(h.project_into_box([0.0; 3], [1.0; 3]), 1);
+        assert_eq!(h.positions[0], [1.0, 0.5, 0.5]);
+        assert!((h.velocities[0][0] - 0.1).abs() < 1e-6, "{:?}", h.velocities[0]);
+        assert_eq!(h.positions[1], before, "a particle inside is not moved");
+        assert_eq!(&h.positions[1][..], &inside[3..]);
     }
 
     #[test]

@@ -1,5 +1,7 @@
 //! Rollout (paper Algorithm 1): from the first m + 1 true frames, predict accelerations and
-//! integrate v[n+1] = v[n] + a, x[n+1] = x[n] + v[n+1], rebuilding the graph each frame. A NaN,
+//! integrate v[n+1] = v[n] + a, x[n+1] = x[n] + v[n+1], rebuilding the graph each frame; with
+//! `walls = "project"` (the default) a position outside the domain's box is then moved onto
+//! it (`History::project_into_box`). A NaN,
 //! particles far outside the domain or speeds beyond a bound stop the rollout with a report;
 //! the frames before the failure are kept.
 
@@ -8,6 +10,7 @@ use std::time::Instant;
 
 use dataset::{DatasetError, Scene, SceneHeader};
 
+use crate::config::Walls;
 use crate::features::{History, SceneStatics};
 use crate::simulator::LearnedSimulator;
 
@@ -110,6 +113,9 @@ pub fn rollout(
         let start = Instant::now();
         let a = model.accelerations(statics, &history, ghosts.as_ref());
         history.advance(&a);
+        if model.config.walls == Walls::Project {
+            history.project_into_box(statics.domain_min, statics.domain_max);
+        }
         step_seconds.push(start.elapsed().as_secs_f64());
         if let Some(b) = check(&history, statics, frame, extent, limits) {
             blow_up = Some(b);

@@ -7,7 +7,7 @@ use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
 use crate::checkpoint::{self, CheckpointError};
-use crate::config::{GnsObstacles, ModelConfig, NetworkConfig, OBSTACLE_TYPE, ObstacleInput, Precision, TYPES};
+use crate::config::{GnsObstacles, ModelConfig, NetworkConfig, OBSTACLE_TYPE, ObstacleInput, Precision, TYPES, Walls};
 use crate::features::{History, Normaliser, SceneStatics, particle_features, wall_distances};
 use crate::ghost::GhostSelector;
 use crate::gns::{Gns, GnsGraph};
@@ -117,6 +117,17 @@ impl LearnedSimulator {
     pub fn with_precision(&self, precision: Precision) -> LearnedSimulator {
         let config = ModelConfig {
             precision,
+            ..self.config.clone()
+        };
+        let mut other = LearnedSimulator::new(config, self.normaliser, self.device());
+        other.vs.copy(&self.vs).expect("the same network's variables");
+        other
+    }
+
+    /// The same weights rolling out with other walls (the study's `walls` points).
+    pub fn with_walls(&self, walls: Walls) -> LearnedSimulator {
+        let config = ModelConfig {
+            walls,
             ..self.config.clone()
         };
         let mut other = LearnedSimulator::new(config, self.normaliser, self.device());

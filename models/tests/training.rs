@@ -9,7 +9,7 @@ use models::checkpoint::{self, CheckpointError};
 use models::metrics::EvalScene;
 use models::rollout::{BlowUpLimits, rollout};
 use models::train::{EvalPlan, TrainError, TrainOptions, evaluate, train};
-use models::{Architecture, LearnedSimulator, Normaliser, SceneStatics};
+use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, Walls};
 use tch::Device;
 
 /// libtorch's random generator is global and tests run on parallel threads: tests that create
@@ -319,7 +319,12 @@ fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
         ..Normaliser::identity()
     };
     tch::manual_seed(6);
-    let model = LearnedSimulator::new(common::small_model(Architecture::Hgn), huge, Device::Cpu);
+    // Without the walls' projection (with it, the particles would stay in the box: below).
+    let free = ModelConfig {
+        walls: Walls::None,
+        ..common::small_model(Architecture::Hgn)
+    };
+    let model = LearnedSimulator::new(free, huge, Device::Cpu);
     let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
     let b = r.blow_up.expect("a blow-up is reported");
     assert_eq!(b.frame(), m + 1);
@@ -340,6 +345,53 @@ fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
     let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
     assert!(
         matches!(r.blow_up, Some(models::rollout::BlowUp::NonFinite { count: 60, .. })),
+        "{:?}",
+        r.blow_up
+    );
+}
+
+#[test]
+fn with_projecting_walls_a_rollout_pushed_out_of_the_domain_stays_inside_it() {
+    // The solver's walls hold every particle inside the domain's box; a rollout with
+    // `walls = "project"` must too, however wrong the network. Its criterion: every position
+    // of every predicted frame within the box (without the walls, the same network leaves it).
+    let _rng = torch_rng();
+    let scene = common::damped_fall_scene(5, 60, 30, "valid");
+    let statics = SceneStatics::of(&scene);
+    let config = common::small_model(Architecture::Hgn);
+    assert_eq!(config.walls, Walls::Project, "the default");
+    let m = config.history;
+    let init: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
+    // Accelerations of ~1e3 domains per frame, upward on average, and a limit on speed no
+    // clamped step reaches: the walls, not the blow-up check, are what is tested.
+    let huge = Normaliser {
+        acceleration_mean: [5e2; 3],
+        acceleration_std: [1e3; 3],
+        ..Normaliser::identity()
+    };
+    tch::manual_seed(6);
+    let model = LearnedSimulator::new(config, huge, Device::Cpu);
+    let limits = BlowUpLimits {
+        speed_fraction: 10.0,
+        ..BlowUpLimits::default()
+    };
+    let r = rollout(&model, &statics, &init, 12, limits);
+    assert!(r.blow_up.is_none(), "{:?}", r.blow_up);
+    assert_eq!(r.frames, 12);
+    let (lo, hi) = (statics.domain_min, statics.domain_max);
+    for t in m + 1..r.frames {
+        for (i, p) in r.frame(t).chunks(3).enumerate() {
+            assert!(
+                (0..3).all(|k| p[k] >= lo[k] && p[k] <= hi[k]),
+                "frame {t}, particle {i}: {p:?}"
+            );
+        }
+    }
+    // And the same network without the walls leaves the box at the first predicted frame.
+    let free = model.with_walls(Walls::None);
+    let r = rollout(&free, &statics, &init, 12, limits);
+    assert!(
+        matches!(r.blow_up, Some(models::rollout::BlowUp::Escaped { .. })),
         "{:?}",
         r.blow_up
     );

@@ -136,6 +136,10 @@ pub struct SweepPlan {
     /// Each trained HGN again in these precisions, on its own weights (no training).
     #[serde(default)]
     pub precisions: Vec<models::Precision>,
+    /// Each trained HGN again with these walls, on its own weights (`walls = "none"`: the
+    /// network's rollout without the projection into the domain).
+    #[serde(default)]
+    pub walls: Vec<models::Walls>,
     /// Validation scenes the sweep's errors are taken on, and rollout frames.
     pub scenes: usize,
     pub rollout_frames: usize,

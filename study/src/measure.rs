@@ -219,6 +219,14 @@ impl Study {
                     learned(&name, settings, &model)
                 })?);
             }
+            for &walls in &plan.walls {
+                let name = format!("{}-walls-{}", run.model, walls.name());
+                points.push(self.stage(&format!("sweep-trained-{name}"), || {
+                    let model = load_run(run, self.opts.device)?.with_walls(walls);
+                    let settings = format!("{} (trained budget, walls {})", describe(&model.config), walls.name());
+                    learned(&name, settings, &model)
+                })?);
+            }
         }
         for v in &plan.variants {
             points.push(self.stage(&format!("sweep-{}", v.name), || {

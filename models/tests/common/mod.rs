@@ -29,6 +29,7 @@ pub fn small_model(architecture: Architecture) -> ModelConfig {
         history: 3,
         radius: 0.05,
         precision: Default::default(),
+        walls: Default::default(),
         wall_clamp_radii: 8.0,
     }
 }
