@@ -81,6 +81,9 @@ pub struct AccuracyOptions {
     pub spacing_in_dx: f64,
     /// Frames of each rollout, the given ones included (None: the scene's full horizon).
     pub rollout_frames: Option<usize>,
+    /// The frame each rollout's given frames start at (0: the scene's first). Later, a short
+    /// rollout sees impacts instead of free fall. The one-step frames do not depend on it.
+    pub rollout_start: usize,
     /// Keep the rollouts of this many scenes in the result (for renders).
     pub keep_rollouts: usize,
 }
@@ -96,6 +99,7 @@ impl Default for AccuracyOptions {
             sinkhorn_points: 400,
             spacing_in_dx: 0.5,
             rollout_frames: None,
+            rollout_start: 0,
             keep_rollouts: 0,
         }
     }
@@ -145,11 +149,20 @@ fn scene_accuracy(
 ) -> (SceneAccuracy, models::rollout::Rollout) {
     let m = model.config.history;
     let given = m + 1;
-    let frames = opts.rollout_frames.map_or(s.frames, |f| f.clamp(m + 2, s.frames));
-    let r = rollout(model, &s.statics, &s.window(m, m), frames, BlowUpLimits::default());
-    let baseline = |kind| position_errors(&baseline_rollout(kind, s, given, frames), s, given);
+    // The rollouts' scene: from `rollout_start` on (at most where m + 2 frames are left).
+    let later;
+    let rs = match opts.rollout_start.min(s.frames - (m + 2)) {
+        0 => s,
+        t0 => {
+            later = s.from_frame(t0);
+            &later
+        }
+    };
+    let frames = opts.rollout_frames.map_or(rs.frames, |f| f.clamp(m + 2, rs.frames));
+    let r = rollout(model, &rs.statics, &rs.window(m, m), frames, BlowUpLimits::default());
+    let baseline = |kind| position_errors(&baseline_rollout(kind, rs, given, frames), rs, given);
     let (stay_errors, ballistic_errors) = (baseline(RolloutBaseline::Stay), baseline(RolloutBaseline::Ballistic));
-    let rollout_errors = scored_errors(&position_errors(&r, s, given), &stay_errors, frames - given);
+    let rollout_errors = scored_errors(&position_errors(&r, rs, given), &stay_errors, frames - given);
     let lb: Vec<f64> = rollout_errors.iter().map(|&e| lagrangebench_mse(e)).collect();
     let n = &model.normaliser;
     let one_step = model_one_step_errors(model, s, opts.frame_stride);
@@ -167,8 +180,8 @@ fn scene_accuracy(
         rollout_errors,
         stay_errors,
         ballistic_errors,
-        sinkhorn: strided_sinkhorn(&r, s, given, opts.sinkhorn_epsilon, opts.sinkhorn_points),
-        kinetic_energy_error: kinetic_energy_error(&r, s, given, spacing),
+        sinkhorn: strided_sinkhorn(&r, rs, given, opts.sinkhorn_epsilon, opts.sinkhorn_points),
+        kinetic_energy_error: kinetic_energy_error(&r, rs, given, spacing),
         frames,
         frames_reached: r.frames,
         blow_up: r.blow_up.as_ref().map(|b| b.to_string()),
@@ -414,5 +427,43 @@ mod tests {
         assert!(sum.one_step_ratio.is_finite() && sum.rollout_ratio.is_finite());
         // The damped fall's acceleration is nearly uniform: its mean beats constant velocity.
         assert!(sum.mean_acceleration.mean < sum.constant_velocity.mean, "{sum:?}");
+    }
+
+    #[test]
+    fn a_later_rollout_start_rolls_out_from_there_and_leaves_the_one_step_frames_alone() {
+        let tmp = tempfile::tempdir().unwrap();
+        let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 1, 1, 50, 14).unwrap();
+        let model = crate::fixtures::tiny_hgn(&manifest.stats);
+        let opts = |rollout_start| AccuracyOptions {
+            scenes: 1,
+            rollout_start,
+            ..Default::default()
+        };
+        let (from0, from5) = (
+            accuracy(&model, tmp.path(), &opts(0)).unwrap(),
+            accuracy(&model, tmp.path(), &opts(5)).unwrap(),
+        );
+        let (a, b) = (&from0.scenes[0], &from5.scenes[0]);
+        let m = model.config.history;
+        assert_eq!(b.frames, 14 - 5, "the scene's frames from 5 on");
+        assert_eq!(b.rollout_errors.len(), 14 - 5 - (m + 1));
+        assert_eq!(a.one_step, b.one_step, "one-step frames do not depend on the start");
+        // Hand-computed: "stay" keeps frame 5 + m, so its first error is the mean over
+        // particles of |x[6 + m] - x[5 + m]|^2 in the truth.
+        let scene = Scene::read(&tmp.path().join(&manifest.valid[0])).unwrap();
+        let n = scene.header.particles;
+        let x = |t: usize| &scene.positions[t * n * 3..(t + 1) * n * 3];
+        let expected: f64 = x(6 + m)
+            .chunks(3)
+            .zip(x(5 + m).chunks(3))
+            .map(|(p, q)| (0..3).map(|k| ((p[k] - q[k]) as f64).powi(2)).sum::<f64>())
+            .sum::<f64>()
+            / n as f64;
+        assert!(
+            (b.stay_errors[0] - expected).abs() <= 1e-9 * expected.max(1e-12),
+            "{} against {expected}",
+            b.stay_errors[0]
+        );
+        assert_ne!(a.stay_errors[0], b.stay_errors[0]);
     }
 }

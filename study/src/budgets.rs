@@ -61,6 +61,7 @@ impl Study {
             scenes: plan.scenes,
             frame_stride: plan.frame_stride,
             rollout_frames: Some(plan.rollout_frames),
+            rollout_start: plan.rollout_start,
             ..Default::default()
         };
         // One evaluation per set of weights: the quickest run's last is in both budgets.
@@ -106,6 +107,7 @@ impl Study {
             scenes: plan.scenes,
             frame_stride: plan.frame_stride,
             rollout_frames: plan.rollout_frames,
+            rollout_start: plan.rollout_start,
             steps,
             seconds,
             rows,

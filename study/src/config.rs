@@ -43,6 +43,11 @@ pub struct BudgetsPlan {
     pub frame_stride: usize,
     /// Frames of each rollout, the given ones included.
     pub rollout_frames: usize,
+    /// The frame the rollouts' given frames start at: the scenes open in free fall, where the
+    /// ballistic baseline is exact (1e-11 m^2 over quick's first 12 frames) and a ratio to it
+    /// says nothing.
+    #[serde(default)]
+    pub rollout_start: usize,
     /// Weights each run keeps, evenly spaced over its steps (and at the smallest budget's
     /// steps): how finely a wall time can be matched, the same for a run of 12 steps as for
     /// one of 500.

@@ -131,6 +131,9 @@ pub struct BudgetsRecord {
     pub scenes: usize,
     pub frame_stride: usize,
     pub rollout_frames: usize,
+    /// The frame the rollouts start at (records before it: 0).
+    #[serde(default)]
+    pub rollout_start: usize,
     /// The budgets: the fewest steps any run trained, and the fewest training seconds.
     pub steps: u64,
     pub seconds: f64,

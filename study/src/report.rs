@@ -766,12 +766,14 @@ fn budgets_section(w: &mut Writer, dir: &Path) -> Result<()> {
     for r in &records {
         let _ = write!(
             w.md,
-            "On {} ({}: {} scene(s), one step every {}th frame, {}-frame rollouts): {} steps, {:.0} training seconds.\n\n",
+            "On {} ({}: {} scene(s), one step every {}th frame, {}-frame rollouts from frame {}): {} steps, {:.0} training \
+             seconds.\n\n",
             r.dataset_kind.label(),
             r.split.name(),
             r.scenes,
             r.frame_stride,
             r.rollout_frames,
+            r.rollout_start,
             r.steps,
             r.seconds
         );
@@ -1020,6 +1022,7 @@ mod tests {
             scenes: 1,
             frame_stride: 20,
             rollout_frames: 12,
+            rollout_start: 30,
             steps: 20,
             seconds: 12.5,
             rows: vec![
@@ -1082,6 +1085,7 @@ mod tests {
         assert!(md.contains("a lower bound"), "the timing caveat reaches the report");
         assert!(
             md.contains("## Equal budgets")
+                && md.contains("12-frame rollouts from frame 30")
                 && md.contains("| obstacles | equal steps | tiny | 20 | 12.5")
                 && md.contains("| obstacles | equal training seconds | late | - | - | - |"),
             "each model at each budget, and a run with no weights within it shown as such: {md}"

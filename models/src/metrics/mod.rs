@@ -68,6 +68,19 @@ impl EvalScene {
         &self.positions[t * n..(t + 1) * n]
     }
 
+    /// The scene from frame `t0` on, a copy: the rollouts that start after the scenes' free fall
+    /// (where the ballistic baseline is exact and every ratio to it meaningless).
+    pub fn from_frame(&self, t0: usize) -> EvalScene {
+        assert!(t0 < self.frames, "frame {t0} of {}", self.frames);
+        EvalScene {
+            name: self.name.clone(),
+            statics: self.statics.clone(),
+            positions: self.positions[t0 * self.particles * 3..].to_vec(),
+            frames: self.frames - t0,
+            ..*self
+        }
+    }
+
     /// The m + 1 frames a prediction of frame `t + 1` starts from.
     pub fn window(&self, t: usize, m: usize) -> Vec<&[f32]> {
         (t - m..=t).map(|f| self.frame(f)).collect()
