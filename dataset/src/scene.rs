@@ -1,4 +1,5 @@
-//! One scene per HDF5 file. Layout (as h5py sees it):
+//! One scene per HDF5 file, after a 512-byte user block with a CRC32 of the rest (`seal`).
+//! Layout (as h5py sees it):
 //!
 //! ```text
 //! /positions            f32 [frames, particles, 3]   chunked per frame, shuffle + deflate
@@ -113,7 +114,16 @@ impl Scene {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(io_at(dir))?;
         }
-        crate::atomic::replace_with(path, |tmp| self.write_to(tmp), |p, e| io_at(p)(e))
+        // Sealed once every handle of the file is dropped: HDF5 closes a file, and writes its
+        // last bytes, only when its groups and datasets are gone too.
+        crate::atomic::replace_with(
+            path,
+            |tmp| {
+                self.write_to(tmp)?;
+                seal(tmp)
+            },
+            |p, e| io_at(p)(e),
+        )
     }
 
     fn check_shapes(&self, path: &Path) -> Result<()> {
@@ -151,7 +161,10 @@ impl Scene {
 
     fn write_to(&self, path: &Path) -> Result<()> {
         let h = &self.header;
-        let file = hdf5::File::create(path).at(path, "create")?;
+        let file = hdf5::File::with_options()
+            .with_fcpl(|p| p.userblock(USER_BLOCK as u64))
+            .create(path)
+            .at(path, "create")?;
         write_trajectory(&file, path, "positions", &self.positions, h.frames, h.particles)?;
         let types: Vec<u8> = self.particle_type.iter().map(|m| m.code()).collect();
         write_array(&file, path, "particle_type", &types, &[h.particles])?;
@@ -401,6 +414,65 @@ fn invalid(path: &Path, what: String) -> DatasetError {
     }
 }
 
+/// Bytes before the HDF5 file proper (its "user block", which HDF5 and h5py skip): our
+/// checksum of everything after it.
+const USER_BLOCK: usize = 512;
+const SEAL_MAGIC: &[u8] = b"hgbench scene crc32 ";
+const HDF5_SIGNATURE: &[u8] = b"\x89HDF\r\n\x1a\n";
+
+/// Writes the checksum of the file after its user block, and the file's length, into the
+/// user block: `hgbench scene crc32 <8 hex digits> <bytes>\n`.
+fn seal(path: &Path) -> Result<()> {
+    use std::io::{Seek, Write};
+    let bytes = std::fs::read(path).map_err(io_at(path))?;
+    let crc = crc32fast::hash(bytes.get(USER_BLOCK..).unwrap_or_default());
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(io_at(path))?;
+    f.seek(std::io::SeekFrom::Start(0)).map_err(io_at(path))?;
+    let seal = format!("{crc:08x} {}\n", bytes.len());
+    f.write_all(&[SEAL_MAGIC, seal.as_bytes()].concat())
+        .map_err(io_at(path))?;
+    f.sync_all().map_err(io_at(path))
+}
+
+/// A damaged file is refused here, before HDF5 parses it: HDF5 itself can spin forever on
+/// some corrupted heaps (found by the fuzz test: a flipped byte in a string attribute's global
+/// heap hung `H5HG__cache_heap_deserialize`). Files written before the seal (no user block) are
+/// read unchecked.
+fn verify_seal(path: &Path) -> Result<()> {
+    let bytes = std::fs::read(path).map_err(io_at(path))?;
+    if bytes.starts_with(HDF5_SIGNATURE) {
+        return Ok(());
+    }
+    let seal = bytes.strip_prefix(SEAL_MAGIC).and_then(|rest| {
+        let end = rest.iter().take(40).position(|&b| b == b'\n')?;
+        let (crc, len) = std::str::from_utf8(&rest[..end]).ok()?.split_once(' ')?;
+        Some((u32::from_str_radix(crc, 16).ok()?, len.parse::<usize>().ok()?))
+    });
+    let Some((stored, length)) = seal else {
+        return Err(invalid(
+            path,
+            "neither an HDF5 signature nor hgbench's checksum at the start: not a scene file, or a damaged one".into(),
+        ));
+    };
+    if bytes.len() != length {
+        return Err(invalid(
+            path,
+            format!("truncated or extended: {} bytes, written as {length}", bytes.len()),
+        ));
+    }
+    let computed = crc32fast::hash(bytes.get(USER_BLOCK..).unwrap_or_default());
+    if computed != stored {
+        return Err(invalid(
+            path,
+            format!("damaged: its checksum is {stored:08x}, its contents hash to {computed:08x}"),
+        ));
+    }
+    Ok(())
+}
+
 /// Opens a scene file read-only without HDF5's file lock. A scene file is complete once it has
 /// been renamed into place, so readers need no lock; and the lock (flock) fails on some cluster
 /// filesystems, and here with EAGAIN when a child process inherited the descriptor of a file
@@ -409,6 +481,7 @@ fn open(path: &Path) -> Result<hdf5::File> {
     if !path.exists() {
         return Err(invalid(path, "no such scene file".into()));
     }
+    verify_seal(path)?;
     let mut options = hdf5::File::with_options();
     options.fapl().file_locking(false);
     options.open(path).map_err(|source| DatasetError::Open {
@@ -622,6 +695,35 @@ mod tests {
     use crate::synthetic::damped_fall_scene;
 
     #[test]
+    fn a_damaged_scene_file_is_refused_before_hdf5_reads_it_and_an_unsealed_one_still_reads() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = damped_fall_scene(0, 10, 6, "train");
+        let path = dir.path().join("s.h5");
+        good.write(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert!(bytes.starts_with(SEAL_MAGIC) && bytes[USER_BLOCK..].starts_with(HDF5_SIGNATURE));
+        assert_eq!(Scene::read(&path).unwrap().positions, good.positions);
+        // One flipped bit anywhere after the user block, early (superblock), middle, last byte.
+        for at in [USER_BLOCK + 3, bytes.len() / 2, bytes.len() - 1] {
+            let mut bad = bytes.clone();
+            bad[at] ^= 1;
+            std::fs::write(&path, &bad).unwrap();
+            let err = Scene::read(&path).unwrap_err().to_string();
+            assert!(err.contains("s.h5") && err.contains("damaged"), "byte {at}: {err}");
+            assert!(SceneReader::open(&path).is_err() && Scene::read_header(&path).is_err());
+        }
+        // A file without the user block (written before the seal, or by another tool) reads.
+        let plain = dir.path().join("plain.h5");
+        std::fs::write(&plain, &bytes[USER_BLOCK..]).unwrap();
+        assert_eq!(Scene::read(&plain).unwrap().positions, good.positions);
+        let mut junk = bytes.clone();
+        junk[..4].copy_from_slice(b"junk");
+        std::fs::write(&path, &junk).unwrap();
+        let err = Scene::read(&path).unwrap_err().to_string();
+        assert!(err.contains("not a scene file"), "{err}");
+    }
+
+    #[test]
     fn non_finite_or_mistyped_values_are_refused_naming_the_file_the_dataset_and_the_first_bad_entry() {
         let dir = tempfile::tempdir().unwrap();
         let good = damped_fall_scene(0, 10, 6, "train");
@@ -662,6 +764,7 @@ mod tests {
             .write_raw(&ints)
             .unwrap();
         drop(file);
+        seal(&path).unwrap();
         let err = Scene::read(&path).unwrap_err().to_string();
         assert!(err.contains("int.h5") && err.contains("/positions holds"), "{err}");
         let err = SceneReader::open(&path).err().expect("refused").to_string();
