@@ -580,7 +580,7 @@ fn water_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     );
     rows.add(
         "same",
-        "depth within 1% (the test allows 2%)",
+        "depth within 1%",
         format!("{:+.2}%", 100.0 * change),
         Some(change.abs() < 0.01),
     );

@@ -115,21 +115,22 @@ impl LearnedSimulator {
 
     /// The same weights computing in another precision (the study's precision points).
     pub fn with_precision(&self, precision: Precision) -> LearnedSimulator {
-        let config = ModelConfig {
+        self.with_config(ModelConfig {
             precision,
             ..self.config.clone()
-        };
-        let mut other = LearnedSimulator::new(config, self.normaliser, self.device());
-        other.vs.copy(&self.vs).expect("the same network's variables");
-        other
+        })
     }
 
     /// The same weights rolling out with other walls (the study's `walls` points).
     pub fn with_walls(&self, walls: Walls) -> LearnedSimulator {
-        let config = ModelConfig {
+        self.with_config(ModelConfig {
             walls,
             ..self.config.clone()
-        };
+        })
+    }
+
+    /// These weights under `config`, which must build the same network's variables.
+    fn with_config(&self, config: ModelConfig) -> LearnedSimulator {
         let mut other = LearnedSimulator::new(config, self.normaliser, self.device());
         other.vs.copy(&self.vs).expect("the same network's variables");
         other

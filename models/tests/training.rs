@@ -305,6 +305,16 @@ fn a_second_training_on_a_folder_in_use_is_refused_naming_the_holder() {
     );
 }
 
+/// Statistics that turn any network output into accelerations of ~1e3 domains a frame, upward
+/// on average.
+fn out_of_the_box() -> Normaliser {
+    Normaliser {
+        acceleration_mean: [5e2; 3],
+        acceleration_std: [1e3; 3],
+        ..Normaliser::identity()
+    }
+}
+
 #[test]
 fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
     let _rng = torch_rng();
@@ -313,11 +323,7 @@ fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
     let m = common::small_model(Architecture::Hgn).history;
     let init: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
     // Denormalised accelerations of ~1e3 domains per frame: out of the box at once.
-    let huge = Normaliser {
-        acceleration_mean: [5e2; 3],
-        acceleration_std: [1e3; 3],
-        ..Normaliser::identity()
-    };
+    let huge = out_of_the_box();
     tch::manual_seed(6);
     // Without the walls' projection (with it, the particles would stay in the box: below).
     let free = ModelConfig {
@@ -364,11 +370,7 @@ fn with_projecting_walls_a_rollout_pushed_out_of_the_domain_stays_inside_it() {
     let init: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
     // Accelerations of ~1e3 domains per frame, upward on average, and a limit on speed no
     // clamped step reaches: the walls, not the blow-up check, are what is tested.
-    let huge = Normaliser {
-        acceleration_mean: [5e2; 3],
-        acceleration_std: [1e3; 3],
-        ..Normaliser::identity()
-    };
+    let huge = out_of_the_box();
     tch::manual_seed(6);
     let model = LearnedSimulator::new(config, huge, Device::Cpu);
     let limits = BlowUpLimits {
