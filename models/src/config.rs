@@ -541,6 +541,9 @@ impl ConfigFile for TrainConfig {
 mod tests {
     use super::*;
 
+    /// The shortest HGN config: every other key at its default.
+    const MINIMAL_HGN: &str = "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+
     fn parse(text: &str) -> Result<ModelConfig, String> {
         dataset::config_file::parse(text)
     }
@@ -561,7 +564,7 @@ mod tests {
 
     #[test]
     fn a_key_of_the_other_architecture_is_refused_with_whose_it_is() {
-        let hgn = "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+        let hgn = MINIMAL_HGN;
         let gns = "name = \"x\"\narchitecture = \"gns\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
         let config = parse(hgn).unwrap();
         assert_eq!(config.shape(), "HGN M=2 L=4 width=128");
@@ -593,19 +596,24 @@ mod tests {
 
     #[test]
     fn walls_project_by_default_none_round_trips_and_an_unknown_value_is_refused() {
-        let hgn = "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+        let hgn = MINIMAL_HGN;
         assert_eq!(parse(hgn).unwrap().walls, Walls::Project);
         let free = parse(&format!("{hgn}walls = \"none\"\n")).unwrap();
         assert_eq!(free.walls, Walls::None);
         assert_eq!(parse(&toml::to_string(&free).unwrap()).unwrap(), free);
         assert!(!toml::to_string(&parse(hgn).unwrap()).unwrap().contains("walls"));
-        let e = parse(&format!("{hgn}walls = \"bounce\"\n")).unwrap_err();
-        assert!(e.contains("bounce") && e.contains("`project` or `none`"), "{e}");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("hgn-bounce.toml");
+        std::fs::write(&path, format!("{hgn}walls = \"bounce\"\n")).unwrap();
+        let e = ModelConfig::load(&path).unwrap_err().to_string();
+        for expected in ["hgn-bounce.toml", "walls", "bounce", "`project` or `none`"] {
+            assert!(e.contains(expected), "{expected} not in: {e}");
+        }
     }
 
     #[test]
     fn precision_reads_f32_by_default_and_an_unknown_one_is_refused_with_the_file_and_key() {
-        let hgn = "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+        let hgn = MINIMAL_HGN;
         assert_eq!(parse(hgn).unwrap().precision, Precision::F32);
         let bf16 = parse(&format!("{hgn}precision = \"bf16\"\n")).unwrap();
         assert_eq!(bf16.precision, Precision::Bf16);
@@ -625,7 +633,7 @@ mod tests {
 
     #[test]
     fn sizes_no_machine_can_build_and_non_finite_rates_are_refused_naming_the_key() {
-        let hgn = "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 2\nobstacles = \"normals\"\n";
+        let hgn = MINIMAL_HGN;
         for (text, key) in [
             (format!("{hgn}type_embedding = -1\n"), "type_embedding"),
             (format!("{hgn}latent = 1000000000\n"), "latent"),
