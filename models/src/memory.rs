@@ -89,6 +89,41 @@ pub fn trim_heap() {
     unsafe { libc::malloc_trim(0) };
 }
 
+/// Bounds the freed heap the allocator caches between training steps.
+///
+/// With `runtime::ALLOCATOR_TUNABLES` glibc keeps every freed block, so a step reuses the last
+/// step's pages instead of faulting fresh ones; but frames of other sizes can leave fragments
+/// that pile up. Trimming every step kept the heap small at the price of re-faulting it: on
+/// HGN, data/quick, 2 threads, 9.5M page faults and 17 of 82 CPU-seconds in the kernel over 120
+/// steps, 3.1 steps/s, against 0.27M faults, 0.8 s and 3.9 steps/s without the trim, at the same
+/// peak RSS (400 steps: 824 MB). So this trims only once the cache holds twice what the first
+/// step left free. Where blocks land does not change the results (they stay 64-byte aligned):
+/// without any trim, a run resumed at step 23 of 60 ended with the uninterrupted run's weights
+/// bit for bit, as the resumption tests check.
+#[derive(Debug, Default)]
+pub struct HeapTrimmer {
+    limit: Option<usize>,
+}
+
+impl HeapTrimmer {
+    /// Call between steps; returns whether it trimmed.
+    pub fn between_steps(&mut self) -> bool {
+        // SAFETY: mallinfo2 only reads glibc's allocator statistics.
+        let free = unsafe { libc::mallinfo2() }.fordblks;
+        match self.limit {
+            None => {
+                self.limit = Some(2 * free.max(64 << 20));
+                false
+            }
+            Some(limit) if free > limit => {
+                trim_heap();
+                true
+            }
+            Some(_) => false,
+        }
+    }
+}
+
 /// MemAvailable of the machine, bytes.
 pub fn available_memory() -> Option<u64> {
     let text = std::fs::read_to_string("/proc/meminfo").ok()?;

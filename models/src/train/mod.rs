@@ -226,19 +226,12 @@ impl<'a> Session<'a> {
         )?;
         let (first, session_start) = (self.state.step, Instant::now());
         let mut interrupted = false;
+        let mut trimmer = memory::HeapTrimmer::default();
         for step in first + 1..=budget.steps {
             if INTERRUPTED.load(Ordering::SeqCst) {
                 interrupted = true;
                 break;
             }
-            // Return the last step's freed blocks: with the allocator caching them
-            // (runtime::ALLOCATOR_TUNABLES), frames of other sizes would otherwise pile up
-            // fragments. Every step, though the pages fault in again (measured: returning them
-            // every 20 steps made HGN's steps 1.17-1.38x faster): a resumed run is bit for bit
-            // the uninterrupted one only if each step starts from the same heap, since MKL's
-            // products depend on their buffers' alignment. (Returning them every 20 steps failed
-            // the resumption test.)
-            memory::trim_heap();
             let t0 = Instant::now();
             let loss = train_step(
                 &self.model,
@@ -249,6 +242,9 @@ impl<'a> Session<'a> {
                 step,
             )?;
             self.record(step, loss, t0.elapsed().as_secs_f64())?;
+            if trimmer.between_steps() {
+                tracing::debug!("step {step}: returned the cached freed heap to the kernel");
+            }
             bar.set_position(step);
             let rate = (step - first) as f64 / session_start.elapsed().as_secs_f64().max(1e-9);
             show_progress(&bar, step, budget.steps, loss, rate);
