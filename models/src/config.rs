@@ -432,8 +432,13 @@ impl ModelConfig {
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
     pub steps: u64,
-    /// Decayed exponentially from the first to the second over `steps`.
+    /// Decayed exponentially from the first to the second over `decay_steps`.
     pub learning_rate: [f64; 2],
+    /// Steps the learning rate decays over, then holds at its second value; absent = `steps`.
+    /// A finished run trains on with a larger `steps` and this set to its old `steps`: the
+    /// schedule of the steps done is then unchanged (`extends`), and the run resumes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decay_steps: Option<u64>,
     /// Std of the random-walk noise on input velocities, frame units (GNS's scheme).
     pub noise_std: f32,
     /// Steps between evaluations (one-step and rollout MSE on fixed scenes).
@@ -500,6 +505,9 @@ impl TrainConfig {
         in_range("frames_per_step", self.frames_per_step, 1, 1024)?;
         in_range("clip_grad_norm", self.clip_grad_norm, 0.0, 1e12)?;
         in_range("warmup_steps", self.warmup_steps, 0, self.steps)?;
+        if let Some(d) = self.decay_steps {
+            in_range("decay_steps", d, 1, self.steps)?;
+        }
         for &step in &self.snapshot_at {
             in_range("snapshot_at", step, 1, self.steps)?;
         }
@@ -512,8 +520,8 @@ impl TrainConfig {
         (self.snapshot_every > 0 && step.is_multiple_of(self.snapshot_every)) || self.snapshot_at.contains(&step)
     }
 
-    /// Learning rate at `step`: lr0 * (lr1 / lr0)^(step / steps), times (step + 1) / warmup
-    /// during the warm-up.
+    /// Learning rate at `step`: lr0 * (lr1 / lr0)^(min(step, decay) / decay), times
+    /// (step + 1) / warmup during the warm-up.
     pub fn learning_rate_at(&self, step: u64) -> f64 {
         let [a, b] = self.learning_rate;
         let warm = if step < self.warmup_steps {
@@ -521,7 +529,20 @@ impl TrainConfig {
         } else {
             1.0
         };
-        warm * a * (b / a).powf(step as f64 / self.steps as f64)
+        let decay = self.decay_steps.unwrap_or(self.steps);
+        warm * a * (b / a).powf(step.min(decay) as f64 / decay as f64)
+    }
+
+    /// Whether this budget continues a run trained under `earlier`: more (or as many) steps,
+    /// every other setting equal, and the same learning rate at every step `earlier` took.
+    pub fn extends(&self, earlier: &TrainConfig) -> bool {
+        let decay = |c: &TrainConfig| c.decay_steps.unwrap_or(c.steps);
+        let same_rest = TrainConfig {
+            steps: earlier.steps,
+            decay_steps: earlier.decay_steps,
+            ..self.clone()
+        } == *earlier;
+        self.steps >= earlier.steps && decay(self) == decay(earlier) && same_rest
     }
 }
 
@@ -629,6 +650,61 @@ mod tests {
         for expected in ["hgn-fp8.toml", "precision", "fp8", "`f32` or `bf16`"] {
             assert!(e.contains(expected), "{expected} not in: {e}");
         }
+    }
+
+    #[test]
+    fn the_rate_decays_over_decay_steps_then_holds_and_only_such_a_budget_extends_a_run() {
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/train/quick.toml"),
+        )
+        .unwrap();
+        let run: TrainConfig = dataset::config_file::parse(&text).unwrap();
+        let [a, b] = run.learning_rate;
+        let on = TrainConfig {
+            steps: 3 * run.steps,
+            decay_steps: Some(run.steps),
+            ..run.clone()
+        };
+        on.validate().unwrap();
+        for step in [0, run.steps / 2, run.steps - 1] {
+            assert_eq!(on.learning_rate_at(step), run.learning_rate_at(step), "step {step}");
+        }
+        for step in [run.steps, 2 * run.steps, 3 * run.steps - 1] {
+            assert!(
+                (on.learning_rate_at(step) - b).abs() <= 1e-12 * b,
+                "held at {b} (from {a})"
+            );
+        }
+        assert!(on.extends(&run) && run.extends(&run));
+        let refused = [
+            TrainConfig {
+                steps: 3 * run.steps,
+                ..run.clone()
+            },
+            TrainConfig {
+                steps: run.steps / 2,
+                decay_steps: Some(run.steps),
+                ..run.clone()
+            },
+            TrainConfig {
+                learning_rate: [a, b / 2.0],
+                ..on.clone()
+            },
+            TrainConfig {
+                seed: run.seed + 1,
+                ..on.clone()
+            },
+        ];
+        for other in refused {
+            assert!(!other.extends(&run), "{other:?}");
+        }
+        let e = TrainConfig {
+            decay_steps: Some(4 * run.steps),
+            ..on
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("decay_steps"), "{e}");
     }
 
     #[test]

@@ -9,7 +9,7 @@ use models::checkpoint::{self, CheckpointError};
 use models::metrics::EvalScene;
 use models::rollout::{BlowUpLimits, rollout};
 use models::train::{EvalPlan, TrainError, TrainOptions, evaluate, train};
-use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, Walls};
+use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, TrainConfig, Walls};
 use tch::Device;
 
 /// libtorch's random generator is global and tests run on parallel threads: tests that create
@@ -133,6 +133,58 @@ fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stoppe
     };
     assert_eq!(cols(&straight), cols(&resumed));
     assert_eq!(cols(&straight).len(), 4, "header + steps 10, 20, 30");
+}
+
+#[test]
+fn a_finished_run_trained_on_ends_with_the_weights_of_one_that_took_all_its_steps_at_once() {
+    // The extension keeps the learning rate of every step already taken (the decay over the
+    // first 20 steps, then the last rate held), so 20 steps then 10 more must be, bit for bit,
+    // one run of 30 steps under that schedule. Any other change of budget is still refused.
+    let _rng = torch_rng();
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    common::damped_fall_dataset(&data, 2, 1, 80, 16);
+    let config = common::small_model(Architecture::Hgn);
+    let mut first = common::budget(20);
+    first.eval_every = 10;
+    first.noise_std = 3e-4;
+    let longer = TrainConfig {
+        steps: 30,
+        decay_steps: Some(20),
+        ..first.clone()
+    };
+
+    let straight = tmp.path().join("straight");
+    tch::manual_seed(2);
+    train(config.clone(), longer.clone(), &data, &straight, &opts()).unwrap();
+
+    let extended = tmp.path().join("extended");
+    tch::manual_seed(2);
+    assert!(
+        train(config.clone(), first.clone(), &data, &extended, &opts())
+            .unwrap()
+            .finished
+    );
+    let other = TrainConfig {
+        steps: 30,
+        ..first.clone()
+    };
+    let e = train(config.clone(), other, &data, &extended, &opts())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("decay_steps = 20"),
+        "a change of schedule must be refused: {e}"
+    );
+    tch::manual_seed(99);
+    let outcome = train(config, longer, &data, &extended, &opts()).unwrap();
+    assert!(outcome.finished);
+    assert_eq!(outcome.state.step, 30);
+
+    let a = checkpoint::read_tensors(&straight.join("last/model.safetensors")).unwrap();
+    let b = checkpoint::read_tensors(&extended.join("last/model.safetensors")).unwrap();
+    let differ: Vec<&String> = a.keys().filter(|k| !a[*k].equal(&b[*k])).collect();
+    assert!(differ.is_empty(), "{} tensors differ: {differ:?}", differ.len());
 }
 
 #[test]

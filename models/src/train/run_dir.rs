@@ -205,11 +205,23 @@ impl RunDir {
                 path: path.clone(),
                 message: e.to_string(),
             })?;
-            if old != *stamp {
+            let extended = old.model == stamp.model && old.dataset == stamp.dataset && stamp.train.extends(&old.train);
+            if extended && old != *stamp {
+                tracing::info!(
+                    "{}: training on from {} to {} steps",
+                    root.display(),
+                    old.train.steps,
+                    stamp.train.steps
+                );
+                write_atomic(&path, &serde_json::to_string_pretty(stamp).expect("stamp serialises"))?;
+            } else if old != *stamp {
                 let what = if old.model != stamp.model {
                     format!("model {:?} with other settings", old.model.name)
                 } else if old.train != stamp.train {
-                    "another training budget".to_string()
+                    format!(
+                        "another training budget; to train it on, change only steps and set decay_steps = {}",
+                        old.train.decay_steps.unwrap_or(old.train.steps)
+                    )
                 } else {
                     format!("dataset {}", old.dataset)
                 };

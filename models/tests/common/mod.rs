@@ -38,6 +38,7 @@ pub fn budget(steps: u64) -> TrainConfig {
     TrainConfig {
         steps,
         learning_rate: [1e-3, 1e-4],
+        decay_steps: None,
         noise_std: 0.0,
         eval_every: steps,
         eval_scenes: 1,
