@@ -79,17 +79,32 @@ fn training_on_a_tiny_scene_drives_the_one_step_loss_down_100x() {
     }
 }
 
-#[test]
-fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stopped() {
-    let _rng = torch_rng();
+/// A small HGN, its two-scene dataset in a temporary folder, and a budget of `steps` that
+/// evaluates every 10 with input noise on (so the random streams matter).
+fn small_hgn_run(steps: u64) -> (tempfile::TempDir, std::path::PathBuf, ModelConfig, TrainConfig) {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
     common::damped_fall_dataset(&data, 2, 1, 80, 16);
-    let config = common::small_model(Architecture::Hgn);
-    let mut budget = common::budget(30);
+    let mut budget = common::budget(steps);
     budget.eval_every = 10;
-    budget.checkpoint_every = 7;
     budget.noise_std = 3e-4;
+    (tmp, data, common::small_model(Architecture::Hgn), budget)
+}
+
+/// The two runs' last weights are equal bit for bit.
+fn assert_same_last_weights(a: &Path, b: &Path) {
+    let a = checkpoint::read_tensors(&a.join("last/model.safetensors")).unwrap();
+    let b = checkpoint::read_tensors(&b.join("last/model.safetensors")).unwrap();
+    assert_eq!(a.len(), b.len());
+    let differ: Vec<&String> = a.keys().filter(|k| !a[*k].equal(&b[*k])).collect();
+    assert!(differ.is_empty(), "{} tensors differ: {differ:?}", differ.len());
+}
+
+#[test]
+fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stopped() {
+    let _rng = torch_rng();
+    let (tmp, data, config, mut budget) = small_hgn_run(30);
+    budget.checkpoint_every = 7;
 
     let straight = tmp.path().join("straight");
     tch::manual_seed(2);
@@ -114,15 +129,7 @@ fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stoppe
     let second = train(config, budget, &data, &resumed, &opts()).unwrap();
     assert!(second.finished);
 
-    let a = checkpoint::read_tensors(&straight.join("last/model.safetensors")).unwrap();
-    let b = checkpoint::read_tensors(&resumed.join("last/model.safetensors")).unwrap();
-    assert_eq!(a.len(), b.len());
-    let differ: Vec<&String> = a.keys().filter(|k| !a[*k].equal(&b[*k])).collect();
-    assert!(
-        differ.is_empty(),
-        "{} tensors differ after resumption: {differ:?}",
-        differ.len()
-    );
+    assert_same_last_weights(&straight, &resumed);
     // The logs agree on every column but the timings.
     let cols = |p: &Path| -> Vec<String> {
         std::fs::read_to_string(p.join("log.csv"))
@@ -141,13 +148,7 @@ fn a_finished_run_trained_on_ends_with_the_weights_of_one_that_took_all_its_step
     // first 20 steps, then the last rate held), so 20 steps then 10 more must be, bit for bit,
     // one run of 30 steps under that schedule. Any other change of budget is still refused.
     let _rng = torch_rng();
-    let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("data");
-    common::damped_fall_dataset(&data, 2, 1, 80, 16);
-    let config = common::small_model(Architecture::Hgn);
-    let mut first = common::budget(20);
-    first.eval_every = 10;
-    first.noise_std = 3e-4;
+    let (tmp, data, config, first) = small_hgn_run(20);
     let longer = TrainConfig {
         steps: 30,
         decay_steps: Some(20),
@@ -181,10 +182,7 @@ fn a_finished_run_trained_on_ends_with_the_weights_of_one_that_took_all_its_step
     assert!(outcome.finished);
     assert_eq!(outcome.state.step, 30);
 
-    let a = checkpoint::read_tensors(&straight.join("last/model.safetensors")).unwrap();
-    let b = checkpoint::read_tensors(&extended.join("last/model.safetensors")).unwrap();
-    let differ: Vec<&String> = a.keys().filter(|k| !a[*k].equal(&b[*k])).collect();
-    assert!(differ.is_empty(), "{} tensors differ: {differ:?}", differ.len());
+    assert_same_last_weights(&straight, &extended);
 }
 
 #[test]
