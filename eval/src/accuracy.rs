@@ -84,7 +84,9 @@ pub struct AccuracyOptions {
     /// The frame each rollout's given frames start at (0: the scene's first). Later, a short
     /// rollout sees impacts instead of free fall. The one-step frames do not depend on it.
     pub rollout_start: usize,
-    /// Keep the rollouts of this many scenes in the result (for renders).
+    /// Keep the rollouts of this many scenes in the result (for renders). Only rollouts from
+    /// frame 0 are kept: the rollout files and renders set them against the truth's frames
+    /// from its first, and a later start would show every frame beside the wrong one.
     pub keep_rollouts: usize,
 }
 
@@ -126,7 +128,7 @@ pub fn accuracy(
             opts,
         );
         scenes.push(a);
-        if rollouts.len() < opts.keep_rollouts {
+        if opts.rollout_start == 0 && rollouts.len() < opts.keep_rollouts {
             rollouts.push((s.name.clone(), r));
         }
     }
@@ -437,6 +439,7 @@ mod tests {
         let opts = |rollout_start| AccuracyOptions {
             scenes: 1,
             rollout_start,
+            keep_rollouts: 1,
             ..Default::default()
         };
         let (from0, from5) = (
@@ -465,5 +468,8 @@ mod tests {
             b.stay_errors[0]
         );
         assert_ne!(a.stay_errors[0], b.stay_errors[0]);
+        // Renders set a kept rollout's frames against the truth's from frame 0.
+        assert_eq!(from0.rollouts.len(), 1);
+        assert!(from5.rollouts.is_empty(), "a rollout from frame 5 was kept for renders");
     }
 }
