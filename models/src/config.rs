@@ -529,20 +529,24 @@ impl TrainConfig {
         } else {
             1.0
         };
-        let decay = self.decay_steps.unwrap_or(self.steps);
+        let decay = self.decay_length();
         warm * a * (b / a).powf(step.min(decay) as f64 / decay as f64)
+    }
+
+    /// Steps the learning rate decays over (`decay_steps`, or all of them).
+    pub fn decay_length(&self) -> u64 {
+        self.decay_steps.unwrap_or(self.steps)
     }
 
     /// Whether this budget continues a run trained under `earlier`: more (or as many) steps,
     /// every other setting equal, and the same learning rate at every step `earlier` took.
     pub fn extends(&self, earlier: &TrainConfig) -> bool {
-        let decay = |c: &TrainConfig| c.decay_steps.unwrap_or(c.steps);
         let same_rest = TrainConfig {
             steps: earlier.steps,
             decay_steps: earlier.decay_steps,
             ..self.clone()
         } == *earlier;
-        self.steps >= earlier.steps && decay(self) == decay(earlier) && same_rest
+        self.steps >= earlier.steps && self.decay_length() == earlier.decay_length() && same_rest
     }
 }
 
@@ -615,6 +619,24 @@ mod tests {
         assert_eq!(ghost.without_obstacles().obstacles(), ObstacleInput::None);
     }
 
+    /// `text`, written to a file `name`, is refused by `ModelConfig::load` with an error that
+    /// holds every `expected` piece.
+    fn refused_on_load(name: &str, text: &str, expected: &[&str]) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        let e = ModelConfig::load(&path).unwrap_err().to_string();
+        for piece in expected {
+            assert!(e.contains(piece), "{piece} not in: {e}");
+        }
+    }
+
+    /// The shipped laptop budget, `configs/train/quick.toml`.
+    fn quick_budget() -> TrainConfig {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/train/quick.toml");
+        dataset::config_file::parse(&std::fs::read_to_string(path).unwrap()).unwrap()
+    }
+
     #[test]
     fn walls_project_by_default_none_round_trips_and_an_unknown_value_is_refused() {
         let hgn = MINIMAL_HGN;
@@ -623,13 +645,11 @@ mod tests {
         assert_eq!(free.walls, Walls::None);
         assert_eq!(parse(&toml::to_string(&free).unwrap()).unwrap(), free);
         assert!(!toml::to_string(&parse(hgn).unwrap()).unwrap().contains("walls"));
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("hgn-bounce.toml");
-        std::fs::write(&path, format!("{hgn}walls = \"bounce\"\n")).unwrap();
-        let e = ModelConfig::load(&path).unwrap_err().to_string();
-        for expected in ["hgn-bounce.toml", "walls", "bounce", "`project` or `none`"] {
-            assert!(e.contains(expected), "{expected} not in: {e}");
-        }
+        refused_on_load(
+            "hgn-bounce.toml",
+            &format!("{hgn}walls = \"bounce\"\n"),
+            &["hgn-bounce.toml", "walls", "bounce", "`project` or `none`"],
+        );
     }
 
     #[test]
@@ -643,22 +663,16 @@ mod tests {
             !toml::to_string(&parse(hgn).unwrap()).unwrap().contains("precision"),
             "f32 is left out, so configs and checkpoints written before the key read and write the same"
         );
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("hgn-fp8.toml");
-        std::fs::write(&path, format!("{hgn}precision = \"fp8\"\n")).unwrap();
-        let e = ModelConfig::load(&path).unwrap_err().to_string();
-        for expected in ["hgn-fp8.toml", "precision", "fp8", "`f32` or `bf16`"] {
-            assert!(e.contains(expected), "{expected} not in: {e}");
-        }
+        refused_on_load(
+            "hgn-fp8.toml",
+            &format!("{hgn}precision = \"fp8\"\n"),
+            &["hgn-fp8.toml", "precision", "fp8", "`f32` or `bf16`"],
+        );
     }
 
     #[test]
     fn the_rate_decays_over_decay_steps_then_holds_and_only_such_a_budget_extends_a_run() {
-        let text = std::fs::read_to_string(
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/train/quick.toml"),
-        )
-        .unwrap();
-        let run: TrainConfig = dataset::config_file::parse(&text).unwrap();
+        let run = quick_budget();
         let [a, b] = run.learning_rate;
         let on = TrainConfig {
             steps: 3 * run.steps,
@@ -724,9 +738,7 @@ mod tests {
             let e = parse(&text).and_then(|c| c.validate()).unwrap_err();
             assert!(e.contains(key), "{text}: {e}");
         }
-        let budget = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/train/quick.toml");
-        let text = std::fs::read_to_string(budget).unwrap();
-        let train: TrainConfig = dataset::config_file::parse(&text).unwrap();
+        let train = quick_budget();
         train.validate().unwrap();
         for (edit, key) in [
             (

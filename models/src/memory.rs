@@ -112,6 +112,7 @@ impl HeapTrimmer {
         let free = unsafe { libc::mallinfo2() }.fordblks;
         match self.limit {
             None => {
+                // At least 128 MiB: a first step that left little free would trim every step.
                 self.limit = Some(2 * free.max(64 << 20));
                 false
             }

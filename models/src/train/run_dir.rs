@@ -88,6 +88,27 @@ pub struct RunStamp {
     pub dataset: String,
 }
 
+impl RunStamp {
+    /// Whether `next` trains this run on: the same model and dataset, a budget that extends it.
+    fn is_continued_by(&self, next: &RunStamp) -> bool {
+        self.model == next.model && self.dataset == next.dataset && next.train.extends(&self.train)
+    }
+
+    /// What differs in `other`, for the refusal.
+    fn difference(&self, other: &RunStamp) -> String {
+        if self.model != other.model {
+            format!("model {:?} with other settings", self.model.name)
+        } else if self.train != other.train {
+            format!(
+                "another training budget; to train it on, change only steps and set decay_steps = {}",
+                self.train.decay_length()
+            )
+        } else {
+            format!("dataset {}", self.dataset)
+        }
+    }
+}
+
 /// Where a run stands, saved with `last/`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrainState {
@@ -199,36 +220,34 @@ impl RunDir {
         // A start that failed before its first checkpoint trained nothing: its stamp does not
         // hold the folder against a corrected config.
         let trained = root.join("last").exists() || root.join("last.old").exists();
-        if path.exists() && trained {
+        let old = if path.exists() && trained {
             let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-            let old: RunStamp = serde_json::from_str(&text).map_err(|e| RunDirError::Corrupt {
-                path: path.clone(),
-                message: e.to_string(),
-            })?;
-            let extended = old.model == stamp.model && old.dataset == stamp.dataset && stamp.train.extends(&old.train);
-            if extended && old != *stamp {
-                tracing::info!(
-                    "{}: training on from {} to {} steps",
-                    root.display(),
-                    old.train.steps,
-                    stamp.train.steps
-                );
-                write_atomic(&path, &serde_json::to_string_pretty(stamp).expect("stamp serialises"))?;
-            } else if old != *stamp {
-                let what = if old.model != stamp.model {
-                    format!("model {:?} with other settings", old.model.name)
-                } else if old.train != stamp.train {
-                    format!(
-                        "another training budget; to train it on, change only steps and set decay_steps = {}",
-                        old.train.decay_steps.unwrap_or(old.train.steps)
-                    )
-                } else {
-                    format!("dataset {}", old.dataset)
-                };
+            Some(
+                serde_json::from_str::<RunStamp>(&text).map_err(|e| RunDirError::Corrupt {
+                    path: path.clone(),
+                    message: e.to_string(),
+                })?,
+            )
+        } else {
+            None
+        };
+        match &old {
+            Some(old) if old == stamp => {}
+            Some(old) if !old.is_continued_by(stamp) => {
+                let what = old.difference(stamp);
                 return Err(RunDirError::OtherRun { path, what });
             }
-        } else {
-            write_atomic(&path, &serde_json::to_string_pretty(stamp).expect("stamp serialises"))?;
+            _ => {
+                if let Some(old) = &old {
+                    tracing::info!(
+                        "{}: training on from {} to {} steps",
+                        root.display(),
+                        old.train.steps,
+                        stamp.train.steps
+                    );
+                }
+                write_atomic(&path, &serde_json::to_string_pretty(stamp).expect("stamp serialises"))?;
+            }
         }
         let dir = RunDir {
             root: root.to_path_buf(),
