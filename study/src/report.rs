@@ -367,15 +367,20 @@ fn curve_plot(
         }
     }
     if span.0 <= span.1 {
-        for (k, (value, names)) in baselines.into_iter().enumerate() {
-            let which = if metric == "one-step" {
-                "constant velocity / mean acceleration"
-            } else {
-                "stay / ballistic"
-            };
+        let which = if metric == "one-step" {
+            "constant velocity / mean acceleration"
+        } else {
+            "stay / ballistic"
+        };
+        let (drawn, off_axis) = split_off_axis(baselines, lowest_positive(&series));
+        let mut label = format!("better baseline (valid, on each model's frames): {which}");
+        for (value, names) in &off_axis {
+            let _ = write!(label, "; on {}'s frames {value:.1e}, off the axis", names.join(", "));
+        }
+        for (k, (value, names)) in drawn.into_iter().enumerate() {
             series.push(Series {
                 label: if k == 0 {
-                    format!("better baseline (valid, on each model's frames): {which}")
+                    std::mem::take(&mut label)
                 } else {
                     String::new()
                 },
@@ -398,6 +403,28 @@ fn curve_plot(
 
 /// The training curves' baseline: grey (tab10's 8th), never a model's colour below it.
 const BASELINE_COLOUR: usize = 7;
+
+/// Decades below a curve's lowest point past which a baseline is named in the legend instead
+/// of drawn: GNS's log rolls out from frame 0, where the ballistic baseline is exact (~1e-11
+/// m^2), and a log axis stretched down to it left every model's curve in a few pixels.
+const BASELINE_DECADES: f64 = 4.0;
+
+fn lowest_positive(series: &[Series]) -> f64 {
+    series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .filter(|y| *y > 0.0 && y.is_finite())
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// (drawn, named only): baselines within `BASELINE_DECADES` of `lowest` and those below it.
+type Baselines = Vec<(f64, Vec<String>)>;
+fn split_off_axis(baselines: Baselines, lowest: f64) -> (Baselines, Baselines) {
+    let floor = lowest * 10f64.powf(-BASELINE_DECADES);
+    baselines
+        .into_iter()
+        .partition(|(v, _)| !lowest.is_finite() || *v >= floor)
+}
 
 fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## Timing and memory\n\n";
@@ -1114,6 +1141,55 @@ mod tests {
                     .join("curves-obstacles-one-step-time.png")
                     .exists(),
             "the training curves against steps and against training seconds"
+        );
+    }
+
+    #[test]
+    fn a_baseline_decades_below_every_curve_is_named_in_the_legend_not_drawn() {
+        // A run whose log rolls out from frame 0 (GNS's) has a ballistic baseline of ~1e-11,
+        // exact in free fall; drawn, it would stretch the log axis over 10 decades.
+        let tmp = tempfile::tempdir().unwrap();
+        fixture(tmp.path());
+        let tiny: TrainedRun =
+            serde_json::from_str(&std::fs::read_to_string(tmp.path().join("stages").join("train-tiny.json")).unwrap())
+                .unwrap();
+        let far_dir = tmp.path().join("runs").join("far");
+        std::fs::create_dir_all(&far_dir).unwrap();
+        std::fs::copy(tiny.run_dir.join("log.csv"), far_dir.join("log.csv")).unwrap();
+        let mut b: models::baselines::EvalBaselines =
+            serde_json::from_str(&std::fs::read_to_string(tiny.run_dir.join("baselines.json")).unwrap()).unwrap();
+        b.ballistic.valid = 1e-11;
+        std::fs::write(far_dir.join("baselines.json"), serde_json::to_string(&b).unwrap()).unwrap();
+        let far = TrainedRun {
+            model: "far".into(),
+            run_dir: far_dir,
+            ..tiny.clone()
+        };
+        let plot = curve_plot(
+            &[tiny, far],
+            DatasetKind::Obstacles,
+            "rollout",
+            (3, 4),
+            "rollout position MSE",
+            (0, "training step"),
+        );
+        let drawn: Vec<f64> = plot
+            .series
+            .iter()
+            .filter(|s| s.colour == Some(BASELINE_COLOUR))
+            .map(|s| s.points[0].1)
+            .collect();
+        // The tiny run's better rollout baseline (ballistic 0.3) is drawn; far's 1e-11 is not.
+        assert_eq!(drawn, vec![0.3], "baselines drawn");
+        let legend = &plot
+            .series
+            .iter()
+            .find(|s| s.colour == Some(BASELINE_COLOUR))
+            .unwrap()
+            .label;
+        assert!(
+            legend.contains("on far's frames 1.0e-11, off the axis"),
+            "the hidden baseline is named: {legend}"
         );
     }
 
