@@ -330,8 +330,7 @@ fn curve_plot(
 ) -> LinePlot {
     let mut series = Vec::new();
     let mut span = (f64::INFINITY, f64::NEG_INFINITY);
-    // (value, models evaluated on frames with that baseline)
-    let mut baselines: Vec<(f64, Vec<String>)> = Vec::new();
+    let mut baselines: Baselines = Vec::new();
     for (model, run) in runs.iter().filter(|r| r.dataset_kind == kind).enumerate() {
         let rows = curves(run);
         for r in &rows {
@@ -409,6 +408,7 @@ const BASELINE_COLOUR: usize = 7;
 /// m^2), and a log axis stretched down to it left every model's curve in a few pixels.
 const BASELINE_DECADES: f64 = 4.0;
 
+/// The lowest positive finite value of any series (infinite if none).
 fn lowest_positive(series: &[Series]) -> f64 {
     series
         .iter()
@@ -417,8 +417,10 @@ fn lowest_positive(series: &[Series]) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-/// (drawn, named only): baselines within `BASELINE_DECADES` of `lowest` and those below it.
+/// (value, models evaluated on frames with that baseline), one per distinct baseline.
 type Baselines = Vec<(f64, Vec<String>)>;
+
+/// (drawn, named only): baselines within `BASELINE_DECADES` of `lowest` and those below it.
 fn split_off_axis(baselines: Baselines, lowest: f64) -> (Baselines, Baselines) {
     let floor = lowest * 10f64.powf(-BASELINE_DECADES);
     baselines
