@@ -3,9 +3,12 @@
 //! section costs one atomic load, so the stages are marked in the code the timings measure.
 //! On a GPU each section synchronises the device at both ends (its kernels run asynchronously),
 //! which slows the frame: profile in a pass of its own, never during a timing.
+//! A profile times the thread that started it: sections entered on other threads (another
+//! test, a caller's own pool) are not its frame's and are left out.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::{self, ThreadId};
 use std::time::Instant;
 
 use tch::Device;
@@ -18,11 +21,14 @@ pub const FRAME: &str = "frame";
 static ON: AtomicBool = AtomicBool::new(false);
 static STATE: Mutex<State> = Mutex::new(State {
     device: Device::Cpu,
+    owner: None,
     sections: Vec::new(),
 });
 
 struct State {
     device: Device,
+    /// The thread that started the profile: the only one whose sections it records.
+    owner: Option<ThreadId>,
     /// (name, total ms, calls) in the order first seen.
     sections: Vec<(String, f64, usize)>,
 }
@@ -40,6 +46,7 @@ pub struct Section {
 pub fn start(device: Device) {
     let mut s = STATE.lock().expect("profile lock");
     s.device = device;
+    s.owner = Some(thread::current().id());
     s.sections.clear();
     ON.store(true, Ordering::Release);
 }
@@ -48,6 +55,7 @@ pub fn start(device: Device) {
 pub fn stop() -> Vec<Section> {
     ON.store(false, Ordering::Release);
     let mut s = STATE.lock().expect("profile lock");
+    s.owner = None;
     s.sections
         .drain(..)
         .map(|(name, ms, calls)| Section { name, ms, calls })
@@ -64,7 +72,14 @@ pub fn section<T>(name: &str, f: impl FnOnce() -> T) -> T {
     if !is_on() {
         return f();
     }
-    let device = STATE.lock().expect("profile lock").device;
+    let device = {
+        let s = STATE.lock().expect("profile lock");
+        if s.owner != Some(thread::current().id()) {
+            drop(s);
+            return f();
+        }
+        s.device
+    };
     sync(device);
     let start = Instant::now();
     let out = f();
@@ -86,7 +101,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn sections_add_up_by_name_and_cost_nothing_when_off() {
+    fn sections_add_up_by_name_on_the_profiling_thread_only_and_cost_nothing_when_off() {
         let spin = |ms: u64| std::thread::sleep(std::time::Duration::from_millis(ms));
         section("before", || spin(1));
         start(Device::Cpu);
@@ -95,12 +110,15 @@ mod tests {
                 section("inner", || spin(2));
             });
         }
+        std::thread::spawn(move || section("elsewhere", || spin(1)))
+            .join()
+            .expect("other thread");
         let out = stop();
         section("after", || spin(1));
         assert_eq!(
             out.iter().map(|s| (s.name.as_str(), s.calls)).collect::<Vec<_>>(),
             [("inner", 3), ("outer", 3)],
-            "a section entered off is not recorded; calls add up by name"
+            "a section entered off or on another thread is not recorded; calls add up by name"
         );
         assert!(out[0].ms >= 6.0, "three 2 ms sleeps take at least 6 ms: {out:?}");
         assert!(
