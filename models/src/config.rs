@@ -483,6 +483,11 @@ pub struct TrainConfig {
     /// And at these steps.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub snapshot_at: Vec<u64>,
+    /// Stochastic weight averaging: from this step on, the weights evaluated and kept (`best/`,
+    /// snapshots, `last/model`) are the mean of the weights after each step since it
+    /// (`train::average`); absent = the trained weights themselves.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub average_weights_from: Option<u64>,
 }
 
 fn is_zero(n: &u64) -> bool {
@@ -510,6 +515,9 @@ impl TrainConfig {
         }
         for &step in &self.snapshot_at {
             in_range("snapshot_at", step, 1, self.steps)?;
+        }
+        if let Some(from) = self.average_weights_from {
+            in_range("average_weights_from", from, 1, self.steps)?;
         }
         // 0 = the machine's available memory.
         in_range("memory_limit_gib", self.memory_limit_gib, 0.0, 1e6)
@@ -540,10 +548,19 @@ impl TrainConfig {
 
     /// Whether this budget continues a run trained under `earlier`: more (or as many) steps,
     /// every other setting equal, and the same learning rate at every step `earlier` took.
+    /// Weight averaging may be added from a step at or past `earlier`'s end, which changes
+    /// none of the steps it took.
     pub fn extends(&self, earlier: &TrainConfig) -> bool {
+        let averages_only_new_steps =
+            earlier.average_weights_from.is_none() && self.average_weights_from.is_some_and(|f| f >= earlier.steps);
         let same_rest = TrainConfig {
             steps: earlier.steps,
             decay_steps: earlier.decay_steps,
+            average_weights_from: if averages_only_new_steps {
+                None
+            } else {
+                self.average_weights_from
+            },
             ..self.clone()
         } == *earlier;
         self.steps >= earlier.steps && self.decay_length() == earlier.decay_length() && same_rest
@@ -711,6 +728,18 @@ mod tests {
         ];
         for other in refused {
             assert!(!other.extends(&run), "{other:?}");
+        }
+        // Averaging may start where the earlier run ended, not within its steps.
+        let averaged_from = |from: u64| TrainConfig {
+            average_weights_from: Some(from),
+            ..on.clone()
+        };
+        assert!(averaged_from(run.steps).extends(&run));
+        assert!(!averaged_from(run.steps - 1).extends(&run));
+        assert!(averaged_from(run.steps).extends(&averaged_from(run.steps)));
+        for bad in [0, 3 * run.steps + 1] {
+            let e = averaged_from(bad).validate().unwrap_err();
+            assert!(e.contains("average_weights_from"), "{e}");
         }
         let e = TrainConfig {
             decay_steps: Some(4 * run.steps),

@@ -129,6 +129,11 @@ impl LearnedSimulator {
         })
     }
 
+    /// A second model with these weights (training's averaged copy).
+    pub fn duplicate(&self) -> LearnedSimulator {
+        self.with_config(self.config.clone())
+    }
+
     /// These weights under `config`, which must build the same network's variables.
     fn with_config(&self, config: ModelConfig) -> LearnedSimulator {
         let mut other = LearnedSimulator::new(config, self.normaliser, self.device());

@@ -93,8 +93,12 @@ fn small_hgn_run(steps: u64) -> (tempfile::TempDir, std::path::PathBuf, ModelCon
 
 /// The two runs' last weights are equal bit for bit.
 fn assert_same_last_weights(a: &Path, b: &Path) {
-    let a = checkpoint::read_tensors(&a.join("last/model.safetensors")).unwrap();
-    let b = checkpoint::read_tensors(&b.join("last/model.safetensors")).unwrap();
+    assert_same_tensors(&a.join("last/model.safetensors"), &b.join("last/model.safetensors"));
+}
+
+fn assert_same_tensors(a: &Path, b: &Path) {
+    let a = checkpoint::read_tensors(a).unwrap();
+    let b = checkpoint::read_tensors(b).unwrap();
     assert_eq!(a.len(), b.len());
     let differ: Vec<&String> = a.keys().filter(|k| !a[*k].equal(&b[*k])).collect();
     assert!(differ.is_empty(), "{} tensors differ: {differ:?}", differ.len());
@@ -183,6 +187,73 @@ fn a_finished_run_trained_on_ends_with_the_weights_of_one_that_took_all_its_step
     assert_eq!(outcome.state.step, 30);
 
     assert_same_last_weights(&straight, &extended);
+}
+
+#[test]
+fn weight_averaging_resumes_to_the_same_average_and_can_be_added_when_a_run_is_trained_on() {
+    // The average is a function of the steps taken, so a run stopped at step 13 (before its
+    // averaging starts at 20) and at 22 (within it) must end, bit for bit, where one session
+    // ends, in both the average (`last/model`) and the trained weights (`last/trained`); and a
+    // plain 20-step run trained on to 30 with averaging from 20 is that same run.
+    let _rng = torch_rng();
+    let (tmp, data, config, plain) = small_hgn_run(20);
+    let averaging = TrainConfig {
+        steps: 30,
+        decay_steps: Some(20),
+        average_weights_from: Some(20),
+        ..plain.clone()
+    };
+    let straight = tmp.path().join("straight");
+    tch::manual_seed(2);
+    train(config.clone(), averaging.clone(), &data, &straight, &opts()).unwrap();
+    let (model, trained) = ("last/model.safetensors", "last/trained.safetensors");
+    let differ = |a: &str, b: &str| {
+        let (a, b) = (
+            checkpoint::read_tensors(&straight.join(a)).unwrap(),
+            checkpoint::read_tensors(&straight.join(b)).unwrap(),
+        );
+        a.keys().any(|k| !a[k].equal(&b[k]))
+    };
+    assert!(
+        differ(model, trained),
+        "the average of steps 20-30 is not the step-30 weights"
+    );
+
+    let stopped = tmp.path().join("stopped");
+    tch::manual_seed(2);
+    for stop in [13, 9] {
+        let o = TrainOptions {
+            stop_after: Some(stop),
+            ..opts()
+        };
+        assert!(
+            !train(config.clone(), averaging.clone(), &data, &stopped, &o)
+                .unwrap()
+                .finished
+        );
+    }
+    tch::manual_seed(99);
+    assert!(
+        train(config.clone(), averaging.clone(), &data, &stopped, &opts())
+            .unwrap()
+            .finished
+    );
+
+    let extended = tmp.path().join("extended");
+    tch::manual_seed(2);
+    assert!(
+        train(config.clone(), plain, &data, &extended, &opts())
+            .unwrap()
+            .finished
+    );
+    tch::manual_seed(99);
+    assert!(train(config, averaging, &data, &extended, &opts()).unwrap().finished);
+
+    for other in [&stopped, &extended] {
+        for file in [model, trained] {
+            assert_same_tensors(&straight.join(file), &other.join(file));
+        }
+    }
 }
 
 #[test]

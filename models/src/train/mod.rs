@@ -9,6 +9,7 @@
 
 pub mod adam;
 mod args;
+pub mod average;
 pub mod run_dir;
 
 use std::collections::VecDeque;
@@ -33,7 +34,8 @@ use crate::rollout::{BlowUpLimits, rollout};
 use crate::simulator::LearnedSimulator;
 use adam::Adam;
 pub use args::TrainArgs;
-pub use run_dir::{LogRow, RunDir, RunDirError, RunStamp, Snapshot, TrainState, snapshots};
+use average::WeightAverage;
+pub use run_dir::{LogRow, Resumable, RunDir, RunDirError, RunStamp, Snapshot, TrainState, snapshots};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
@@ -143,7 +145,10 @@ struct Session<'a> {
     config: ModelConfig,
     normaliser: Normaliser,
     run: RunDir,
+    /// The trained weights, which Adam updates.
     model: LearnedSimulator,
+    /// Their running mean where the budget averages weights.
+    average: Option<WeightAverage>,
     adam: Adam,
     state: TrainState,
     train_eval: Vec<EvalScene>,
@@ -173,7 +178,8 @@ impl<'a> Session<'a> {
         tch::manual_seed(budget.seed as i64);
         let mut model = LearnedSimulator::new(config.clone(), normaliser, opts.device);
         let mut adam = Adam::new(&model.vs);
-        let state = resume(&run, &mut model, &mut adam)?;
+        let mut average = budget.average_weights_from.map(|from| WeightAverage::new(from, &model));
+        let state = resume(&run, &mut model, average.as_mut(), &mut adam)?;
         run.trim_log(state.step)?;
         run.drop_snapshots_after(state.step)?;
         let train_eval = eval_scenes(dataset_dir, &manifest.train, budget.eval_scenes)?;
@@ -195,12 +201,18 @@ impl<'a> Session<'a> {
             normaliser,
             run,
             model,
+            average,
             adam,
             state,
             train_eval,
             valid_eval,
             baselines,
         })
+    }
+
+    /// The weights that are evaluated and kept: the average where there is one.
+    fn evaluated(&self) -> &LearnedSimulator {
+        self.average.as_ref().map_or(&self.model, |a| &a.averaged)
     }
 
     fn meta(&self, step: u64) -> CheckpointMeta {
@@ -241,6 +253,9 @@ impl<'a> Session<'a> {
                 budget,
                 step,
             )?;
+            if let Some(a) = &mut self.average {
+                a.update(step);
+            }
             self.record(step, loss, t0.elapsed().as_secs_f64())?;
             if trimmer.between_steps() {
                 tracing::debug!("step {step}: returned the cached freed heap to the kernel");
@@ -255,7 +270,6 @@ impl<'a> Session<'a> {
             }
         }
         if interrupted {
-            check_finite(&self.model, self.state.step, 0.0)?;
             self.save_last(self.state.step)?;
         }
         bar.finish_and_clear();
@@ -288,13 +302,12 @@ impl<'a> Session<'a> {
             self.evaluate(step, bar)?;
             self.save_last(step)?;
         } else if step.is_multiple_of(budget.checkpoint_every) || last_step {
-            check_finite(&self.model, step, 0.0)?;
             self.save_last(step)?;
         }
         if budget.snapshot_due(step) {
             let name = run_dir::snapshot_name(step);
             self.run
-                .save(&name, &self.model.vs, &self.meta(step), None, Some(&self.state))?;
+                .save(&name, &self.evaluated().vs, &self.meta(step), Some(&self.state), None)?;
         }
         Ok(())
     }
@@ -302,12 +315,12 @@ impl<'a> Session<'a> {
     /// Evaluates on the fixed scenes, logs it, and keeps `best/` when validation improved.
     fn evaluate(&mut self, step: u64, bar: &ProgressBar) -> Result<(), TrainError> {
         let e = evaluate(
-            &self.model,
+            self.evaluated(),
             &self.train_eval,
             &self.valid_eval,
             EvalPlan::of(self.budget),
         );
-        check_finite(&self.model, step, e.one_step_valid)?;
+        check_finite(self.evaluated(), step, e.one_step_valid)?;
         let line = log_evaluation(&self.run, &e, &self.state, self.budget, &self.baselines)?;
         if bar.is_hidden() {
             eprintln!("{line}");
@@ -318,19 +331,28 @@ impl<'a> Session<'a> {
         if self.state.best_valid.is_none_or(|b| e.one_step_valid < b) {
             self.state.best_valid = Some(e.one_step_valid);
             self.state.best_step = Some(step);
-            self.run.save("best", &self.model.vs, &self.meta(step), None, None)?;
+            self.run
+                .save("best", &self.evaluated().vs, &self.meta(step), None, None)?;
         }
         Ok(())
     }
 
+    /// `last/`: the evaluated weights as its model, and what resuming needs: the optimiser,
+    /// the state, and the trained weights where they differ (averaging).
     fn save_last(&self, step: u64) -> Result<(), TrainError> {
+        check_finite(&self.model, step, 0.0)?;
+        check_finite(self.evaluated(), step, 0.0)?;
         let optimiser = self.adam.state();
+        let resume = Resumable {
+            optimiser: &optimiser,
+            trained: self.average.is_some().then_some(&self.model.vs),
+        };
         self.run.save(
             "last",
-            &self.model.vs,
+            &self.evaluated().vs,
             &self.meta(step),
-            Some(&optimiser),
             Some(&self.state),
+            Some(resume),
         )?;
         Ok(())
     }
@@ -429,13 +451,29 @@ fn check_dataset(manifest: &Manifest, config: &ModelConfig, dataset_dir: &Path) 
 }
 
 /// The state of the run's `last/` checkpoint with its weights and optimiser loaded, or a fresh
-/// state where the run has none.
-fn resume(run: &RunDir, model: &mut LearnedSimulator, adam: &mut Adam) -> Result<TrainState, TrainError> {
+/// state where the run has none. The trained weights are `last/trained` where the run averages
+/// (`last/model` is the average then) and `last/model` where it does not, or did not before
+/// this session added averaging (`TrainConfig::extends`).
+fn resume(
+    run: &RunDir,
+    model: &mut LearnedSimulator,
+    average: Option<&mut WeightAverage>,
+    adam: &mut Adam,
+) -> Result<TrainState, TrainError> {
     let Some(saved) = run.last_state()? else {
         return Ok(TrainState::default());
     };
     let last = run.checkpoint("last");
-    checkpoint::load_weights(&mut model.vs, &last.join("model"))?;
+    let trained = last.join(run_dir::TRAINED);
+    let trained_stem = if checkpoint::weights_path(&trained).exists() {
+        trained
+    } else {
+        last.join("model")
+    };
+    checkpoint::load_weights(&mut model.vs, &trained_stem)?;
+    if let Some(a) = average {
+        checkpoint::load_weights(&mut a.averaged.vs, &last.join("model"))?;
+    }
     let optimiser = checkpoint::read_tensors(&last.join("optimizer.safetensors"))?;
     adam.restore(&optimiser).map_err(|message| TrainError::Resume {
         path: last.clone(),

@@ -3,7 +3,8 @@
 //! ```text
 //! run.json     the model config, training budget and dataset this run was started with
 //! log.csv      one row per evaluation
-//! last/        the latest checkpoint: model.safetensors, model.json, optimizer.safetensors, state.json
+//! last/        the latest checkpoint: model.safetensors, model.json, optimizer.safetensors, state.json,
+//!              and trained.safetensors where the run averages weights (model is the average then)
 //! best/        the checkpoint with the best validation one-step MSE: model.safetensors, model.json
 //! snapshots/   step-NNNNNNN/ for each step the budget keeps (`snapshot_every`, `snapshot_at`):
 //!              model.safetensors, model.json, state.json
@@ -107,6 +108,16 @@ impl RunStamp {
             format!("dataset {}", self.dataset)
         }
     }
+}
+
+/// The stem in `last/` of the trained weights where `model` holds their average.
+pub const TRAINED: &str = "trained";
+
+/// What `last/` holds beside the model so that a run resumes where it stopped.
+pub struct Resumable<'a> {
+    pub optimiser: &'a [(String, tch::Tensor)],
+    /// The weights Adam updates, where the model saved is their average.
+    pub trained: Option<&'a tch::nn::VarStore>,
 }
 
 /// Where a run stands, saved with `last/`.
@@ -276,14 +287,15 @@ impl RunDir {
         TrainState::read(&self.root)
     }
 
-    /// Writes a checkpoint folder `name` holding the model and, for `last`, the optimiser and state.
+    /// Writes a checkpoint folder `name` holding the model, the state where given, and for
+    /// `last` what resuming needs.
     pub fn save(
         &self,
         name: &str,
         vs: &tch::nn::VarStore,
         meta: &CheckpointMeta,
-        optimiser: Option<&[(String, tch::Tensor)]>,
         state: Option<&TrainState>,
+        resume: Option<Resumable>,
     ) -> Result<(), RunDirError> {
         let (cur, tmp, old) = (
             self.root.join(name),
@@ -295,8 +307,11 @@ impl RunDir {
         }
         std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
         checkpoint::save(vs, meta, &tmp.join("model"))?;
-        if let Some(o) = optimiser {
-            checkpoint::write_tensors(o, &tmp.join("optimizer.safetensors"))?;
+        if let Some(r) = resume {
+            checkpoint::write_tensors(r.optimiser, &tmp.join("optimizer.safetensors"))?;
+            if let Some(trained) = r.trained {
+                checkpoint::save(trained, meta, &tmp.join(TRAINED))?;
+            }
         }
         if let Some(s) = state {
             write_atomic(

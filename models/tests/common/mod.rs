@@ -54,5 +54,6 @@ pub fn budget(steps: u64) -> TrainConfig {
         sampling: Default::default(),
         snapshot_every: 0,
         snapshot_at: Vec::new(),
+        average_weights_from: None,
     }
 }
