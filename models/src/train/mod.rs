@@ -328,7 +328,7 @@ impl<'a> Session<'a> {
             bar.println(line);
         }
         (self.state.loss_sum, self.state.loss_count) = (0.0, 0);
-        if self.state.best_valid.is_none_or(|b| e.one_step_valid < b) {
+        if keeps_as_best(&self.state, step, e.one_step_valid, self.budget.average_weights_from) {
             self.state.best_valid = Some(e.one_step_valid);
             self.state.best_step = Some(step);
             self.run
@@ -356,6 +356,16 @@ impl<'a> Session<'a> {
         )?;
         Ok(())
     }
+}
+
+/// Whether the evaluation at `step` becomes `best/`: a lower validation error, or, where the
+/// run averages weights from `average_from`, the first averaged evaluation, whatever an earlier
+/// one scored. The average is what such a run is for, and on 2 scenes the trained weights'
+/// error swings (0.29-1.37 on the medium study's HGN between evaluations, its average's
+/// 0.50-0.52), so a lucky earlier evaluation would otherwise stay `best/`.
+fn keeps_as_best(state: &TrainState, step: u64, one_step_valid: f64, average_from: Option<u64>) -> bool {
+    let first_average = average_from.is_some_and(|from| step >= from && state.best_step.is_none_or(|b| b < from));
+    first_average || state.best_valid.is_none_or(|b| one_step_valid < b)
 }
 
 /// The first `n` scenes of a split, read whole: the fixed scenes every evaluation uses.
@@ -1019,6 +1029,25 @@ fn check_memory(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn with_averaging_best_is_the_lowest_averaged_evaluation_even_when_an_earlier_one_scored_lower() {
+        let best_at = |step: u64, valid: f64| TrainState {
+            best_step: Some(step),
+            best_valid: Some(valid),
+            ..Default::default()
+        };
+        // Plain runs keep the lowest.
+        assert!(keeps_as_best(&TrainState::default(), 10, 5.0, None));
+        assert!(keeps_as_best(&best_at(10, 0.3), 20, 0.2, None));
+        assert!(!keeps_as_best(&best_at(10, 0.3), 20, 0.5, None));
+        // Averaging from 20: before it, as a plain run; the first averaged one replaces a lower
+        // earlier score; after that, the lowest averaged one.
+        assert!(!keeps_as_best(&best_at(10, 0.3), 15, 0.5, Some(20)));
+        assert!(keeps_as_best(&best_at(10, 0.3), 20, 0.5, Some(20)));
+        assert!(!keeps_as_best(&best_at(20, 0.5), 30, 0.6, Some(20)));
+        assert!(keeps_as_best(&best_at(20, 0.5), 30, 0.4, Some(20)));
+    }
 
     #[test]
     fn impact_sampling_draws_large_error_frames_more_often_and_its_weights_keep_the_mean_unbiased() {
