@@ -8,6 +8,7 @@ use dataset::{Manifest, Scene};
 use models::checkpoint::{self, CheckpointError};
 use models::metrics::EvalScene;
 use models::rollout::{BlowUpLimits, rollout};
+use models::train::average::WeightAverage;
 use models::train::{EvalPlan, TrainError, TrainOptions, evaluate, train};
 use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, TrainConfig, Walls};
 use tch::Device;
@@ -187,6 +188,49 @@ fn a_finished_run_trained_on_ends_with_the_weights_of_one_that_took_all_its_step
     assert_eq!(outcome.state.step, 30);
 
     assert_same_last_weights(&straight, &extended);
+}
+
+/// The criterion is the definition: after steps 1..=5 with averaging from step 3, the average
+/// is the arithmetic mean of the weights after steps 3, 4 and 5, and before step 3 it is the
+/// trained weights themselves.
+#[test]
+fn the_average_is_the_mean_of_the_weights_after_each_step_from_the_first_averaged_one() {
+    let weights = |m: &LearnedSimulator| -> Vec<Vec<f32>> {
+        let mut v: Vec<(String, tch::Tensor)> = m.vs.variables().into_iter().collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v.iter()
+            .map(|(_, t)| Vec::<f32>::try_from(t.flatten(0, -1).to_kind(tch::Kind::Float)).unwrap())
+            .collect()
+    };
+    let trained = LearnedSimulator::new(
+        common::small_model(Architecture::Hgn),
+        Normaliser::identity(),
+        Device::Cpu,
+    );
+    let mut avg = WeightAverage::new(3, &trained);
+    let mut after = Vec::new();
+    for step in 1..=5u64 {
+        // A stand-in for an update: every weight moves by a step-dependent amount.
+        tch::no_grad(|| {
+            for (_, mut t) in trained.vs.variables() {
+                let _ = t.g_add_scalar_(step as f64 * 0.5);
+            }
+        });
+        avg.update(step);
+        after.push(weights(&trained));
+        if step < 3 {
+            assert_eq!(weights(&avg.averaged), weights(&trained), "before averaging, a copy");
+        }
+    }
+    for (k, var) in weights(&avg.averaged).iter().enumerate() {
+        for (i, &got) in var.iter().enumerate() {
+            let want = (after[2][k][i] + after[3][k][i] + after[4][k][i]) / 3.0;
+            assert!(
+                (got - want).abs() <= 1e-5 * want.abs().max(1.0),
+                "{got} against the mean {want}"
+            );
+        }
+    }
 }
 
 #[test]
