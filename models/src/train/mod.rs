@@ -359,12 +359,14 @@ impl<'a> Session<'a> {
 }
 
 /// Whether the evaluation at `step` becomes `best/`: a lower validation error, or, where the
-/// run averages weights from `average_from`, the first averaged evaluation, whatever an earlier
-/// one scored. The average is what such a run is for, and on 2 scenes the trained weights'
-/// error swings (0.29-1.37 on the medium study's HGN between evaluations, its average's
-/// 0.50-0.52), so a lucky earlier evaluation would otherwise stay `best/`.
+/// run averages weights from `average_from`, the first evaluation of an average of more than
+/// one step (after `average_from`; at it the average is the trained weights), whatever an
+/// earlier one scored. The average is what such a run is for, and on 2 scenes the trained
+/// weights' error swings (0.29-1.37 on the medium study's HGN between evaluations, its
+/// average's 0.50-0.52), so a lucky earlier evaluation would otherwise stay `best/`: the medium
+/// HGN's at step 5000, where its averaging starts.
 fn keeps_as_best(state: &TrainState, step: u64, one_step_valid: f64, average_from: Option<u64>) -> bool {
-    let first_average = average_from.is_some_and(|from| step >= from && state.best_step.is_none_or(|b| b < from));
+    let first_average = average_from.is_some_and(|from| step > from && state.best_step.is_none_or(|b| b <= from));
     first_average || state.best_valid.is_none_or(|b| one_step_valid < b)
 }
 
@@ -1041,12 +1043,14 @@ mod tests {
         assert!(keeps_as_best(&TrainState::default(), 10, 5.0, None));
         assert!(keeps_as_best(&best_at(10, 0.3), 20, 0.2, None));
         assert!(!keeps_as_best(&best_at(10, 0.3), 20, 0.5, None));
-        // Averaging from 20: before it, as a plain run; the first averaged one replaces a lower
-        // earlier score; after that, the lowest averaged one.
+        // Averaging from 20: up to it (where the average is one step's weights), as a plain
+        // run; the first average of more steps replaces a lower earlier score, the step-20
+        // one's too; after that, the lowest averaged one.
         assert!(!keeps_as_best(&best_at(10, 0.3), 15, 0.5, Some(20)));
-        assert!(keeps_as_best(&best_at(10, 0.3), 20, 0.5, Some(20)));
-        assert!(!keeps_as_best(&best_at(20, 0.5), 30, 0.6, Some(20)));
-        assert!(keeps_as_best(&best_at(20, 0.5), 30, 0.4, Some(20)));
+        assert!(!keeps_as_best(&best_at(10, 0.3), 20, 0.5, Some(20)));
+        assert!(keeps_as_best(&best_at(20, 0.3), 30, 0.5, Some(20)));
+        assert!(!keeps_as_best(&best_at(30, 0.5), 40, 0.6, Some(20)));
+        assert!(keeps_as_best(&best_at(30, 0.5), 40, 0.4, Some(20)));
     }
 
     #[test]
