@@ -4,7 +4,7 @@
 //! run.json     the model config, training budget and dataset this run was started with
 //! log.csv      one row per evaluation
 //! last/        the latest checkpoint: model.safetensors, model.json, optimizer.safetensors, state.json,
-//!              and trained.safetensors where the run averages weights (model is the average then)
+//!              and trained.safetensors + .json where the run averages weights (model is the average then)
 //! best/        the checkpoint with the best validation one-step MSE: model.safetensors, model.json
 //! snapshots/   step-NNNNNNN/ for each step the budget keeps (`snapshot_every`, `snapshot_at`):
 //!              model.safetensors, model.json, state.json
