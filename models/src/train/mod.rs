@@ -341,7 +341,9 @@ impl<'a> Session<'a> {
     /// the state, and the trained weights where they differ (averaging).
     fn save_last(&self, step: u64) -> Result<(), TrainError> {
         check_finite(&self.model, step, 0.0)?;
-        check_finite(self.evaluated(), step, 0.0)?;
+        if let Some(a) = &self.average {
+            check_finite(&a.averaged, step, 0.0)?;
+        }
         let optimiser = self.adam.state();
         let resume = Resumable {
             optimiser: &optimiser,
