@@ -488,10 +488,18 @@ pub struct TrainConfig {
     /// (`train::average`); absent = the trained weights themselves.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub average_weights_from: Option<u64>,
+    /// The pushforward trick (Brandstetter, Worrall & Welling 2022): each frame's input history
+    /// ends in the model's own rollout of u steps from the true frames before it, u drawn
+    /// uniformly from 0..=N, with no gradient through those steps; the target is the step back
+    /// to the true next velocity (the target convention of the input noise). A rollout drifts
+    /// where the model meets inputs its own errors made; the true frames never show it them.
+    /// 0 = the true history (the paper's).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub pushforward_steps: usize,
 }
 
-fn is_zero(n: &u64) -> bool {
-    *n == 0
+fn is_zero<T: Default + PartialEq>(n: &T) -> bool {
+    *n == T::default()
 }
 
 impl TrainConfig {
@@ -508,6 +516,9 @@ impl TrainConfig {
         in_range("eval_scenes", self.eval_scenes, 1, 10_000)?;
         in_range("eval_frame_stride", self.eval_frame_stride, 1, 100_000)?;
         in_range("frames_per_step", self.frames_per_step, 1, 1024)?;
+        // Each pushforward step is a forward pass more: past a few the steps cost more than
+        // the frames they unroll from a scene's start.
+        in_range("pushforward_steps", self.pushforward_steps, 0, 64)?;
         in_range("clip_grad_norm", self.clip_grad_norm, 0.0, 1e12)?;
         in_range("warmup_steps", self.warmup_steps, 0, self.steps)?;
         if let Some(d) = self.decay_steps {
@@ -804,6 +815,13 @@ mod tests {
                     ..train.clone()
                 },
                 "memory_limit_gib",
+            ),
+            (
+                TrainConfig {
+                    pushforward_steps: 1000,
+                    ..train.clone()
+                },
+                "pushforward_steps",
             ),
         ] {
             let e = edit.validate().unwrap_err();

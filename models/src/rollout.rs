@@ -12,6 +12,7 @@ use dataset::{DatasetError, Scene, SceneHeader};
 
 use crate::config::Walls;
 use crate::features::{History, SceneStatics};
+use crate::ghost::GhostSelector;
 use crate::simulator::LearnedSimulator;
 
 /// When a rollout counts as blown up.
@@ -88,6 +89,16 @@ impl Rollout {
     }
 }
 
+/// One frame of Algorithm 1, no gradients: predict the accelerations, integrate, and with
+/// `walls = "project"` move the escaped particles back onto the domain's box.
+pub fn step(model: &LearnedSimulator, statics: &SceneStatics, history: &mut History, ghosts: Option<&GhostSelector>) {
+    let a = model.accelerations(statics, history, ghosts);
+    history.advance(&a);
+    if model.config.walls == Walls::Project {
+        history.project_into_box(statics.domain_min, statics.domain_max);
+    }
+}
+
 /// Rolls out to `frames` frames in all, starting from `initial` (m + 1 frames, oldest first).
 pub fn rollout(
     model: &LearnedSimulator,
@@ -111,11 +122,7 @@ pub fn rollout(
     let mut good = m + 1;
     for frame in m + 1..frames {
         let start = Instant::now();
-        let a = model.accelerations(statics, &history, ghosts.as_ref());
-        history.advance(&a);
-        if model.config.walls == Walls::Project {
-            history.project_into_box(statics.domain_min, statics.domain_max);
-        }
+        step(model, statics, &mut history, ghosts.as_ref());
         step_seconds.push(start.elapsed().as_secs_f64());
         if let Some(b) = check(&history, statics, frame, extent, limits) {
             blow_up = Some(b);

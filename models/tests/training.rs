@@ -9,8 +9,9 @@ use models::checkpoint::{self, CheckpointError};
 use models::metrics::EvalScene;
 use models::rollout::{BlowUpLimits, rollout};
 use models::train::average::WeightAverage;
-use models::train::{EvalPlan, TrainError, TrainOptions, evaluate, train};
+use models::train::{EvalPlan, Example, TrainError, TrainOptions, Unroll, evaluate, train};
 use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, TrainConfig, Walls};
+use rand::SeedableRng;
 use tch::Device;
 
 /// libtorch's random generator is global and tests run on parallel threads: tests that create
@@ -107,9 +108,21 @@ fn assert_same_tensors(a: &Path, b: &Path) {
 
 #[test]
 fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stopped() {
+    let plain = resumes_to_the_same_weights(0);
+    let pushed = resumes_to_the_same_weights(2);
+    assert!(
+        plain.iter().any(|(k, w)| !w.equal(&pushed[k])),
+        "pushforward changed none of the weights: the second run did not test it"
+    );
+}
+
+/// The last weights of a run of 30 steps that resumed after 13. The pushforward's steps come
+/// from the weights of their step: a resumed run takes the same ones.
+fn resumes_to_the_same_weights(pushforward_steps: usize) -> std::collections::BTreeMap<String, tch::Tensor> {
     let _rng = torch_rng();
     let (tmp, data, config, mut budget) = small_hgn_run(30);
     budget.checkpoint_every = 7;
+    budget.pushforward_steps = pushforward_steps;
 
     let straight = tmp.path().join("straight");
     tch::manual_seed(2);
@@ -145,6 +158,7 @@ fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stoppe
     };
     assert_eq!(cols(&straight), cols(&resumed));
     assert_eq!(cols(&straight).len(), 4, "header + steps 10, 20, 30");
+    checkpoint::read_tensors(&straight.join("last/model.safetensors")).unwrap()
 }
 
 #[test]
@@ -593,6 +607,73 @@ fn the_training_loss_of_a_frame_without_noise_or_jitter_is_its_evaluation_error(
             "noise and jitter reach the loss: {g:?}"
         );
     }
+}
+
+#[test]
+fn a_pushed_forward_example_starts_from_the_models_own_rollout_and_its_target_returns_to_the_true_velocity() {
+    // The pushforward trick trains on the inputs a rollout makes: the history must be the
+    // model's u-step rollout from the true frames (what `rollout` computes, bit for bit), and
+    // the target the acceleration that brings the next velocity back to the truth's,
+    // v_rolled + a = x[t+1] - x[t], so the model learns to undo its drift.
+    let _rng = torch_rng();
+    let scene = common::damped_fall_scene(2, 90, 16, "train");
+    let stats = {
+        let (v, a) = dataset::stats::scene_stats(&scene);
+        dataset::NormalisationStats {
+            velocity: v.finish(),
+            acceleration: a.finish(),
+        }
+    };
+    tch::manual_seed(6);
+    let model = LearnedSimulator::new(
+        common::small_model(Architecture::Hgn),
+        Normaliser::from_stats(&stats),
+        Device::Cpu,
+    );
+    let statics = SceneStatics::of(&scene);
+    let (m, n, u, t) = (model.config.history, scene.header.particles, 3, 12);
+    let block: Vec<f32> = (t - m - u..=t + 1).flat_map(|f| scene.frame(f).to_vec()).collect();
+    let unroll = |steps| Unroll {
+        model: &model,
+        statics: &statics,
+        ghosts: None,
+        steps,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let ex = Example::pushed_forward(&block, n, m, unroll(u), 0.0, None, &mut rng);
+
+    let init: Vec<&[f32]> = (t - m - u..=t - u).map(|f| scene.frame(f)).collect();
+    let rolled = rollout(&model, &statics, &init, m + 1 + u, BlowUpLimits::default());
+    let flat: Vec<f32> = ex.history.positions.iter().flatten().copied().collect();
+    assert_eq!(flat, rolled.frame(m + u), "the history is the rollout's frame t");
+    let x = |f: usize, i: usize| -> [f32; 3] {
+        let p = scene.frame(f);
+        [p[3 * i], p[3 * i + 1], p[3 * i + 2]]
+    };
+    let mut drift = 0.0f32;
+    for i in 0..n {
+        let (v, a) = (ex.history.velocity(i), ex.target[i]);
+        let (next, now) = (x(t + 1, i), x(t, i));
+        for k in 0..3 {
+            let truth = next[k] - now[k];
+            assert!(
+                (v[k] + a[k] - truth).abs() <= 1e-6,
+                "particle {i}: rolled velocity {} + target {} is not the true {truth}",
+                v[k],
+                a[k]
+            );
+            drift = drift.max((v[k] - (now[k] - x(t - 1, i)[k])).abs());
+        }
+    }
+    assert!(
+        drift > 1e-5,
+        "the untrained model's rollout drifted ({drift:e}): the check above had teeth"
+    );
+
+    // No steps: the true history and target, as a plain draw makes them.
+    let plain = Example::draw(&block[3 * n * u..], n, m, 0.0, None, &mut rng);
+    let none = Example::pushed_forward(&block[3 * n * u..], n, m, unroll(0), 0.0, None, &mut rng);
+    assert_eq!((&none.history, &none.target), (&plain.history, &plain.target));
 }
 
 #[test]

@@ -30,7 +30,7 @@ use crate::features::{History, Normaliser, SceneStatics};
 use crate::ghost::GhostSelector;
 use crate::memory::{self, MemoryEstimate};
 use crate::metrics::{EvalScene, one_step_mse, rollout_mse, true_accelerations};
-use crate::rollout::{BlowUpLimits, rollout};
+use crate::rollout::{self, BlowUpLimits, rollout};
 use crate::simulator::LearnedSimulator;
 use adam::Adam;
 pub use args::TrainArgs;
@@ -598,13 +598,31 @@ fn train_step(
                 (index, rng.random_range(m..frames - 1), 1.0)
             }
         };
+        // Pushforward: the history starts u frames earlier and the model rolls it on to t. No
+        // draw without it, so the random streams of runs without it are unchanged.
+        let u = match budget.pushforward_steps {
+            0 => 0,
+            most => rng.random_range(0..=most).min(t - m),
+        };
         let entry = readers.get(index, model)?;
         let n = entry.reader.scene.header.particles;
-        let block = entry.reader.frames(t - m, m + 2)?;
+        let block = entry.reader.frames(t - m - u, m + u + 2)?;
         if n == 0 {
             continue;
         }
-        let ex = Example::draw(&block, n, m, budget.noise_std, jitter_radius(c), &mut rng);
+        let (noise, jitter) = (budget.noise_std, jitter_radius(c));
+        let ex = match u {
+            0 => Example::draw(&block, n, m, noise, jitter, &mut rng),
+            _ => {
+                let unroll = Unroll {
+                    model,
+                    statics: &entry.statics,
+                    ghosts: entry.ghosts.as_ref(),
+                    steps: u,
+                };
+                Example::pushed_forward(&block, n, m, unroll, noise, jitter, &mut rng)
+            }
+        };
         // The weighted loss is an unbiased estimate of the uniform mean: reported as such.
         total += weight
             * accumulate(
@@ -752,11 +770,61 @@ pub struct Example {
     pub origin: [f64; 3],
 }
 
+/// The model's own steps a pushed-forward example's history ends in (`pushforward_steps`).
+pub struct Unroll<'a> {
+    pub model: &'a LearnedSimulator,
+    pub statics: &'a SceneStatics,
+    pub ghosts: Option<&'a GhostSelector>,
+    pub steps: usize,
+}
+
 impl Example {
+    /// From m + 2 true frames: the history of the first m + 1, the accelerations of the last.
     pub fn draw(block: &[f32], n: usize, m: usize, noise_std: f32, jitter: Option<f64>, rng: &mut impl Rng) -> Example {
         let views: Vec<&[f32]> = block.chunks_exact(3 * n).collect();
+        let history = History::from_frames(&views[..=m]);
+        Example::perturbed(history, true_accelerations(block, n, m), noise_std, jitter, rng)
+    }
+
+    /// The pushforward trick, from m + 2 + u true frames: the history of the first m + 1 rolled
+    /// on u steps by the model (no gradients), then perturbed as `draw` perturbs a true one. The
+    /// target is the true acceleration at the frame the history reaches less the history's
+    /// velocity error there, so the predicted next velocity is the true one: the model learns
+    /// to undo its own drift as it learns to undo the input noise.
+    pub fn pushed_forward(
+        block: &[f32],
+        n: usize,
+        m: usize,
+        unroll: Unroll,
+        noise_std: f32,
+        jitter: Option<f64>,
+        rng: &mut impl Rng,
+    ) -> Example {
+        let u = unroll.steps;
+        let views: Vec<&[f32]> = block.chunks_exact(3 * n).collect();
         let mut history = History::from_frames(&views[..=m]);
-        let mut target = true_accelerations(block, n, m);
+        for _ in 0..u {
+            rollout::step(unroll.model, unroll.statics, &mut history, unroll.ghosts);
+        }
+        let truth = History::from_frames(&views[u..=u + m]);
+        let mut target = true_accelerations(&block[3 * n * u..], n, m);
+        for (i, a) in target.iter_mut().enumerate() {
+            let (v, w) = (history.velocity(i), truth.velocity(i));
+            for k in 0..3 {
+                a[k] -= v[k] - w[k];
+            }
+        }
+        Example::perturbed(history, target, noise_std, jitter, rng)
+    }
+
+    /// The input noise on `history` (its target adjusted) and HGN's jittered grid origin.
+    fn perturbed(
+        mut history: History,
+        mut target: Vec<[f32; 3]>,
+        noise_std: f32,
+        jitter: Option<f64>,
+        rng: &mut impl Rng,
+    ) -> Example {
         if noise_std > 0.0 {
             let noise = history.add_random_walk_noise(noise_std, rng);
             for (a, e) in target.iter_mut().zip(noise) {

@@ -55,5 +55,6 @@ pub fn budget(steps: u64) -> TrainConfig {
         snapshot_every: 0,
         snapshot_at: Vec::new(),
         average_weights_from: None,
+        pushforward_steps: 0,
     }
 }
