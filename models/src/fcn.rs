@@ -63,22 +63,46 @@ impl Fcn {
 
     /// The FCN of the concatenation of `parts` (widths summing to the input width).
     pub fn forward_parts(&self, parts: &[Part]) -> Tensor {
+        let cpu_bf16 = parts
+            .first()
+            .is_some_and(|p| is_cpu_bf16(self.kind, p.rows.device()));
+        self.forward_padded(parts, cpu_bf16)
+    }
+
+    fn forward_padded(&self, parts: &[Part], cpu_bf16: bool) -> Tensor {
         let [input, hidden, _] = self.dims;
         let k = self.kind;
+        let out_rows = parts
+            .first()
+            .map(|p| p.gather.map_or(p.rows.size()[0], |i| i.size()[0]))
+            .expect("at least one part");
+        // Every product below runs on `m` rows; the rows past `out_rows` are padding (zero
+        // rows, or copies of row 0 where gathered), dropped at the end. Rows are independent
+        // through every layer, the layer norm included, so they never mix with the real ones.
+        let m = if cpu_bf16 { bucket(out_rows) } else { out_rows };
         // The bias joins the product of the first part that is not gathered (one fused
         // multiply-add instead of a pass of its own over the rows).
         let mut bias = self.hidden.bs.as_ref().map(|b| b.to_kind(k));
         let mut offset = 0;
         let mut sum: Option<Tensor> = None;
         for part in parts {
-            let width = part.rows.size()[1];
+            let size = part.rows.size();
+            let (n, width) = (size[0], size[1]);
             let w = self.hidden.ws.narrow(1, offset, width).to_kind(k);
-            count(part.rows.size()[0], width, hidden);
             let x = part.rows.to_kind(k);
             // Gathered after the product: the index copies rows of the narrower table.
             let y = match part.gather {
-                Some(index) => x.matmul(&w.tr()).index_select(0, index),
-                None => x.linear(&w, bias.take().as_ref()),
+                Some(index) => {
+                    assert_eq!(index.size()[0], out_rows, "every part gives the FCN's rows");
+                    count(n, width, hidden);
+                    let table = if cpu_bf16 { pad_rows(&x, bucket(n)) } else { x };
+                    table.matmul(&w.tr()).index_select(0, &pad_index(index, m))
+                }
+                None => {
+                    assert_eq!(n, out_rows, "every part gives the FCN's rows");
+                    count(n, width, hidden);
+                    pad_rows(&x, m).linear(&w, bias.take().as_ref())
+                }
             };
             sum = Some(match sum {
                 None => y,
@@ -94,31 +118,81 @@ impl Fcn {
         if let Some(b) = bias {
             h += b;
         }
-        self.finish(h)
+        self.finish(h, out_rows, cpu_bf16)
     }
 
-    fn finish(&self, mut hidden: Tensor) -> Tensor {
+    /// The output layer and norm on `hidden`'s rows, of which the first `rows` are kept.
+    /// `f32_norm`: normalise after the cast back to the weights' kind instead of before it.
+    fn finish(&self, mut hidden: Tensor, rows: i64, f32_norm: bool) -> Tensor {
         let [_, h, o] = self.dims;
-        count(hidden.size()[0], h, o);
+        count(rows, h, o);
         let k = self.kind;
         let cast = |t: &Option<Tensor>| t.as_ref().map(|t| t.to_kind(k));
         // In place: autograd keeps one hidden-sized tensor per FCN instead of two.
-        let y = hidden
+        let mut y = hidden
             .leaky_relu_()
             .linear(&self.output.ws.to_kind(k), cast(&self.output.bs).as_ref());
+        if y.size()[0] != rows {
+            y = y.narrow(0, 0, rows);
+        }
+        let back = self.output.ws.kind(); // f32, or f64 in the gradient tests, for the sums between
+        if f32_norm {
+            y = y.to_kind(back);
+        }
+        let norm_kind = y.kind();
         let y = match &self.norm {
             // eps and cuDNN as `nn::layer_norm` made them (its defaults).
             Some(n) => y.layer_norm(
                 &n.normalized_shape,
-                cast(&n.ws).as_ref(),
-                cast(&n.bs).as_ref(),
+                n.ws.as_ref().map(|t| t.to_kind(norm_kind)).as_ref(),
+                n.bs.as_ref().map(|t| t.to_kind(norm_kind)).as_ref(),
                 1e-5,
                 true,
             ),
             None => y,
         };
-        // Back to the weights' kind (f32, or f64 in the gradient tests) for the sums between.
-        y.to_kind(self.output.ws.kind())
+        y.to_kind(back)
+    }
+}
+
+/// Whether a network in `kind` on `device` runs its products on row counts rounded up by
+/// `bucket` and its layer norms in f32. oneDNN, which runs bf16 products on this CPU (AMX),
+/// compiles a kernel for each new matrix shape, and a frame's row counts (cells, edges per
+/// level) change from frame to frame: measured in one process on one thread, a
+/// [20000-28000 x 128] x [128 x 128] bf16 product took 2.6 ms a call when every call had a new
+/// row count against 1.0 ms at a fixed one (f32, through MKL: 7.2 and 6.6). Under `perf` a bf16
+/// training step spent ~10% of its samples in the products and most of the rest in bf16 layer
+/// norms and their backward, conversions and those kernel preparations; normalising after the
+/// cast to f32 that the output needs anyway runs the norms in f32 (as accurate as f32's).
+/// Neither cost is CUDA's.
+fn is_cpu_bf16(kind: Kind, device: tch::Device) -> bool {
+    device == tch::Device::Cpu && kind == Kind::BFloat16
+}
+
+/// `rows` rounded up to one of 8 sizes per octave (multiples of 2^(e-3) in [2^e, 2^(e+1))):
+/// at most 12.5% more rows, and a few distinct shapes over a rollout.
+fn bucket(rows: i64) -> i64 {
+    if rows <= 8 {
+        return rows;
+    }
+    let n = rows as u64;
+    let step = 1u64 << (63 - n.leading_zeros() - 3);
+    (n.div_ceil(step) * step) as i64
+}
+
+/// `x` with zero rows appended up to `rows` (itself when it has them).
+fn pad_rows(x: &Tensor, rows: i64) -> Tensor {
+    let n = x.size()[0];
+    if n == rows { x.shallow_clone() } else { x.constant_pad_nd([0, 0, 0, rows - n]) }
+}
+
+/// `index` with zeros appended up to `rows`: the padding rows gather row 0.
+fn pad_index(index: &Tensor, rows: i64) -> Tensor {
+    let n = index.size()[0];
+    if n == rows {
+        index.shallow_clone()
+    } else {
+        Tensor::cat(&[index.shallow_clone(), Tensor::zeros([rows - n], (Kind::Int64, index.device()))], 0)
     }
 }
 
@@ -132,4 +206,60 @@ impl Module for Fcn {
 pub fn scatter_sum(values: &Tensor, index: &Tensor, rows: i64) -> Tensor {
     let width = values.size()[1];
     Tensor::zeros([rows, width], (values.kind(), values.device())).index_add(0, index, values)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::nn::VarStore;
+    use tch::Device;
+
+    #[test]
+    fn buckets_round_up_by_at_most_an_eighth_to_eight_sizes_an_octave() {
+        let mut last = 0;
+        let mut sizes = std::collections::BTreeSet::new();
+        for rows in 1..5000i64 {
+            let b = bucket(rows);
+            assert!(b >= rows && b * 8 <= rows * 9, "{rows} -> {b}");
+            assert!(b >= last, "monotone: {rows} -> {b} after {last}");
+            assert_eq!(bucket(b), b, "a bucket is its own");
+            last = b;
+            if (2049..=4096).contains(&rows) {
+                sizes.insert(b);
+            }
+        }
+        assert_eq!(sizes.len(), 8, "{sizes:?}");
+    }
+
+    /// The padded rows must never reach the real ones: in f64 (no rounding to hide behind) the
+    /// padded FCN gives the unpadded one's rows and gradients to the last bits, for a gathered
+    /// part (its table and index padded) and a plain one (its rows padded) together.
+    #[test]
+    fn padded_rows_leave_the_output_and_gradients_unchanged() {
+        tch::manual_seed(7);
+        let mut vs = VarStore::new(Device::Cpu);
+        let fcn = Fcn::new(vs.root() / "fcn", 6, 16, 8, true, Kind::Double);
+        vs.double();
+        let table = Tensor::randn([37, 4], (Kind::Double, Device::Cpu)).set_requires_grad(true);
+        let index = Tensor::randint(37, [101], (Kind::Int64, Device::Cpu));
+        let own = Tensor::randn([101, 2], (Kind::Double, Device::Cpu)).set_requires_grad(true);
+        let run = |bucketed: bool| {
+            let out = fcn.forward_padded(&[gathered(&table, &index), rows(&own)], bucketed);
+            assert_eq!(out.size(), [101, 8]);
+            let w = Tensor::randn([101, 8], (Kind::Double, Device::Cpu));
+            (&out * &w).sum(Kind::Double).backward();
+            let grads = (table.grad().copy(), own.grad().copy());
+            let _ = table.grad().zero_();
+            let _ = own.grad().zero_();
+            (out.detach(), grads)
+        };
+        assert!(bucket(101) > 101 && bucket(37) > 37, "both shapes are padded");
+        tch::manual_seed(11); // the same weights w of the sum for both runs
+        let (plain, (gt, go)) = run(false);
+        tch::manual_seed(11);
+        let (padded, (pt, po)) = run(true);
+        let close = |a: &Tensor, b: &Tensor| (a - b).abs().max().double_value(&[]) <= 1e-12 * (1.0 + b.abs().max().double_value(&[]));
+        assert!(close(&padded, &plain), "outputs differ");
+        assert!(close(&pt, &gt) && close(&po, &go), "gradients differ");
+    }
 }
