@@ -63,9 +63,7 @@ impl Fcn {
 
     /// The FCN of the concatenation of `parts` (widths summing to the input width).
     pub fn forward_parts(&self, parts: &[Part]) -> Tensor {
-        let cpu_bf16 = parts
-            .first()
-            .is_some_and(|p| is_cpu_bf16(self.kind, p.rows.device()));
+        let cpu_bf16 = parts.first().is_some_and(|p| is_cpu_bf16(self.kind, p.rows.device()));
         self.forward_padded(parts, cpu_bf16)
     }
 
@@ -183,7 +181,11 @@ fn bucket(rows: i64) -> i64 {
 /// `x` with zero rows appended up to `rows` (itself when it has them).
 fn pad_rows(x: &Tensor, rows: i64) -> Tensor {
     let n = x.size()[0];
-    if n == rows { x.shallow_clone() } else { x.constant_pad_nd([0, 0, 0, rows - n]) }
+    if n == rows {
+        x.shallow_clone()
+    } else {
+        x.constant_pad_nd([0, 0, 0, rows - n])
+    }
 }
 
 /// `index` with zeros appended up to `rows`: the padding rows gather row 0.
@@ -192,7 +194,13 @@ fn pad_index(index: &Tensor, rows: i64) -> Tensor {
     if n == rows {
         index.shallow_clone()
     } else {
-        Tensor::cat(&[index.shallow_clone(), Tensor::zeros([rows - n], (Kind::Int64, index.device()))], 0)
+        Tensor::cat(
+            &[
+                index.shallow_clone(),
+                Tensor::zeros([rows - n], (Kind::Int64, index.device())),
+            ],
+            0,
+        )
     }
 }
 
@@ -211,8 +219,8 @@ pub fn scatter_sum(values: &Tensor, index: &Tensor, rows: i64) -> Tensor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tch::nn::VarStore;
     use tch::Device;
+    use tch::nn::VarStore;
 
     #[test]
     fn buckets_round_up_by_at_most_an_eighth_to_eight_sizes_an_octave() {
@@ -243,10 +251,10 @@ mod tests {
         let table = Tensor::randn([37, 4], (Kind::Double, Device::Cpu)).set_requires_grad(true);
         let index = Tensor::randint(37, [101], (Kind::Int64, Device::Cpu));
         let own = Tensor::randn([101, 2], (Kind::Double, Device::Cpu)).set_requires_grad(true);
+        let w = Tensor::randn([101, 8], (Kind::Double, Device::Cpu));
         let run = |bucketed: bool| {
             let out = fcn.forward_padded(&[gathered(&table, &index), rows(&own)], bucketed);
             assert_eq!(out.size(), [101, 8]);
-            let w = Tensor::randn([101, 8], (Kind::Double, Device::Cpu));
             (&out * &w).sum(Kind::Double).backward();
             let grads = (table.grad().copy(), own.grad().copy());
             let _ = table.grad().zero_();
@@ -254,11 +262,11 @@ mod tests {
             (out.detach(), grads)
         };
         assert!(bucket(101) > 101 && bucket(37) > 37, "both shapes are padded");
-        tch::manual_seed(11); // the same weights w of the sum for both runs
         let (plain, (gt, go)) = run(false);
-        tch::manual_seed(11);
         let (padded, (pt, po)) = run(true);
-        let close = |a: &Tensor, b: &Tensor| (a - b).abs().max().double_value(&[]) <= 1e-12 * (1.0 + b.abs().max().double_value(&[]));
+        let close = |a: &Tensor, b: &Tensor| {
+            (a - b).abs().max().double_value(&[]) <= 1e-12 * (1.0 + b.abs().max().double_value(&[]))
+        };
         assert!(close(&padded, &plain), "outputs differ");
         assert!(close(&pt, &gt) && close(&po, &go), "gradients differ");
     }
