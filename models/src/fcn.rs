@@ -87,18 +87,17 @@ impl Fcn {
             let size = part.rows.size();
             let (n, width) = (size[0], size[1]);
             let w = self.hidden.ws.narrow(1, offset, width).to_kind(k);
+            count(n, width, hidden);
             let x = part.rows.to_kind(k);
             // Gathered after the product: the index copies rows of the narrower table.
             let y = match part.gather {
                 Some(index) => {
                     assert_eq!(index.size()[0], out_rows, "every part gives the FCN's rows");
-                    count(n, width, hidden);
                     let table = if cpu_bf16 { pad_rows(&x, bucket(n)) } else { x };
                     table.matmul(&w.tr()).index_select(0, &pad_index(index, m))
                 }
                 None => {
                     assert_eq!(n, out_rows, "every part gives the FCN's rows");
-                    count(n, width, hidden);
                     pad_rows(&x, m).linear(&w, bias.take().as_ref())
                 }
             };

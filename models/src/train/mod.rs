@@ -598,8 +598,9 @@ fn train_step(
                 (index, rng.random_range(m..frames - 1), 1.0)
             }
         };
-        // Pushforward: the history starts u frames earlier and the model rolls it on to t. No
-        // draw without it, so the random streams of runs without it are unchanged.
+        // Pushforward: the history starts u frames earlier and the model rolls it on to t (u
+        // capped at the frames a scene has before t's history). No draw without it, so the
+        // random streams of runs without it are unchanged.
         let u = match budget.pushforward_steps {
             0 => 0,
             most => rng.random_range(0..=most).min(t - m),
