@@ -38,7 +38,11 @@ impl Adam {
         }
     }
 
-    /// One update with learning rate `lr` from the gradients of the last backward pass.
+    /// One update with learning rate `lr` from the gradients of the last backward pass:
+    /// m = b1 m + (1 - b1) g, s = b2 s + (1 - b2) g^2, w -= lr (m / c1) / (sqrt(s / c2) + eps).
+    /// In place, with libtorch's fused ops (lerp, addcdiv): over HGN's 3.2M weights the update
+    /// is bound by memory traffic, and the textbook form's temporaries made ~14 passes over
+    /// each weight's tensors where this makes 8.
     pub fn step(&mut self, lr: f64) {
         self.steps += 1;
         let t = self.steps as f64;
@@ -49,10 +53,17 @@ impl Adam {
                 if !g.defined() {
                     continue;
                 }
-                let _ = m.g_mul_scalar_(BETA1).g_add_(&(&g * (1.0 - BETA1)));
-                let _ = s.g_mul_scalar_(BETA2).g_add_(&(&g * &g * (1.0 - BETA2)));
-                let update = (&*m / c1) / ((&*s / c2).sqrt() + EPS) * lr;
-                let _ = v.g_sub_(&update);
+                let _ = m.lerp_(&g, 1.0 - BETA1);
+                let _ = s.lerp_(&g.square(), 1.0 - BETA2);
+                if lr == 0.0 {
+                    continue; // the moments still advance, as in the textbook form
+                }
+                // w += m / d with d = -(sqrt(s) / sqrt(c2) + eps) c1 / lr.
+                let mut d = s.sqrt();
+                let _ = d.g_div_scalar_(c2.sqrt());
+                let _ = d.g_add_scalar_(EPS);
+                let _ = d.g_mul_scalar_(-c1 / lr);
+                let _ = v.addcdiv_(m, &d);
             }
         });
     }
@@ -87,5 +98,59 @@ impl Adam {
         let steps = state.get("steps").ok_or("optimiser state lacks its step count")?;
         self.steps = steps.int64_value(&[0]) as u64;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    /// Kingma & Ba's algorithm 1 written out in f64 for one weight: (w, m, s) after each of
+    /// `grads` with learning rate `lr`.
+    fn textbook(mut w: f64, grads: &[f64], lr: f64) -> f64 {
+        let (mut m, mut s) = (0.0, 0.0);
+        for (i, g) in grads.iter().enumerate() {
+            let t = (i + 1) as f64;
+            m = BETA1 * m + (1.0 - BETA1) * g;
+            s = BETA2 * s + (1.0 - BETA2) * g * g;
+            let (mh, sh) = (m / (1.0 - BETA1.powf(t)), s / (1.0 - BETA2.powf(t)));
+            w -= lr * mh / (sh.sqrt() + EPS);
+        }
+        w
+    }
+
+    #[test]
+    fn three_updates_follow_the_published_algorithm() {
+        // Loss sum(c * w^2 / 2): the gradient is c * w at the current weights, so each step's
+        // gradient depends on the last update, and a wrong bias correction, moment or sign
+        // moves the third weight by ~lr.
+        let mut vs = VarStore::new(Device::Cpu);
+        let start = [0.5, -2.0, 3.0e-4, 0.0];
+        let c = [1.0, 0.25, 4.0, 1.0];
+        let w = vs.root().var_copy("w", &Tensor::from_slice(&start));
+        vs.double();
+        // The weights as stored (var_copy rounds them through f32 before `double`).
+        let start: Vec<f64> = Vec::try_from(&w.detach()).unwrap();
+        let coeff = Tensor::from_slice(&c).to_kind(Kind::Double);
+        let mut adam = Adam::new(&vs);
+        let lr = 0.01;
+        let mut expected_grads = vec![Vec::new(); 4];
+        for _ in 0..3 {
+            adam.zero_grad();
+            let now: Vec<f64> = Vec::try_from(&w.detach()).unwrap();
+            for i in 0..4 {
+                expected_grads[i].push(c[i] * now[i]);
+            }
+            (&w * &w * &coeff * 0.5).sum(Kind::Double).backward();
+            adam.step(lr);
+        }
+        let got: Vec<f64> = Vec::try_from(&w.detach()).unwrap();
+        for i in 0..4 {
+            let want = textbook(start[i], &expected_grads[i], lr);
+            assert!((got[i] - want).abs() < 1e-12, "weight {i}: {} against {want}", got[i]);
+        }
+        assert_eq!(got[3], 0.0, "a zero gradient leaves a weight where it is");
+        assert_eq!(adam.steps, 3);
     }
 }

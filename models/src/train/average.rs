@@ -44,8 +44,7 @@ impl WeightAverage {
         let share = 1.0 / n as f64;
         tch::no_grad(|| {
             for (mean, w) in &mut self.pairs {
-                let step = (&*w - &*mean) * share;
-                let _ = mean.g_add_(&step);
+                let _ = mean.lerp_(w, share); // mean + share (w - mean), one pass
             }
         });
     }

@@ -640,7 +640,7 @@ fn train_step(
         return Ok(None);
     }
     if budget.clip_grad_norm > 0.0 {
-        clip_grad_norm(model, budget.clip_grad_norm);
+        clip_grad_norm(&model.vs.trainable_variables(), budget.clip_grad_norm);
     }
     adam.step(budget.learning_rate_at(step - 1));
     Ok(Some(total / count as f64))
@@ -703,17 +703,12 @@ impl ImpactSampler {
 }
 
 /// Scales the gradients so their global norm is at most `max_norm`.
-fn clip_grad_norm(model: &LearnedSimulator, max_norm: f64) {
-    let grads: Vec<Tensor> = model
-        .vs
-        .trainable_variables()
-        .iter()
-        .map(|v| v.grad())
-        .filter(|g| g.defined())
-        .collect();
+fn clip_grad_norm(variables: &[Tensor], max_norm: f64) {
+    let grads: Vec<Tensor> = variables.iter().map(|v| v.grad()).filter(|g| g.defined()).collect();
+    // One pass per gradient and no temporary the size of the weights.
     let norm = grads
         .iter()
-        .map(|g| g.square().sum(Kind::Double).double_value(&[]))
+        .map(|g| g.norm().double_value(&[]).powi(2))
         .sum::<f64>()
         .sqrt();
     if norm > max_norm {
@@ -1102,6 +1097,30 @@ fn check_memory(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clipping_scales_the_global_gradient_norm_down_to_the_limit_and_keeps_its_direction() {
+        let vs = tch::nn::VarStore::new(Device::Cpu);
+        let a = vs.root().var_copy("a", &Tensor::from_slice(&[1.0f32, 2.0]));
+        let b = vs.root().var_copy("b", &Tensor::from_slice(&[2.0f32]));
+        let grads = |scale: f64| {
+            for mut v in vs.trainable_variables() {
+                v.zero_grad();
+            }
+            // d/da = 2 scale a, d/db = 2 scale b: a gradient of norm 6 scale along (1, 2, 2).
+            ((a.square().sum(Kind::Float) + b.square().sum(Kind::Float)) * scale).backward();
+            clip_grad_norm(&vs.trainable_variables(), 1.5);
+            let g: Vec<f32> = Vec::try_from(&Tensor::cat(&[a.grad(), b.grad()], 0)).unwrap();
+            g
+        };
+        for (got, want) in grads(1.0).iter().zip([0.5f32, 1.0, 1.0]) {
+            assert!((got - want).abs() < 1e-6, "clipped {got} against {want}");
+        }
+        // Norm 6 x 0.2 = 1.2 is under the limit: untouched.
+        for (got, want) in grads(0.2).iter().zip([0.4f32, 0.8, 0.8]) {
+            assert!((got - want).abs() < 1e-6, "unclipped {got} against {want}");
+        }
+    }
 
     #[test]
     fn with_averaging_best_is_the_lowest_averaged_evaluation_even_when_an_earlier_one_scored_lower() {
