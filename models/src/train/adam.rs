@@ -47,6 +47,8 @@ impl Adam {
         self.steps += 1;
         let t = self.steps as f64;
         let (c1, c2) = (1.0 - BETA1.powf(t), 1.0 - BETA2.powf(t));
+        // w += m / d with d = -(sqrt(s) / sqrt(c2) + eps) c1 / lr.
+        let (root_c2, scale) = (c2.sqrt(), -c1 / lr);
         tch::no_grad(|| {
             for (_, v, m, s) in &mut self.slots {
                 let g = v.grad();
@@ -58,11 +60,10 @@ impl Adam {
                 if lr == 0.0 {
                     continue; // the moments still advance, as in the textbook form
                 }
-                // w += m / d with d = -(sqrt(s) / sqrt(c2) + eps) c1 / lr.
                 let mut d = s.sqrt();
-                let _ = d.g_div_scalar_(c2.sqrt());
+                let _ = d.g_div_scalar_(root_c2);
                 let _ = d.g_add_scalar_(EPS);
-                let _ = d.g_mul_scalar_(-c1 / lr);
+                let _ = d.g_mul_scalar_(scale);
                 let _ = v.addcdiv_(m, &d);
             }
         });
@@ -106,8 +107,8 @@ mod tests {
     use super::*;
     use tch::{Device, Kind};
 
-    /// Kingma & Ba's algorithm 1 written out in f64 for one weight: (w, m, s) after each of
-    /// `grads` with learning rate `lr`.
+    /// Kingma & Ba's algorithm 1 written out in f64 for one weight: the weight after the
+    /// updates by `grads` in turn with learning rate `lr`.
     fn textbook(mut w: f64, grads: &[f64], lr: f64) -> f64 {
         let (mut m, mut s) = (0.0, 0.0);
         for (i, g) in grads.iter().enumerate() {
