@@ -10,7 +10,8 @@ use dataset::{Manifest, Scene, Split};
 use models::LearnedSimulator;
 use models::baselines::{MeanAcceleration, RolloutBaseline, baseline_rollout, constant_velocity};
 use models::metrics::{
-    EvalScene, FrameError, mean, mean_normalised, model_one_step_errors, one_step_errors, position_errors,
+    EvalScene, FrameError, MaterialError, mean, mean_normalised, model_one_step_errors, one_step_errors,
+    position_errors, position_errors_by_material,
 };
 use models::rollout::{BlowUpLimits, rollout};
 use serde::{Deserialize, Serialize};
@@ -50,6 +51,18 @@ pub struct SceneAccuracy {
     pub frames_reached: usize,
     pub blow_up: Option<String>,
     pub ms_per_frame: f64,
+    /// The rollout's error split by material, beside the ballistic baseline's on the same
+    /// particles, over the frames the model's rollout reached. Absent from older records.
+    #[serde(default)]
+    pub by_material: Vec<MaterialRollout>,
+}
+
+/// One material's part of a scene's rollout error (`metrics::MaterialError`) and the ballistic
+/// baseline's MSE on the same particles and frames.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct MaterialRollout {
+    pub model: MaterialError,
+    pub ballistic_mse: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -162,8 +175,18 @@ fn scene_accuracy(
     };
     let frames = opts.rollout_frames.map_or(rs.frames, |f| f.clamp(m + 2, rs.frames));
     let r = rollout(model, &rs.statics, &rs.window(m, m), frames, BlowUpLimits::default());
-    let baseline = |kind| position_errors(&baseline_rollout(kind, rs, given, frames), rs, given);
-    let (stay_errors, ballistic_errors) = (baseline(RolloutBaseline::Stay), baseline(RolloutBaseline::Ballistic));
+    let ballistic = baseline_rollout(RolloutBaseline::Ballistic, rs, given, frames);
+    let stay_errors = position_errors(&baseline_rollout(RolloutBaseline::Stay, rs, given, frames), rs, given);
+    let ballistic_errors = position_errors(&ballistic, rs, given);
+    let ballistic_by_material = position_errors_by_material(&ballistic, rs, given, r.frames);
+    let by_material = position_errors_by_material(&r, rs, given, r.frames)
+        .into_iter()
+        .zip(ballistic_by_material)
+        .map(|(model, b)| MaterialRollout {
+            model,
+            ballistic_mse: b.mse,
+        })
+        .collect();
     let rollout_errors = scored_errors(&position_errors(&r, rs, given), &stay_errors, frames - given);
     let lb: Vec<f64> = rollout_errors.iter().map(|&e| lagrangebench_mse(e)).collect();
     let n = &model.normaliser;
@@ -188,6 +211,7 @@ fn scene_accuracy(
         frames_reached: r.frames,
         blow_up: r.blow_up.as_ref().map(|b| b.to_string()),
         ms_per_frame: 1e3 * mean(&r.step_seconds),
+        by_material,
     };
     (accuracy, r)
 }
@@ -261,7 +285,49 @@ pub struct Summary {
     pub rollout_ratio: f64,
 }
 
+/// One material's rollout error over the scenes that hold it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MaterialSummary {
+    pub material: dataset::Material,
+    pub scenes: usize,
+    /// Means over those scenes of the model's and the ballistic baseline's MSE on the
+    /// material's particles (m^2), and of its share of each scene's rollout error.
+    pub mse: Estimate,
+    pub ballistic: Estimate,
+    pub share: f64,
+    /// Model / ballistic.
+    pub ratio: f64,
+}
+
 impl Accuracy {
+    /// The rollout error by material, in the order of `Material::ALL`.
+    pub fn by_material(&self) -> Vec<MaterialSummary> {
+        dataset::Material::ALL
+            .iter()
+            .filter_map(|&material| {
+                let rows: Vec<&MaterialRollout> = self
+                    .scenes
+                    .iter()
+                    .flat_map(|s| &s.by_material)
+                    .filter(|m| m.model.material == material)
+                    .collect();
+                let of = |f: fn(&MaterialRollout) -> f64| rows.iter().map(|m| f(m)).collect::<Vec<f64>>();
+                let (mse, ballistic) = (
+                    Estimate::of(&of(|m| m.model.mse)),
+                    Estimate::of(&of(|m| m.ballistic_mse)),
+                );
+                (!rows.is_empty()).then(|| MaterialSummary {
+                    material,
+                    scenes: rows.len(),
+                    share: mean(&of(|m| m.model.share)),
+                    ratio: mse.mean / ballistic.mean,
+                    mse,
+                    ballistic,
+                })
+            })
+            .collect()
+    }
+
     pub fn summary(&self) -> Summary {
         let per_scene = |f: &dyn Fn(&SceneAccuracy) -> f64| -> Vec<f64> { self.scenes.iter().map(f).collect() };
         let one_step_of =
@@ -358,7 +424,29 @@ impl Accuracy {
         for a in self.scenes.iter().filter(|a| a.blow_up.is_some()) {
             s += &format!("\n- {}: {}", a.scene, a.blow_up.as_deref().unwrap_or_default());
         }
-        s
+        s + &self.material_markdown()
+    }
+
+    fn material_markdown(&self) -> String {
+        let materials = self.by_material();
+        if materials.is_empty() {
+            return String::new();
+        }
+        let s = "\n\nRollout position MSE (m^2) by material, over the frames each rollout reached; `share`: the \
+                     material's part of its scenes' rollout error (mean over the scenes that hold it).\n\n"
+            .to_string();
+        let mut t = TableBuilder::new(&["material", "scenes", "rollout MSE (m^2)", "ballistic", "ratio", "share"]);
+        for m in &materials {
+            t.row(vec![
+                m.material.name().into(),
+                m.scenes.into(),
+                m.mse.text().into(),
+                m.ballistic.text().into(),
+                format!("{:.2}", m.ratio).into(),
+                format!("{:.2}", m.share).into(),
+            ]);
+        }
+        s + &t.markdown()
     }
 }
 
@@ -422,8 +510,14 @@ mod tests {
             assert_eq!((h5.0, h10.0), (5, 10));
             assert!(h5.1.is_some() && h10.1.is_none());
             assert_eq!(s.blow_up.is_some(), s.frames_reached < 14);
+            // Every particle is in one material's row: the shares of the error add up to 1.
+            let particles: usize = s.by_material.iter().map(|m| m.model.particles).sum();
+            let share: f64 = s.by_material.iter().map(|m| m.model.share).sum();
+            assert_eq!(particles, s.particles);
+            assert!((share - 1.0).abs() < 1e-9, "{:?}", s.by_material);
         }
         assert!(a.markdown().contains("| valid/1000 |"));
+        assert!(a.markdown().contains("by material"));
         let sum = a.summary();
         assert_eq!(sum.scenes, 2);
         assert!(sum.one_step_ratio.is_finite() && sum.rollout_ratio.is_finite());

@@ -143,6 +143,7 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
     w.md += ACCURACY_INTRO;
     let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
     let (mut one_step, mut roll, mut per_scene) = (one_step_table(), rollout_table(), per_scene_table());
+    let (mut materials, mut any_material) = (material_table(), false);
     for r in &records {
         let run = runs
             .iter()
@@ -154,11 +155,21 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
         for s in &r.accuracy.scenes {
             per_scene.row(scene_row(r, s));
         }
+        for m in r.accuracy.by_material() {
+            materials.row(material_row(r, &m));
+            any_material = true;
+        }
     }
     w.md += "One step:\n\n";
     w.table(one_step, "accuracy")?;
     w.md += "Rollouts:\n\n";
     w.table(roll, "accuracy-rollouts")?;
+    if any_material {
+        w.md += "Rollouts by material: the rollout position MSE over each material's particles (m^2, over the frames \
+                 each rollout reached), the ballistic baseline's on the same particles, and the material's share of its \
+                 scenes' rollout error (mean over the scenes that hold it):\n\n";
+        w.table(materials, "accuracy-materials")?;
+    }
     w.md += "Per scene:\n\n";
     w.table(per_scene, "accuracy-scenes")?;
     curve_figures(w, runs)
@@ -219,6 +230,33 @@ fn per_scene_table() -> TableBuilder {
         "frames",
         "blow-up",
     ])
+}
+
+fn material_table() -> TableBuilder {
+    TableBuilder::new(&[
+        "dataset",
+        "model",
+        "split",
+        "material",
+        "scenes",
+        "rollout MSE (m^2)",
+        "ballistic",
+        "ratio",
+        "share",
+    ])
+}
+
+fn material_row(r: &AccuracyRecord, m: &eval::accuracy::MaterialSummary) -> Vec<Cell> {
+    let mut row = accuracy_head(r);
+    row.extend([
+        m.material.name().into(),
+        m.scenes.into(),
+        m.mse.text().into(),
+        m.ballistic.text().into(),
+        m.ratio.into(),
+        m.share.into(),
+    ]);
+    row
 }
 
 /// The dataset, model and split every accuracy row starts with.
@@ -1111,6 +1149,16 @@ mod tests {
             assert!(md.contains(column), "the accuracy tables lack {column:?}:\n{md}");
         }
         assert!(md.contains("| 20 | 12.5"), "the run's steps and training seconds: {md}");
+        let by_material = md
+            .split("Rollouts by material")
+            .nth(1)
+            .and_then(|s| s.split("Per scene").next());
+        assert!(
+            by_material.is_some_and(|t| ["water", "sand", "snow"]
+                .iter()
+                .any(|m| t.contains(&format!("| obstacles | tiny | valid | {m} |")))),
+            "the rollout error split by material, a row per material: {md}"
+        );
         assert!(md.contains("a lower bound"), "the timing caveat reaches the report");
         assert!(
             md.contains("## Equal budgets")

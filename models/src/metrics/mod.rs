@@ -9,7 +9,7 @@ mod rollout;
 
 pub use rollout::*;
 
-use dataset::{Scene, triples};
+use dataset::{Material, Scene, triples};
 
 use crate::features::{History, Normaliser, SceneStatics};
 use crate::rollout::Rollout;
@@ -150,6 +150,56 @@ pub fn one_step_mse(model: &LearnedSimulator, scene: &EvalScene, stride: usize) 
 pub fn position_errors(rollout: &Rollout, scene: &EvalScene, given: usize) -> Vec<f64> {
     (given..rollout.frames)
         .map(|t| mean_squared_error(&triples(rollout.frame(t)), &triples(scene.frame(t))))
+        .collect()
+}
+
+/// One material's share of a rollout's position error: the mean over predicted frames (after
+/// the `given` ones, up to `frames`) of the squared position error summed over x, y, z and
+/// averaged over that material's particles. `share` is its part of the whole rollout's error
+/// over the same frames (its particle count times its MSE over the sum of those): the shares of
+/// a scene's materials add up to 1, and the particle-weighted mean of their MSEs is the
+/// rollout's MSE over those frames.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MaterialError {
+    pub material: Material,
+    pub particles: usize,
+    pub mse: f64,
+    pub share: f64,
+}
+
+/// The position error of `rollout` split by material, over its predicted frames up to `frames`
+/// (a blown-up rollout: the frames it reached), in the order of `Material::ALL`, absent
+/// materials left out. Where a rollout's error comes from: a fluid's splash and a granular
+/// heap's settling are different problems.
+pub fn position_errors_by_material(
+    rollout: &Rollout,
+    scene: &EvalScene,
+    given: usize,
+    frames: usize,
+) -> Vec<MaterialError> {
+    let frames = frames.min(rollout.frames);
+    let types = &scene.statics.types;
+    let mut sums = [0.0f64; 3];
+    for t in given..frames {
+        let (a, b) = (triples(rollout.frame(t)), triples(scene.frame(t)));
+        for ((p, q), &ty) in a.iter().zip(&b).zip(types) {
+            sums[ty as usize] += (0..3).map(|k| ((p[k] - q[k]) as f64).powi(2)).sum::<f64>();
+        }
+    }
+    let total: f64 = sums.iter().sum();
+    let n_frames = frames.saturating_sub(given).max(1) as f64;
+    Material::ALL
+        .iter()
+        .filter_map(|&material| {
+            let particles = types.iter().filter(|&&t| t == material.code() as i64).count();
+            let sum = sums[material.code() as usize];
+            (particles > 0).then(|| MaterialError {
+                material,
+                particles,
+                mse: sum / (n_frames * particles as f64),
+                share: if total > 0.0 { sum / total } else { 0.0 },
+            })
+        })
         .collect()
 }
 

@@ -203,7 +203,7 @@ pub fn strided_sinkhorn(rollout: &Rollout, truth: &EvalScene, given: usize, epsi
 mod tests {
     use super::*;
     use crate::SceneStatics;
-    use crate::metrics::{mean, position_errors};
+    use crate::metrics::{mean, position_errors, position_errors_by_material};
 
     fn cloud(n: usize) -> Vec<[f32; 3]> {
         (0..n)
@@ -254,6 +254,40 @@ mod tests {
             frame_dt: 0.5,
             gravity: 0.0,
         }
+    }
+
+    #[test]
+    fn the_rollout_error_splits_by_material_into_shares_that_add_up_to_the_whole() {
+        // Truth at rest; two water particles and one sand particle. From the first predicted
+        // frame on, water particle 0 is off by 0.1 along x and the sand particle by 0.2 along y:
+        // water's MSE (0.01 + 0) / 2, sand's 0.04, and of each frame's summed error 0.05 water
+        // holds 0.01 (a share of 0.2) and sand 0.04 (0.8).
+        let at_rest = vec![[0.5, 0.5, 0.5], [0.2, 0.2, 0.2], [0.7, 0.1, 0.3]];
+        let mut truth = scene(vec![at_rest.clone(); 5]);
+        truth.statics.types = vec![0, 0, 1];
+        let off = vec![[0.6, 0.5, 0.5], [0.2, 0.2, 0.2], [0.7, 0.3, 0.3]];
+        let frames = [vec![at_rest.clone(), at_rest], vec![off; 3]].concat();
+        let r = Rollout {
+            positions: frames.into_iter().flatten().flatten().collect(),
+            frames: 5,
+            particles: 3,
+            step_seconds: vec![],
+            blow_up: None,
+        };
+        let split = position_errors_by_material(&r, &truth, 2, 5);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-5 * b.max(1e-3);
+        assert_eq!(split.len(), 2, "no snow in the scene: no snow row");
+        let (water, sand) = (split[0], split[1]);
+        assert_eq!((water.material, water.particles), (dataset::Material::Water, 2));
+        assert_eq!((sand.material, sand.particles), (dataset::Material::Sand, 1));
+        assert!(close(water.mse, 0.005) && close(sand.mse, 0.04), "{split:?}");
+        assert!(close(water.share, 0.2) && close(sand.share, 0.8), "{split:?}");
+        // The particle-weighted mean of the materials' MSEs is the rollout's position MSE.
+        let weighted = (2.0 * water.mse + sand.mse) / 3.0;
+        assert!(close(weighted, mean(&position_errors(&r, &truth, 2))));
+        // Only the frames up to `frames` count: a rollout that blew up after frame 2 has one.
+        let short = position_errors_by_material(&r, &truth, 2, 3);
+        assert!(close(short[1].mse, 0.04));
     }
 
     #[test]
