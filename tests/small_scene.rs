@@ -1,7 +1,8 @@
 //! Small-scene regression checks: a tiny fixed dataset is simulated, a tiny HGN is measured
 //! untrained and trained on it, and the numbers are compared with `reference/small_scene.csv`
-//! within each row's tolerance. The MPM is bit-reproducible on one thread, so its rows are
-//! tight; training compounds float differences between CPUs, so its rows are looser. A change
+//! within each row's tolerance. The MPM is bit-reproducible on one thread of one CPU, so its
+//! rows are tight (another CPU rounds its vector code differently); training compounds float
+//! differences between CPUs, so its rows are looser. A change
 //! that breaks the physics, the features or the networks moves these numbers.
 
 use std::path::{Path, PathBuf};
@@ -120,7 +121,10 @@ fn the_tiny_scene_and_model_reproduce_the_reference_table() {
             scene.substeps.iter().map(|&s| s as f64).sum(),
             0.0,
         ));
-        measured.push(q(&format!("dataset.{name}.last_centroid_y"), centroid_y, 1e-5));
+        // 1e-4, not tighter: Taichi's vector code rounds differently on another CPU (the same code
+        // moved train0's last centroid by 1.05e-5 of itself, 4e-7 m or 3e-5 dx, on a Zen 4 host
+        // against the AMX host that blessed it); a changed law moves it by percents.
+        measured.push(q(&format!("dataset.{name}.last_centroid_y"), centroid_y, 1e-4));
         measured.push(q(&format!("dataset.{name}.last_mean_speed"), speed, 1e-4));
         measured.extend(per_material(&scene, &name));
         scene.write(&data.join(id.relative_path())).unwrap();
