@@ -15,17 +15,18 @@ use crate::features::{History, Normaliser, SceneStatics};
 use crate::rollout::Rollout;
 use crate::simulator::LearnedSimulator;
 
+/// |p - q|^2 in f64: the squared error every position measure here sums.
+pub fn squared_distance(p: &[f32; 3], q: &[f32; 3]) -> f64 {
+    (0..3).map(|k| ((p[k] - q[k]) as f64).powi(2)).sum()
+}
+
 /// Mean over particles of |a - b|^2, for `[x, y, z]` rows.
 pub fn mean_squared_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
     assert_eq!(a.len(), b.len(), "same particles");
     if a.is_empty() {
         return 0.0;
     }
-    let sum: f64 = a
-        .iter()
-        .zip(b)
-        .map(|(p, q)| (0..3).map(|k| ((p[k] - q[k]) as f64).powi(2)).sum::<f64>())
-        .sum();
+    let sum: f64 = a.iter().zip(b).map(|(p, q)| squared_distance(p, q)).sum();
     sum / a.len() as f64
 }
 
@@ -183,7 +184,7 @@ pub fn position_errors_by_material(
     for t in given..frames {
         let (a, b) = (triples(rollout.frame(t)), triples(scene.frame(t)));
         for ((p, q), &ty) in a.iter().zip(&b).zip(types) {
-            sums[ty as usize] += (0..3).map(|k| ((p[k] - q[k]) as f64).powi(2)).sum::<f64>();
+            sums[ty as usize] += squared_distance(p, q);
         }
     }
     let total: f64 = sums.iter().sum();

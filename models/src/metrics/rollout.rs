@@ -142,7 +142,7 @@ pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
 /// by log-domain Sinkhorn iterations (stable for small `epsilon`).
 fn entropic_cost(x: &[[f32; 3]], y: &[[f32; 3]], epsilon: f64, iterations: usize) -> f64 {
     let (n, m) = (x.len(), y.len());
-    let cost = |i: usize, j: usize| (0..3).map(|k| ((x[i][k] - y[j][k]) as f64).powi(2)).sum::<f64>();
+    let cost = |i: usize, j: usize| super::squared_distance(&x[i], &y[j]);
     let (log_a, log_b) = (-(n as f64).ln(), -(m as f64).ln());
     let (mut f, mut g) = (vec![0.0f64; n], vec![0.0f64; m]);
     let softmin = |values: &mut dyn Iterator<Item = f64>| {
