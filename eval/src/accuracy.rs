@@ -178,15 +178,7 @@ fn scene_accuracy(
     let ballistic = baseline_rollout(RolloutBaseline::Ballistic, rs, given, frames);
     let stay_errors = position_errors(&baseline_rollout(RolloutBaseline::Stay, rs, given, frames), rs, given);
     let ballistic_errors = position_errors(&ballistic, rs, given);
-    let ballistic_by_material = position_errors_by_material(&ballistic, rs, given, r.frames);
-    let by_material = position_errors_by_material(&r, rs, given, r.frames)
-        .into_iter()
-        .zip(ballistic_by_material)
-        .map(|(model, b)| MaterialRollout {
-            model,
-            ballistic_mse: b.mse,
-        })
-        .collect();
+    let by_material = material_rollouts(&r, &ballistic, rs, given, r.frames);
     let rollout_errors = scored_errors(&position_errors(&r, rs, given), &stay_errors, frames - given);
     let lb: Vec<f64> = rollout_errors.iter().map(|&e| lagrangebench_mse(e)).collect();
     let n = &model.normaliser;
@@ -299,33 +291,54 @@ pub struct MaterialSummary {
     pub ratio: f64,
 }
 
+/// Each material's rollout error over the scenes that hold it, in the order of
+/// `Material::ALL`: `rows` holds at most one row per material and scene.
+pub fn material_summaries(rows: &[MaterialRollout]) -> Vec<MaterialSummary> {
+    dataset::Material::ALL
+        .iter()
+        .filter_map(|&material| {
+            let rows: Vec<&MaterialRollout> = rows.iter().filter(|m| m.model.material == material).collect();
+            let of = |f: fn(&MaterialRollout) -> f64| rows.iter().map(|m| f(m)).collect::<Vec<f64>>();
+            let (mse, ballistic) = (
+                Estimate::of(&of(|m| m.model.mse)),
+                Estimate::of(&of(|m| m.ballistic_mse)),
+            );
+            (!rows.is_empty()).then(|| MaterialSummary {
+                material,
+                scenes: rows.len(),
+                share: mean(&of(|m| m.model.share)),
+                ratio: mse.mean / ballistic.mean,
+                mse,
+                ballistic,
+            })
+        })
+        .collect()
+}
+
+/// `rollout`'s error split by material (`metrics::position_errors_by_material`) beside the
+/// ballistic baseline's on the same particles, over the predicted frames up to `frames`.
+pub fn material_rollouts(
+    rollout: &models::rollout::Rollout,
+    ballistic: &models::rollout::Rollout,
+    scene: &EvalScene,
+    given: usize,
+    frames: usize,
+) -> Vec<MaterialRollout> {
+    position_errors_by_material(rollout, scene, given, frames)
+        .into_iter()
+        .zip(position_errors_by_material(ballistic, scene, given, frames))
+        .map(|(model, b)| MaterialRollout {
+            model,
+            ballistic_mse: b.mse,
+        })
+        .collect()
+}
+
 impl Accuracy {
     /// The rollout error by material, in the order of `Material::ALL`.
     pub fn by_material(&self) -> Vec<MaterialSummary> {
-        dataset::Material::ALL
-            .iter()
-            .filter_map(|&material| {
-                let rows: Vec<&MaterialRollout> = self
-                    .scenes
-                    .iter()
-                    .flat_map(|s| &s.by_material)
-                    .filter(|m| m.model.material == material)
-                    .collect();
-                let of = |f: fn(&MaterialRollout) -> f64| rows.iter().map(|m| f(m)).collect::<Vec<f64>>();
-                let (mse, ballistic) = (
-                    Estimate::of(&of(|m| m.model.mse)),
-                    Estimate::of(&of(|m| m.ballistic_mse)),
-                );
-                (!rows.is_empty()).then(|| MaterialSummary {
-                    material,
-                    scenes: rows.len(),
-                    share: mean(&of(|m| m.model.share)),
-                    ratio: mse.mean / ballistic.mean,
-                    mse,
-                    ballistic,
-                })
-            })
-            .collect()
+        let rows: Vec<MaterialRollout> = self.scenes.iter().flat_map(|s| s.by_material.iter().copied()).collect();
+        material_summaries(&rows)
     }
 
     pub fn summary(&self) -> Summary {

@@ -5,6 +5,7 @@
 pub mod accuracy;
 pub mod bench_models;
 pub mod matmul;
+pub mod predictability;
 pub mod probe;
 pub mod scaling;
 pub mod stability;

@@ -13,4 +13,5 @@ pub mod pool;
 pub mod sampler;
 pub mod shapes;
 pub mod surface;
+pub mod twin;
 pub mod worker;

@@ -145,3 +145,52 @@ fn the_same_scene_simulates_to_identical_bits() {
     assert_eq!(a.substeps, b.substeps);
     assert!(a.substeps[1..].iter().all(|&s| s > 0));
 }
+
+#[test]
+fn a_twin_from_the_same_start_is_the_stored_scene_and_a_displaced_one_starts_that_far_away() {
+    // The predictability floor's premise: the solver reproduces its own file from the file's
+    // header alone (bit for bit on the CPU that made it), and a displaced twin differs at its
+    // start by exactly the displacement, every particle in its own direction. In free fall a
+    // particle moves with its group, so over the first frames (before any group lands) the twin
+    // keeps its offset: its RMS distance to the truth stays the displacement (measured: 0.999-
+    // 1.000 of it over frames 1-7), neither lost (a twin that ignored the displacement) nor
+    // amplified (a solver whose free flight mixes a group's particles).
+    let text = "name = \"twin\"\nseed = 11\nframes = 8\n[splits]\ntrain = 0\nvalid = 1\ntest = 0\n";
+    let c = DatasetConfig::parse(text).unwrap();
+    let id = SceneId {
+        split: Split::Valid,
+        index: 0,
+    };
+    let scene = generator::generate::generate_scene(&c, text, id, |_| {}).unwrap();
+    let n = scene.header.particles;
+    let same = generator::twin::perturbed_twin(&scene, 0.0, 1).unwrap();
+    assert!(same == scene.positions, "the undisplaced twin is the file");
+    let d = 1e-4f32;
+    let twin = generator::twin::perturbed_twin(&scene, d, 1).unwrap();
+    let rms = |t: usize| {
+        let r = t * n * 3..(t + 1) * n * 3;
+        let sum: f64 = twin[r.clone()]
+            .iter()
+            .zip(&scene.positions[r])
+            .map(|(a, b)| ((a - b) as f64).powi(2))
+            .sum();
+        (sum / n as f64).sqrt()
+    };
+    for (p, q) in triples(&twin[..n * 3]).iter().zip(triples(&scene.positions[..n * 3])) {
+        let dist = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>().sqrt();
+        assert!(
+            (dist - d).abs() < 2e-3 * d + 1e-7,
+            "a particle starts {dist} m away, not {d}"
+        );
+    }
+    let ratios: Vec<f64> = (1..8).map(|t| rms(t) / d as f64).collect();
+    eprintln!("RMS distance to the truth over frames 1-7, in displacements: {ratios:.3?}");
+    for (t, &r) in (1..).zip(&ratios) {
+        assert!(
+            (0.8..1.25).contains(&r),
+            "frame {t}: the twin is {r:.2} displacements from the truth"
+        );
+    }
+    let other = generator::twin::perturbed_twin(&scene, d, 2).unwrap();
+    assert!(other[..n * 3] != twin[..n * 3], "another seed, other directions");
+}

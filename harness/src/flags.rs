@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use clap::builder::RangedU64ValueParser;
 use clap::{Parser, Subcommand};
+use eval::predictability::PredictabilityArgs;
 use eval::probe::ProbeArgs;
 use generator::physics::PhysicsArgs;
 use generator::pool::{DatasetArgs, WorkerArgs};
@@ -53,6 +54,11 @@ pub enum Command {
     /// Accuracy of a trained model on a split: one-step and rollout MSE, MSE at horizons 1-100,
     /// Sinkhorn divergence, kinetic-energy error, and whether each rollout survived.
     Evaluate(EvaluateArgs),
+    /// The predictability floor of a split: each scene simulated again by the MPM from initial
+    /// positions displaced by each --displacements value, scored as a model's rollout beside the
+    /// ballistic baseline, by material. Resumable: saved after each twin; rerun to go on.
+    #[command(name = PredictabilityArgs::SUBCOMMAND)]
+    Predictability(PredictabilityArgs),
     /// (internal) Time one model on one dataset, for `bench models`.
     #[command(name = ProbeArgs::SUBCOMMAND, hide = true)]
     BenchProbe(ProbeArgs),
@@ -309,5 +315,28 @@ mod tests {
             parse(physics.to_args()),
             Command::Bench { which: Bench::Physics(a) } if a == physics
         ));
+        let twins = PredictabilityArgs {
+            dataset: "data/m n".into(),
+            split: dataset::Split::Test,
+            scenes: 3,
+            displacements: vec![0.0, 2.5e-5, 1e-3],
+            seed: 9,
+            given: 4,
+            out: "r/p".into(),
+        };
+        assert!(matches!(parse(twins.to_args()), Command::Predictability(a) if a == twins));
+    }
+
+    #[test]
+    fn a_displacement_beyond_a_cell_or_below_zero_is_refused_with_its_value() {
+        let parse_twins = |d: &str| match parse(vec!["predictability".into(), "--displacements".into(), d.into()]) {
+            Command::Predictability(a) => a,
+            _ => unreachable!("the predictability command"),
+        };
+        assert!(parse_twins("0,1e-4").check(1.0 / 64.0).is_ok());
+        for bad in ["0,-1e-4", "0.02", "nan"] {
+            let err = parse_twins(bad).check(1.0 / 64.0).unwrap_err().to_string();
+            assert!(err.contains("--displacements") && err.contains("dx"), "{bad}: {err}");
+        }
     }
 }

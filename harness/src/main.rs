@@ -62,6 +62,7 @@ fn run(command: Command) -> Result<Done> {
         Command::Train(args) => return train(&args),
         Command::Rollout(args) => rollout(&args)?,
         Command::Evaluate(args) => evaluate(&args)?,
+        Command::Predictability(args) => predictability(&args)?,
         Command::BenchProbe(args) => args.run()?,
         Command::Bench { which } => bench(which)?,
     }
@@ -167,6 +168,58 @@ fn evaluate(args: &EvaluateArgs) -> Result<()> {
     let device = setup(&args.compute)?;
     let md = eval::accuracy::evaluate_to_files(&args.checkpoint, device, &args.dataset, &opts, args.out.as_deref())?;
     println!("{md}");
+    Ok(())
+}
+
+/// The twins of `args.split`'s scenes: simulated here (the generator), scored by `eval`.
+fn predictability(args: &eval::predictability::PredictabilityArgs) -> Result<()> {
+    use eval::predictability::{Predictability, score_twin, stem};
+    let manifest = dataset::Manifest::read(&args.dataset)?;
+    args.check(manifest.dx as f64)?;
+    let split = args.split;
+    let name = stem(&manifest.name, split.name());
+    let mut record = Predictability::load_or_new(&args.results(&manifest.name), &manifest.name, split.name())?;
+    let scenes: Vec<_> = manifest.split(split).iter().take(args.scenes).collect();
+    anyhow::ensure!(
+        !scenes.is_empty(),
+        "{}: no {} scenes",
+        args.dataset.display(),
+        split.name()
+    );
+    for (i, rel) in scenes.iter().enumerate() {
+        let scene = dataset::Scene::read(&args.dataset.join(rel))?;
+        anyhow::ensure!(
+            args.given + 1 < scene.header.frames,
+            "--given {}: {} has {} frames, none left to score",
+            args.given,
+            rel.display(),
+            scene.header.frames
+        );
+        let truth = models::metrics::EvalScene::of(scene.clone());
+        for &d in &args.displacements {
+            if record.has(&truth.name, d, args.seed, args.given) {
+                continue;
+            }
+            let start = std::time::Instant::now();
+            let twin = generator::twin::perturbed_twin(&scene, d as f32, args.seed)?;
+            let t = score_twin(&truth, twin, args.given, d, args.seed);
+            eprintln!(
+                "scene {} of {} ({}), displacement {} m: twin MSE {:.3e} m^2, ballistic {:.3e} ({:.0} s)",
+                i + 1,
+                scenes.len(),
+                truth.name,
+                eval::predictability::metres(d),
+                t.mse,
+                t.ballistic_mse,
+                start.elapsed().as_secs_f64()
+            );
+            record.twins.push(t);
+            record.save(&args.out, &name, false)?;
+        }
+    }
+    generator::driver::shutdown()?;
+    record.save(&args.out, &name, true)?;
+    println!("{}", record.markdown());
     Ok(())
 }
 

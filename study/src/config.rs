@@ -29,6 +29,20 @@ pub struct BenchConfig {
     /// frames for all; none without the table.
     #[serde(default)]
     pub budgets: Option<BudgetsPlan>,
+    /// The MPM against itself from displaced starts (`harness predictability`): the floor
+    /// under the rollout figures; none without the table.
+    #[serde(default)]
+    pub predictability: Option<PredictabilityPlan>,
+}
+
+/// Twins of the main model's dataset's scenes, each started with every particle displaced by
+/// each of `displacements` (m), scored from the main model's given frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PredictabilityPlan {
+    pub split: dataset::Split,
+    pub scenes: usize,
+    pub displacements: Vec<f64>,
 }
 
 /// Every trained model at the smallest budget's steps and at the quickest run's training
@@ -243,6 +257,15 @@ impl ConfigFile for BenchConfig {
         if let Some(p) = &self.physics {
             dataset::config_file::in_range("physics.seconds", p.seconds as f64, 0.1, 60.0)?;
         }
+        if let Some(p) = &self.predictability {
+            if p.scenes == 0 || p.displacements.is_empty() {
+                return Err("predictability: scenes and displacements must each be at least 1".into());
+            }
+            // The stage refuses what exceeds the dataset's dx; no domain here has a 10 cm cell.
+            for &d in &p.displacements {
+                dataset::config_file::in_range("predictability.displacements", d, 0.0, 0.1)?;
+            }
+        }
         if self.solver.scenes == 0 {
             return Err("solver.scenes must be at least 1".into());
         }
@@ -272,5 +295,48 @@ impl ConfigFile for BenchConfig {
             return Err("sweep: variant names must differ".into());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn shipped(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs/bench")
+            .join(name)
+    }
+
+    #[test]
+    fn every_shipped_bench_config_reads_and_the_medium_study_plans_its_predictability_floor() {
+        for name in ["quick.toml", "medium.toml", "paper.toml"] {
+            BenchConfig::load(&shipped(name)).unwrap_or_else(|e| panic!("{e}"));
+        }
+        let medium = BenchConfig::load(&shipped("medium.toml")).unwrap();
+        let plan = medium.predictability.expect("medium plans twins");
+        assert_eq!(plan.displacements, vec![0.0, 1e-5, 1e-4, 1e-3]);
+    }
+
+    #[test]
+    fn a_predictability_plan_without_displacements_or_with_a_negative_one_is_refused_by_key() {
+        let text = std::fs::read_to_string(shipped("quick.toml")).unwrap();
+        let base = text.split("[predictability]").next().unwrap().to_string();
+        for (plan, key) in [
+            (
+                "split = \"valid\"\nscenes = 2\ndisplacements = [-1e-4]\n",
+                "predictability.displacements",
+            ),
+            ("split = \"valid\"\nscenes = 2\ndisplacements = []\n", "predictability"),
+            (
+                "split = \"valid\"\nscenes = 0\ndisplacements = [1e-4]\n",
+                "predictability",
+            ),
+        ] {
+            let cfg: BenchConfig = dataset::config_file::parse(&format!("{base}[predictability]\n{plan}")).unwrap();
+            let err = cfg.check().unwrap_err();
+            assert!(err.contains(key), "{plan}: {err}");
+        }
     }
 }

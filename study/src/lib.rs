@@ -293,6 +293,7 @@ pub fn run(opts: StudyOptions) -> Result<PathBuf> {
     }
     let runs = study.train_all()?;
     study.accuracy(&runs)?;
+    study.predictability(&runs)?;
     study.budgets_stage(&runs)?;
     study.timing()?;
     let large = study.solver(&runs)?;

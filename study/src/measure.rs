@@ -495,6 +495,32 @@ impl Study {
         Ok(out)
     }
 
+    /// The twins of the main model's scenes (`harness predictability`), in a child process (the
+    /// solver's Python stays out of the study), scored from that model's given frames; `None`
+    /// where the config plans none.
+    pub(super) fn predictability(&self, runs: &[TrainedRun]) -> Result<Option<eval::predictability::Predictability>> {
+        let Some(plan) = &self.cfg.predictability else {
+            return Ok(None);
+        };
+        let main = self.main_run(runs);
+        self.stage("predictability", || {
+            let args = eval::predictability::PredictabilityArgs {
+                dataset: main.dataset_dir.clone(),
+                split: plan.split,
+                scenes: plan.scenes,
+                displacements: plan.displacements.clone(),
+                seed: 1,
+                given: ModelConfig::load(&main.config)?.history + 1,
+                out: self.dir.join("predictability"),
+            };
+            self.harness(args.to_args())?;
+            let path = args.results(&Manifest::read(&main.dataset_dir)?.name);
+            let text = std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("{}: not a predictability record", path.display()))
+        })
+        .map(Some)
+    }
+
     /// The solver's physics checks, in a child process (the solver's Python stays out of the
     /// study); `None` where the config plans none.
     pub(super) fn physics(&self) -> Result<Option<Vec<generator::physics::Check>>> {

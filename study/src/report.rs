@@ -110,6 +110,7 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     );
     let runs: Vec<TrainedRun> = stages(dir, "train-")?;
     accuracy_section(&mut w, dir, &runs)?;
+    predictability_section(&mut w, dir)?;
     budgets_section(&mut w, dir)?;
     timing_section(&mut w, dir)?;
     solver_section(&mut w, dir)?;
@@ -885,6 +886,31 @@ fn budgets_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.table(t, "budgets")
 }
 
+/// The MPM against itself (`eval::predictability`), each model's rollout ratio beside it on
+/// the same dataset, split and particles.
+fn predictability_section(w: &mut Writer, dir: &Path) -> Result<()> {
+    let path = dir.join("stages").join("predictability.json");
+    if !path.exists() {
+        return Ok(());
+    }
+    let p: eval::predictability::Predictability = read(&path)?;
+    let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
+    let beside: Vec<eval::predictability::Beside> = records
+        .iter()
+        .filter(|r| r.accuracy.dataset == p.dataset && r.accuracy.split == p.split)
+        .map(|r| eval::predictability::Beside::of(&r.accuracy))
+        .collect();
+    let _ = write!(
+        w.md,
+        "## The predictability floor\n\n{} On {} ({}); `models / ballistic`: each model's rollout MSE over the \
+         ballistic baseline's on the same scenes (the accuracy tables above).\n\n",
+        eval::predictability::INTRO,
+        p.dataset,
+        p.split
+    );
+    w.table(p.table(&beside), "predictability")
+}
+
 fn physics_section(w: &mut Writer, dir: &Path) -> Result<()> {
     let path = dir.join("stages").join("physics.json");
     if !path.exists() {
@@ -1102,6 +1128,19 @@ mod tests {
             serde_json::to_string(&budgets).unwrap(),
         )
         .unwrap();
+        // The floor: one twin of valid/0, every particle 1 mm off in x, y and z at every frame.
+        let valid0 = models::metrics::EvalScene::of(Scene::read(&data.join(&manifest.valid[0])).unwrap());
+        let twin: Vec<f32> = valid0.positions.iter().map(|x| x + 1e-3).collect();
+        let floor = eval::predictability::Predictability {
+            dataset: a.dataset.clone(),
+            split: a.split.clone(),
+            twins: vec![eval::predictability::score_twin(&valid0, twin, 4, 1e-3, 1)],
+        };
+        std::fs::write(
+            stages.join("predictability.json"),
+            serde_json::to_string(&floor).unwrap(),
+        )
+        .unwrap();
         let record = AccuracyRecord {
             dataset_kind: DatasetKind::Obstacles,
             accuracy: a,
@@ -1158,6 +1197,14 @@ mod tests {
                 .iter()
                 .any(|m| t.contains(&format!("| obstacles | tiny | valid | {m} |")))),
             "the rollout error split by material, a row per material: {md}"
+        );
+        let floor = md
+            .split("## The predictability floor")
+            .nth(1)
+            .and_then(|s| s.split("\n## ").next());
+        assert!(
+            floor.is_some_and(|t| t.contains("| 1e-3 | all | 1 | 3.00e-6 |") && t.contains("| tiny ")),
+            "the MPM's twins, the model's ratio beside them: {md}"
         );
         assert!(md.contains("a lower bound"), "the timing caveat reaches the report");
         assert!(
