@@ -80,7 +80,8 @@ impl PredictabilityArgs {
 
     /// The record this command writes for the dataset named `dataset` (its manifest's name).
     pub fn results(&self, dataset: &str) -> PathBuf {
-        self.out.join(format!("{}.json", stem(dataset, self.split.name())))
+        self.out
+            .join(format!("predictability-{dataset}-{}.json", self.split.name()))
     }
 
     /// Refuses a displacement that is negative, not finite or beyond a cell (`dx`): a start
@@ -318,13 +319,15 @@ impl Predictability {
         t
     }
 
-    /// Writes `<out>/<stem>.json` (after every twin: what resumption reads) and, with `md`,
-    /// `<out>/<stem>.md`.
-    pub fn save(&self, out: &Path, stem: &str, md: bool) -> anyhow::Result<()> {
-        std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-        dataset::atomic::write(&out.join(format!("{stem}.json")), serde_json::to_string_pretty(self)?)?;
+    /// Writes the record to `json` (after every twin: what resumption reads) and, with `md`,
+    /// its markdown beside it (`.md`).
+    pub fn save(&self, json: &Path, md: bool) -> anyhow::Result<()> {
+        if let Some(dir) = json.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        }
+        dataset::atomic::write(json, serde_json::to_string_pretty(self)?)?;
         if md {
-            dataset::atomic::write(&out.join(format!("{stem}.md")), self.markdown())?;
+            dataset::atomic::write(&json.with_extension("md"), self.markdown())?;
         }
         Ok(())
     }
@@ -333,11 +336,6 @@ impl Predictability {
 /// "0", "1e-5": the displacements as a user types them.
 pub fn metres(d: f64) -> String {
     if d == 0.0 { "0".into() } else { format!("{d:e}") }
-}
-
-/// The record's file stem for a dataset and split.
-pub fn stem(dataset: &str, split: &str) -> String {
-    format!("predictability-{dataset}-{split}")
 }
 
 #[cfg(test)]
@@ -445,8 +443,8 @@ mod tests {
             split: "valid".into(),
             twins: vec![score_twin(&s, s.positions.clone(), 2, 0.0, 1)],
         };
-        p.save(dir.path(), "rec", true).unwrap();
         let path = dir.path().join("rec.json");
+        p.save(&path, true).unwrap();
         let back = Predictability::load_or_new(&path, "medium", "valid").unwrap();
         assert_eq!(back.twins.len(), 1);
         let err = Predictability::load_or_new(&path, "medium", "test")

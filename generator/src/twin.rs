@@ -7,7 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::driver::{SolverError, simulate};
-use crate::geometry::Vec3;
+use crate::geometry::{Vec3, add, dot, norm, scale, sub};
 use crate::sampler::{SamplingError, sample_scene, scene_rng};
 use dataset::Scene;
 use dataset::config::{DatasetConfig, SceneId};
@@ -63,8 +63,7 @@ pub fn perturbed_twin(scene: &Scene, displacement: f32, seed: u64) -> Result<Vec
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(id.stream());
     for p in &mut spec.positions {
-        let d = unit_vector(&mut rng);
-        *p = std::array::from_fn(|k| p[k] + displacement * d[k]);
+        *p = add(*p, scale(unit_vector(&mut rng), displacement));
     }
     let trajectory = simulate(&config, &spec, |_| {}).map_err(|source| TwinError::Solver { scene: name, source })?;
     Ok(trajectory.positions)
@@ -81,8 +80,8 @@ fn same_start(scene: &str, sampled: &[Vec3], stored: &[f32]) -> Result<(), TwinE
     if sampled.len() * 3 != stored.len() {
         return Err(mismatch(0, f32::INFINITY));
     }
-    for (i, (p, q)) in sampled.iter().zip(stored.chunks_exact(3)).enumerate() {
-        let distance = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f32>().sqrt();
+    for (i, (p, q)) in sampled.iter().zip(dataset::triples(stored)).enumerate() {
+        let distance = norm(sub(*p, q));
         if distance > SAME_START || distance.is_nan() {
             return Err(mismatch(i, distance));
         }
@@ -95,7 +94,7 @@ fn same_start(scene: &str, sampled: &[Vec3], stored: &[f32]) -> Result<(), TwinE
 fn unit_vector(rng: &mut ChaCha8Rng) -> Vec3 {
     loop {
         let v: Vec3 = std::array::from_fn(|_| rng.random_range(-1.0f32..=1.0));
-        let r2: f32 = v.iter().map(|x| x * x).sum();
+        let r2 = dot(v, v);
         if (1e-6..=1.0).contains(&r2) {
             let r = r2.sqrt();
             return v.map(|x| x / r);
@@ -114,7 +113,7 @@ mod tests {
         let mut mean = [0.0f64; 3];
         for _ in 0..n {
             let d = unit_vector(&mut rng);
-            let len = d.iter().map(|x| x * x).sum::<f32>().sqrt();
+            let len = norm(d);
             assert!((len - 1.0).abs() < 1e-6, "length {len}");
             for k in 0..3 {
                 mean[k] += d[k] as f64 / n as f64;

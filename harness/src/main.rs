@@ -173,12 +173,12 @@ fn evaluate(args: &EvaluateArgs) -> Result<()> {
 
 /// The twins of `args.split`'s scenes: simulated here (the generator), scored by `eval`.
 fn predictability(args: &eval::predictability::PredictabilityArgs) -> Result<()> {
-    use eval::predictability::{Predictability, score_twin, stem};
+    use eval::predictability::{Predictability, score_twin};
     let manifest = dataset::Manifest::read(&args.dataset)?;
     args.check(manifest.dx as f64)?;
     let split = args.split;
-    let name = stem(&manifest.name, split.name());
-    let mut record = Predictability::load_or_new(&args.results(&manifest.name), &manifest.name, split.name())?;
+    let path = args.results(&manifest.name);
+    let mut record = Predictability::load_or_new(&path, &manifest.name, split.name())?;
     let scenes: Vec<_> = manifest.split(split).iter().take(args.scenes).collect();
     anyhow::ensure!(
         !scenes.is_empty(),
@@ -214,11 +214,11 @@ fn predictability(args: &eval::predictability::PredictabilityArgs) -> Result<()>
                 start.elapsed().as_secs_f64()
             );
             record.twins.push(t);
-            record.save(&args.out, &name, false)?;
+            record.save(&path, false)?;
         }
     }
     generator::driver::shutdown()?;
-    record.save(&args.out, &name, true)?;
+    record.save(&path, true)?;
     println!("{}", record.markdown());
     Ok(())
 }
