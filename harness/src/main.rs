@@ -187,12 +187,13 @@ fn predictability(args: &eval::predictability::PredictabilityArgs) -> Result<()>
         split.name()
     );
     for (i, rel) in scenes.iter().enumerate() {
-        let scene = dataset::Scene::read(&args.dataset.join(rel))?;
+        let file = args.dataset.join(rel);
+        let scene = dataset::Scene::read(&file)?;
         anyhow::ensure!(
             args.given + 1 < scene.header.frames,
             "--given {}: {} has {} frames, none left to score",
             args.given,
-            rel.display(),
+            file.display(),
             scene.header.frames
         );
         let truth = models::metrics::EvalScene::of(scene.clone());
@@ -201,7 +202,8 @@ fn predictability(args: &eval::predictability::PredictabilityArgs) -> Result<()>
                 continue;
             }
             let start = std::time::Instant::now();
-            let twin = generator::twin::perturbed_twin(&scene, d as f32, args.seed)?;
+            let twin = generator::twin::perturbed_twin(&scene, d as f32, args.seed)
+                .with_context(|| format!("{}: its twin", file.display()))?;
             let t = score_twin(&truth, twin, args.given, d, args.seed);
             eprintln!(
                 "scene {} of {} ({}), displacement {} m: twin MSE {:.3e} m^2, ballistic {:.3e} ({:.0} s)",
