@@ -10,7 +10,7 @@ use dataset::{Manifest, Scene, Split};
 use models::LearnedSimulator;
 use models::baselines::{MeanAcceleration, RolloutBaseline, baseline_rollout, constant_velocity};
 use models::metrics::{
-    EvalScene, FrameError, MaterialError, mean, mean_normalised, model_one_step_errors, one_step_errors,
+    EvalScene, FrameError, FreeFall, MaterialError, mean, mean_normalised, model_one_step_errors, one_step_errors,
     position_errors, position_errors_by_material,
 };
 use models::rollout::{BlowUpLimits, rollout};
@@ -269,6 +269,10 @@ pub struct Summary {
     pub frame_max: Option<f64>,
     /// Model / better one-step baseline.
     pub one_step_ratio: f64,
+    /// The model's free-fall ratio (`metrics::FreeFall`) over the scenes with free-falling
+    /// particles on the evaluated frames: 1 falls at g; both one-step baselines give ~0.
+    #[serde(default)]
+    pub free_fall: Option<Estimate>,
     /// Rollout position MSE (m^2) of the model and the baselines.
     pub rollout: Estimate,
     pub stay: Estimate,
@@ -367,6 +371,7 @@ impl Accuracy {
             frame_p90: quantile(&frames, 0.9),
             frame_max: quantile(&frames, 1.0),
             one_step_ratio: one_step.mean / constant_velocity.mean.min(mean_acceleration.mean),
+            free_fall: self.free_fall(),
             rollout_ratio: rollout.mean / stay.mean.min(ballistic.mean),
             one_step,
             constant_velocity,
@@ -375,6 +380,16 @@ impl Accuracy {
             stay,
             ballistic,
         }
+    }
+
+    /// Each scene's free-fall ratio, None without free-falling particles.
+    fn scene_free_fall(a: &SceneAccuracy) -> Option<f64> {
+        FreeFall::total(&a.one_step).ratio()
+    }
+
+    fn free_fall(&self) -> Option<Estimate> {
+        let ratios: Vec<f64> = self.scenes.iter().filter_map(Self::scene_free_fall).collect();
+        (!ratios.is_empty()).then(|| Estimate::of(&ratios))
     }
 
     pub fn markdown(&self) -> String {
@@ -400,12 +415,20 @@ impl Accuracy {
             sum.survived,
             sum.scenes,
         );
+        if let Some(f) = sum.free_fall {
+            s += &format!(
+                "Free-fall ratio (the predicted acceleration along gravity over g, on the particles the MPM has in free \
+                 fall on the evaluated frames; 1 falls at g, both one-step baselines ~0): {}.\n\n",
+                f.text()
+            );
+        }
         let horizons: Vec<String> = HORIZONS.iter().map(|h| format!("MSE@{h} (LB)")).collect();
         let mut names = vec![
             "scene",
             "particles",
             "one-step MSE",
             "constant velocity",
+            "free fall (g)",
             "rollout MSE (m^2)",
             "stay",
             "ballistic",
@@ -419,6 +442,9 @@ impl Accuracy {
                 a.particles.into(),
                 sig(a.one_step_mse).into(),
                 sig(mean_normalised(&a.constant_velocity)).into(),
+                Self::scene_free_fall(a)
+                    .map_or("-".into(), |r| format!("{r:.3}"))
+                    .into(),
                 sig(a.rollout_mse).into(),
                 sig(mean(&a.stay_errors)).into(),
                 sig(mean(&a.ballistic_errors)).into(),

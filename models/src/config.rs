@@ -27,6 +27,21 @@ pub enum FrameSampling {
     Impact,
 }
 
+/// The training objective on each particle's normalised acceleration error e (x, y, z summed,
+/// particles averaged). The evaluation's one-step MSE is always the squared error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainingLoss {
+    /// e^2: the paper's, and the evaluation's measure.
+    #[default]
+    Mse,
+    /// e^2 where |e| <= `huber_delta`, 2 delta |e| - delta^2 beyond (twice Huber's loss, so
+    /// equal to the MSE on small errors): an impact frame's error of 10 pulls on the weights
+    /// as one of delta does, not ten times harder, so the calm frames a rollout is made of (free
+    /// fall, rest) are not traded away for the impacts that dominate the MSE.
+    Huber,
+}
+
 /// The number format the network computes in. Features, the integration (velocity, position)
 /// and the loss stay in f32 whatever it is, and so do the weights the optimiser updates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -478,7 +493,7 @@ pub struct TrainConfig {
     /// Keep the weights every N steps in `snapshots/step-NNNNNNN/`, with the steps and the
     /// training seconds behind them (the bench compares models at equal steps and at equal
     /// wall time from these); 0 = none.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub snapshot_every: u64,
     /// And at these steps.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -494,12 +509,19 @@ pub struct TrainConfig {
     /// to the true next velocity (the target convention of the input noise). A rollout drifts
     /// where the model meets inputs its own errors made; the true frames never show it them.
     /// 0 = the true history (the paper's).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub pushforward_steps: usize,
+    /// "mse" (the paper's) or "huber" (`TrainingLoss`).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub loss: TrainingLoss,
+    /// The error (normalised units, per component) where "huber" turns linear; huber only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub huber_delta: Option<f64>,
 }
 
-fn is_zero<T: Default + PartialEq>(n: &T) -> bool {
-    *n == T::default()
+/// Zero, or the default variant: left out of a written config.
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 impl TrainConfig {
@@ -529,6 +551,12 @@ impl TrainConfig {
         }
         if let Some(from) = self.average_weights_from {
             in_range("average_weights_from", from, 1, self.steps)?;
+        }
+        match (self.loss, self.huber_delta) {
+            (TrainingLoss::Huber, Some(delta)) => positive_up_to("huber_delta", delta, 1e6)?,
+            (TrainingLoss::Huber, None) => return Err("loss = \"huber\" needs huber_delta".into()),
+            (TrainingLoss::Mse, Some(_)) => return Err("huber_delta is for loss = \"huber\" only".into()),
+            (TrainingLoss::Mse, None) => {}
         }
         // 0 = the machine's available memory.
         in_range("memory_limit_gib", self.memory_limit_gib, 0.0, 1e6)
@@ -696,6 +724,60 @@ mod tests {
             &format!("{hgn}precision = \"fp8\"\n"),
             &["hgn-fp8.toml", "precision", "fp8", "`f32` or `bf16`"],
         );
+    }
+
+    #[test]
+    fn the_loss_is_mse_by_default_and_huber_needs_its_delta() {
+        let run = quick_budget();
+        assert_eq!(run.loss, TrainingLoss::Mse);
+        assert!(
+            !toml::to_string(&run).unwrap().contains("loss"),
+            "mse is left out of written budgets"
+        );
+        let huber = TrainConfig {
+            loss: TrainingLoss::Huber,
+            huber_delta: Some(1.0),
+            ..run.clone()
+        };
+        huber.validate().unwrap();
+        let text = toml::to_string(&huber).unwrap();
+        assert!(text.contains("loss = \"huber\""), "{text}");
+        assert_eq!(dataset::config_file::parse::<TrainConfig>(&text).unwrap(), huber);
+        for (bad, key) in [
+            (
+                TrainConfig {
+                    huber_delta: None,
+                    ..huber.clone()
+                },
+                "huber_delta",
+            ),
+            (
+                TrainConfig {
+                    huber_delta: Some(-1.0),
+                    ..huber.clone()
+                },
+                "huber_delta",
+            ),
+            (
+                TrainConfig {
+                    huber_delta: Some(f64::NAN),
+                    ..huber.clone()
+                },
+                "huber_delta",
+            ),
+            (
+                TrainConfig {
+                    loss: TrainingLoss::Mse,
+                    ..huber.clone()
+                },
+                "huber_delta",
+            ),
+        ] {
+            let e = bad.validate().unwrap_err();
+            assert!(e.contains(key), "{e}");
+        }
+        let e = dataset::config_file::parse::<TrainConfig>(&text.replace("\"huber\"", "\"l1\"")).unwrap_err();
+        assert!(e.to_string().contains("l1"), "{e}");
     }
 
     #[test]

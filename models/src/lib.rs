@@ -22,7 +22,7 @@ pub mod train;
 
 pub use config::{
     Architecture, FrameSampling, GnsConfig, GnsObstacles, HgnConfig, ModelConfig, NetworkConfig, ObstacleInput,
-    Precision, TrainConfig, Walls,
+    Precision, TrainConfig, TrainingLoss, Walls,
 };
 pub use features::{History, Normaliser, SceneStatics};
 pub use simulator::LearnedSimulator;

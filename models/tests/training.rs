@@ -10,7 +10,7 @@ use models::metrics::EvalScene;
 use models::rollout::{BlowUpLimits, rollout};
 use models::train::average::WeightAverage;
 use models::train::{EvalPlan, Example, TrainError, TrainOptions, Unroll, evaluate, train};
-use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, TrainConfig, Walls};
+use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, TrainConfig, TrainingLoss, Walls};
 use rand::SeedableRng;
 use tch::Device;
 
@@ -113,6 +113,39 @@ fn a_run_stopped_and_resumed_ends_with_the_same_weights_as_one_that_never_stoppe
     assert!(
         plain.iter().any(|(k, w)| !w.equal(&pushed[k])),
         "pushforward changed none of the weights: the second run did not test it"
+    );
+}
+
+#[test]
+fn the_huber_loss_trains_as_the_mse_where_no_error_reaches_delta_and_differently_where_one_does() {
+    // Huber is the squared error inside delta: with a delta beyond every error of the run it
+    // must take the MSE run's steps exactly, and with a small one (errors of the untrained
+    // network reach it on every frame) another path.
+    let _rng = torch_rng();
+    let (tmp, data, config, mse) = small_hgn_run(6);
+    let with_delta = |delta: f64| TrainConfig {
+        loss: TrainingLoss::Huber,
+        huber_delta: Some(delta),
+        ..mse.clone()
+    };
+    let weights = |name: &str, budget: TrainConfig| {
+        let dir = tmp.path().join(name);
+        tch::manual_seed(2);
+        train(config.clone(), budget, &data, &dir, &opts()).unwrap();
+        checkpoint::read_tensors(&dir.join("last/model.safetensors")).unwrap()
+    };
+    let (plain, wide, narrow) = (
+        weights("mse", mse.clone()),
+        weights("wide", with_delta(1e6)),
+        weights("narrow", with_delta(0.05)),
+    );
+    assert!(
+        plain.iter().all(|(k, w)| w.equal(&wide[k])),
+        "a delta no error reaches changed the steps"
+    );
+    assert!(
+        plain.iter().any(|(k, w)| !w.equal(&narrow[k])),
+        "a delta of 0.05 changed nothing"
     );
 }
 

@@ -137,8 +137,11 @@ const ACCURACY_INTRO: &str = "## Accuracy\n\nEvery model beside the baselines it
              LagrangeBench's, averaged over dimensions too (a third of the paper's measure), over the first h predicted \
              frames where more than h were predicted; Sinkhorn (eps fixed): the debiased divergence averaged over every \
              10th frame as LagrangeBench does, with eps = (dx/2)^2 rather than ott's default; KE error (LB): LagrangeBench's \
-             kinetic-energy error. `steps` and `train s` give each model's training budget: rows are comparable only at \
-             equal budgets.\n\n";
+             kinetic-energy error. `free fall (g)`: the predicted acceleration along gravity over g on the particles the \
+             MPM has in free fall (1 falls at g; both one-step baselines ~0; not a published measure), the one law of \
+             these scenes known exactly, whose bias a rollout pays for every frame while the one-step MSE barely sees \
+             it. `steps` and `train s` give each model's training budget: rows are comparable only at equal \
+             budgets.\n\n";
 
 fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
     w.md += ACCURACY_INTRO;
@@ -192,6 +195,7 @@ fn one_step_table() -> TableBuilder {
         "frame p90",
         "frame max",
         "one-step MSE (m/s^2)^2",
+        "free fall (g)",
     ])
 }
 
@@ -283,6 +287,7 @@ fn one_step_row(r: &AccuracyRecord, sum: &Summary, state: Option<&models::train:
         sum.frame_p90.into(),
         sum.frame_max.into(),
         sum.one_step_physical.text().into(),
+        sum.free_fall.map_or_else(|| "-".into(), |f| f.text()).into(),
     ]);
     row
 }

@@ -98,6 +98,56 @@ pub struct FrameError {
     pub normalised: f64,
     /// The same in physical units, (m/s^2)^2: the acceleration is (frame units) / dt^2.
     pub physical: f64,
+    /// The prediction on the particles the MPM has in free fall at this frame. Absent from
+    /// older records.
+    #[serde(default)]
+    pub free_fall: FreeFall,
+}
+
+/// Free fall is the one motion of these scenes whose law is known exactly: a particle the
+/// MPM has in free fall accelerates at g, straight down. `FreeFall` sums, over the particles
+/// whose true acceleration is within `FREE_FALL_TOLERANCE` g of gravity's, the predicted
+/// acceleration along gravity in units of g; its `ratio` is 1 for a model that falls at g and
+/// 0 for constant velocity. A model that falls at 0.8 g lags the truth by 0.1 g t^2, 10 cm
+/// after half a second: a bias the one-step MSE barely sees (free-falling particles hold under
+/// 1% of it, impacts the rest) and a rollout pays for at every frame. Not a published measure.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FreeFall {
+    pub particles: usize,
+    pub along_gravity: f64,
+}
+
+/// |a_true - g| below this fraction of g counts as free fall. Not a knife-edge: on data/medium's
+/// validation scene 4, 99% of the particles within 2% of g are within 1% (the MPM's grid
+/// transfer), and those 2-10% off are 0.3% of all.
+pub const FREE_FALL_TOLERANCE: f64 = 0.02;
+
+impl FreeFall {
+    /// `predicted` and `truth` in frame units, gravity `g` (frame units, along -y).
+    pub fn of(predicted: &[[f32; 3]], truth: &[[f32; 3]], g: f64) -> FreeFall {
+        let mut out = FreeFall::default();
+        for (p, t) in predicted.iter().zip(truth) {
+            let off = (t[0] as f64).hypot(t[2] as f64).hypot(t[1] as f64 + g);
+            if off < FREE_FALL_TOLERANCE * g {
+                out.particles += 1;
+                out.along_gravity += -(p[1] as f64) / g;
+            }
+        }
+        out
+    }
+
+    /// Over frames: the sums added.
+    pub fn total(frames: &[FrameError]) -> FreeFall {
+        frames.iter().fold(FreeFall::default(), |a, e| FreeFall {
+            particles: a.particles + e.free_fall.particles,
+            along_gravity: a.along_gravity + e.free_fall.along_gravity,
+        })
+    }
+
+    /// Mean predicted acceleration along gravity over g; None without free-falling particles.
+    pub fn ratio(&self) -> Option<f64> {
+        (self.particles > 0).then(|| self.along_gravity / self.particles as f64)
+    }
 }
 
 /// The one-step errors of `predict` on every `stride`-th frame from `m` on (the paper's: every
@@ -110,6 +160,7 @@ pub fn one_step_errors(
     mut predict: impl FnMut(&History, usize) -> Vec<[f32; 3]>,
 ) -> Vec<FrameError> {
     let to_physical = 1.0 / (scene.frame_dt as f64).powi(4);
+    let g = scene.gravity as f64 * (scene.frame_dt as f64).powi(2);
     (m..scene.frames.saturating_sub(1))
         .step_by(stride.max(1))
         .map(|t| {
@@ -122,6 +173,7 @@ pub fn one_step_errors(
                 frame: t,
                 normalised: mean_squared_error(&norm(&predicted), &norm(&truth)),
                 physical: mean_squared_error(&predicted, &truth) * to_physical,
+                free_fall: FreeFall::of(&predicted, &truth, g),
             }
         })
         .collect()
@@ -216,5 +268,57 @@ pub fn mean(values: &[f64]) -> f64 {
         0.0
     } else {
         values.iter().sum::<f64>() / values.len() as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `damped_fall_scene`'s particles moved onto exact parabolas under the header's gravity,
+    /// the first half of them stopped dead (a floor) from frame 6 on.
+    fn free_fall_scene(frames: usize) -> (EvalScene, f64) {
+        let mut scene = dataset::synthetic::damped_fall_scene(0, 40, frames, "valid");
+        let g = scene.header.gravity as f64 * (scene.header.frame_dt as f64).powi(2);
+        let n = scene.header.particles;
+        let x0: Vec<[f32; 3]> = triples(&scene.positions[..3 * n]).to_vec();
+        scene.positions = (0..frames)
+            .flat_map(|t| {
+                let x0 = &x0;
+                (0..n).flat_map(move |i| {
+                    let tt = if i < n / 2 { t.min(6) } else { t } as f64;
+                    let y = x0[i][1] as f64 + 1e-3 * tt - 0.5 * g * tt * tt;
+                    [x0[i][0], y as f32, x0[i][2]]
+                })
+            })
+            .collect();
+        (EvalScene::of(scene), g)
+    }
+
+    #[test]
+    fn the_free_fall_ratio_is_one_for_gravity_zero_for_constant_velocity_and_skips_stopped_particles() {
+        let (scene, g) = free_fall_scene(12);
+        let n = scene.particles;
+        let normaliser = Normaliser::identity();
+        let ratio = |a: f32| {
+            let errors = one_step_errors(&scene, 4, 1, &normaliser, |_, _| vec![[0.0, -a, 0.0]; n]);
+            let total = FreeFall::total(&errors);
+            (total.ratio().unwrap(), total.particles)
+        };
+        let g32 = g as f32;
+        // Frames 4..=10 predicted; frame 6 is where the first half stop (their acceleration
+        // there is the floor's, not gravity's), and after it they rest: only the other half
+        // fall throughout, with the first half falling on frames 4 and 5 too.
+        let (one, counted) = ratio(g32);
+        assert!((one - 1.0).abs() < 1e-3, "gravity itself gives {one}");
+        assert_eq!(counted, n / 2 * 7 + n / 2 * 2, "free-falling particle-frames");
+        assert!(ratio(0.0).0.abs() < 1e-9, "constant velocity falls at 0 g");
+        assert!((ratio(0.8 * g32).0 - 0.8).abs() < 1e-3);
+        // Sideways error does not count toward the ratio, but a particle whose truth is
+        // not free fall never counts, whatever is predicted for it.
+        let truth = vec![[0.0, -g32, 0.0], [0.0, 0.0, 0.0], [0.0, -0.9 * g32, 0.0]];
+        let f = FreeFall::of(&[[0.3, -g32, 0.0], [0.0, -g32, 0.0], [0.0, -g32, 0.0]], &truth, g);
+        assert_eq!(f.particles, 1, "only the first is in free fall (the third is 10% off)");
+        assert!((f.ratio().unwrap() - 1.0).abs() < 1e-6);
     }
 }

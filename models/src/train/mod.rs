@@ -25,7 +25,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::baselines::{EvalBaselines, MeanAcceleration};
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT};
-use crate::config::{Architecture, FrameSampling, ModelConfig, TrainConfig};
+use crate::config::{Architecture, FrameSampling, ModelConfig, TrainConfig, TrainingLoss};
 use crate::features::{History, Normaliser, SceneStatics};
 use crate::ghost::GhostSelector;
 use crate::memory::{self, MemoryEstimate};
@@ -633,6 +633,7 @@ fn train_step(
                 &ex,
                 weight / k as f64,
                 budget.checkpoint_activations,
+                Objective::of_budget(budget),
             );
         count += 1;
     }
@@ -729,6 +730,7 @@ fn accumulate(
     ex: &Example,
     weight: f64,
     checkpoint: bool,
+    objective: Objective,
 ) -> f64 {
     let n = ex.history.particles();
     let target: Vec<f32> = ex
@@ -738,14 +740,43 @@ fn accumulate(
         .collect();
     let prepared = model.prepare(statics, &ex.history, ex.origin, ghosts);
     let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
-    let loss = model.backward(&prepared, checkpoint, &|pred| {
-        (pred - &target)
-            .square()
-            .sum_dim_intlist(1, false, Kind::Float)
-            .mean(Kind::Float)
-            * weight
-    });
+    let loss = model.backward(&prepared, checkpoint, &|pred| objective.of(&(pred - &target)) * weight);
     loss.double_value(&[]) / weight
+}
+
+/// The training objective (`TrainConfig::loss`) as a tensor function of the normalised error.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Objective {
+    Mse,
+    /// Quadratic up to delta, linear beyond, continuous with its slope.
+    Huber {
+        delta: f64,
+    },
+}
+
+impl Objective {
+    pub fn of_budget(budget: &TrainConfig) -> Objective {
+        match (budget.loss, budget.huber_delta) {
+            (TrainingLoss::Huber, Some(delta)) => Objective::Huber { delta },
+            // validate() refuses huber without a delta.
+            _ => Objective::Mse,
+        }
+    }
+
+    /// The mean over particles of the per-particle loss summed over x, y, z; `error` is [n, 3].
+    pub fn of(self, error: &Tensor) -> Tensor {
+        let per_component = match self {
+            Objective::Mse => error.square(),
+            Objective::Huber { delta } => {
+                // Selected, not blended: inside delta the value and gradient are the MSE's
+                // exactly, with no cancellation of delta-sized terms.
+                let a = error.abs();
+                let linear = &a * (2.0 * delta) - delta * delta;
+                error.square().where_self(&a.le(delta), &linear)
+            }
+        };
+        per_component.sum_dim_intlist(1, false, Kind::Float).mean(Kind::Float)
+    }
 }
 
 /// HGN's grid jitter radius (its R); GNS has no grid to jitter.
@@ -839,7 +870,7 @@ impl Example {
 }
 
 /// The training loss of `ex` without an update: the mean over particles of the squared error
-/// of the normalised acceleration, as `update` computes it.
+/// of the normalised acceleration, as `update` computes it (and a run under `loss = "mse"`).
 pub fn example_loss(
     model: &LearnedSimulator,
     statics: &SceneStatics,
@@ -933,7 +964,7 @@ pub fn update(
         origin: settings.origin,
     };
     adam.zero_grad();
-    let loss = accumulate(model, statics, ghosts, &ex, 1.0, settings.checkpoint);
+    let loss = accumulate(model, statics, ghosts, &ex, 1.0, settings.checkpoint, Objective::Mse);
     crate::profile::section("training: optimiser update", || adam.step(settings.learning_rate));
     loss
 }
@@ -1097,6 +1128,28 @@ fn check_memory(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn huber_is_the_squared_error_on_small_errors_and_pulls_no_harder_than_delta_on_large_ones() {
+        let huber = Objective::Huber { delta: 1.0 };
+        // Two particles: errors within delta, where it must equal the MSE exactly.
+        let small = Tensor::from_slice(&[0.5f32, -0.25, 0.0, 0.1, 0.9, -1.0]).view([2, 3]);
+        let (h, m) = (
+            huber.of(&small).double_value(&[]),
+            Objective::Mse.of(&small).double_value(&[]),
+        );
+        assert!((h - m).abs() < 1e-6, "huber {h} against mse {m} inside delta");
+        // An impact-sized error of 10: 2 delta |e| - delta^2 = 19, against the MSE's 100, and its
+        // gradient is 2 delta = 2, not 2 e = 20.
+        let e = Tensor::from_slice(&[10.0f32, 0.0, 0.0])
+            .view([1, 3])
+            .set_requires_grad(true);
+        let loss = huber.of(&e);
+        assert!((loss.double_value(&[]) - 19.0).abs() < 1e-5);
+        loss.backward();
+        let g: Vec<f32> = Vec::try_from(e.grad().view([-1])).unwrap();
+        assert!((g[0] - 2.0).abs() < 1e-6 && g[1] == 0.0, "gradient {g:?}");
+    }
 
     #[test]
     fn clipping_scales_the_global_gradient_norm_down_to_the_limit_and_keeps_its_direction() {

@@ -56,5 +56,7 @@ pub fn budget(steps: u64) -> TrainConfig {
         snapshot_at: Vec::new(),
         average_weights_from: None,
         pushforward_steps: 0,
+        loss: Default::default(),
+        huber_delta: None,
     }
 }
