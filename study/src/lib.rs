@@ -115,14 +115,14 @@ impl Study {
         // A study that finished no stage holds nothing: its stamp does not refuse corrected inputs.
         let finished_any = std::fs::read_dir(dir.join("stages"))
             .is_ok_and(|mut d| d.any(|e| e.is_ok_and(|e| e.path().extension().is_some_and(|x| x == "json"))));
-        match std::fs::read_to_string(&stamp) {
-            Ok(old) if old != inputs_text && finished_any => bail!(
+        match std::fs::read_to_string(&stamp).map(|old| without_comments(&old) == without_comments(&inputs_text)) {
+            Ok(false) if finished_any => bail!(
                 "{}: this results folder was made with another bench config or other model, training or dataset \
                  configs (the ones it used are in {}); remove the folder or give the bench config another name",
                 dir.display(),
                 stamp.display()
             ),
-            Ok(old) if old == inputs_text => {}
+            Ok(true) => {}
             _ => {
                 std::fs::write(&stamp, &inputs_text).with_context(|| format!("{}", stamp.display()))?;
                 std::fs::write(dir.join(CONFIG_STAMP), &text).with_context(|| format!("{}", dir.display()))?;
@@ -306,6 +306,17 @@ pub fn run(opts: StudyOptions) -> Result<PathBuf> {
     Ok(report)
 }
 
+/// The inputs' text less its whole-line comments (and blank lines): a comment edited in a
+/// config (a measurement recorded beside a key) leaves the study the same one. The `# key =
+/// path` lines between files go too, so the same files moved elsewhere are the same inputs.
+fn without_comments(text: &str) -> String {
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -407,6 +418,9 @@ mod tests {
         let study = Study::open(options(config.clone(), dir.path())).expect("nothing finished yet");
         let _: u32 = study.stage("s", || Ok(1)).unwrap();
         drop(study);
+        // A comment added to a config is the same study: the folder reopens.
+        config_in(dir.path(), "latent = 32\n# measured: why 32\n");
+        drop(Study::open(options(config.clone(), dir.path())).expect("a comment edit is the same study"));
         config_in(dir.path(), "latent = 64\n");
         assert!(
             Study::open(options(config, dir.path())).is_err(),
