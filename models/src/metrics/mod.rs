@@ -125,10 +125,9 @@ pub const FREE_FALL_TOLERANCE: f64 = 0.02;
 impl FreeFall {
     /// `predicted` and `truth` in frame units, gravity `g` (frame units, along -y).
     pub fn of(predicted: &[[f32; 3]], truth: &[[f32; 3]], g: f64) -> FreeFall {
-        let mut out = FreeFall::default();
+        let (mut out, gravity) = (FreeFall::default(), [0.0, -g as f32, 0.0]);
         for (p, t) in predicted.iter().zip(truth) {
-            let off = (t[0] as f64).hypot(t[2] as f64).hypot(t[1] as f64 + g);
-            if off < FREE_FALL_TOLERANCE * g {
+            if squared_distance(t, &gravity) < (FREE_FALL_TOLERANCE * g).powi(2) {
                 out.particles += 1;
                 out.along_gravity += -(p[1] as f64) / g;
             }
