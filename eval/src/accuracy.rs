@@ -18,7 +18,8 @@ use serde::{Deserialize, Serialize};
 use tables::{Cell, TableBuilder};
 
 use models::metrics::{
-    bootstrap_interval, horizon_mse, kinetic_energy_error, lagrangebench_mse, quantile, scored_errors, strided_sinkhorn,
+    bootstrap_interval, horizon_mse, kinetic_energy_error, lagrangebench_mse, obstacle_entries, quantile,
+    scored_errors, strided_sinkhorn,
 };
 
 /// LagrangeBench's horizons.
@@ -55,6 +56,40 @@ pub struct SceneAccuracy {
     /// particles, over the frames the model's rollout reached. Absent from older records.
     #[serde(default)]
     pub by_material: Vec<MaterialRollout>,
+    /// The share of particles inside an obstacle at some predicted frame the rollout reached
+    /// (`metrics::obstacle_entries`), the ballistic baseline's and the truth's over the same
+    /// frames (0 from the MPM). Absent from older records.
+    #[serde(default)]
+    pub obstacle_entries: Option<ObstacleEntries>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ObstacleEntries {
+    pub model: f64,
+    /// The ballistic baseline stops a particle only in a surface cell it lands in, so it passes
+    /// through where a frame's step skips that cell.
+    pub ballistic: f64,
+    pub truth: f64,
+}
+
+impl ObstacleEntries {
+    /// On the frames `given..rollout.frames` of both.
+    fn of(
+        rollout: &models::rollout::Rollout,
+        ballistic: &models::rollout::Rollout,
+        truth: &EvalScene,
+        given: usize,
+    ) -> ObstacleEntries {
+        let statics = &truth.statics;
+        let inside = statics.normal_grid.enclosed(statics.domain_min, statics.domain_max);
+        let cell = statics.normal_grid.cell_size;
+        let frames = given..rollout.frames;
+        ObstacleEntries {
+            model: obstacle_entries(frames.clone().map(|t| rollout.frame(t)), &inside, cell),
+            ballistic: obstacle_entries(frames.clone().map(|t| ballistic.frame(t)), &inside, cell),
+            truth: obstacle_entries(frames.map(|t| truth.frame(t)), &inside, cell),
+        }
+    }
 }
 
 /// One material's part of a scene's rollout error (`metrics::MaterialError`) and the ballistic
@@ -204,6 +239,7 @@ fn scene_accuracy(
         blow_up: r.blow_up.as_ref().map(|b| b.to_string()),
         ms_per_frame: 1e3 * mean(&r.step_seconds),
         by_material,
+        obstacle_entries: Some(ObstacleEntries::of(&r, &ballistic, rs, given)),
     };
     (accuracy, r)
 }
@@ -422,6 +458,18 @@ impl Accuracy {
                 f.text()
             );
         }
+        let entries: Vec<ObstacleEntries> = self.scenes.iter().filter_map(|a| a.obstacle_entries).collect();
+        if !entries.is_empty() {
+            let of = |f: fn(&ObstacleEntries) -> f64| Estimate::of(&entries.iter().map(f).collect::<Vec<f64>>());
+            s += &format!(
+                "Entered obstacles (ours): the share of particles inside an obstacle at some predicted frame, model {} \
+                 against the ballistic baseline's {} and the truth's {} on the same frames (the MPM stops its particles at \
+                 the surface).\n\n",
+                of(|e| e.model).text(),
+                of(|e| e.ballistic).text(),
+                of(|e| e.truth).text()
+            );
+        }
         let horizons: Vec<String> = HORIZONS.iter().map(|h| format!("MSE@{h} (LB)")).collect();
         let mut names = vec![
             "scene",
@@ -434,7 +482,13 @@ impl Accuracy {
             "ballistic",
         ];
         names.extend(horizons.iter().map(String::as_str));
-        names.extend(["Sinkhorn (eps fixed)", "KE error (LB)", "frames reached", "ms/frame"]);
+        names.extend([
+            "Sinkhorn (eps fixed)",
+            "KE error (LB)",
+            "entered obstacles (truth)",
+            "frames reached",
+            "ms/frame",
+        ]);
         let mut t = TableBuilder::new(&names);
         for a in &self.scenes {
             let mut row: Vec<Cell> = vec![
@@ -454,6 +508,9 @@ impl Accuracy {
             row.extend([
                 sig(a.sinkhorn).into(),
                 sig(a.kinetic_energy_error).into(),
+                a.obstacle_entries
+                    .map_or("-".into(), |o| format!("{:.3} ({:.3})", o.model, o.truth))
+                    .into(),
                 format!("{}/{}{blew_up}", a.frames_reached, a.frames).into(),
                 format!("{:.1}", a.ms_per_frame).into(),
             ]);

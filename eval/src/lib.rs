@@ -32,6 +32,7 @@ pub mod fixtures {
             wall_clamp_radii: 8.0,
             precision: Default::default(),
             walls: Default::default(),
+            normal_reach: 0,
         };
         tch::manual_seed(0);
         LearnedSimulator::new(config, Normaliser::from_stats(stats), Device::Cpu)

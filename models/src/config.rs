@@ -139,6 +139,10 @@ pub struct ModelConfig {
     pub precision: Precision,
     /// Rollouts only: one-step predictions and training are the network's alone.
     pub walls: Walls,
+    /// Cells beyond the obstacle surface's own within which a particle sees its normal,
+    /// shortening with distance (`dataset::NormalGrid::reaching`); 0 is the paper's input, the
+    /// normal of the particle's cell only. With `obstacles = "normals"` only.
+    pub normal_reach: u32,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -205,12 +209,21 @@ struct ModelFile {
     // Left out when "project"; checkpoints written before it roll out with the projection.
     #[serde(default, skip_serializing_if = "Walls::is_project")]
     walls: Walls,
+    // Left out when 0 (the paper's input); checkpoints written before it read as 0.
+    #[serde(default, skip_serializing_if = "is_default")]
+    normal_reach: u32,
 }
 
 impl TryFrom<ModelFile> for ModelConfig {
     type Error = String;
 
     fn try_from(f: ModelFile) -> Result<ModelConfig, String> {
+        if f.normal_reach > 0 && f.obstacles != ObstacleInput::Normals {
+            return Err(
+                "normal_reach applies only with obstacles = \"normals\" (it widens where their normals are seen)"
+                    .into(),
+            );
+        }
         let network = match f.architecture {
             Architecture::Hgn => {
                 if f.ghost_range_radii.is_some() {
@@ -262,6 +275,7 @@ impl TryFrom<ModelFile> for ModelConfig {
             wall_clamp_radii: f.wall_clamp_radii,
             precision: f.precision,
             walls: f.walls,
+            normal_reach: f.normal_reach,
         })
     }
 }
@@ -290,6 +304,7 @@ impl From<ModelConfig> for ModelFile {
             ghost_range_radii,
             precision: c.precision,
             walls: c.walls,
+            normal_reach: c.normal_reach,
         }
     }
 }
@@ -354,6 +369,8 @@ impl ModelConfig {
         // HGN's finest grid holds 10^9 cells.
         in_range("radius", self.radius as f64, 1e-3, 1.0)?;
         positive_up_to("wall_clamp_radii", self.wall_clamp_radii as f64, 1000.0)?;
+        // Each surface cell reaches (2 r + 1)^3 cells: 4 already makes 729 per cell.
+        in_range("normal_reach", self.normal_reach, 0, 4)?;
         let parameters = self.approx_parameters();
         if parameters > MAX_PARAMETERS {
             return Err(format!(
@@ -413,6 +430,7 @@ impl ModelConfig {
 
     /// The same network blind to obstacles (for the no-obstacle datasets).
     pub fn without_obstacles(mut self) -> ModelConfig {
+        self.normal_reach = 0;
         match &mut self.network {
             NetworkConfig::Hgn(h) => h.normals = false,
             NetworkConfig::Gns(g) => g.obstacles = GnsObstacles::None,
@@ -723,6 +741,33 @@ mod tests {
             "hgn-fp8.toml",
             &format!("{hgn}precision = \"fp8\"\n"),
             &["hgn-fp8.toml", "precision", "fp8", "`f32` or `bf16`"],
+        );
+    }
+
+    #[test]
+    fn normal_reach_is_zero_by_default_round_trips_and_needs_the_normals() {
+        let hgn = MINIMAL_HGN;
+        assert_eq!(parse(hgn).unwrap().normal_reach, 0);
+        assert!(!toml::to_string(&parse(hgn).unwrap()).unwrap().contains("normal_reach"));
+        let reach = parse(&format!("{hgn}normal_reach = 2\n")).unwrap();
+        assert_eq!(reach.normal_reach, 2);
+        assert_eq!(parse(&toml::to_string(&reach).unwrap()).unwrap(), reach);
+        assert_eq!(
+            reach.feature_width(),
+            parse(hgn).unwrap().feature_width(),
+            "the same three numbers"
+        );
+        assert_eq!(reach.clone().without_obstacles().normal_reach, 0);
+        let blind = hgn.replace("\"normals\"", "\"none\"");
+        refused_on_load(
+            "hgn-blind.toml",
+            &format!("{blind}normal_reach = 2\n"),
+            &["hgn-blind.toml", "normal_reach", "obstacles = \"normals\""],
+        );
+        refused_on_load(
+            "hgn-far.toml",
+            &format!("{hgn}normal_reach = 9\n"),
+            &["hgn-far.toml", "normal_reach"],
         );
     }
 

@@ -185,13 +185,14 @@ pub fn particle_features(
     let width = config.feature_width() as usize;
     let dmax = config.wall_clamp();
     let mut out = Vec::with_capacity(history.particles() * width);
+    let normals = statics.normal_grid.reaching(config.normal_reach);
     for (i, p) in history.positions.iter().enumerate() {
         for j in 0..history.steps {
             let v = history.velocities[i * history.steps + j];
             out.extend((0..3).map(|k| (v[k] - norm.velocity_mean[k]) / norm.velocity_std[k]));
         }
         if config.obstacles() == ObstacleInput::Normals {
-            out.extend(statics.normal_grid.lookup(*p));
+            out.extend(normals.lookup(*p));
         }
         out.extend(wall_distances(*p, statics, dmax));
     }
@@ -264,5 +265,45 @@ mod tests {
         for (a, b) in d.iter().zip(expected) {
             assert!((a - b).abs() < 1e-6, "{d:?}");
         }
+    }
+
+    /// The obstacle part of a particle's features: the paper's model sees a floor-like surface
+    /// only from its own cell; with `normal_reach = 2` a particle two cells above it sees its
+    /// normal at a third of its length (`NormalGrid::reaching`).
+    #[test]
+    fn a_particle_near_a_surface_sees_its_normal_only_with_a_reach() {
+        let h = 1.0 / 64.0;
+        let cells: Vec<[i32; 3]> = (0..64).flat_map(|i| (0..64).map(move |l| [i, 10, l])).collect();
+        let statics = SceneStatics {
+            types: vec![0],
+            domain_min: [0.0; 3],
+            domain_max: [1.0; 3],
+            normal_grid: NormalGrid::from_cells(h, cells.clone(), vec![[0.0, 1.0, 0.0]; cells.len()]),
+            obstacle_surface: vec![],
+        };
+        let y = 12.5 * h;
+        let history = History::from_frames(&[&[0.5, y, 0.5][..], &[0.5, y, 0.5][..]]);
+        let config = |reach: u32| {
+            let mut c: ModelConfig = dataset::config_file::parse(
+                "name = \"x\"\narchitecture = \"hgn\"\nmessage_passing = 1\nobstacles = \"normals\"\nhistory = 1\n",
+            )
+            .unwrap();
+            c.normal_reach = reach;
+            c
+        };
+        let normal = |reach: u32| {
+            let f = particle_features(&config(reach), &Normaliser::identity(), &statics, &history);
+            [f[3], f[4], f[5]]
+        };
+        assert_eq!(
+            normal(0),
+            [0.0; 3],
+            "the paper's input: nothing two cells above the surface"
+        );
+        assert!(
+            (normal(2)[1] - 1.0 / 3.0).abs() < 1e-6 && normal(2)[0] == 0.0,
+            "{:?}",
+            normal(2)
+        );
     }
 }

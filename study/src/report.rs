@@ -140,7 +140,9 @@ const ACCURACY_INTRO: &str = "## Accuracy\n\nEvery model beside the baselines it
              kinetic-energy error. `free fall (g)`: the predicted acceleration along gravity over g on the particles the \
              MPM has in free fall (1 falls at g; both one-step baselines ~0; not a published measure), the one law of \
              these scenes known exactly, whose bias a rollout pays for every frame while the one-step MSE barely sees \
-             it. `steps` and `train s` give each model's training budget: rows are comparable only at equal \
+             it. `entered obstacles (truth)`: the share of particles inside an obstacle (the cells its surface closes off) \
+             at some predicted frame, the truth's on the same frames in brackets (ours; the MPM stops its particles at the \
+             surface, so any entry is the model's). `steps` and `train s` give each model's training budget: rows are comparable only at equal \
              budgets.\n\n";
 
 fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
@@ -215,7 +217,15 @@ fn rollout_table() -> TableBuilder {
     .map(String::from)
     .into();
     cols.extend(HORIZONS.iter().map(|h| format!("MSE@{h} (LB)")));
-    cols.extend(["Sinkhorn (eps fixed)", "KE error (LB)", "ms/frame"].map(String::from));
+    cols.extend(
+        [
+            "Sinkhorn (eps fixed)",
+            "KE error (LB)",
+            "entered obstacles (truth)",
+            "ms/frame",
+        ]
+        .map(String::from),
+    );
     TableBuilder::new(&cols.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
@@ -315,9 +325,24 @@ fn rollout_row(r: &AccuracyRecord, sum: &Summary) -> Vec<Cell> {
     row.extend([
         avg(&|s| Some(s.sinkhorn)).into(),
         avg(&|s| Some(s.kinetic_energy_error)).into(),
+        entered_obstacles(a).into(),
         avg(&|s| Some(s.ms_per_frame)).into(),
     ]);
     row
+}
+
+/// The mean over scenes of the model's and the truth's share of particles that entered an
+/// obstacle, as "model (truth)"; "-" for records made before the measure.
+fn entered_obstacles(a: &eval::accuracy::Accuracy) -> String {
+    let e: Vec<_> = a.scenes.iter().filter_map(|s| s.obstacle_entries).collect();
+    if e.is_empty() {
+        return "-".into();
+    }
+    let n = e.len() as f64;
+    let (model, truth) = e
+        .iter()
+        .fold((0.0, 0.0), |(m, t), x| (m + x.model / n, t + x.truth / n));
+    format!("{model:.3} ({truth:.3})")
 }
 
 fn scene_row(r: &AccuracyRecord, s: &eval::accuracy::SceneAccuracy) -> Vec<Cell> {
@@ -1189,6 +1214,7 @@ mod tests {
             "survived",
             "MSE@5 (LB)",
             "Sinkhorn (eps fixed)",
+            "entered obstacles (truth)",
         ] {
             assert!(md.contains(column), "the accuracy tables lack {column:?}:\n{md}");
         }

@@ -71,6 +71,27 @@ impl RolloutScore {
     }
 }
 
+/// The share of particles inside an obstacle at some frame of `frames` (ours): in a cell of
+/// `inside` (the cells its surface closes off, `dataset::NormalGrid::enclosed`, the surface's own
+/// cells not among them) of size `cell_size`. The solver's particles never enter one (its
+/// boundary condition stops them at the surface); a learned model's that miss the surface fall
+/// through it and out of its underside.
+pub fn obstacle_entries<'a>(
+    frames: impl IntoIterator<Item = &'a [f32]>,
+    inside: &std::collections::HashSet<[i32; 3]>,
+    cell_size: f32,
+) -> f64 {
+    let mut entered: Vec<bool> = Vec::new();
+    for frame in frames {
+        entered.resize(frame.len() / 3, false);
+        for (i, p) in frame.chunks_exact(3).enumerate() {
+            let cell = dataset::NormalGrid::cell_of(cell_size, [p[0], p[1], p[2]]);
+            entered[i] |= inside.contains(&cell);
+        }
+    }
+    entered.iter().filter(|&&e| e).count() as f64 / entered.len().max(1) as f64
+}
+
 /// LagrangeBench's kinetic energy of a frame: dx^3 sum_i |(x[t+1] - x[t]) / dt|^2.
 pub fn kinetic_energy(next: &[f32], now: &[f32], dt: f64, spacing: f64) -> f64 {
     let sum: f64 = next.iter().zip(now).map(|(a, b)| ((a - b) as f64 / dt).powi(2)).sum();
@@ -377,5 +398,23 @@ mod tests {
         assert_eq!(quantile(&v, 0.5), Some(3.0));
         assert_eq!(quantile(&v, 1.0), Some(10.0));
         assert_eq!(quantile(&[], 0.5), None);
+    }
+
+    /// A particle that passes through a box's inside counts once, whatever the frames it spends
+    /// there; one that stops on its top, in the surface's own cells, never does.
+    #[test]
+    fn obstacle_entries_count_the_particles_that_reach_an_obstacles_inside() {
+        let inside: std::collections::HashSet<[i32; 3]> = [[3, 3, 3], [3, 2, 3]].into_iter().collect();
+        let h = 0.1f32;
+        let at = |j: f32| [0.35, j * h + 0.05, 0.35];
+        // Particle 0 falls through (cells y 5, 3, 2, 0), particle 1 stops at y = 4 (the top's
+        // surface cell), particle 2 is elsewhere.
+        let frames: Vec<Vec<f32>> = [[5.0, 5.0], [3.0, 4.0], [2.0, 4.0], [0.0, 4.0]]
+            .iter()
+            .map(|[a, b]| [at(*a), at(*b), [0.95, 0.05, 0.95]].concat())
+            .collect();
+        let share = obstacle_entries(frames.iter().map(Vec::as_slice), &inside, h);
+        assert!((share - 1.0 / 3.0).abs() < 1e-12, "{share}");
+        assert_eq!(obstacle_entries(frames[..1].iter().map(Vec::as_slice), &inside, h), 0.0);
     }
 }

@@ -31,6 +31,7 @@ pub fn small_model(architecture: Architecture) -> ModelConfig {
         precision: Default::default(),
         walls: Default::default(),
         wall_clamp_radii: 8.0,
+        normal_reach: 0,
     }
 }
 
