@@ -149,6 +149,8 @@ impl NormalGrid {
         let size: [usize; 3] = std::array::from_fn(|k| (end[k] - first[k]).max(0) as usize);
         let at = |c: [usize; 3]| (c[0] * size[1] + c[1]) * size[2] + c[2];
         let cell = |c: [usize; 3]| std::array::from_fn(|k| first[k] + c[k] as i32);
+        let all =
+            || (0..size[0]).flat_map(move |i| (0..size[1]).flat_map(move |j| (0..size[2]).map(move |l| [i, j, l])));
         let mut outside = vec![false; size.iter().product()];
         let mut queue = VecDeque::new();
         let visit = |c: [usize; 3], outside: &mut Vec<bool>, queue: &mut VecDeque<[usize; 3]>| {
@@ -157,40 +159,25 @@ impl NormalGrid {
                 queue.push_back(c);
             }
         };
-        for i in 0..size[0] {
-            for j in 0..size[1] {
-                for l in 0..size[2] {
-                    let c = [i, j, l];
-                    if (0..3).any(|k| c[k] == 0 || c[k] + 1 == size[k]) {
-                        visit(c, &mut outside, &mut queue);
-                    }
-                }
-            }
+        for c in all().filter(|c| (0..3).any(|k| c[k] == 0 || c[k] + 1 == size[k])) {
+            visit(c, &mut outside, &mut queue);
         }
         while let Some(c) = queue.pop_front() {
             for k in 0..3 {
-                for step in [-1i64, 1] {
-                    let n = c[k] as i64 + step;
-                    if n >= 0 && (n as usize) < size[k] {
-                        let mut next = c;
-                        next[k] = n as usize;
-                        visit(next, &mut outside, &mut queue);
-                    }
+                for next in [c[k].checked_sub(1), Some(c[k] + 1).filter(|&n| n < size[k])]
+                    .into_iter()
+                    .flatten()
+                {
+                    let mut c = c;
+                    c[k] = next;
+                    visit(c, &mut outside, &mut queue);
                 }
             }
         }
-        let mut inside = HashSet::new();
-        for i in 0..size[0] {
-            for j in 0..size[1] {
-                for l in 0..size[2] {
-                    let c = [i, j, l];
-                    if !outside[at(c)] && !self.index.contains_key(&cell(c)) {
-                        inside.insert(cell(c));
-                    }
-                }
-            }
-        }
-        inside
+        all()
+            .filter(|&c| !outside[at(c)] && !self.index.contains_key(&cell(c)))
+            .map(cell)
+            .collect()
     }
 
     pub fn len(&self) -> usize {
