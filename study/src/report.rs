@@ -140,10 +140,10 @@ const ACCURACY_INTRO: &str = "## Accuracy\n\nEvery model beside the baselines it
              kinetic-energy error. `free fall (g)`: the predicted acceleration along gravity over g on the particles the \
              MPM has in free fall (1 falls at g; both one-step baselines ~0; not a published measure), the one law of \
              these scenes known exactly, whose bias a rollout pays for every frame while the one-step MSE barely sees \
-             it. `entered obstacles (truth)`: the share of particles inside an obstacle (the cells its surface closes off) \
-             at some predicted frame, the truth's on the same frames in brackets (ours; the MPM stops its particles at the \
-             surface, so any entry is the model's). `steps` and `train s` give each model's training budget: rows are comparable only at equal \
-             budgets.\n\n";
+             it. `entered obstacles (truth)`: the share of particles inside an obstacle (the cells its surface closes \
+             off) at some predicted frame, the truth's on the same frames in brackets (ours; the MPM stops its particles \
+             at the surface, so any entry is the model's). `steps` and `train s` give each model's training budget: rows \
+             are comparable only at equal budgets.\n\n";
 
 fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
     w.md += ACCURACY_INTRO;
@@ -325,24 +325,18 @@ fn rollout_row(r: &AccuracyRecord, sum: &Summary) -> Vec<Cell> {
     row.extend([
         avg(&|s| Some(s.sinkhorn)).into(),
         avg(&|s| Some(s.kinetic_energy_error)).into(),
-        entered_obstacles(a).into(),
+        // "model (truth)"; "-" for records made before the measure.
+        match (
+            avg(&|s| s.obstacle_entries.map(|e| e.model)),
+            avg(&|s| s.obstacle_entries.map(|e| e.truth)),
+        ) {
+            (Some(model), Some(truth)) => format!("{model:.3} ({truth:.3})"),
+            _ => "-".into(),
+        }
+        .into(),
         avg(&|s| Some(s.ms_per_frame)).into(),
     ]);
     row
-}
-
-/// The mean over scenes of the model's and the truth's share of particles that entered an
-/// obstacle, as "model (truth)"; "-" for records made before the measure.
-fn entered_obstacles(a: &eval::accuracy::Accuracy) -> String {
-    let e: Vec<_> = a.scenes.iter().filter_map(|s| s.obstacle_entries).collect();
-    if e.is_empty() {
-        return "-".into();
-    }
-    let n = e.len() as f64;
-    let (model, truth) = e
-        .iter()
-        .fold((0.0, 0.0), |(m, t), x| (m + x.model / n, t + x.truth / n));
-    format!("{model:.3} ({truth:.3})")
 }
 
 fn scene_row(r: &AccuracyRecord, s: &eval::accuracy::SceneAccuracy) -> Vec<Cell> {
