@@ -16,6 +16,8 @@ pub struct NormalGrid {
     index: HashMap<[i32; 3], u32>,
     /// The grid `reaching` made for one reach, kept: a model asks for the same one every frame.
     reached: OnceLock<(u32, Box<NormalGrid>)>,
+    /// `enclosed` of one box, kept: a rollout asks for the same one every frame.
+    interior: OnceLock<([f32; 3], [f32; 3], HashSet<[i32; 3]>)>,
 }
 
 impl PartialEq for NormalGrid {
@@ -38,6 +40,7 @@ impl NormalGrid {
             normals,
             index,
             reached: OnceLock::new(),
+            interior: OnceLock::new(),
         }
     }
 
@@ -79,6 +82,11 @@ impl NormalGrid {
         self.index
             .get(&Self::cell_of(self.cell_size, p))
             .map_or([0.0; 3], |&i| self.normals[i as usize])
+    }
+
+    /// The normal of `cell`, or `None` where it holds no obstacle surface.
+    pub fn normal_of_cell(&self, cell: [i32; 3]) -> Option<[f32; 3]> {
+        self.index.get(&cell).map(|&i| self.normals[i as usize])
     }
 
     /// The grid as a particle up to `reach` cells from the surface sees it (0: this grid, the
@@ -178,6 +186,17 @@ impl NormalGrid {
             .filter(|&c| !outside[at(c)] && !self.index.contains_key(&cell(c)))
             .map(cell)
             .collect()
+    }
+
+    /// `enclosed(lo, hi)`, made once for the first box asked and kept (a scene's domain box
+    /// does not change); another box is computed afresh.
+    pub fn interior(&self, lo: [f32; 3], hi: [f32; 3]) -> std::borrow::Cow<'_, HashSet<[i32; 3]>> {
+        let (l, h, cells) = self.interior.get_or_init(|| (lo, hi, self.enclosed(lo, hi)));
+        if (*l, *h) == (lo, hi) {
+            std::borrow::Cow::Borrowed(cells)
+        } else {
+            std::borrow::Cow::Owned(self.enclosed(lo, hi))
+        }
     }
 
     pub fn len(&self) -> usize {

@@ -81,7 +81,7 @@ impl ObstacleEntries {
         given: usize,
     ) -> ObstacleEntries {
         let statics = &truth.statics;
-        let inside = statics.normal_grid.enclosed(statics.domain_min, statics.domain_max);
+        let inside = statics.normal_grid.interior(statics.domain_min, statics.domain_max);
         let cell = statics.normal_grid.cell_size;
         let frames = given..rollout.frames;
         ObstacleEntries {
@@ -309,12 +309,23 @@ pub struct Summary {
     /// particles on the evaluated frames: 1 falls at g; both one-step baselines give ~0.
     #[serde(default)]
     pub free_fall: Option<Estimate>,
+    /// Entered obstacles (`ObstacleEntries`) over the scenes whose records have the measure.
+    #[serde(default)]
+    pub obstacle_entries: Option<EntriesSummary>,
     /// Rollout position MSE (m^2) of the model and the baselines.
     pub rollout: Estimate,
     pub stay: Estimate,
     pub ballistic: Estimate,
     /// Model / better rollout baseline.
     pub rollout_ratio: f64,
+}
+
+/// Means over scenes of `ObstacleEntries`.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct EntriesSummary {
+    pub model: Estimate,
+    pub ballistic: Estimate,
+    pub truth: Estimate,
 }
 
 /// One material's rollout error over the scenes that hold it.
@@ -408,6 +419,7 @@ impl Accuracy {
             frame_max: quantile(&frames, 1.0),
             one_step_ratio: one_step.mean / constant_velocity.mean.min(mean_acceleration.mean),
             free_fall: self.free_fall(),
+            obstacle_entries: self.obstacle_entries(),
             rollout_ratio: rollout.mean / stay.mean.min(ballistic.mean),
             one_step,
             constant_velocity,
@@ -426,6 +438,16 @@ impl Accuracy {
     fn free_fall(&self) -> Option<Estimate> {
         let ratios: Vec<f64> = self.scenes.iter().filter_map(Self::scene_free_fall).collect();
         (!ratios.is_empty()).then(|| Estimate::of(&ratios))
+    }
+
+    fn obstacle_entries(&self) -> Option<EntriesSummary> {
+        let entries: Vec<ObstacleEntries> = self.scenes.iter().filter_map(|a| a.obstacle_entries).collect();
+        let of = |f: fn(&ObstacleEntries) -> f64| Estimate::of(&entries.iter().map(f).collect::<Vec<f64>>());
+        (!entries.is_empty()).then(|| EntriesSummary {
+            model: of(|e| e.model),
+            ballistic: of(|e| e.ballistic),
+            truth: of(|e| e.truth),
+        })
     }
 
     pub fn markdown(&self) -> String {
@@ -458,16 +480,14 @@ impl Accuracy {
                 f.text()
             );
         }
-        let entries: Vec<ObstacleEntries> = self.scenes.iter().filter_map(|a| a.obstacle_entries).collect();
-        if !entries.is_empty() {
-            let of = |f: fn(&ObstacleEntries) -> f64| Estimate::of(&entries.iter().map(f).collect::<Vec<f64>>());
+        if let Some(e) = sum.obstacle_entries {
             s += &format!(
                 "Entered obstacles (ours): the share of particles inside an obstacle at some predicted frame, model {} \
                  against the ballistic baseline's {} and the truth's {} on the same frames (the MPM stops its particles at \
                  the surface).\n\n",
-                of(|e| e.model).text(),
-                of(|e| e.ballistic).text(),
-                of(|e| e.truth).text()
+                e.model.text(),
+                e.ballistic.text(),
+                e.truth.text()
             );
         }
         let horizons: Vec<String> = HORIZONS.iter().map(|h| format!("MSE@{h} (LB)")).collect();

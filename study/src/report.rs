@@ -140,9 +140,9 @@ const ACCURACY_INTRO: &str = "## Accuracy\n\nEvery model beside the baselines it
              kinetic-energy error. `free fall (g)`: the predicted acceleration along gravity over g on the particles the \
              MPM has in free fall (1 falls at g; both one-step baselines ~0; not a published measure), the one law of \
              these scenes known exactly, whose bias a rollout pays for every frame while the one-step MSE barely sees \
-             it. `entered obstacles (truth)`: the share of particles inside an obstacle (the cells its surface closes \
-             off) at some predicted frame, the truth's on the same frames in brackets (ours; the MPM stops its particles \
-             at the surface, so any entry is the model's). `steps` and `train s` give each model's training budget: rows \
+             it. `entered obstacles (ballistic; truth)`: the share of particles inside an obstacle (the cells its \
+             surface closes off) at some predicted frame, the ballistic baseline's and the truth's on the same frames in \
+             brackets (ours; the MPM stops its particles at the surface, so any entry is the model's). `steps` and `train s` give each model's training budget: rows \
              are comparable only at equal budgets.\n\n";
 
 fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
@@ -221,7 +221,7 @@ fn rollout_table() -> TableBuilder {
         [
             "Sinkhorn (eps fixed)",
             "KE error (LB)",
-            "entered obstacles (truth)",
+            "entered obstacles (ballistic; truth)",
             "ms/frame",
         ]
         .map(String::from),
@@ -325,15 +325,13 @@ fn rollout_row(r: &AccuracyRecord, sum: &Summary) -> Vec<Cell> {
     row.extend([
         avg(&|s| Some(s.sinkhorn)).into(),
         avg(&|s| Some(s.kinetic_energy_error)).into(),
-        // "model (truth)"; "-" for records made before the measure.
-        match (
-            avg(&|s| s.obstacle_entries.map(|e| e.model)),
-            avg(&|s| s.obstacle_entries.map(|e| e.truth)),
-        ) {
-            (Some(model), Some(truth)) => format!("{model:.3} ({truth:.3})"),
-            _ => "-".into(),
-        }
-        .into(),
+        // "model (ballistic; truth)"; "-" for records made before the measure.
+        sum.obstacle_entries
+            .map_or_else(
+                || "-".into(),
+                |e| format!("{:.3} ({:.3}; {:.3})", e.model.mean, e.ballistic.mean, e.truth.mean),
+            )
+            .into(),
         avg(&|s| Some(s.ms_per_frame)).into(),
     ]);
     row
@@ -1208,7 +1206,7 @@ mod tests {
             "survived",
             "MSE@5 (LB)",
             "Sinkhorn (eps fixed)",
-            "entered obstacles (truth)",
+            "entered obstacles (ballistic; truth)",
         ] {
             assert!(md.contains(column), "the accuracy tables lack {column:?}:\n{md}");
         }
