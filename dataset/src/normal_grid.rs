@@ -17,8 +17,11 @@ pub struct NormalGrid {
     /// The grid `reaching` made for one reach, kept: a model asks for the same one every frame.
     reached: OnceLock<(u32, Box<NormalGrid>)>,
     /// `enclosed` of one box, kept: a rollout asks for the same one every frame.
-    interior: OnceLock<([f32; 3], [f32; 3], HashSet<[i32; 3]>)>,
+    interior: OnceLock<Interior>,
 }
+
+/// A box (lo, hi) and the cells `enclosed` found in it.
+type Interior = ([f32; 3], [f32; 3], HashSet<[i32; 3]>);
 
 impl PartialEq for NormalGrid {
     fn eq(&self, other: &Self) -> bool {

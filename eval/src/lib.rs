@@ -33,6 +33,7 @@ pub mod fixtures {
             precision: Default::default(),
             walls: Default::default(),
             normal_reach: 0,
+            obstacle_contact: Default::default(),
         };
         tch::manual_seed(0);
         LearnedSimulator::new(config, Normaliser::from_stats(stats), Device::Cpu)

@@ -85,7 +85,7 @@ pub enum Walls {
     /// solver's walls keep every particle inside, and the network's wall distances are
     /// clamped at dmax, so a particle that slips out gets no signal back. Measured on the
     /// medium weights (stop 22): HGN's 100-frame rollouts 1/5 -> 5/5 surviving, 1.82x -> 1.11x
-    /// the ballistic baseline's MSE. Obstacles are not projected on.
+    /// the ballistic baseline's MSE. Obstacles are `ObstacleContact`'s.
     #[default]
     Project,
     /// The network's prediction as it is (the paper's rollout).
@@ -103,6 +103,25 @@ impl Walls {
 
     fn is_project(&self) -> bool {
         *self == Walls::Project
+    }
+}
+
+/// What a rollout does with a predicted step into an obstacle (`crate::contact`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObstacleContact {
+    /// The network's prediction as it is (the paper's rollout): a particle faster than a cell a
+    /// frame can step over the surface cells' band into the obstacle and fall through it.
+    #[default]
+    None,
+    /// A step that enters an obstacle's inside is cut where it enters, its part into the
+    /// surface removed, as the solver's own particle projection does.
+    Project,
+}
+
+impl ObstacleContact {
+    fn is_none(&self) -> bool {
+        *self == ObstacleContact::None
     }
 }
 
@@ -143,6 +162,9 @@ pub struct ModelConfig {
     /// shortening with distance (`dataset::NormalGrid::reaching`); 0 is the paper's input, the
     /// normal of the particle's cell only. With `obstacles = "normals"` only.
     pub normal_reach: u32,
+    /// Rollouts only, as `walls`: whatever the obstacle input, the scene's surface cells bound
+    /// the step.
+    pub obstacle_contact: ObstacleContact,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -212,6 +234,9 @@ struct ModelFile {
     // Left out when 0 (the paper's input); checkpoints written before it read as 0.
     #[serde(default, skip_serializing_if = "is_default")]
     normal_reach: u32,
+    // Left out when "none" (the paper's rollout); checkpoints written before it read as "none".
+    #[serde(default, skip_serializing_if = "ObstacleContact::is_none")]
+    obstacle_contact: ObstacleContact,
 }
 
 impl TryFrom<ModelFile> for ModelConfig {
@@ -276,6 +301,7 @@ impl TryFrom<ModelFile> for ModelConfig {
             precision: f.precision,
             walls: f.walls,
             normal_reach: f.normal_reach,
+            obstacle_contact: f.obstacle_contact,
         })
     }
 }
@@ -305,6 +331,7 @@ impl From<ModelConfig> for ModelFile {
             precision: c.precision,
             walls: c.walls,
             normal_reach: c.normal_reach,
+            obstacle_contact: c.obstacle_contact,
         }
     }
 }
@@ -723,6 +750,25 @@ mod tests {
             "hgn-bounce.toml",
             &format!("{hgn}walls = \"bounce\"\n"),
             &["hgn-bounce.toml", "walls", "bounce", "`project` or `none`"],
+        );
+    }
+
+    #[test]
+    fn obstacle_contact_is_none_by_default_project_round_trips_and_an_unknown_value_is_refused() {
+        let hgn = MINIMAL_HGN;
+        assert_eq!(parse(hgn).unwrap().obstacle_contact, ObstacleContact::None);
+        let held = parse(&format!("{hgn}obstacle_contact = \"project\"\n")).unwrap();
+        assert_eq!(held.obstacle_contact, ObstacleContact::Project);
+        assert_eq!(parse(&toml::to_string(&held).unwrap()).unwrap(), held);
+        assert!(
+            !toml::to_string(&parse(hgn).unwrap())
+                .unwrap()
+                .contains("obstacle_contact")
+        );
+        refused_on_load(
+            "hgn-stick.toml",
+            &format!("{hgn}obstacle_contact = \"stick\"\n"),
+            &["hgn-stick.toml", "obstacle_contact", "stick", "`none` or `project`"],
         );
     }
 

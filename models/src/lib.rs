@@ -5,6 +5,7 @@
 pub mod baselines;
 pub mod checkpoint;
 pub mod config;
+pub mod contact;
 pub mod fcn;
 pub mod features;
 pub mod ghost;

@@ -1,7 +1,8 @@
 //! Rollout (paper Algorithm 1): from the first m + 1 true frames, predict accelerations and
 //! integrate v[n+1] = v[n] + a, x[n+1] = x[n] + v[n+1], rebuilding the graph each frame; with
 //! `walls = "project"` (the default) a position outside the domain's box is then moved onto
-//! it (`History::project_into_box`). A NaN,
+//! it (`History::project_into_box`), and with `obstacle_contact = "project"` a step into an
+//! obstacle is cut at its surface (`contact`). A NaN,
 //! particles far outside the domain or speeds beyond a bound stop the rollout with a report;
 //! the frames before the failure are kept.
 
@@ -10,7 +11,7 @@ use std::time::Instant;
 
 use dataset::{DatasetError, Scene, SceneHeader};
 
-use crate::config::Walls;
+use crate::config::{ObstacleContact, Walls};
 use crate::features::{History, SceneStatics};
 use crate::ghost::GhostSelector;
 use crate::simulator::LearnedSimulator;
@@ -89,11 +90,17 @@ impl Rollout {
     }
 }
 
-/// One frame of Algorithm 1, no gradients: predict the accelerations, integrate, and with
+/// One frame of Algorithm 1, no gradients: predict the accelerations, integrate, with
+/// `obstacle_contact = "project"` cut the steps into obstacles (`contact`), and with
 /// `walls = "project"` move the escaped particles back onto the domain's box.
 pub fn step(model: &LearnedSimulator, statics: &SceneStatics, history: &mut History, ghosts: Option<&GhostSelector>) {
     let a = model.accelerations(statics, history, ghosts);
     history.advance(&a);
+    if model.config.obstacle_contact == ObstacleContact::Project {
+        let grid = &statics.normal_grid;
+        let inside = grid.interior(statics.domain_min, statics.domain_max);
+        crate::contact::project_out_of_obstacles(history, grid, &inside);
+    }
     if model.config.walls == Walls::Project {
         history.project_into_box(statics.domain_min, statics.domain_max);
     }

@@ -32,6 +32,7 @@ pub fn small_model(architecture: Architecture) -> ModelConfig {
         walls: Default::default(),
         wall_clamp_radii: 8.0,
         normal_reach: 0,
+        obstacle_contact: Default::default(),
     }
 }
 
