@@ -82,9 +82,8 @@ impl NormalGrid {
 
     /// The normal of the cell holding `p`, or zero where that cell holds no obstacle surface.
     pub fn lookup(&self, p: [f32; 3]) -> [f32; 3] {
-        self.index
-            .get(&Self::cell_of(self.cell_size, p))
-            .map_or([0.0; 3], |&i| self.normals[i as usize])
+        self.normal_of_cell(Self::cell_of(self.cell_size, p))
+            .unwrap_or([0.0; 3])
     }
 
     /// The normal of `cell`, or `None` where it holds no obstacle surface.
@@ -211,7 +210,8 @@ impl NormalGrid {
     }
 }
 
-fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+/// The dot product of two 3-vectors (the normals' and their users').
+pub fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 

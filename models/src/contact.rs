@@ -12,6 +12,7 @@
 use std::collections::HashSet;
 
 use dataset::NormalGrid;
+use dataset::normal_grid::dot;
 
 use crate::features::History;
 
@@ -87,10 +88,6 @@ fn outward(surface: Option<[f32; 3]>, away: [f32; 3], v: [f32; 3]) -> [f32; 3] {
     } else {
         v.map(|c| -c / b.max(f32::MIN_POSITIVE))
     }
-}
-
-fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 #[cfg(test)]
