@@ -66,8 +66,8 @@ pub struct SceneAccuracy {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ObstacleEntries {
     pub model: f64,
-    /// The ballistic baseline stops a particle only in a surface cell it lands in, so it passes
-    /// through where a frame's step skips that cell.
+    /// The ballistic baseline stops a particle at the last point of its step outside an
+    /// obstacle's inside, so it enters none: a check that its stop holds.
     pub ballistic: f64,
     pub truth: f64,
 }

@@ -7,13 +7,17 @@
 //!   the material gets on average).
 //! - Rollout: *stay* (every particle keeps its last given position) and *ballistic* (every
 //!   particle keeps its last given velocity, falls under the scene's gravity and stops dead at
-//!   the floor, the walls and any obstacle cell it moves into; materials, contacts between
-//!   particles and sliding are ignored).
+//!   the floor, the walls and any obstacle cell it moves into against its normal, or where its
+//!   step would cross the one-cell surface band into the obstacle's inside, at the step's last
+//!   point outside (`NormalGrid::interior`); materials, contacts between particles and sliding
+//!   are ignored).
 
+use std::collections::HashSet;
 use std::path::Path;
 
 use dataset::{Manifest, Material, Scene, Split};
 
+use crate::contact::entry;
 use crate::features::{History, SceneStatics};
 use crate::metrics::{EvalScene, true_accelerations};
 use crate::rollout::Rollout;
@@ -112,9 +116,11 @@ pub fn baseline_rollout(kind: RolloutBaseline, scene: &EvalScene, given: usize, 
     let mut history = History::from_frames(&initial[given.saturating_sub(2)..]);
     let mut positions: Vec<f32> = initial.iter().flat_map(|f| f.iter().copied()).collect();
     let g = scene.gravity * scene.frame_dt * scene.frame_dt;
+    let statics = &scene.statics;
+    let inside = statics.normal_grid.interior(statics.domain_min, statics.domain_max);
     for _ in given..frames {
         if kind == RolloutBaseline::Ballistic {
-            ballistic_step(&mut history, &scene.statics, g);
+            ballistic_step(&mut history, statics, &inside, g);
         }
         positions.extend(history.positions.iter().flatten());
     }
@@ -128,8 +134,10 @@ pub fn baseline_rollout(kind: RolloutBaseline, scene: &EvalScene, given: usize, 
 }
 
 /// One frame of free fall (frame-unit gravity `g` along -y) with a dead stop at the domain's
-/// faces and on entering an obstacle cell against its normal.
-fn ballistic_step(h: &mut History, statics: &SceneStatics, g: f32) {
+/// faces, on landing in an obstacle cell against its normal, and at the last point outside
+/// where the step enters an obstacle's `inside`: a particle faster than a cell a frame can
+/// step over the surface band, and without that stop it would fall through the obstacle.
+fn ballistic_step(h: &mut History, statics: &SceneStatics, inside: &HashSet<[i32; 3]>, g: f32) {
     let m = h.steps;
     for i in 0..h.particles() {
         let mut v = h.velocities[i * m];
@@ -139,6 +147,8 @@ fn ballistic_step(h: &mut History, statics: &SceneStatics, g: f32) {
         let n = statics.normal_grid.lookup(next);
         if (0..3).map(|k| n[k] * v[k]).sum::<f32>() < 0.0 {
             (next, v) = (x, [0.0; 3]);
+        } else if let Some(e) = entry(x, v, &statics.normal_grid, inside) {
+            (next, v) = (e.free, [0.0; 3]);
         }
         for k in 0..3 {
             let clamped = next[k].clamp(statics.domain_min[k], statics.domain_max[k]);
@@ -312,5 +322,28 @@ mod tests {
         assert!((at(4, 2)[1] - 0.52).abs() < 1e-6, "{:?}", at(4, 2));
         let stay = baseline_rollout(RolloutBaseline::Stay, &s, 2, 5);
         assert_eq!(stay.frame(4), s.frame(1), "stay keeps the last given frame");
+    }
+
+    /// Criterion: an obstacle is impenetrable to the ballistic baseline too. A particle falling
+    /// onto a closed block's top at 2.2 cells a frame steps over the one-cell surface band (its
+    /// landing cell is inside, with no normal to stop it), yet never ends a frame inside and
+    /// rests on the top, in the band, instead of falling through to the floor.
+    #[test]
+    fn ballistic_stops_on_an_obstacle_it_would_step_over() {
+        let (grid, inside) = crate::contact::tests::block();
+        let mut frames = vec![vec![[0.45, 0.99, 0.45]], vec![[0.45, 0.78, 0.45]]];
+        frames.resize(30, vec![[0.45, 0.5, 0.45]]);
+        let s = scene(frames, vec![1], grid);
+        let r = baseline_rollout(RolloutBaseline::Ballistic, &s, 2, 30);
+        let heights: Vec<f32> = (2..30).map(|t| r.frame(t)[1]).collect();
+        for (t, f) in (2..30).map(|t| (t, r.frame(t))) {
+            let cell = NormalGrid::cell_of(0.1, [f[0], f[1], f[2]]);
+            assert!(!inside.contains(&cell), "frame {t} inside the block at {f:?}");
+        }
+        assert!(
+            heights.iter().all(|y| (0.6..0.7).contains(y)),
+            "not resting on the top: {heights:?}"
+        );
+        assert!(heights.windows(2).all(|w| w[0] == w[1]), "still moving: {heights:?}");
     }
 }

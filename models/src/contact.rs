@@ -44,32 +44,59 @@ pub fn project_out_of_obstacles(history: &mut History, grid: &NormalGrid, inside
 }
 
 /// Where a step `v` from `from` ends under the contact rule, or `None` where it enters no
-/// inside cell. The step is walked in samples at most half a cell apart.
+/// inside cell.
 fn contact(from: [f32; 3], v: [f32; 3], grid: &NormalGrid, inside: &HashSet<[i32; 3]>) -> Option<[f32; 3]> {
+    let e = entry(from, v, grid, inside)?;
+    let h = grid.cell_size;
+    let centre: [f32; 3] = std::array::from_fn(|d| (e.cell[d] as f32 + 0.5) * h);
+    let away: [f32; 3] = std::array::from_fn(|d| e.free[d] - centre[d]);
+    let normal = outward(e.surface, away, v);
+    let into = dot(v, normal).min(0.0);
+    let to: [f32; 3] = std::array::from_fn(|d| e.free[d] + e.rest * (v[d] - into * normal[d]));
+    // A slanted or curved surface can still hold the slid point: then stop at the surface.
+    Some(if inside.contains(&NormalGrid::cell_of(h, to)) {
+        e.free
+    } else {
+        to
+    })
+}
+
+/// Where a step first enters an obstacle's inside.
+pub(crate) struct Entry {
+    /// The step's last sample outside.
+    pub free: [f32; 3],
+    /// The inside cell it entered.
+    pub cell: [i32; 3],
+    /// The normal of the last surface cell on the way, if it met one.
+    pub surface: Option<[f32; 3]>,
+    /// The share of the step left from `free`.
+    pub rest: f32,
+}
+
+/// The first entry of a step `v` from `from` into an inside cell, walked in samples at most half
+/// a cell apart (a step of several cells cannot jump the surface band unseen); `None` where it
+/// enters none or starts inside.
+pub(crate) fn entry(from: [f32; 3], v: [f32; 3], grid: &NormalGrid, inside: &HashSet<[i32; 3]>) -> Option<Entry> {
     let h = grid.cell_size;
     let cell = |p: [f32; 3]| NormalGrid::cell_of(h, p);
     if inside.contains(&cell(from)) {
         return None;
     }
-    let length = dot(v, v).sqrt();
-    let samples = ((length / (0.5 * h)).ceil() as usize).max(1);
+    let samples = ((dot(v, v).sqrt() / (0.5 * h)).ceil() as usize).max(1);
     let at = |k: usize| -> [f32; 3] { std::array::from_fn(|d| from[d] + v[d] * k as f32 / samples as f32) };
     let mut surface = grid.normal_of_cell(cell(from));
     for k in 1..=samples {
         let c = cell(at(k));
-        if !inside.contains(&c) {
-            surface = grid.normal_of_cell(c).or(surface);
-            continue;
+        if inside.contains(&c) {
+            let rest = (samples - k + 1) as f32 / samples as f32;
+            return Some(Entry {
+                free: at(k - 1),
+                cell: c,
+                surface,
+                rest,
+            });
         }
-        let free = at(k - 1);
-        let centre: [f32; 3] = std::array::from_fn(|d| (c[d] as f32 + 0.5) * h);
-        let away: [f32; 3] = std::array::from_fn(|d| free[d] - centre[d]);
-        let normal = outward(surface, away, v);
-        let rest = (samples - k + 1) as f32 / samples as f32;
-        let into = dot(v, normal).min(0.0);
-        let to: [f32; 3] = std::array::from_fn(|d| free[d] + rest * (v[d] - into * normal[d]));
-        // A slanted or curved surface can still hold the slid point: then stop at the surface.
-        return Some(if inside.contains(&cell(to)) { free } else { to });
+        surface = grid.normal_of_cell(c).or(surface);
     }
     None
 }
@@ -91,12 +118,12 @@ fn outward(surface: Option<[f32; 3]>, away: [f32; 3], v: [f32; 3]) -> [f32; 3] {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A closed box of surface cells 2..=6 on each axis (cell 0.1): the obstacle [0.2, 0.7)^3,
     /// its inside the 27 cells 3..=5, each surface cell's normal pointing out of its face.
-    fn block() -> (NormalGrid, HashSet<[i32; 3]>) {
+    pub(crate) fn block() -> (NormalGrid, HashSet<[i32; 3]>) {
         let mut cells = Vec::new();
         let mut normals = Vec::new();
         for i in 2..=6 {

@@ -128,7 +128,7 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
 const ACCURACY_INTRO: &str = "## Accuracy\n\nEvery model beside the baselines it must beat (`models::baselines`). One step: constant velocity \
              (zero acceleration) and each material's mean acceleration over the training scenes; rollouts: every particle \
              staying where the last given frame left it, and every particle falling ballistically and stopping at the floor, \
-             walls and obstacle cells. `ratio` is the model's error over the better baseline's (below 1: it learned \
+             walls and obstacles (where a step would enter an obstacle's inside, at its last point outside). `ratio` is the model's error over the better baseline's (below 1: it learned \
              something). Means over scenes with 95% bootstrap intervals over scenes in brackets; the one-step error's \
              per-frame median, 90th percentile and max over all frames show its heavy tail (impacts). One-step MSE: the \
              paper's, the squared acceleration error summed over x, y, z and averaged over particles, normalised by the \
