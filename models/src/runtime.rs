@@ -56,6 +56,32 @@ pub fn sync(device: Device) {
     }
 }
 
+/// Whether `device` computes bfloat16 natively. A CPU without AVX512-BF16 (AMX hosts have it)
+/// or Arm's BF16 leaves libtorch emulating it: on an AVX2-only AMD EPYC (Zen 3) host a bf16
+/// 512^3 matmul ran at 1.3 GFLOP/s against f32's 56-78 (`scripts/bf16_probe.py`, two runs), and HGN's pair MLP ([24000 x 259] -> 128
+/// -> 128) 25x slower than in f32. CUDA is taken to have it (bf16 since Ampere).
+pub fn native_bf16(device: Device) -> bool {
+    match device {
+        Device::Cpu => cpu_has_bf16(),
+        _ => true,
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+fn cpu_has_bf16() -> bool {
+    std::arch::is_x86_feature_detected!("avx512bf16")
+}
+
+#[cfg(target_arch = "aarch64")]
+fn cpu_has_bf16() -> bool {
+    std::arch::is_aarch64_feature_detected!("bf16")
+}
+
+#[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+fn cpu_has_bf16() -> bool {
+    false
+}
+
 pub fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
@@ -133,4 +159,21 @@ pub fn with_allocator_tunables() {
         .env(key, value)
         .exec();
     tracing::warn!("cannot re-execute with {key} set ({error}): glibc's default allocator settings apply");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bf16 check agrees with the kernel's view of this CPU (`avx512_bf16` among its flags in
+    /// /proc/cpuinfo on x86-64 Linux), and a GPU is taken to have it.
+    #[test]
+    #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+    fn native_bf16_is_the_cpus_avx512_bf16_flag() {
+        let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").expect("/proc/cpuinfo");
+        let flags = cpuinfo.lines().find(|l| l.starts_with("flags")).expect("a flags line");
+        let listed = flags.split_whitespace().any(|f| f == "avx512_bf16");
+        assert_eq!(native_bf16(Device::Cpu), listed, "{flags}");
+        assert!(native_bf16(Device::Cuda(0)));
+    }
 }

@@ -74,6 +74,12 @@ impl LearnedSimulator {
             Default::default(),
         );
         let input = config.feature_width() + config.type_embedding;
+        if config.precision == Precision::Bf16 && !crate::runtime::native_bf16(device) {
+            tracing::warn!(
+                "{}: bf16 on a CPU without native bf16 (AVX512-BF16 or AMX): libtorch emulates it, 25-60x slower than f32",
+                config.name
+            );
+        }
         let kind = config.precision.kind();
         let network = match config.network {
             NetworkConfig::Hgn(h) => Network::Hgn(Hgn::new(

@@ -209,6 +209,10 @@ impl Study {
             })?);
             for &precision in &plan.precisions {
                 let name = format!("{}-{}", run.model, precision.name());
+                if precision == models::Precision::Bf16 && !models::runtime::native_bf16(self.opts.device) {
+                    points.push(self.stage(&format!("sweep-trained-{name}"), || Ok(emulated_bf16_point(&name)))?);
+                    continue;
+                }
                 points.push(self.stage(&format!("sweep-trained-{name}"), || {
                     let model = load_run(run, self.opts.device)?.with_precision(precision);
                     let settings = format!(
@@ -592,6 +596,25 @@ impl Study {
 /// A sweep variant's changes to the main model's config.
 /// A learned model's sweep point from its accuracy on the sweep's frames; a blown-up rollout
 /// is scored past it (by `accuracy`) and keeps the point off the front.
+/// A bf16 point on a device that would only emulate bf16: not run (its rollouts would cost
+/// 25-60x f32's and measure the emulation), named in the table with the reason.
+fn emulated_bf16_point(name: &str) -> SweepPoint {
+    SweepPoint {
+        name: name.into(),
+        family: Family::Learned,
+        settings: "its weights in bf16".into(),
+        ms_per_frame: None,
+        rollout_mse: None,
+        one_step_mse: None,
+        diverged: 0,
+        note: Some(
+            "not run: this CPU has no native bf16 (AVX512-BF16 or AMX), and libtorch's emulation of it is 25-60x \
+             slower than f32 (models::runtime::native_bf16)"
+                .into(),
+        ),
+    }
+}
+
 fn learned_point(name: &str, settings: String, a: &eval::accuracy::Accuracy) -> SweepPoint {
     let blown = a.scenes.iter().filter(|s| s.blow_up.is_some()).count();
     let avg = |f: fn(&eval::accuracy::SceneAccuracy) -> f64| Some(mean(&a.scenes.iter().map(f).collect::<Vec<_>>()));
