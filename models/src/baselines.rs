@@ -15,6 +15,7 @@
 use std::collections::HashSet;
 use std::path::Path;
 
+use dataset::normal_grid::dot;
 use dataset::{Manifest, Material, Scene, Split};
 
 use crate::contact::entry;
@@ -145,7 +146,7 @@ fn ballistic_step(h: &mut History, statics: &SceneStatics, inside: &HashSet<[i32
         let x = h.positions[i];
         let mut next: [f32; 3] = std::array::from_fn(|k| x[k] + v[k]);
         let n = statics.normal_grid.lookup(next);
-        if (0..3).map(|k| n[k] * v[k]).sum::<f32>() < 0.0 {
+        if dot(n, v) < 0.0 {
             (next, v) = (x, [0.0; 3]);
         } else if let Some(e) = entry(x, v, &statics.normal_grid, inside) {
             (next, v) = (e.free, [0.0; 3]);

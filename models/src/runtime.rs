@@ -58,8 +58,9 @@ pub fn sync(device: Device) {
 
 /// Whether `device` computes bfloat16 natively. A CPU without AVX512-BF16 (AMX hosts have it)
 /// or Arm's BF16 leaves libtorch emulating it: on an AVX2-only AMD EPYC (Zen 3) host a bf16
-/// 512^3 matmul ran at 1.3 GFLOP/s against f32's 56-78 (`scripts/bf16_probe.py`, two runs), and HGN's pair MLP ([24000 x 259] -> 128
-/// -> 128) 25x slower than in f32. CUDA is taken to have it (bf16 since Ampere).
+/// 512^3 matmul ran at 1.3 GFLOP/s against f32's 56-78 (`scripts/bf16_probe.py`, two runs),
+/// and HGN's pair MLP ([24000 x 259] -> 128 -> 128) 25x slower than in f32. CUDA is taken to
+/// have it (bf16 since Ampere).
 pub fn native_bf16(device: Device) -> bool {
     match device {
         Device::Cpu => cpu_has_bf16(),

@@ -593,9 +593,6 @@ impl Study {
     }
 }
 
-/// A sweep variant's changes to the main model's config.
-/// A learned model's sweep point from its accuracy on the sweep's frames; a blown-up rollout
-/// is scored past it (by `accuracy`) and keeps the point off the front.
 /// A bf16 point on a device that would only emulate bf16: not run (its rollouts would cost
 /// 25-60x f32's and measure the emulation), named in the table with the reason.
 fn emulated_bf16_point(name: &str) -> SweepPoint {
@@ -615,6 +612,8 @@ fn emulated_bf16_point(name: &str) -> SweepPoint {
     }
 }
 
+/// A learned model's sweep point from its accuracy on the sweep's frames; a blown-up rollout
+/// is scored past it (by `accuracy`) and keeps the point off the front.
 fn learned_point(name: &str, settings: String, a: &eval::accuracy::Accuracy) -> SweepPoint {
     let blown = a.scenes.iter().filter(|s| s.blow_up.is_some()).count();
     let avg = |f: fn(&eval::accuracy::SceneAccuracy) -> f64| Some(mean(&a.scenes.iter().map(f).collect::<Vec<_>>()));
@@ -635,6 +634,7 @@ fn learned_point(name: &str, settings: String, a: &eval::accuracy::Accuracy) -> 
     }
 }
 
+/// A sweep variant's changes to the main model's config.
 fn apply_variant(c: &mut ModelConfig, v: &SweepVariant) -> Result<()> {
     if let Some(x) = v.message_passing {
         c.set_message_passing(x);
