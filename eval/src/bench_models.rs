@@ -72,6 +72,9 @@ pub struct ModelsBench {
     pub seconds_per_phase: f64,
     pub results: Vec<ProbeResult>,
     pub failures: Vec<Failure>,
+    /// Cases deliberately left untimed, with the reason (`untimed_reason`).
+    #[serde(default)]
+    pub skipped: Vec<Failure>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -136,6 +139,7 @@ pub fn run(opts: &BenchOptions, matmul_gflops: f64, log: impl Fn(&str)) -> Model
     std::fs::create_dir_all(&opts.out_dir).ok();
     let mut results = Vec::new();
     let mut failures = Vec::new();
+    let mut skipped = Vec::new();
     for (i, case) in opts.cases.iter().enumerate() {
         log(&format!(
             "[{}/{}] {} on {}",
@@ -144,6 +148,14 @@ pub fn run(opts: &BenchOptions, matmul_gflops: f64, log: impl Fn(&str)) -> Model
             case.model.display(),
             case.dataset.display()
         ));
+        if let Some(message) = untimed_reason(case, &opts.device) {
+            log(&format!("    not timed: {message}"));
+            skipped.push(Failure {
+                case: case.clone(),
+                message,
+            });
+            continue;
+        }
         match run_case(opts, case, i) {
             Ok(r) => {
                 log(&format!(
@@ -174,7 +186,22 @@ pub fn run(opts: &BenchOptions, matmul_gflops: f64, log: impl Fn(&str)) -> Model
         seconds_per_phase: opts.seconds_per_phase,
         results,
         failures,
+        skipped,
     }
+}
+
+/// Why `case` is not worth timing on `device`, if it is not: a bf16 model where the hardware
+/// has no bf16 arithmetic times libtorch's emulation (~30x f32 on an AVX2-only CPU), not the
+/// precision. An unreadable config or device is left to the probe to report.
+fn untimed_reason(case: &Case, device: &str) -> Option<String> {
+    use dataset::config_file::ConfigFile;
+    let config = models::ModelConfig::load(&case.model).ok()?;
+    let device = models::runtime::parse_device(device).ok()?;
+    (config.precision == models::Precision::Bf16 && !models::runtime::native_bf16(device)).then(|| {
+        "bf16 on a CPU without bf16 arithmetic (no AVX512-BF16): it would time libtorch's emulation, ~30x f32's \
+         (models::runtime::native_bf16)"
+            .to_string()
+    })
 }
 
 fn run_case(opts: &BenchOptions, case: &Case, i: usize) -> Result<ProbeResult, String> {
@@ -483,15 +510,27 @@ impl ModelsBench {
             s += "\n";
             s += &notes.concat();
         }
-        for f in &self.failures {
-            s += &format!(
-                "\n- {} on {}: {}\n",
-                f.case.model.display(),
-                f.case.dataset.display(),
-                f.message
-            );
+        for line in self.case_notes() {
+            s += &format!("\n{line}\n");
         }
         s
+    }
+
+    /// One markdown bullet per case that failed or was not timed, with why.
+    pub fn case_notes(&self) -> Vec<String> {
+        let failed = self.failures.iter().map(|f| (f, ""));
+        let skipped = self.skipped.iter().map(|f| (f, "not timed: "));
+        failed
+            .chain(skipped)
+            .map(|(f, what)| {
+                format!(
+                    "- {} on {}: {what}{}",
+                    f.case.model.display(),
+                    f.case.dataset.display(),
+                    f.message
+                )
+            })
+            .collect()
     }
 }
 
@@ -621,6 +660,7 @@ pub mod fixtures {
             seconds_per_phase: 1.0,
             results,
             failures: vec![],
+            skipped: vec![],
         }
     }
 }
@@ -665,5 +705,28 @@ mod tests {
             .expect("the ghost ratio");
         assert_eq!(inference.paper_text(), "11.260 (estimated)");
         assert!(with_ghost.markdown().contains("n/a (would need 40 GiB)"));
+    }
+
+    #[test]
+    fn bf16_is_left_untimed_where_the_cpu_only_emulates_it() {
+        let case = |model: &str| Case {
+            dataset: "data/quick".into(),
+            model: Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../configs/model")
+                .join(model),
+        };
+        let emulated = !models::runtime::native_bf16(tch::Device::Cpu);
+        let reason = untimed_reason(&case("hgn-bf16.toml"), "cpu");
+        assert_eq!(reason.is_some(), emulated, "{reason:?}");
+        assert_eq!(untimed_reason(&case("hgn.toml"), "cpu"), None, "f32 is always timed");
+        let bench = ModelsBench {
+            skipped: vec![Failure {
+                case: case("hgn-bf16.toml"),
+                message: "emulated".into(),
+            }],
+            ..bench_of(vec![result("hgn", 10.0, Some(20.0), None)])
+        };
+        let md = bench.markdown();
+        assert!(md.contains("hgn-bf16.toml on data/quick: not timed: emulated"), "{md}");
     }
 }

@@ -523,14 +523,8 @@ fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
                  backward pass and the optimiser's update follow them.\n\n";
         w.table(profile, "profile")?;
     }
-    for f in &bench.failures {
-        let _ = writeln!(
-            w.md,
-            "- {} on {}: {}",
-            f.case.model.display(),
-            f.case.dataset.display(),
-            f.message
-        );
+    for line in bench.case_notes() {
+        let _ = writeln!(w.md, "{line}");
     }
     Ok(())
 }
