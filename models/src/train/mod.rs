@@ -312,7 +312,7 @@ impl<'a> Session<'a> {
         Ok(())
     }
 
-    /// Evaluates on the fixed scenes, logs it, and keeps `best/` when validation improved.
+    /// Evaluates on the fixed scenes, logs it, and keeps `best/` where `keeps_as_best` says so.
     fn evaluate(&mut self, step: u64, bar: &ProgressBar) -> Result<(), TrainError> {
         let e = evaluate(
             self.evaluated(),
@@ -361,15 +361,16 @@ impl<'a> Session<'a> {
 }
 
 /// Whether the evaluation at `step` becomes `best/`: a lower validation error, or, where the
-/// run averages weights from `average_from`, the first evaluation of an average of more than
-/// one step (after `average_from`; at it the average is the trained weights), whatever an
-/// earlier one scored. The average is what such a run is for, and on 2 scenes the trained
-/// weights' error swings (0.29-1.37 on the medium study's HGN between evaluations, its
-/// average's 0.50-0.52), so a lucky earlier evaluation would otherwise stay `best/`: the medium
-/// HGN's at step 5000, where its averaging starts.
+/// run averages weights from `average_from`, every evaluation of an average of more than one
+/// step (after `average_from`; at it the average is the trained weights), the newest one. An
+/// average of more steps lies nearer the minimum's centre, and the log's 2 scenes (every 10th
+/// frame, whose mean impact frames set) are too few to rank averages: on data/medium's
+/// HGN-small (seed 2) the lowest of them was step 5625's, whose 5-scene rollouts were 0.60x /
+/// 0.64x the ballistic baseline (validation / test) against the step-7500 average's 0.56x /
+/// 0.59x, higher on all 10 scenes (stop 36, `harness evaluate --scenes 5 --frame-stride 5`).
 fn keeps_as_best(state: &TrainState, step: u64, one_step_valid: f64, average_from: Option<u64>) -> bool {
-    let first_average = average_from.is_some_and(|from| step > from && state.best_step.is_none_or(|b| b <= from));
-    first_average || state.best_valid.is_none_or(|b| one_step_valid < b)
+    let averaged = average_from.is_some_and(|from| step > from);
+    averaged || state.best_valid.is_none_or(|b| one_step_valid < b)
 }
 
 /// The first `n` scenes of a split, read whole: the fixed scenes every evaluation uses.
@@ -1176,7 +1177,7 @@ mod tests {
     }
 
     #[test]
-    fn with_averaging_best_is_the_lowest_averaged_evaluation_even_when_an_earlier_one_scored_lower() {
+    fn with_averaging_best_is_the_newest_average_whatever_its_score() {
         let best_at = |step: u64, valid: f64| TrainState {
             best_step: Some(step),
             best_valid: Some(valid),
@@ -1187,12 +1188,11 @@ mod tests {
         assert!(keeps_as_best(&best_at(10, 0.3), 20, 0.2, None));
         assert!(!keeps_as_best(&best_at(10, 0.3), 20, 0.5, None));
         // Averaging from 20: up to it (where the average is one step's weights), as a plain
-        // run; the first average of more steps replaces a lower earlier score, the step-20
-        // one's too; after that, the lowest averaged one.
+        // run; after it every average replaces the one before, a lower-scoring one too.
         assert!(!keeps_as_best(&best_at(10, 0.3), 15, 0.5, Some(20)));
         assert!(!keeps_as_best(&best_at(10, 0.3), 20, 0.5, Some(20)));
         assert!(keeps_as_best(&best_at(20, 0.3), 30, 0.5, Some(20)));
-        assert!(!keeps_as_best(&best_at(30, 0.5), 40, 0.6, Some(20)));
+        assert!(keeps_as_best(&best_at(30, 0.5), 40, 0.6, Some(20)));
         assert!(keeps_as_best(&best_at(30, 0.5), 40, 0.4, Some(20)));
     }
 

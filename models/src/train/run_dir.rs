@@ -5,7 +5,8 @@
 //! log.csv      one row per evaluation
 //! last/        the latest checkpoint: model.safetensors, model.json, optimizer.safetensors, state.json,
 //!              and trained.safetensors + .json where the run averages weights (model is the average then)
-//! best/        the checkpoint with the best validation one-step MSE: model.safetensors, model.json
+//! best/        the checkpoint with the best validation one-step MSE (averaging: the newest average): model.safetensors,
+//!              model.json
 //! snapshots/   step-NNNNNNN/ for each step the budget keeps (`snapshot_every`, `snapshot_at`):
 //!              model.safetensors, model.json, state.json
 //! ```
