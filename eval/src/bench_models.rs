@@ -7,7 +7,7 @@ use std::process::Command;
 
 use serde::{Deserialize, Serialize};
 
-use crate::probe::{ProbeArgs, ProbeResult};
+use crate::probe::{Phase, ProbeArgs, ProbeResult};
 use models::runtime::Compute;
 use tables::{Cell, TableBuilder};
 
@@ -39,6 +39,15 @@ pub fn cases(
     }
     Ok(cases)
 }
+
+/// Issue 13's speed targets for HGN at ~3.6k particles on a 2-core CPU.
+const HGN_INFERENCE_TARGET_MS: f64 = 30.0;
+const HGN_TRAINING_TARGET_STEPS_PER_S: f64 = 10.0;
+
+/// What `ModelsBench::ceiling_table` shows, for the markdown and the report.
+pub const CEILING_CAPTION: &str = "The speed ceiling: each f32 model's linear-layer FLOPs at the plain matmul's rate \
+     above, the shortest a frame could take were every other stage free (training: 3x the forward's FLOPs). A target \
+     beyond it needs fewer FLOPs or a faster number format, not a faster implementation.";
 
 /// The model configs the benchmark times, by file stem in the models folder.
 pub const MODELS: [&str; 5] = ["hgn", "hgn-bf16", "hgn-small", "gns", "gns-ghost"];
@@ -407,6 +416,94 @@ impl ModelsBench {
         t
     }
 
+    /// Each f32 model's speed ceiling on this machine: its linear layers' FLOPs a frame at the
+    /// run's plain matmul rate, the shortest time a frame could take were every other stage
+    /// free and every product as fast as a 2048^3 one (HGN's are [rows x 128] x [128 x 128],
+    /// slower than that), beside the time measured. Training counts 3x the forward's FLOPs
+    /// (the backward's two products per forward one). bf16 models are left out: the matmul
+    /// rate is f32's.
+    pub fn ceiling_table(&self) -> TableBuilder {
+        let mut t = TableBuilder::new(&[
+            "dataset",
+            "model",
+            "particles",
+            "inference GFLOP/frame",
+            "inference floor ms",
+            "inference ms",
+            "inference ms / floor",
+            "training GFLOP/step",
+            "training floor ms",
+            "training most steps/s",
+            "training steps/s",
+        ]);
+        for r in self.f32_results() {
+            let tr = r.training.as_ref();
+            let floor = |p: &Phase| self.floor_ms(p);
+            t.row(vec![
+                r.dataset.clone().into(),
+                r.model.clone().into(),
+                r.particles_mean.into(),
+                r.inference.gflop_per_frame.into(),
+                floor(&r.inference).into(),
+                r.inference.ms_per_frame.into(),
+                (r.inference.ms_per_frame / floor(&r.inference)).into(),
+                tr.map(|p| p.gflop_per_frame).into(),
+                tr.map(floor).into(),
+                tr.map(|p| 1e3 / floor(p)).into(),
+                tr.map(|p| 1e3 / p.ms_per_frame).into(),
+            ]);
+        }
+        t
+    }
+
+    /// Whether HGN's speed targets (issue 13: inference at most 30 ms a frame, training at
+    /// least 10 steps a second, at ~3.6k particles) are within the ceiling of
+    /// `ceiling_table`: a target beyond it cannot be met in f32 on this machine by any
+    /// implementation of the same network, only by fewer FLOPs or a faster number format.
+    pub fn ceiling_notes(&self) -> Vec<String> {
+        let reach = |fits: bool| {
+            if fits {
+                "within reach"
+            } else {
+                "**out of reach** in f32 here"
+            }
+        };
+        self.f32_results()
+            .filter(|r| r.model == "hgn")
+            .flat_map(|r| {
+                let head = format!("- hgn on {} ({:.0} particles)", r.dataset, r.particles_mean);
+                let inference = self.floor_ms(&r.inference);
+                let mut lines = vec![format!(
+                    "{head}: inference at least {inference:.0} ms a frame at {:.0} GFLOP/s against the target's \
+                     {HGN_INFERENCE_TARGET_MS:.0} ms: {}",
+                    self.matmul_gflops,
+                    reach(inference <= HGN_INFERENCE_TARGET_MS)
+                )];
+                if let Some(t) = &r.training {
+                    let most = 1e3 / self.floor_ms(t);
+                    lines.push(format!(
+                        "{head}: training at most {most:.1} steps a second against the target's \
+                         {HGN_TRAINING_TARGET_STEPS_PER_S:.0}: {}",
+                        reach(most >= HGN_TRAINING_TARGET_STEPS_PER_S)
+                    ));
+                }
+                lines
+            })
+            .collect()
+    }
+
+    /// The f32 models' results, whose ceiling the f32 matmul rate sets.
+    fn f32_results(&self) -> impl Iterator<Item = &ProbeResult> {
+        self.results
+            .iter()
+            .filter(|r| r.precision == Some(models::Precision::F32) && self.matmul_gflops > 0.0)
+    }
+
+    /// The ms a phase's linear-layer FLOPs take at the run's plain matmul rate.
+    fn floor_ms(&self, phase: &Phase) -> f64 {
+        phase.gflop_per_frame / self.matmul_gflops * 1e3
+    }
+
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "# Model benchmark\n\n{} thread(s) on {}; plain 2048^3 f32 matmul: **{:.0} GFLOP/s**. Up to {} validation \
@@ -433,6 +530,15 @@ impl ModelsBench {
         }
         s += "\n";
         s += &t.markdown();
+        let ceiling = self.ceiling_table();
+        if !ceiling.is_empty() {
+            s += &format!("\n{CEILING_CAPTION}\n\n");
+            s += &ceiling.markdown();
+            s += "\n";
+            for line in self.ceiling_notes() {
+                s += &format!("{line}\n");
+            }
+        }
         let profile = self.profile_table();
         if !profile.is_empty() {
             s += "\nWhere a frame's time goes (each stage timed on its own, over some of the timed frames):\n\n";
@@ -601,7 +707,7 @@ pub fn write(bench: &ModelsBench, out_dir: &Path) -> std::io::Result<()> {
 #[cfg(any(test, feature = "fixtures"))]
 pub mod fixtures {
     use super::*;
-    use crate::probe::{Phase, ProbeResult};
+    use crate::probe::ProbeResult;
 
     fn phase(ms: f64, mib: f64) -> Phase {
         Phase {
@@ -635,6 +741,7 @@ pub mod fixtures {
             with_obstacles: Some(true),
             device: "cpu".into(),
             threads: 2,
+            precision: Some(models::Precision::F32),
             parameters: 1,
             particles_mean: 1.0,
             nodes_mean: 1.0,
@@ -705,6 +812,43 @@ mod tests {
             .expect("the ghost ratio");
         assert_eq!(inference.paper_text(), "11.260 (estimated)");
         assert!(with_ghost.markdown().contains("n/a (would need 40 GiB)"));
+    }
+
+    #[test]
+    fn the_ceiling_is_the_flops_at_the_matmul_rate_and_names_the_targets_it_rules_out() {
+        // At 100 GFLOP/s (bench_of) a 4 GFLOP inference frame takes at least 40 ms, beyond the
+        // 30 ms target whatever was measured (50 ms); a 6 GFLOP training step allows at most
+        // 16.7 steps a second, within the target's 10 though 200 ms a step was measured.
+        let mut hgn = result("hgn", 50.0, Some(200.0), None);
+        hgn.inference.gflop_per_frame = 4.0;
+        hgn.training.as_mut().expect("trained").gflop_per_frame = 6.0;
+        // The f32 matmul says nothing of a bf16 network's ceiling, nor of a record that does
+        // not say its precision.
+        let mut bf16 = result("hgn", 20.0, Some(30.0), None);
+        bf16.precision = Some(models::Precision::Bf16);
+        bf16.dataset = "bf16-set".into();
+        let mut old = result("hgn", 20.0, Some(30.0), None);
+        old.precision = None;
+        old.dataset = "old-set".into();
+        let bench = bench_of(vec![hgn, bf16, old]);
+        let notes = bench.ceiling_notes();
+        assert_eq!(notes.len(), 2, "{notes:?}");
+        assert!(
+            notes[0].contains("at least 40 ms") && notes[0].contains("out of reach"),
+            "{}",
+            notes[0]
+        );
+        assert!(
+            notes[1].contains("at most 16.7 steps") && notes[1].contains("within reach"),
+            "{}",
+            notes[1]
+        );
+        let table = bench.ceiling_table().markdown();
+        assert!(
+            table.contains("| quick ") && !table.contains("bf16-set") && !table.contains("old-set"),
+            "{table}"
+        );
+        assert!(bench.markdown().contains(CEILING_CAPTION));
     }
 
     #[test]

@@ -47,6 +47,9 @@ pub struct ProbeResult {
     pub with_obstacles: Option<bool>,
     pub device: String,
     pub threads: usize,
+    /// What the network computed in; absent from records made before it was kept.
+    #[serde(default)]
+    pub precision: Option<models::Precision>,
     pub parameters: i64,
     pub particles_mean: f64,
     /// Graph nodes and edges per frame, means over the inference frames.
@@ -247,6 +250,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
         with_obstacles: Some(manifest.with_obstacles),
         device: models::runtime::device_name(opts.device),
         threads: opts.threads,
+        precision: Some(config.precision),
         parameters: model.parameters(),
         particles_mean: sizes[0] / k,
         nodes_mean: sizes[1] / k,

@@ -516,6 +516,15 @@ fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
         ]);
     }
     w.table(t, "ratios")?;
+    let ceiling = bench.ceiling_table();
+    if !ceiling.is_empty() {
+        let _ = writeln!(w.md, "{}\n", eval::bench_models::CEILING_CAPTION);
+        w.table(ceiling, "ceiling")?;
+        for line in bench.ceiling_notes() {
+            let _ = writeln!(w.md, "{line}");
+        }
+        w.md += "\n";
+    }
     let profile = bench.profile_table();
     if !profile.is_empty() {
         w.md += "Where a frame's time goes (`models::profile`): each stage timed on its own over some of the timed frames, \
@@ -1242,6 +1251,10 @@ mod tests {
         assert!(
             md.contains("11.260 (estimated)"),
             "the paper's estimated figure is marked"
+        );
+        assert!(
+            md.contains(eval::bench_models::CEILING_CAPTION) && md.contains("- hgn on quick (1 particles): inference"),
+            "the speed ceiling and HGN's targets against it reach the report: {md}"
         );
         assert!(md.contains("n/a (would need 40 GiB)"));
         assert!(
