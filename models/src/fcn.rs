@@ -78,43 +78,60 @@ impl Fcn {
         // rows, or copies of row 0 where gathered), dropped at the end. Rows are independent
         // through every layer, the layer norm included, so they never mix with the real ones.
         let m = if cpu_bf16 { bucket(out_rows) } else { out_rows };
-        // The bias joins the product of the first part that is not gathered (one fused
-        // multiply-add instead of a pass of its own over the rows).
+        let widths: Vec<i64> = parts.iter().map(|p| p.rows.size()[1]).collect();
+        assert_eq!(
+            widths.iter().sum::<i64>(),
+            input,
+            "parts must cover the FCN's input width"
+        );
+        let offsets: Vec<i64> = widths
+            .iter()
+            .scan(0, |end, w| Some(std::mem::replace(end, *end + w)))
+            .collect();
+        // Gathered parts first (a stable sort keeps the rest in order), so that the bias joins
+        // the product of a table, which has fewer rows than the FCN, and every plain part after
+        // the first product accumulates into the sum inside its own matrix product (addmm_,
+        // beta = 1): no product-sized temporary and no pass over the rows of its own.
+        let mut order: Vec<usize> = (0..parts.len()).collect();
+        order.sort_by_key(|&i| parts[i].gather.is_none());
         let mut bias = self.hidden.bs.as_ref().map(|b| b.to_kind(k));
-        let mut offset = 0;
         let mut sum: Option<Tensor> = None;
-        for part in parts {
-            let size = part.rows.size();
-            let (n, width) = (size[0], size[1]);
-            let w = self.hidden.ws.narrow(1, offset, width).to_kind(k);
-            count(n, width, hidden);
+        for i in order {
+            let part = &parts[i];
+            let n = part.rows.size()[0];
+            let w = self.hidden.ws.narrow(1, offsets[i], widths[i]).to_kind(k);
+            count(n, widths[i], hidden);
             let x = part.rows.to_kind(k);
-            // Gathered after the product: the index copies rows of the narrower table.
-            let y = match part.gather {
-                Some(index) => {
+            sum = Some(match (part.gather, sum) {
+                // Gathered after the product: the index copies rows of the narrower table.
+                (Some(index), s) => {
                     assert_eq!(index.size()[0], out_rows, "every part gives the FCN's rows");
                     let table = if cpu_bf16 { pad_rows(&x, bucket(n)) } else { x };
-                    table.matmul(&w.tr()).index_select(0, &pad_index(index, m))
+                    let y = table
+                        .linear(&w, bias.take().as_ref())
+                        .index_select(0, &pad_index(index, m));
+                    match s {
+                        None => y,
+                        Some(mut s) => {
+                            s += y;
+                            s
+                        }
+                    }
                 }
-                None => {
+                (None, s) => {
                     assert_eq!(n, out_rows, "every part gives the FCN's rows");
-                    pad_rows(&x, m).linear(&w, bias.take().as_ref())
-                }
-            };
-            sum = Some(match sum {
-                None => y,
-                Some(mut s) => {
-                    s += y;
-                    s
+                    let x = pad_rows(&x, m);
+                    match s {
+                        None => x.linear(&w, bias.take().as_ref()),
+                        Some(mut s) => {
+                            let _ = s.addmm_(&x, &w.tr());
+                            s
+                        }
+                    }
                 }
             });
-            offset += width;
         }
-        assert_eq!(offset, input, "parts must cover the FCN's input width");
-        let mut h = sum.expect("at least one part");
-        if let Some(b) = bias {
-            h += b;
-        }
+        let h = sum.expect("at least one part");
         self.finish(h, out_rows, cpu_bf16)
     }
 
@@ -236,6 +253,67 @@ mod tests {
             }
         }
         assert_eq!(sizes.len(), 8, "{sizes:?}");
+    }
+
+    /// Splitting the input into parts is the same function as the FCN of their concatenation,
+    /// whatever order the gathered and plain parts come in: in f64 the outputs and gradients
+    /// agree to rounding (the bias is added once, whichever product it joins).
+    #[test]
+    fn parts_give_the_fcn_of_their_concatenation() {
+        tch::manual_seed(11);
+        let mut vs = VarStore::new(Device::Cpu);
+        let fcn = Fcn::new(vs.root() / "fcn", 10, 16, 8, true, Kind::Double);
+        vs.double();
+        let opts = (Kind::Double, Device::Cpu);
+        let leaf = |rows: i64, width: i64| Tensor::randn([rows, width], opts).set_requires_grad(true);
+        let tables = [leaf(13, 4), leaf(29, 2), leaf(50, 3), leaf(50, 1)];
+        let index = [
+            Some(Tensor::randint(13, [50], (Kind::Int64, Device::Cpu))),
+            Some(Tensor::randint(29, [50], (Kind::Int64, Device::Cpu))),
+            None,
+            None,
+        ];
+        let w = Tensor::randn([50, 8], opts);
+        // The gradients of the inputs and of the FCN's own weights, zeroed for the next run.
+        let weights = vs.trainable_variables();
+        let run = |out: Tensor| {
+            (&out * &w).sum(Kind::Double).backward();
+            let grads: Vec<Tensor> = tables
+                .iter()
+                .chain(&weights)
+                .map(|t| {
+                    let g = t.grad().copy();
+                    let _ = t.grad().zero_();
+                    g
+                })
+                .collect();
+            (out.detach(), grads)
+        };
+        let close = |a: &Tensor, b: &Tensor| {
+            (a - b).abs().max().double_value(&[]) <= 1e-12 * (1.0 + b.abs().max().double_value(&[]))
+        };
+        for order in [[0, 2, 1, 3], [2, 0, 3, 1], [3, 2, 1, 0]] {
+            let parts: Vec<Part> = order
+                .iter()
+                .map(|&i| match &index[i] {
+                    Some(ix) => gathered(&tables[i], ix),
+                    None => rows(&tables[i]),
+                })
+                .collect();
+            let whole: Vec<Tensor> = order
+                .iter()
+                .map(|&i| match &index[i] {
+                    Some(ix) => tables[i].index_select(0, ix),
+                    None => tables[i].shallow_clone(),
+                })
+                .collect();
+            let (by_parts, g_parts) = run(fcn.forward_parts(&parts));
+            let (concatenated, g_whole) = run(fcn.forward(&Tensor::cat(&whole, 1)));
+            assert!(close(&by_parts, &concatenated), "outputs differ for {order:?}");
+            for (a, b) in g_parts.iter().zip(&g_whole) {
+                assert!(close(a, b), "gradients differ for {order:?}");
+            }
+        }
     }
 
     /// The padded rows must never reach the real ones: in f64 (no rounding to hide behind) the
