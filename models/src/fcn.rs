@@ -255,15 +255,26 @@ mod tests {
         assert_eq!(sizes.len(), 8, "{sizes:?}");
     }
 
+    /// A seeded FCN in f64, where no rounding hides a wrong sum, with its store.
+    fn f64_fcn(seed: i64, input: i64) -> (VarStore, Fcn) {
+        tch::manual_seed(seed);
+        let mut vs = VarStore::new(Device::Cpu);
+        let fcn = Fcn::new(vs.root() / "fcn", input, 16, 8, true, Kind::Double);
+        vs.double();
+        (vs, fcn)
+    }
+
+    /// Equal to f64's rounding, relative to `b`'s largest entry.
+    fn close(a: &Tensor, b: &Tensor) -> bool {
+        (a - b).abs().max().double_value(&[]) <= 1e-12 * (1.0 + b.abs().max().double_value(&[]))
+    }
+
     /// Splitting the input into parts is the same function as the FCN of their concatenation,
     /// whatever order the gathered and plain parts come in: in f64 the outputs and gradients
     /// agree to rounding (the bias is added once, whichever product it joins).
     #[test]
     fn parts_give_the_fcn_of_their_concatenation() {
-        tch::manual_seed(11);
-        let mut vs = VarStore::new(Device::Cpu);
-        let fcn = Fcn::new(vs.root() / "fcn", 10, 16, 8, true, Kind::Double);
-        vs.double();
+        let (vs, fcn) = f64_fcn(11, 10);
         let opts = (Kind::Double, Device::Cpu);
         let leaf = |rows: i64, width: i64| Tensor::randn([rows, width], opts).set_requires_grad(true);
         let tables = [leaf(13, 4), leaf(29, 2), leaf(50, 3), leaf(50, 1)];
@@ -288,9 +299,6 @@ mod tests {
                 })
                 .collect();
             (out.detach(), grads)
-        };
-        let close = |a: &Tensor, b: &Tensor| {
-            (a - b).abs().max().double_value(&[]) <= 1e-12 * (1.0 + b.abs().max().double_value(&[]))
         };
         for order in [[0, 2, 1, 3], [2, 0, 3, 1], [3, 2, 1, 0]] {
             let parts: Vec<Part> = order
@@ -321,10 +329,7 @@ mod tests {
     /// part (its table and index padded) and a plain one (its rows padded) together.
     #[test]
     fn padded_rows_leave_the_output_and_gradients_unchanged() {
-        tch::manual_seed(7);
-        let mut vs = VarStore::new(Device::Cpu);
-        let fcn = Fcn::new(vs.root() / "fcn", 6, 16, 8, true, Kind::Double);
-        vs.double();
+        let (_vs, fcn) = f64_fcn(7, 6);
         let table = Tensor::randn([37, 4], (Kind::Double, Device::Cpu)).set_requires_grad(true);
         let index = Tensor::randint(37, [101], (Kind::Int64, Device::Cpu));
         let own = Tensor::randn([101, 2], (Kind::Double, Device::Cpu)).set_requires_grad(true);
@@ -341,9 +346,6 @@ mod tests {
         assert!(bucket(101) > 101 && bucket(37) > 37, "both shapes are padded");
         let (plain, (gt, go)) = run(false);
         let (padded, (pt, po)) = run(true);
-        let close = |a: &Tensor, b: &Tensor| {
-            (a - b).abs().max().double_value(&[]) <= 1e-12 * (1.0 + b.abs().max().double_value(&[]))
-        };
         assert!(close(&padded, &plain), "outputs differ");
         assert!(close(&pt, &gt) && close(&po, &go), "gradients differ");
     }
