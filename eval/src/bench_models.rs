@@ -436,17 +436,18 @@ impl ModelsBench {
             "training most steps/s",
             "training steps/s",
         ]);
+        let floor = |p: &Phase| self.floor_ms(p);
         for r in self.f32_results() {
             let tr = r.training.as_ref();
-            let floor = |p: &Phase| self.floor_ms(p);
+            let inference_floor = floor(&r.inference);
             t.row(vec![
                 r.dataset.clone().into(),
                 r.model.clone().into(),
                 r.particles_mean.into(),
                 r.inference.gflop_per_frame.into(),
-                floor(&r.inference).into(),
+                inference_floor.into(),
                 r.inference.ms_per_frame.into(),
-                (r.inference.ms_per_frame / floor(&r.inference)).into(),
+                (r.inference.ms_per_frame / inference_floor).into(),
                 tr.map(|p| p.gflop_per_frame).into(),
                 tr.map(floor).into(),
                 tr.map(|p| 1e3 / floor(p)).into(),

@@ -70,10 +70,9 @@ impl Fcn {
     fn forward_padded(&self, parts: &[Part], cpu_bf16: bool) -> Tensor {
         let [input, hidden, _] = self.dims;
         let k = self.kind;
-        let out_rows = parts
-            .first()
-            .map(|p| p.gather.map_or(p.rows.size()[0], |i| i.size()[0]))
-            .expect("at least one part");
+        // A part gives the FCN's rows through its index where gathered, else as its own rows.
+        let rows_of = |p: &Part| p.gather.map_or(p.rows.size()[0], |i| i.size()[0]);
+        let out_rows = rows_of(parts.first().expect("at least one part"));
         // Every product below runs on `m` rows; the rows past `out_rows` are padding (zero
         // rows, or copies of row 0 where gathered), dropped at the end. Rows are independent
         // through every layer, the layer norm included, so they never mix with the real ones.
@@ -98,6 +97,7 @@ impl Fcn {
         let mut sum: Option<Tensor> = None;
         for i in order {
             let part = &parts[i];
+            assert_eq!(rows_of(part), out_rows, "every part gives the FCN's rows");
             let n = part.rows.size()[0];
             let w = self.hidden.ws.narrow(1, offsets[i], widths[i]).to_kind(k);
             count(n, widths[i], hidden);
@@ -105,7 +105,6 @@ impl Fcn {
             sum = Some(match (part.gather, sum) {
                 // Gathered after the product: the index copies rows of the narrower table.
                 (Some(index), s) => {
-                    assert_eq!(index.size()[0], out_rows, "every part gives the FCN's rows");
                     let table = if cpu_bf16 { pad_rows(&x, bucket(n)) } else { x };
                     let y = table
                         .linear(&w, bias.take().as_ref())
@@ -118,16 +117,10 @@ impl Fcn {
                         }
                     }
                 }
-                (None, s) => {
-                    assert_eq!(n, out_rows, "every part gives the FCN's rows");
-                    let x = pad_rows(&x, m);
-                    match s {
-                        None => x.linear(&w, bias.take().as_ref()),
-                        Some(mut s) => {
-                            let _ = s.addmm_(&x, &w.tr());
-                            s
-                        }
-                    }
+                (None, None) => pad_rows(&x, m).linear(&w, bias.take().as_ref()),
+                (None, Some(mut s)) => {
+                    let _ = s.addmm_(&pad_rows(&x, m), &w.tr());
+                    s
                 }
             });
         }
