@@ -43,11 +43,16 @@ pub fn cases(
 /// Issue 13's speed targets for HGN at ~3.6k particles on a 2-core CPU.
 const HGN_INFERENCE_TARGET_MS: f64 = 30.0;
 const HGN_TRAINING_TARGET_STEPS_PER_S: f64 = 10.0;
+/// ... and its linear layers' products at this share of the run's plain matmul rate at least.
+const HGN_PRODUCTS_TARGET_SHARE: f64 = 0.5;
 
 /// What `ModelsBench::ceiling_table` shows, for the markdown and the report.
 pub const CEILING_CAPTION: &str = "The speed ceiling: each f32 model's linear-layer FLOPs at the plain matmul's rate \
      above, the shortest a frame could take were every other stage free (training: 3x the forward's FLOPs). A target \
-     beyond it needs fewer FLOPs or a faster number format, not a faster implementation.";
+     beyond it needs fewer FLOPs or a faster number format, not a faster implementation. `products GFLOP/s`: the rate \
+     the linear layers' matrix products themselves ran at in the profiled inference frames (their FLOPs over the \
+     time inside the products, without the gathers, activations and norms around them), and its share of the \
+     plain matmul's.";
 
 /// The model configs the benchmark times, by file stem in the models folder.
 pub const MODELS: [&str; 5] = ["hgn", "hgn-bf16", "hgn-small", "gns", "gns-ghost"];
@@ -398,6 +403,8 @@ impl ModelsBench {
                 }
             }
         }
+        // The products cut across the stages: last, after the frame they add up in.
+        stages.sort_by_key(|s| s == models::profile::LINEAR_PRODUCTS);
         let mut header = vec!["stage".to_string()];
         for r in &results {
             header.push(format!("{} inference ms (share)", r.model));
@@ -435,6 +442,8 @@ impl ModelsBench {
             "training floor ms",
             "training most steps/s",
             "training steps/s",
+            "products GFLOP/s",
+            "products / matmul",
         ]);
         let floor = |p: &Phase| self.floor_ms(p);
         for r in self.f32_results() {
@@ -452,6 +461,8 @@ impl ModelsBench {
                 tr.map(floor).into(),
                 tr.map(|p| 1e3 / floor(p)).into(),
                 tr.map(|p| 1e3 / p.ms_per_frame).into(),
+                products_gflops(r).into(),
+                products_gflops(r).map(|g| g / self.matmul_gflops).into(),
             ]);
         }
         t
@@ -480,6 +491,22 @@ impl ModelsBench {
                     self.matmul_gflops,
                     reach(inference <= HGN_INFERENCE_TARGET_MS)
                 )];
+                if let Some(g) = products_gflops(r) {
+                    let share = g / self.matmul_gflops;
+                    lines.push(format!(
+                        "{head}: the linear layers' products at {g:.0} GFLOP/s, {:.0}% of the plain matmul's, against \
+                         the target's {:.0}%: {}; the whole frame's linear FLOPs at {:.0}% of it (the floor over the \
+                         time measured)",
+                        100.0 * share,
+                        100.0 * HGN_PRODUCTS_TARGET_SHARE,
+                        if share >= HGN_PRODUCTS_TARGET_SHARE {
+                            "met"
+                        } else {
+                            "**not met**"
+                        },
+                        100.0 * inference / r.inference.ms_per_frame
+                    ));
+                }
                 if let Some(t) = &r.training {
                     let most = 1e3 / self.floor_ms(t);
                     lines.push(format!(
@@ -685,6 +712,17 @@ fn fixed(v: Option<f64>, p: usize) -> String {
 }
 
 /// A stage's ms per profiled frame and its share of the frame, "-" where it did not run.
+/// The rate of the linear layers' products in the profiled inference frames: their FLOPs over
+/// the time inside them (`profile::LINEAR_PRODUCTS`); None for records without either.
+fn products_gflops(r: &ProbeResult) -> Option<f64> {
+    let gflop = r.inference_profile_gflop?;
+    let products = r
+        .inference_profile
+        .iter()
+        .find(|s| s.name == models::profile::LINEAR_PRODUCTS)?;
+    (products.ms > 0.0).then(|| gflop / (products.ms / 1e3))
+}
+
 fn profile_cell(sections: &[models::profile::Section], stage: &str) -> String {
     let frame = sections.iter().find(|s| s.name == models::profile::FRAME);
     match (sections.iter().find(|s| s.name == stage), frame) {
@@ -732,6 +770,7 @@ pub mod fixtures {
             section("graph", 0.25 * ms),
             section("network", 0.75 * ms),
             section(models::profile::FRAME, ms),
+            section(models::profile::LINEAR_PRODUCTS, 0.5 * ms),
         ]
     }
 
@@ -754,6 +793,7 @@ pub mod fixtures {
             training_estimate_gib: None,
             inference_profile: profile(infer_ms),
             training_profile: train.map_or(vec![], profile),
+            inference_profile_gflop: Some(8.0),
         }
     }
 
@@ -833,16 +873,16 @@ mod tests {
         old.dataset = "old-set".into();
         let bench = bench_of(vec![hgn, bf16, old]);
         let notes = bench.ceiling_notes();
-        assert_eq!(notes.len(), 2, "{notes:?}");
+        assert_eq!(notes.len(), 3, "inference, products, training: {notes:?}");
         assert!(
             notes[0].contains("at least 40 ms") && notes[0].contains("out of reach"),
             "{}",
             notes[0]
         );
         assert!(
-            notes[1].contains("at most 16.7 steps") && notes[1].contains("within reach"),
+            notes[2].contains("at most 16.7 steps") && notes[2].contains("within reach"),
             "{}",
-            notes[1]
+            notes[2]
         );
         let table = bench.ceiling_table().markdown();
         assert!(
@@ -850,6 +890,60 @@ mod tests {
             "{table}"
         );
         assert!(bench.markdown().contains(CEILING_CAPTION));
+    }
+
+    #[test]
+    fn the_products_rate_is_their_flops_over_their_own_time_against_half_the_matmul() {
+        // Two profiled frames of 4 GFLOP each (8 in all) at 100 GFLOP/s (bench_of): products
+        // that took 80 ms in all ran at the matmul's rate; 320 ms, at a quarter of it.
+        let with_products = |dataset: &str, frame_ms: f64, products_ms: f64| {
+            let mut r = result("hgn", frame_ms, None, None);
+            r.dataset = dataset.into();
+            r.inference.gflop_per_frame = 4.0;
+            r.inference_profile_gflop = Some(8.0);
+            let products = r
+                .inference_profile
+                .iter_mut()
+                .find(|s| s.name == models::profile::LINEAR_PRODUCTS)
+                .expect("the fixture profiles the products");
+            products.ms = products_ms;
+            r
+        };
+        let mut old = with_products("old-set", 50.0, 80.0);
+        old.inference_profile_gflop = None;
+        let bench = bench_of(vec![
+            with_products("fast-set", 50.0, 80.0),
+            with_products("slow-set", 500.0, 320.0),
+            old,
+        ]);
+        assert_eq!(products_gflops(&bench.results[0]), Some(100.0));
+        assert_eq!(products_gflops(&bench.results[1]), Some(25.0));
+        assert_eq!(products_gflops(&bench.results[2]), None, "a record without the FLOPs");
+        let notes = bench.ceiling_notes();
+        let products: Vec<&String> = notes.iter().filter(|n| n.contains("products")).collect();
+        assert_eq!(products.len(), 2, "{notes:?}");
+        // The frame's share: the 40 ms floor over 50 and 500 ms measured.
+        assert!(
+            products[0].contains("100 GFLOP/s, 100%")
+                && products[0].contains(": met")
+                && products[0].contains("at 80%"),
+            "{}",
+            products[0]
+        );
+        assert!(
+            products[1].contains("25 GFLOP/s, 25%")
+                && products[1].contains("**not met**")
+                && products[1].contains("at 8%"),
+            "{}",
+            products[1]
+        );
+        // The products' row comes last in the profile table, after the frame it adds up in.
+        let table = bench.profile_table().markdown();
+        let last_row = table.lines().last().expect("rows");
+        assert!(
+            last_row.starts_with(&format!("| {}", models::profile::LINEAR_PRODUCTS)),
+            "{table}"
+        );
     }
 
     #[test]

@@ -68,6 +68,10 @@ pub struct ProbeResult {
     /// The same for training steps.
     #[serde(default)]
     pub training_profile: Vec<profile::Section>,
+    /// The linear layers' GFLOP over all the profiled inference frames: with the profile's
+    /// `LINEAR_PRODUCTS` time, the rate their products ran at. Absent from older records.
+    #[serde(default)]
+    pub inference_profile_gflop: Option<f64>,
 }
 
 /// `harness bench-probe`'s flags: one model timed on one dataset in a process of its own (so
@@ -226,7 +230,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
     let timing = time_inference(&model, &valid, &ghosts, opts, inference_estimate.as_ref(), limit);
     let (times, sizes) = (&timing.times, timing.sizes);
     let inference = timing.phase;
-    let inference_profile = profile_inference(&model, &valid, &ghosts, &timing.timed, times, opts);
+    let (inference_profile, profile_flops) = profile_inference(&model, &valid, &ghosts, &timing.timed, times, opts);
     let k = times.len().max(1) as f64;
     let inference_note = timing.skipped.note(times.len(), limit);
 
@@ -262,6 +266,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
         training_estimate_gib,
         inference_profile,
         training_profile,
+        inference_profile_gflop: Some(profile_flops / 1e9),
     })
 }
 
@@ -284,7 +289,8 @@ fn profiled(timed: &[(usize, usize)], times_ms: &[f64], seconds_per_phase: f64) 
     out
 }
 
-/// The stages of Algorithm 1 on some of the timed frames, each stage timed on its own.
+/// The stages of Algorithm 1 on some of the timed frames, each stage timed on its own, and
+/// the linear layers' FLOPs over those frames.
 fn profile_inference(
     model: &LearnedSimulator,
     scenes: &[EvalScene],
@@ -292,8 +298,9 @@ fn profile_inference(
     timed: &[(usize, usize)],
     times_ms: &[f64],
     opts: &ProbeOptions,
-) -> Vec<profile::Section> {
+) -> (Vec<profile::Section>, f64) {
     let m = model.config.history;
+    let _ = models::fcn::take_flops();
     profile::start(opts.device);
     for (i, t) in profiled(timed, times_ms, opts.seconds_per_phase) {
         let mut history = History::from_frames(&scenes[i].window(t, m));
@@ -302,7 +309,7 @@ fn profile_inference(
             history.advance(&a);
         });
     }
-    profile::stop()
+    (profile::stop(), models::fcn::take_flops())
 }
 
 /// Frames left out because their pass would not fit in memory.

@@ -23,6 +23,14 @@ fn count(rows: i64, input: i64, output: i64) {
     FLOPS.fetch_add((2 * rows * input * output).max(0) as u64, Ordering::Relaxed);
 }
 
+/// A product of the linear layers, timed in the profile's `LINEAR_PRODUCTS` section inside
+/// whichever stage runs it: the rate the layers reach against a plain matmul's, without the
+/// gathers, activations and norms around them. The weights' casts stay outside, as the
+/// gathers do.
+fn products<T>(f: impl FnOnce() -> T) -> T {
+    crate::profile::section(crate::profile::LINEAR_PRODUCTS, f)
+}
+
 /// One block of a concatenated input: a table of rows, optionally gathered by an index.
 pub struct Part<'a> {
     pub rows: &'a Tensor,
@@ -106,9 +114,8 @@ impl Fcn {
                 // Gathered after the product: the index copies rows of the narrower table.
                 (Some(index), s) => {
                     let table = if cpu_bf16 { pad_rows(&x, bucket(n)) } else { x };
-                    let y = table
-                        .linear(&w, bias.take().as_ref())
-                        .index_select(0, &pad_index(index, m));
+                    let b = bias.take();
+                    let y = products(|| table.linear(&w, b.as_ref())).index_select(0, &pad_index(index, m));
                     match s {
                         None => y,
                         Some(mut s) => {
@@ -117,9 +124,15 @@ impl Fcn {
                         }
                     }
                 }
-                (None, None) => pad_rows(&x, m).linear(&w, bias.take().as_ref()),
+                (None, None) => {
+                    let (x, b) = (pad_rows(&x, m), bias.take());
+                    products(|| x.linear(&w, b.as_ref()))
+                }
                 (None, Some(mut s)) => {
-                    let _ = s.addmm_(&pad_rows(&x, m), &w.tr());
+                    let x = pad_rows(&x, m);
+                    products(|| {
+                        let _ = s.addmm_(&x, &w.tr());
+                    });
                     s
                 }
             });
@@ -136,9 +149,9 @@ impl Fcn {
         let k = self.kind;
         let cast = |t: &Option<Tensor>| t.as_ref().map(|t| t.to_kind(k));
         // In place: autograd keeps one hidden-sized tensor per FCN instead of two.
-        let mut y = hidden
-            .leaky_relu_()
-            .linear(&self.output.ws.to_kind(k), cast(&self.output.bs).as_ref());
+        let (w, b) = (self.output.ws.to_kind(k), cast(&self.output.bs));
+        let activated = hidden.leaky_relu_();
+        let mut y = products(|| activated.linear(&w, b.as_ref()));
         if y.size()[0] != rows {
             y = y.narrow(0, 0, rows);
         }
@@ -260,6 +273,35 @@ mod tests {
     /// Equal to f64's rounding, relative to `b`'s largest entry.
     fn close(a: &Tensor, b: &Tensor) -> bool {
         (a - b).abs().max().double_value(&[]) <= 1e-12 * (1.0 + b.abs().max().double_value(&[]))
+    }
+
+    /// A profile times every product of the layers once and nothing around them: two gathered
+    /// parts and a plain one make three products in the first layer (each table's, then the
+    /// plain rows' accumulated into their sum), the output layer one more; the products sit
+    /// inside the FCN's time.
+    #[test]
+    fn the_profile_times_each_linear_product_once() {
+        let _one_profile = crate::profile::TESTS.lock().unwrap_or_else(|e| e.into_inner());
+        let (_vs, fcn) = f64_fcn(3, 7);
+        let opts = (Kind::Double, Device::Cpu);
+        let (a, b, c) = (
+            Tensor::randn([5, 3], opts),
+            Tensor::randn([9, 2], opts),
+            Tensor::randn([40, 2], opts),
+        );
+        let (ia, ib) = (
+            Tensor::randint(5, [40], (Kind::Int64, Device::Cpu)),
+            Tensor::randint(9, [40], (Kind::Int64, Device::Cpu)),
+        );
+        crate::profile::start(Device::Cpu);
+        let _ = crate::profile::section("fcn", || {
+            fcn.forward_parts(&[gathered(&a, &ia), rows(&c), gathered(&b, &ib)])
+        });
+        let sections = crate::profile::stop();
+        let find = |name: &str| sections.iter().find(|s| s.name == name).expect("recorded").clone();
+        let (products, whole) = (find(crate::profile::LINEAR_PRODUCTS), find("fcn"));
+        assert_eq!(products.calls, 4, "{sections:?}");
+        assert!(products.ms <= whole.ms, "{sections:?}");
     }
 
     /// Splitting the input into parts is the same function as the FCN of their concatenation,

@@ -18,6 +18,10 @@ use crate::runtime::sync;
 /// The section a profiled frame runs in: the others' shares are of its time.
 pub const FRAME: &str = "frame";
 
+/// The linear layers' matrix products (`fcn`), in whichever stage runs them: a section that
+/// cuts across the others, so its share overlaps theirs.
+pub const LINEAR_PRODUCTS: &str = "linear layers: products (in every stage)";
+
 static ON: AtomicBool = AtomicBool::new(false);
 static STATE: Mutex<State> = Mutex::new(State {
     device: Device::Cpu,
@@ -62,6 +66,11 @@ pub fn stop() -> Vec<Section> {
         .collect()
 }
 
+/// Held by the tests that start a profile: a profile is the process's, so two at once would
+/// clear each other's sections.
+#[cfg(test)]
+pub(crate) static TESTS: Mutex<()> = Mutex::new(());
+
 pub fn is_on() -> bool {
     ON.load(Ordering::Acquire)
 }
@@ -102,6 +111,7 @@ mod tests {
 
     #[test]
     fn sections_add_up_by_name_on_the_profiling_thread_only_and_cost_nothing_when_off() {
+        let _one_profile = TESTS.lock().unwrap_or_else(|e| e.into_inner());
         let spin = |ms: u64| std::thread::sleep(std::time::Duration::from_millis(ms));
         section("before", || spin(1));
         start(Device::Cpu);
