@@ -923,20 +923,9 @@ mod tests {
         let products: Vec<&String> = notes.iter().filter(|n| n.contains("products")).collect();
         assert_eq!(products.len(), 2, "{notes:?}");
         // The frame's share: the 40 ms floor over 50 and 500 ms measured.
-        assert!(
-            products[0].contains("100 GFLOP/s, 100%")
-                && products[0].contains(": met")
-                && products[0].contains("at 80%"),
-            "{}",
-            products[0]
-        );
-        assert!(
-            products[1].contains("25 GFLOP/s, 25%")
-                && products[1].contains("**not met**")
-                && products[1].contains("at 8%"),
-            "{}",
-            products[1]
-        );
+        let says = |note: &str, parts: &[&str]| assert!(parts.iter().all(|p| note.contains(p)), "{note}");
+        says(products[0], &["100 GFLOP/s, 100%", ": met", "at 80%"]);
+        says(products[1], &["25 GFLOP/s, 25%", "**not met**", "at 8%"]);
         // The products' row comes last in the profile table, after the frame it adds up in.
         let table = bench.profile_table().markdown();
         let last_row = table.lines().last().expect("rows");
