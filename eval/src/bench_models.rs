@@ -449,6 +449,7 @@ impl ModelsBench {
         for r in self.f32_results() {
             let tr = r.training.as_ref();
             let inference_floor = floor(&r.inference);
+            let products = products_gflops(r);
             t.row(vec![
                 r.dataset.clone().into(),
                 r.model.clone().into(),
@@ -461,8 +462,8 @@ impl ModelsBench {
                 tr.map(floor).into(),
                 tr.map(|p| 1e3 / floor(p)).into(),
                 tr.map(|p| 1e3 / p.ms_per_frame).into(),
-                products_gflops(r).into(),
-                products_gflops(r).map(|g| g / self.matmul_gflops).into(),
+                products.into(),
+                products.map(|g| g / self.matmul_gflops).into(),
             ]);
         }
         t
@@ -711,7 +712,6 @@ fn fixed(v: Option<f64>, p: usize) -> String {
     v.map_or("-".to_string(), |x| format!("{x:.p$}"))
 }
 
-/// A stage's ms per profiled frame and its share of the frame, "-" where it did not run.
 /// The rate of the linear layers' products in the profiled inference frames: their FLOPs over
 /// the time inside them (`profile::LINEAR_PRODUCTS`); None for records without either.
 fn products_gflops(r: &ProbeResult) -> Option<f64> {
@@ -723,6 +723,7 @@ fn products_gflops(r: &ProbeResult) -> Option<f64> {
     (products.ms > 0.0).then(|| gflop / (products.ms / 1e3))
 }
 
+/// A stage's ms per profiled frame and its share of the frame, "-" where it did not run.
 fn profile_cell(sections: &[models::profile::Section], stage: &str) -> String {
     let frame = sections.iter().find(|s| s.name == models::profile::FRAME);
     match (sections.iter().find(|s| s.name == stage), frame) {
