@@ -193,6 +193,21 @@ pub enum Bench {
         #[command(flatten)]
         compute: Compute,
     },
+    /// Training runs side by side: their validation curves (one-step and rollout, against
+    /// training seconds and steps, with the better baseline) and a table of what each changed
+    /// against the first, from their log.csv; the runs must share a dataset and evaluation frames.
+    Curves {
+        /// A run folder, as LABEL=DIR or DIR (labelled by its name); once a run, the first is
+        /// the one the others are compared with
+        #[arg(long = "run", required = true)]
+        runs: Vec<study::compare::LabelledRun>,
+        /// Where CURVES.md, figures/ and tables/ go
+        #[arg(long)]
+        out: PathBuf,
+        /// The figures' title
+        #[arg(long, default_value = "training options")]
+        title: String,
+    },
     /// Redraw a study's figures and REPORT.md from its saved stage results (no recomputing).
     Figures {
         /// The study's folder, e.g. results/quick

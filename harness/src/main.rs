@@ -254,6 +254,7 @@ fn bench(which: Bench) -> Result<()> {
             );
             println!("{}", study::report::write(&results)?.display());
         }
+        Bench::Curves { runs, out, title } => println!("{}", study::compare::write(&runs, &out, &title)?.display()),
         Bench::Physics(args) => bench_physics(args.seconds, &args.out)?,
         Bench::Generator {
             config,

@@ -5,6 +5,7 @@
 //! report from those files alone.
 
 mod budgets;
+pub mod compare;
 pub mod config;
 mod derive;
 pub mod figures;

@@ -232,17 +232,7 @@ impl RunDir {
         // A start that failed before its first checkpoint trained nothing: its stamp does not
         // hold the folder against a corrected config.
         let trained = root.join("last").exists() || root.join("last.old").exists();
-        let old = if path.exists() && trained {
-            let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-            Some(
-                serde_json::from_str::<RunStamp>(&text).map_err(|e| RunDirError::Corrupt {
-                    path: path.clone(),
-                    message: e.to_string(),
-                })?,
-            )
-        } else {
-            None
-        };
+        let old = if trained { Self::read_stamp(root)? } else { None };
         match &old {
             Some(old) if old == stamp => {}
             Some(old) if !old.is_continued_by(stamp) => {
@@ -370,6 +360,19 @@ impl RunDir {
     /// A run folder's baselines, if its training wrote them.
     pub fn read_baselines(run_dir: &Path) -> Option<crate::baselines::EvalBaselines> {
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("baselines.json")).ok()?).ok()
+    }
+
+    /// The configs a run folder was started with (`run.json`; None if it has none).
+    pub fn read_stamp(run_dir: &Path) -> Result<Option<RunStamp>, RunDirError> {
+        let path = run_dir.join("run.json");
+        match std::fs::read_to_string(&path) {
+            Ok(text) => serde_json::from_str(&text).map(Some).map_err(|e| RunDirError::Corrupt {
+                path: path.clone(),
+                message: e.to_string(),
+            }),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(io(&path)(e)),
+        }
     }
 
     /// The rows of a run folder's `log.csv` (none if it has no log yet).
