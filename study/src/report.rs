@@ -356,7 +356,7 @@ fn scene_row(r: &AccuracyRecord, s: &eval::accuracy::SceneAccuracy) -> Vec<Cell>
 
 /// Each dataset's one-step and rollout curves, against steps and against training seconds.
 fn curve_figures(w: &mut Writer, runs: &[TrainedRun]) -> Result<()> {
-    w.md += "### Training curves (paper figures 6, 7, 9, 10)\n\nSolid: the fixed validation scenes; dashed: the fixed training scenes (the budget's `eval_scenes` of each); one colour per model. Against training steps, then against training seconds on this machine (a GNS step costs many of HGN's).\n\n";
+    w.md += "### Training curves (paper figures 6, 7, 9, 10)\n\nSolid: the fixed validation scenes; dashed: the fixed training scenes (the budget's `eval_scenes` of each); one colour per model. Against training steps, then against training seconds on this machine (a GNS step costs many of HGN's). The training options' own curves (sampling, schedules, noise, loss, pushforward, frames an update, each against the quick budget) are in the repository's `docs/results/options/`; `harness bench curves` draws any runs side by side.\n\n";
     let mut kinds: Vec<_> = runs.iter().map(|r| r.dataset_kind).collect();
     kinds.dedup();
     for kind in kinds {
