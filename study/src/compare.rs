@@ -13,7 +13,7 @@ use models::baselines::EvalBaselines;
 use models::train::{LogRow, RunDir, RunStamp};
 use tables::{Cell, TableBuilder};
 
-use crate::figures::{self, LinePlot, Series, Style};
+use crate::figures::{self, BASELINE_COLOUR, LinePlot, Series, Style};
 
 /// A run folder and the name its curve carries.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,7 +50,6 @@ struct Run {
 
 /// The palette has 10 colours and the baseline takes one (`BASELINE_COLOUR`).
 pub const MAX_RUNS: usize = 9;
-const BASELINE_COLOUR: usize = 7;
 
 fn read_run(r: &LabelledRun) -> Result<Run> {
     let dir = &r.dir;

@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use dataset::{Scene, triples};
 use serde::de::DeserializeOwned;
 
-use crate::figures::{self, LinePlot, Panel, Render, Series, Style};
+use crate::figures::{self, BASELINE_COLOUR, LinePlot, Panel, Render, Series, Style};
 use crate::records::{AccuracyRecord, BudgetsRecord, Family, SolverRecord, SweepPoint};
 use crate::{DatasetKind, TrainedRun};
 use eval::accuracy::{HORIZONS, Summary};
@@ -460,9 +460,6 @@ fn curve_plot(
         series,
     }
 }
-
-/// The training curves' baseline: grey (tab10's 8th), never a model's colour below it.
-const BASELINE_COLOUR: usize = 7;
 
 /// Decades below a curve's lowest point past which a baseline is named in the legend instead
 /// of drawn: GNS's log rolls out from frame 0, where the ballistic baseline is exact (~1e-11

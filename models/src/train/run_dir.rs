@@ -211,6 +211,15 @@ pub enum RunDirError {
     Folder(#[from] dataset::DatasetError),
 }
 
+/// A file's text, None where it does not exist (a run that has not written it yet).
+fn read_if_present(path: &Path) -> Result<Option<String>, RunDirError> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(Some(text)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(io(path)(e)),
+    }
+}
+
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
     move |source| RunDirError::Io {
         path: path.to_path_buf(),
@@ -365,24 +374,20 @@ impl RunDir {
     /// The configs a run folder was started with (`run.json`; None if it has none).
     pub fn read_stamp(run_dir: &Path) -> Result<Option<RunStamp>, RunDirError> {
         let path = run_dir.join("run.json");
-        match std::fs::read_to_string(&path) {
-            Ok(text) => serde_json::from_str(&text).map(Some).map_err(|e| RunDirError::Corrupt {
-                path: path.clone(),
-                message: e.to_string(),
-            }),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(io(&path)(e)),
-        }
+        read_if_present(&path)?
+            .map(|text| {
+                serde_json::from_str(&text).map_err(|e| RunDirError::Corrupt {
+                    path: path.clone(),
+                    message: e.to_string(),
+                })
+            })
+            .transpose()
     }
 
     /// The rows of a run folder's `log.csv` (none if it has no log yet).
     pub fn read_log(run_dir: &Path) -> Result<Vec<LogRow>, RunDirError> {
-        let path = run_dir.join("log.csv");
-        match std::fs::read_to_string(&path) {
-            Ok(text) => Ok(text.lines().skip(1).filter_map(LogRow::parse).collect()),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
-            Err(e) => Err(io(&path)(e)),
-        }
+        let text = read_if_present(&run_dir.join("log.csv"))?.unwrap_or_default();
+        Ok(text.lines().skip(1).filter_map(LogRow::parse).collect())
     }
 
     pub fn append_log(&self, row: &LogRow) -> Result<(), RunDirError> {

@@ -52,6 +52,10 @@ pub fn save(figure: &impl Figure, dir: &Path, stem: &str) -> Result<PathBuf, Str
     Ok(png)
 }
 
+/// The palette index of a baseline's line: grey (tab10's 8th), never a series' own colour
+/// (the training curves, `compare`).
+pub(crate) const BASELINE_COLOUR: usize = 7;
+
 /// Distinct colours (matplotlib's tab10), one per series.
 pub(crate) fn colour(k: usize) -> RGBColor {
     const TAB10: [(u8, u8, u8); 10] = [
