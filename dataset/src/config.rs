@@ -30,6 +30,11 @@ pub struct Splits {
     pub train: u32,
     pub valid: u32,
     pub test: u32,
+    /// The test split's own seed: a held-out set drawn after the recipes were chosen on the
+    /// others, whose scenes no earlier choice can have seen. Absent: the dataset's `seed`
+    /// (left out of a written config then, so the folders made before the key stay theirs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_seed: Option<u64>,
 }
 
 impl Splits {
@@ -307,6 +312,14 @@ impl DatasetConfig {
         self.scene.validate()?;
         self.solver.validate()?;
         self.materials.validate()
+    }
+
+    /// The seed a split's scenes are drawn from (`Splits::test_seed`).
+    pub fn scene_seed(&self, split: Split) -> u64 {
+        match (split, self.splits.test_seed) {
+            (Split::Test, Some(seed)) => seed,
+            _ => self.seed,
+        }
     }
 
     pub fn total_scenes(&self) -> u32 {

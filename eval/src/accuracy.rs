@@ -8,14 +8,17 @@ use std::path::Path;
 
 use dataset::{Manifest, Scene, Split};
 use models::LearnedSimulator;
-use models::baselines::{MeanAcceleration, RolloutBaseline, baseline_rollout, constant_velocity};
+use models::baselines::{OneStepBaseline, RolloutBaseline, baseline_rollout, one_step_baseline};
+use models::config::Walls;
 use models::metrics::{
-    EvalScene, FrameError, FreeFall, MaterialError, mean, mean_normalised, model_one_step_errors, one_step_errors,
-    position_errors, position_errors_by_material,
+    EvalScene, FrameError, FreeFall, MaterialError, mean, mean_normalised, model_one_step_errors, position_errors,
+    position_errors_by_material,
 };
 use models::rollout::{BlowUpLimits, rollout};
 use serde::{Deserialize, Serialize};
 use tables::{Cell, TableBuilder};
+
+use crate::paired::PairedRatio;
 
 use models::metrics::{
     bootstrap_interval, horizon_mse, kinetic_energy_error, lagrangebench_mse, obstacle_entries, quantile,
@@ -31,10 +34,12 @@ pub struct SceneAccuracy {
     pub particles: usize,
     /// Mean of the model's per-frame normalised one-step errors (`one_step`).
     pub one_step_mse: f64,
-    /// The one-step errors of the model and of the two baselines, frame by frame.
+    /// The one-step errors of the model and of the two baselines, frame by frame (`gravity`
+    /// is empty in records made before it).
     pub one_step: Vec<FrameError>,
     pub constant_velocity: Vec<FrameError>,
-    pub mean_acceleration: Vec<FrameError>,
+    #[serde(default)]
+    pub gravity: Vec<FrameError>,
     /// The paper's rollout position MSE (m^2, summed over x, y, z): the mean of `rollout_errors`.
     pub rollout_mse: f64,
     /// Per predicted frame, those past a blow-up scored by `metrics::scored_errors`.
@@ -105,8 +110,15 @@ pub struct Accuracy {
     pub model: String,
     pub dataset: String,
     pub split: String,
-    /// The mean-acceleration baseline's per-material means (from the training split).
-    pub mean_acceleration: MeanAcceleration,
+    /// What the rollouts did with a particle predicted outside the box (the model's config;
+    /// None in records made before it was recorded). With `project` no particle can leave the
+    /// box, so survival means only that the positions stayed finite.
+    #[serde(default)]
+    pub walls: Option<Walls>,
+    /// Whether the split is held out: the test split of a dataset that draws it from a seed of
+    /// its own (`Splits::test_seed`). Every other split is development data.
+    #[serde(default)]
+    pub held_out: bool,
     pub scenes: Vec<SceneAccuracy>,
     /// The rollouts of the first `keep_rollouts` scenes, with their scene names (not saved).
     #[serde(skip)]
@@ -161,20 +173,13 @@ pub fn accuracy(
     opts: &AccuracyOptions,
 ) -> Result<Accuracy, dataset::DatasetError> {
     let manifest = Manifest::read(dataset_dir)?;
-    let mean_acceleration = MeanAcceleration::of_training_split(dataset_dir, 50)?;
     let (mut scenes, mut rollouts) = (Vec::new(), Vec::new());
     for rel in manifest.split(opts.split).iter().take(opts.scenes) {
         let s = EvalScene::of(Scene::read(&dataset_dir.join(rel))?);
         if s.frames < model.config.history + 2 {
             continue;
         }
-        let (a, r) = scene_accuracy(
-            model,
-            &s,
-            &mean_acceleration,
-            manifest.dx as f64 * opts.spacing_in_dx,
-            opts,
-        );
+        let (a, r) = scene_accuracy(model, &s, manifest.dx as f64 * opts.spacing_in_dx, opts);
         scenes.push(a);
         if opts.rollout_start == 0 && rollouts.len() < opts.keep_rollouts {
             rollouts.push((s.name.clone(), r));
@@ -184,7 +189,9 @@ pub fn accuracy(
         model: model.config.name.clone(),
         dataset: manifest.name,
         split: opts.split.name().into(),
-        mean_acceleration,
+        walls: Some(model.config.walls),
+        held_out: opts.split == Split::Test
+            && dataset::config::DatasetConfig::parse(&manifest.config).is_ok_and(|c| c.splits.test_seed.is_some()),
         scenes,
         rollouts,
     })
@@ -193,7 +200,6 @@ pub fn accuracy(
 fn scene_accuracy(
     model: &LearnedSimulator,
     s: &EvalScene,
-    mean_acceleration: &MeanAcceleration,
     spacing: f64,
     opts: &AccuracyOptions,
 ) -> (SceneAccuracy, models::rollout::Rollout) {
@@ -223,10 +229,8 @@ fn scene_accuracy(
         particles: s.particles,
         one_step_mse: mean_normalised(&one_step),
         one_step,
-        constant_velocity: one_step_errors(s, m, opts.frame_stride, n, |h, _| constant_velocity(h.particles())),
-        mean_acceleration: one_step_errors(s, m, opts.frame_stride, n, |_, _| {
-            mean_acceleration.predict(&s.statics.types)
-        }),
+        constant_velocity: one_step_baseline(OneStepBaseline::ConstantVelocity, s, m, opts.frame_stride, n),
+        gravity: one_step_baseline(OneStepBaseline::Gravity, s, m, opts.frame_stride, n),
         rollout_mse: mean(&rollout_errors),
         horizon_mse: HORIZONS.iter().copied().zip(horizon_mse(&lb, &HORIZONS)).collect(),
         rollout_errors,
@@ -272,6 +276,18 @@ impl Estimate {
     }
 }
 
+/// What a record's `walls` setting means for its survival count.
+pub fn walls_text(walls: Option<Walls>) -> &'static str {
+    match walls {
+        Some(Walls::Project) => {
+            "walls = project: every predicted particle is moved back into the box, so none can escape and survival means \
+             only finite positions; the paper's rollouts have no projection"
+        }
+        Some(Walls::None) => "walls = none, the paper's rollout: the network's positions as predicted",
+        None => "walls not recorded",
+    }
+}
+
 /// Three significant digits.
 pub fn sig(x: f64) -> String {
     if x == 0.0 || !x.is_finite() {
@@ -287,7 +303,9 @@ pub fn sig(x: f64) -> String {
 
 /// An accuracy record read against its baselines: means over scenes with intervals, the
 /// per-frame distribution of the one-step error, and the model's error as a fraction of the
-/// better baseline's.
+/// better baseline's, paired by scene (`PairedRatio`). The better baseline is the one with
+/// the lower mean over the split's scenes; the fields absent from older records read as
+/// unmeasured.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Summary {
     pub scenes: usize,
@@ -295,7 +313,8 @@ pub struct Summary {
     /// Normalised one-step MSE of the model and the baselines.
     pub one_step: Estimate,
     pub constant_velocity: Estimate,
-    pub mean_acceleration: Estimate,
+    #[serde(default)]
+    pub gravity: Option<Estimate>,
     /// The model's one-step MSE in (m/s^2)^2.
     pub one_step_physical: Estimate,
     /// The model's per-frame normalised one-step errors over all scenes: median, 90th
@@ -303,8 +322,11 @@ pub struct Summary {
     pub frame_median: Option<f64>,
     pub frame_p90: Option<f64>,
     pub frame_max: Option<f64>,
-    /// Model / better one-step baseline.
-    pub one_step_ratio: f64,
+    /// Model / better one-step baseline, per scene, and that baseline's name.
+    #[serde(default)]
+    pub one_step_ratio: PairedRatio,
+    #[serde(default)]
+    pub one_step_baseline: String,
     /// The model's free-fall ratio (`metrics::FreeFall`) over the scenes with free-falling
     /// particles on the evaluated frames: 1 falls at g; both one-step baselines give ~0.
     #[serde(default)]
@@ -316,8 +338,23 @@ pub struct Summary {
     pub rollout: Estimate,
     pub stay: Estimate,
     pub ballistic: Estimate,
-    /// Model / better rollout baseline.
-    pub rollout_ratio: f64,
+    /// Model / better rollout baseline, per scene, and that baseline's name.
+    #[serde(default)]
+    pub rollout_ratio: PairedRatio,
+    #[serde(default)]
+    pub rollout_baseline: String,
+}
+
+/// The better of two baselines over a split (the lower mean over its scenes), by name, and
+/// the model's per-scene ratio to it. `a` and `b` are (name, per-scene values); `b` may be
+/// unmeasured (empty).
+fn against_better(model: &[f64], a: (&str, Vec<f64>), b: (&str, Vec<f64>)) -> (PairedRatio, String) {
+    let better = if b.1.len() == model.len() && mean(&b.1) < mean(&a.1) {
+        b
+    } else {
+        a
+    };
+    (PairedRatio::of(model, &better.1), better.0.to_string())
 }
 
 /// Means over scenes of `ObstacleEntries`.
@@ -386,28 +423,50 @@ pub fn material_rollouts(
 }
 
 impl Accuracy {
-    /// The rollout error by material, in the order of `Material::ALL`.
+    /// "test (held out)" or "valid (development)".
+    pub fn split_label(&self) -> String {
+        let role = if self.held_out { "held out" } else { "development" };
+        format!("{} ({role})", self.split)
+    }
+
+    /// The scenes whose rollouts survived: the measures taken over the frames a rollout reached
+    /// (Sinkhorn, KE error, by material, entered obstacles) are averaged over these alone,
+    /// since a rollout that died early would be scored on fewer, easier frames than the rest.
+    pub fn survivors(&self) -> impl Iterator<Item = &SceneAccuracy> {
+        self.scenes.iter().filter(|s| s.blow_up.is_none())
+    }
+
+    /// The rollout error by material over the surviving rollouts, in the order of
+    /// `Material::ALL`.
     pub fn by_material(&self) -> Vec<MaterialSummary> {
-        let rows: Vec<MaterialRollout> = self.scenes.iter().flat_map(|s| s.by_material.iter().copied()).collect();
+        let rows: Vec<MaterialRollout> = self.survivors().flat_map(|s| s.by_material.iter().copied()).collect();
         material_summaries(&rows)
     }
 
     pub fn summary(&self) -> Summary {
         let per_scene = |f: &dyn Fn(&SceneAccuracy) -> f64| -> Vec<f64> { self.scenes.iter().map(f).collect() };
-        let one_step_of =
-            |pick: fn(&SceneAccuracy) -> &Vec<FrameError>| Estimate::of(&per_scene(&|s| mean_normalised(pick(s))));
-        let (one_step, constant_velocity, mean_acceleration) = (
-            one_step_of(|s| &s.one_step),
-            one_step_of(|s| &s.constant_velocity),
-            one_step_of(|s| &s.mean_acceleration),
-        );
+        let one_step_of = |pick: fn(&SceneAccuracy) -> &Vec<FrameError>| per_scene(&|s| mean_normalised(pick(s)));
+        let (one_step, constant_velocity) = (one_step_of(|s| &s.one_step), one_step_of(|s| &s.constant_velocity));
+        let with_gravity = self.scenes.iter().all(|s| !s.gravity.is_empty());
+        let gravity = if with_gravity {
+            one_step_of(|s| &s.gravity)
+        } else {
+            vec![]
+        };
         let frames: Vec<f64> = self.scenes.iter().flat_map(|s| normalised(&s.one_step)).collect();
-        let rollout_of = |pick: fn(&SceneAccuracy) -> &Vec<f64>| Estimate::of(&per_scene(&|s| mean(pick(s))));
+        let rollout_of = |pick: fn(&SceneAccuracy) -> &Vec<f64>| per_scene(&|s| mean(pick(s)));
         let (rollout, stay, ballistic) = (
             rollout_of(|s| &s.rollout_errors),
             rollout_of(|s| &s.stay_errors),
             rollout_of(|s| &s.ballistic_errors),
         );
+        let (one_step_ratio, one_step_baseline) = against_better(
+            &one_step,
+            ("constant velocity", constant_velocity.clone()),
+            ("gravity", gravity.clone()),
+        );
+        let (rollout_ratio, rollout_baseline) =
+            against_better(&rollout, ("stay", stay.clone()), ("ballistic", ballistic.clone()));
         Summary {
             scenes: self.scenes.len(),
             survived: self.scenes.iter().filter(|s| s.blow_up.is_none()).count(),
@@ -417,16 +476,18 @@ impl Accuracy {
             frame_median: quantile(&frames, 0.5),
             frame_p90: quantile(&frames, 0.9),
             frame_max: quantile(&frames, 1.0),
-            one_step_ratio: one_step.mean / constant_velocity.mean.min(mean_acceleration.mean),
+            one_step_ratio,
+            one_step_baseline,
             free_fall: self.free_fall(),
             obstacle_entries: self.obstacle_entries(),
-            rollout_ratio: rollout.mean / stay.mean.min(ballistic.mean),
-            one_step,
-            constant_velocity,
-            mean_acceleration,
-            rollout,
-            stay,
-            ballistic,
+            rollout_ratio,
+            rollout_baseline,
+            one_step: Estimate::of(&one_step),
+            constant_velocity: Estimate::of(&constant_velocity),
+            gravity: with_gravity.then(|| Estimate::of(&gravity)),
+            rollout: Estimate::of(&rollout),
+            stay: Estimate::of(&stay),
+            ballistic: Estimate::of(&ballistic),
         }
     }
 
@@ -441,7 +502,7 @@ impl Accuracy {
     }
 
     fn obstacle_entries(&self) -> Option<EntriesSummary> {
-        let entries: Vec<ObstacleEntries> = self.scenes.iter().filter_map(|a| a.obstacle_entries).collect();
+        let entries: Vec<ObstacleEntries> = self.survivors().filter_map(|a| a.obstacle_entries).collect();
         let of = |f: fn(&ObstacleEntries) -> f64| Estimate::of(&entries.iter().map(f).collect::<Vec<f64>>());
         (!entries.is_empty()).then(|| EntriesSummary {
             model: of(|e| e.model),
@@ -452,26 +513,29 @@ impl Accuracy {
 
     pub fn markdown(&self) -> String {
         let sum = self.summary();
-        let mut s = format!("# {} on {} ({})\n\n", self.model, self.dataset, self.split);
+        let mut s = format!("# {} on {} ({})\n\n", self.model, self.dataset, self.split_label());
         s += &format!(
-            "Means over {} scenes with 95% bootstrap intervals over scenes. One-step MSE (normalised acceleration): model \
-             {}, constant velocity {}, mean acceleration per material {} (model / better baseline {:.2}); per frame median {}, \
-             90th percentile {}, max {}. Rollout position MSE (m^2): model {}, stay {}, ballistic {} (model / better baseline \
-             {:.2}); {} of {} rollouts survived.\n\n",
+            "Means over {} scenes with 95% bootstrap intervals over scenes; ratios are the geometric mean of the per-scene \
+             ratios with a paired 95% Student-t interval on their log. One-step MSE (normalised acceleration): model {}, \
+             constant velocity {}, gravity {} (model / {}: {}); per frame median {}, 90th percentile {}, max {}. Rollout \
+             position MSE (m^2): model {}, stay {}, ballistic {} (model / {}: {}); {} of {} rollouts survived ({}).\n\n",
             sum.scenes,
             sum.one_step.text(),
             sum.constant_velocity.text(),
-            sum.mean_acceleration.text(),
-            sum.one_step_ratio,
+            sum.gravity.map_or("-".into(), |g| g.text()),
+            sum.one_step_baseline,
+            sum.one_step_ratio.text(),
             sum.frame_median.map_or("-".into(), sig),
             sum.frame_p90.map_or("-".into(), sig),
             sum.frame_max.map_or("-".into(), sig),
             sum.rollout.text(),
             sum.stay.text(),
             sum.ballistic.text(),
-            sum.rollout_ratio,
+            sum.rollout_baseline,
+            sum.rollout_ratio.text(),
             sum.survived,
             sum.scenes,
+            walls_text(self.walls),
         );
         if let Some(f) = sum.free_fall {
             s += &format!(
@@ -496,6 +560,7 @@ impl Accuracy {
             "particles",
             "one-step MSE",
             "constant velocity",
+            "gravity",
             "free fall (g)",
             "rollout MSE (m^2)",
             "stay",
@@ -516,6 +581,11 @@ impl Accuracy {
                 a.particles.into(),
                 sig(a.one_step_mse).into(),
                 sig(mean_normalised(&a.constant_velocity)).into(),
+                if a.gravity.is_empty() {
+                    "-".into()
+                } else {
+                    sig(mean_normalised(&a.gravity)).into()
+                },
                 Self::scene_free_fall(a)
                     .map_or("-".into(), |r| format!("{r:.3}"))
                     .into(),
@@ -525,12 +595,20 @@ impl Accuracy {
             ];
             row.extend(a.horizon_mse.iter().map(|(_, v)| v.map_or("-".into(), sig).into()));
             let blew_up = if a.blow_up.is_some() { " (blew up)" } else { "" };
+            // The measures over the frames reached are not numbers for a rollout that died.
+            let reached = |text: String| -> Cell {
+                match a.blow_up {
+                    Some(_) => format!("diverged at {}", a.frames_reached).into(),
+                    None => text.into(),
+                }
+            };
             row.extend([
-                sig(a.sinkhorn).into(),
-                sig(a.kinetic_energy_error).into(),
-                a.obstacle_entries
-                    .map_or("-".into(), |o| format!("{:.3} ({:.3})", o.model, o.truth))
-                    .into(),
+                reached(sig(a.sinkhorn)),
+                reached(sig(a.kinetic_energy_error)),
+                reached(
+                    a.obstacle_entries
+                        .map_or("-".into(), |o| format!("{:.3} ({:.3})", o.model, o.truth)),
+                ),
                 format!("{}/{}{blew_up}", a.frames_reached, a.frames).into(),
                 format!("{:.1}", a.ms_per_frame).into(),
             ]);
@@ -636,9 +714,43 @@ mod tests {
         assert!(a.markdown().contains("by material"));
         let sum = a.summary();
         assert_eq!(sum.scenes, 2);
-        assert!(sum.one_step_ratio.is_finite() && sum.rollout_ratio.is_finite());
-        // The damped fall's acceleration is nearly uniform: its mean beats constant velocity.
-        assert!(sum.mean_acceleration.mean < sum.constant_velocity.mean, "{sum:?}");
+        assert!(sum.one_step_ratio.ratio.is_finite() && sum.rollout_ratio.ratio.is_finite());
+        assert_eq!(
+            (sum.one_step_ratio.scenes, sum.rollout_ratio.scenes),
+            (2, 2),
+            "paired over both scenes"
+        );
+        // The damped fall's frame-unit gravity (2e-4) is a tenth of its header's g dt^2: the
+        // gravity step overshoots, and the better baseline is the one with the lower mean.
+        let gravity = sum.gravity.unwrap();
+        let (better, values): (&str, Vec<f64>) = if gravity.mean < sum.constant_velocity.mean {
+            (
+                "gravity",
+                a.scenes.iter().map(|s| mean_normalised(&s.gravity)).collect(),
+            )
+        } else {
+            (
+                "constant velocity",
+                a.scenes.iter().map(|s| mean_normalised(&s.constant_velocity)).collect(),
+            )
+        };
+        assert_eq!(sum.one_step_baseline, better);
+        let geometric = (a
+            .scenes
+            .iter()
+            .zip(&values)
+            .map(|(s, b)| (s.one_step_mse / b).ln())
+            .sum::<f64>()
+            / 2.0)
+            .exp();
+        assert!(
+            (sum.one_step_ratio.ratio - geometric).abs() < 1e-12 * geometric,
+            "{sum:?}"
+        );
+        assert_eq!(a.walls, Some(Walls::Project));
+        assert!(!a.held_out, "a validation split is development data");
+        assert!(a.markdown().starts_with("# tiny on") && a.markdown().contains("(valid (development))"));
+        assert!(a.markdown().contains("walls = project"));
     }
 
     #[test]

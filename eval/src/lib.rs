@@ -5,6 +5,7 @@
 pub mod accuracy;
 pub mod bench_models;
 pub mod matmul;
+pub mod paired;
 pub mod predictability;
 pub mod probe;
 pub mod scaling;

@@ -68,7 +68,7 @@ pub fn bench_generator(
                 split: dataset::Split::Test,
                 index: 1000 + index,
             };
-            let spec = sample_scene(&config, id, &mut scene_rng(config.seed, id))?;
+            let spec = sample_scene(&config, id, &mut scene_rng(&config, id))?;
             let (c0, t0) = (process_cpu_seconds(), std::time::Instant::now());
             let traj = simulate(&config, &spec, |_| {})?;
             let scene_cpu = process_cpu_seconds() - c0;
@@ -120,7 +120,7 @@ fn warm_up(config: &DatasetConfig) -> Result<()> {
         split: dataset::Split::Test,
         index: 999,
     };
-    let spec = sample_scene(&c, id, &mut scene_rng(c.seed, id))?;
+    let spec = sample_scene(&c, id, &mut scene_rng(&c, id))?;
     simulate(&c, &spec, |_| {})?;
     Ok(())
 }

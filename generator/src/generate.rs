@@ -23,7 +23,7 @@ pub fn generate_scene(
     id: SceneId,
     on_frame: impl FnMut(usize),
 ) -> Result<Scene, GenerateError> {
-    let mut rng = scene_rng(config.seed, id);
+    let mut rng = scene_rng(config, id);
     let spec = sample_scene(config, id, &mut rng)?;
     let (normal_grid, obstacle_surface) = obstacle_normal_grid(&spec.obstacles, config.solver.dx(), &mut rng);
     // CPU time at each reported frame: the steady cost per frame leaves out the first interval,
@@ -74,7 +74,7 @@ pub fn assemble(
         header: SceneHeader {
             split: spec.id.split.name().to_string(),
             index: spec.id.index,
-            seed: config.seed,
+            seed: config.scene_seed(spec.id.split),
             dx: config.solver.dx(),
             frame_dt: config.solver.frame_dt,
             gravity: config.solver.gravity,

@@ -54,9 +54,9 @@ pub enum SamplingError {
     },
 }
 
-/// The random stream of one scene: depends only on (dataset seed, split, index).
-pub fn scene_rng(seed: u64, id: SceneId) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+/// The random stream of one scene: depends only on (its split's seed, split, index).
+pub fn scene_rng(config: &DatasetConfig, id: SceneId) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(config.scene_seed(id.split));
     rng.set_stream(id.stream());
     rng
 }
@@ -302,15 +302,37 @@ mod tests {
             split: Split::Train,
             index: 2,
         };
-        let a = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap();
-        let b = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap();
+        let a = sample_scene(&c, id, &mut scene_rng(&c, id)).unwrap();
+        let b = sample_scene(&c, id, &mut scene_rng(&c, id)).unwrap();
         assert_eq!(a, b);
         let other = SceneId {
             split: Split::Valid,
             index: 2,
         };
-        let d = sample_scene(&c, other, &mut scene_rng(c.seed, other)).unwrap();
+        let d = sample_scene(&c, other, &mut scene_rng(&c, other)).unwrap();
         assert_ne!(a.positions, d.positions);
+    }
+
+    /// A held-out test split is new scenes, not a reshuffle: with `test_seed` its scenes differ
+    /// from the same indices under the dataset's seed, and the other splits' do not move.
+    #[test]
+    fn a_test_seed_draws_new_test_scenes_and_leaves_the_other_splits_alone() {
+        let c = config();
+        let held = DatasetConfig::parse(
+            "name = \"t\"\nseed = 7\nframes = 4\n[splits]\ntrain = 3\nvalid = 1\ntest = 1\ntest_seed = 8\n",
+        )
+        .unwrap();
+        let draw = |c: &DatasetConfig, split| {
+            let id = SceneId { split, index: 0 };
+            sample_scene(c, id, &mut scene_rng(c, id)).unwrap().positions
+        };
+        assert_ne!(draw(&c, Split::Test), draw(&held, Split::Test));
+        assert_eq!(draw(&c, Split::Train), draw(&held, Split::Train));
+        assert_eq!(draw(&c, Split::Valid), draw(&held, Split::Valid));
+        assert_eq!((held.scene_seed(Split::Test), held.scene_seed(Split::Valid)), (8, 7));
+        // Written back without the key when absent, so older folders keep their config.
+        assert!(!toml::to_string(&c).unwrap().contains("test_seed"));
+        assert!(toml::to_string(&held).unwrap().contains("test_seed = 8"));
     }
 
     #[test]
@@ -322,7 +344,7 @@ mod tests {
                 split: Split::Train,
                 index,
             };
-            let s = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap();
+            let s = sample_scene(&c, id, &mut scene_rng(&c, id)).unwrap();
             assert_eq!(s.obstacles.len(), 5);
             assert_eq!(s.groups.len(), 4);
             // Paper: 2k-5k particles a scene.
@@ -345,7 +367,7 @@ mod tests {
                 }
             }
             // No two obstacles overlap: no surface point of one inside another.
-            let mut rng = scene_rng(99, id);
+            let mut rng = scene_rng(&DatasetConfig { seed: 99, ..c.clone() }, id);
             for (i, a) in s.obstacles.iter().enumerate() {
                 for (p, _) in a.sample_surface(3000, &mut rng) {
                     assert!(
@@ -381,9 +403,7 @@ mod tests {
             split: Split::Test,
             index: 0,
         };
-        let err = sample_scene(&c, id, &mut scene_rng(c.seed, id))
-            .unwrap_err()
-            .to_string();
+        let err = sample_scene(&c, id, &mut scene_rng(&c, id)).unwrap_err().to_string();
         assert!(err.contains("test/0") && err.contains("particle group"), "{err}");
     }
 }

@@ -58,7 +58,7 @@ pub fn perturbed_twin(scene: &Scene, displacement: f32, seed: u64) -> Result<Vec
         split: h.split.clone(),
     })?;
     let id = SceneId { split, index: h.index };
-    let mut spec = sample_scene(&config, id, &mut scene_rng(config.seed, id))?;
+    let mut spec = sample_scene(&config, id, &mut scene_rng(&config, id))?;
     same_start(&name, &spec.positions, &scene.positions[..h.particles * 3])?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(id.stream());

@@ -138,7 +138,7 @@ fn the_same_scene_simulates_to_identical_bits() {
         split: Split::Train,
         index: 0,
     };
-    let spec = sample_scene(&c, id, &mut scene_rng(c.seed, id)).unwrap();
+    let spec = sample_scene(&c, id, &mut scene_rng(&c, id)).unwrap();
     let a = simulate(&c, &spec, |_| {}).unwrap();
     let b = simulate(&c, &spec, |_| {}).unwrap();
     assert_eq!(a.positions, b.positions);

@@ -2,9 +2,9 @@
 //! its error means anything.
 //!
 //! - One step: *constant velocity* (zero acceleration; scenes start and end at rest, so the
-//!   training set's mean acceleration is near zero) and *mean acceleration per material* (each
-//!   particle gets its material's mean over the training scenes: gravity, minus the support
-//!   the material gets on average).
+//!   training set's mean acceleration is near zero and a baseline of it is this one) and
+//!   *gravity* (the acceleration of the ballistic rollout's step below: g, or the stop at a
+//!   wall or an obstacle).
 //! - Rollout: *stay* (every particle keeps its last given position) and *ballistic* (every
 //!   particle keeps its last given velocity, falls under the scene's gravity and stops dead at
 //!   the floor, the walls and any obstacle cell it moves into against its normal, or where its
@@ -12,94 +12,19 @@
 //!   point outside (`NormalGrid::interior`); materials, contacts between particles and sliding
 //!   are ignored).
 
+use std::borrow::Cow;
 use std::collections::HashSet;
-use std::path::Path;
 
 use dataset::normal_grid::dot;
-use dataset::{Manifest, Material, Scene, Split};
 
 use crate::contact::entry;
 use crate::features::{History, SceneStatics};
-use crate::metrics::{EvalScene, true_accelerations};
+use crate::metrics::EvalScene;
 use crate::rollout::Rollout;
 
 /// Zero acceleration for each particle: the constant-velocity prediction.
 pub fn constant_velocity(particles: usize) -> Vec<[f32; 3]> {
     vec![[0.0; 3]; particles]
-}
-
-/// Each material's mean acceleration (frame units) over some scenes.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct MeanAcceleration {
-    /// Indexed by `Material::code()`; zero for a material absent from the scenes.
-    pub per_material: [[f64; 3]; 3],
-    /// Particle-frames averaged, per material.
-    pub counts: [u64; 3],
-}
-
-impl MeanAcceleration {
-    /// Over every frame of `scenes` (types as in `SceneStatics::types`, frame-major positions).
-    pub fn of_scenes<'a>(scenes: impl IntoIterator<Item = (&'a [i64], &'a [f32], usize)>) -> MeanAcceleration {
-        let mut sum = [[0.0f64; 3]; 3];
-        let mut counts = [0u64; 3];
-        for (types, positions, frames) in scenes {
-            let n = types.len();
-            for t in 1..frames.saturating_sub(1) {
-                for (a, &ty) in true_accelerations(positions, n, t).iter().zip(types) {
-                    let m = ty as usize;
-                    counts[m] += 1;
-                    for k in 0..3 {
-                        sum[m][k] += a[k] as f64;
-                    }
-                }
-            }
-        }
-        let per_material =
-            std::array::from_fn(|m| sum[m].map(|s| if counts[m] > 0 { s / counts[m] as f64 } else { 0.0 }));
-        MeanAcceleration { per_material, counts }
-    }
-
-    /// Over the first `max_scenes` scenes of a dataset's training split, read one at a time
-    /// (the study's quick sets have 8; the cap keeps the paper's 800 from costing a pass over
-    /// the whole set).
-    pub fn of_training_split(dataset_dir: &Path, max_scenes: usize) -> Result<MeanAcceleration, dataset::DatasetError> {
-        let manifest = Manifest::read(dataset_dir)?;
-        let mut total = MeanAcceleration {
-            per_material: [[0.0; 3]; 3],
-            counts: [0; 3],
-        };
-        for path in manifest.split(Split::Train).iter().take(max_scenes) {
-            let s = Scene::read(&dataset_dir.join(path))?;
-            let types: Vec<i64> = s.particle_type.iter().map(|m| m.code() as i64).collect();
-            total = total.merge(&MeanAcceleration::of_scenes([(
-                types.as_slice(),
-                s.positions.as_slice(),
-                s.header.frames,
-            )]));
-        }
-        Ok(total)
-    }
-
-    /// The means over both sets of particle-frames.
-    pub fn merge(&self, other: &MeanAcceleration) -> MeanAcceleration {
-        let counts: [u64; 3] = std::array::from_fn(|m| self.counts[m] + other.counts[m]);
-        let per_material = std::array::from_fn(|m| {
-            let (a, b, n) = (self.counts[m] as f64, other.counts[m] as f64, counts[m].max(1) as f64);
-            std::array::from_fn(|k| (self.per_material[m][k] * a + other.per_material[m][k] * b) / n)
-        });
-        MeanAcceleration { per_material, counts }
-    }
-
-    pub fn predict(&self, types: &[i64]) -> Vec<[f32; 3]> {
-        types
-            .iter()
-            .map(|&t| self.per_material[t as usize].map(|a| a as f32))
-            .collect()
-    }
-
-    pub fn of(&self, material: Material) -> [f64; 3] {
-        self.per_material[material.code() as usize]
-    }
 }
 
 /// Which moving baseline a rollout is compared with.
@@ -116,12 +41,10 @@ pub fn baseline_rollout(kind: RolloutBaseline, scene: &EvalScene, given: usize, 
     let initial: Vec<&[f32]> = (0..given).map(|t| scene.frame(t)).collect();
     let mut history = History::from_frames(&initial[given.saturating_sub(2)..]);
     let mut positions: Vec<f32> = initial.iter().flat_map(|f| f.iter().copied()).collect();
-    let g = scene.gravity * scene.frame_dt * scene.frame_dt;
-    let statics = &scene.statics;
-    let inside = statics.normal_grid.interior(statics.domain_min, statics.domain_max);
+    let step = GravityStep::of(scene);
     for _ in given..frames {
         if kind == RolloutBaseline::Ballistic {
-            ballistic_step(&mut history, statics, &inside, g);
+            step.advance(&mut history, &scene.statics);
         }
         positions.extend(history.positions.iter().flatten());
     }
@@ -134,31 +57,73 @@ pub fn baseline_rollout(kind: RolloutBaseline, scene: &EvalScene, given: usize, 
     }
 }
 
-/// One frame of free fall (frame-unit gravity `g` along -y) with a dead stop at the domain's
-/// faces, on landing in an obstacle cell against its normal, and at the last point outside
-/// where the step enters an obstacle's `inside`: a particle faster than a cell a frame can
-/// step over the surface band, and without that stop it would fall through the obstacle.
-fn ballistic_step(h: &mut History, statics: &SceneStatics, inside: &HashSet<[i32; 3]>, g: f32) {
-    let m = h.steps;
-    for i in 0..h.particles() {
-        let mut v = h.velocities[i * m];
-        v[1] -= g;
-        let x = h.positions[i];
-        let mut next: [f32; 3] = std::array::from_fn(|k| x[k] + v[k]);
-        let n = statics.normal_grid.lookup(next);
-        if dot(n, v) < 0.0 {
-            (next, v) = (x, [0.0; 3]);
-        } else if let Some(e) = entry(x, v, &statics.normal_grid, inside) {
-            (next, v) = (e.free, [0.0; 3]);
+/// One particle's position and velocity after a ballistic frame from `x` at velocity `v`:
+/// free fall (frame-unit gravity `g` along -y) with a dead stop at the domain's faces, on
+/// landing in an obstacle cell against its normal, and at the last point outside where the
+/// step enters an obstacle's `inside`: a particle faster than a cell a frame can step over the
+/// surface band, and without that stop it would fall through the obstacle.
+fn ballistic_next(
+    x: [f32; 3],
+    v: [f32; 3],
+    statics: &SceneStatics,
+    inside: &HashSet<[i32; 3]>,
+    g: f32,
+) -> ([f32; 3], [f32; 3]) {
+    let mut v = v;
+    v[1] -= g;
+    let mut next: [f32; 3] = std::array::from_fn(|k| x[k] + v[k]);
+    let n = statics.normal_grid.lookup(next);
+    if dot(n, v) < 0.0 {
+        (next, v) = (x, [0.0; 3]);
+    } else if let Some(e) = entry(x, v, &statics.normal_grid, inside) {
+        (next, v) = (e.free, [0.0; 3]);
+    }
+    for k in 0..3 {
+        let clamped = next[k].clamp(statics.domain_min[k], statics.domain_max[k]);
+        if clamped != next[k] {
+            (next[k], v) = (clamped, [0.0; 3]);
         }
-        for k in 0..3 {
-            let clamped = next[k].clamp(statics.domain_min[k], statics.domain_max[k]);
-            if clamped != next[k] {
-                (next[k], v) = (clamped, [0.0; 3]);
-            }
+    }
+    (next, v)
+}
+
+/// The one-step gravity baseline: each particle's acceleration (frame units) were it to take
+/// the ballistic rollout's step from `h`: gravity, or what stops it dead at the domain's faces
+/// and at obstacles. Beside constant velocity it shows what knowing g is worth; impacts, which
+/// dominate the one-step mean, are what neither baseline knows.
+pub struct GravityStep<'a> {
+    inside: Cow<'a, HashSet<[i32; 3]>>,
+    g: f32,
+}
+
+impl<'a> GravityStep<'a> {
+    /// For the scene's obstacles and gravity (made once a scene: `interior` walks its grid).
+    pub fn of(scene: &'a EvalScene) -> GravityStep<'a> {
+        let statics = &scene.statics;
+        GravityStep {
+            inside: statics.normal_grid.interior(statics.domain_min, statics.domain_max),
+            g: scene.gravity * scene.frame_dt * scene.frame_dt,
         }
-        h.positions[i] = next;
-        h.velocities[i * m] = v;
+    }
+
+    /// One ballistic frame of every particle of `h`.
+    fn advance(&self, h: &mut History, statics: &SceneStatics) {
+        let m = h.steps;
+        for i in 0..h.particles() {
+            let (next, v) = ballistic_next(h.positions[i], h.velocity(i), statics, &self.inside, self.g);
+            h.positions[i] = next;
+            h.velocities[i * m] = v;
+        }
+    }
+
+    pub fn predict(&self, h: &History, statics: &SceneStatics) -> Vec<[f32; 3]> {
+        (0..h.particles())
+            .map(|i| {
+                let (x, v) = (h.positions[i], h.velocity(i));
+                let (next, _) = ballistic_next(x, v, statics, &self.inside, self.g);
+                std::array::from_fn(|k| next[k] - x[k] - v[k])
+            })
+            .collect()
     }
 }
 
@@ -173,9 +138,11 @@ pub struct TrainValid {
 /// learning curves must go below (written beside `log.csv` as `baselines.json`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EvalBaselines {
-    /// Normalised one-step MSE.
+    /// Normalised one-step MSE. `gravity` is absent from runs made before it: such a run's
+    /// baselines are measured again when it resumes.
     pub constant_velocity: TrainValid,
-    pub mean_acceleration: TrainValid,
+    #[serde(default)]
+    pub gravity: Option<TrainValid>,
     /// Rollout position MSE.
     pub stay: TrainValid,
     pub ballistic: TrainValid,
@@ -184,13 +151,14 @@ pub struct EvalBaselines {
 impl EvalBaselines {
     /// The baselines in one line, as training prints them before its first step.
     pub fn describe(&self) -> String {
+        let gravity = self
+            .gravity
+            .map_or("-".into(), |g| format!("train {:.3e} valid {:.3e}", g.train, g.valid));
         format!(
-            "baselines on the evaluation frames: one-step constant velocity train {:.3e} valid {:.3e}, mean acceleration \
-             train {:.3e} valid {:.3e}; rollout stay train {:.3e} valid {:.3e}, ballistic train {:.3e} valid {:.3e}",
+            "baselines on the evaluation frames: one-step constant velocity train {:.3e} valid {:.3e}, gravity \
+             {gravity}; rollout stay train {:.3e} valid {:.3e}, ballistic train {:.3e} valid {:.3e}",
             self.constant_velocity.train,
             self.constant_velocity.valid,
-            self.mean_acceleration.train,
-            self.mean_acceleration.valid,
             self.stay.train,
             self.stay.valid,
             self.ballistic.train,
@@ -207,15 +175,12 @@ impl EvalBaselines {
         stride: usize,
         rollout_frames: usize,
         normaliser: &crate::Normaliser,
-        mean: &MeanAcceleration,
     ) -> EvalBaselines {
         let over = |scenes: &[EvalScene], f: &dyn Fn(&EvalScene) -> f64| -> f64 {
             crate::metrics::mean(&scenes.iter().map(f).collect::<Vec<_>>())
         };
-        let one_step = |s: &EvalScene, predict: &dyn Fn(usize) -> Vec<[f32; 3]>| -> f64 {
-            crate::metrics::mean_normalised(&crate::metrics::one_step_errors(s, m, stride, normaliser, |h, _| {
-                predict(h.particles())
-            }))
+        let one_step = |s: &EvalScene, kind: OneStepBaseline| -> f64 {
+            crate::metrics::mean_normalised(&one_step_baseline(kind, s, m, stride, normaliser))
         };
         let roll = |s: &EvalScene, kind: RolloutBaseline| -> f64 {
             let frames = if rollout_frames == 0 {
@@ -231,8 +196,8 @@ impl EvalBaselines {
             valid: over(valid, f),
         };
         EvalBaselines {
-            constant_velocity: both(&|s| one_step(s, &constant_velocity)),
-            mean_acceleration: both(&|s| one_step(s, &|_| mean.predict(&s.statics.types))),
+            constant_velocity: both(&|s| one_step(s, OneStepBaseline::ConstantVelocity)),
+            gravity: Some(both(&|s| one_step(s, OneStepBaseline::Gravity))),
             stay: both(&|s| roll(s, RolloutBaseline::Stay)),
             ballistic: both(&|s| roll(s, RolloutBaseline::Ballistic)),
         }
@@ -240,13 +205,38 @@ impl EvalBaselines {
 
     /// The better (lower) one-step baseline on the validation scenes.
     pub fn one_step_valid(&self) -> f64 {
-        self.constant_velocity.valid.min(self.mean_acceleration.valid)
+        self.constant_velocity
+            .valid
+            .min(self.gravity.map_or(f64::INFINITY, |g| g.valid))
     }
 
     /// The better rollout baseline on the validation scenes.
     pub fn rollout_valid(&self) -> f64 {
         self.stay.valid.min(self.ballistic.valid)
     }
+}
+
+/// Which one-step baseline a model's one-step error is compared with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OneStepBaseline {
+    ConstantVelocity,
+    Gravity,
+}
+
+/// The baseline's one-step errors on every `stride`-th frame of `scene` from `m` on, as
+/// `metrics::one_step_errors` scores a model's.
+pub fn one_step_baseline(
+    kind: OneStepBaseline,
+    scene: &EvalScene,
+    m: usize,
+    stride: usize,
+    normaliser: &crate::Normaliser,
+) -> Vec<crate::metrics::FrameError> {
+    let gravity = (kind == OneStepBaseline::Gravity).then(|| GravityStep::of(scene));
+    crate::metrics::one_step_errors(scene, m, stride, normaliser, |h, _| match &gravity {
+        Some(g) => g.predict(h, &scene.statics),
+        None => constant_velocity(h.particles()),
+    })
 }
 
 #[cfg(test)]
@@ -271,24 +261,6 @@ mod tests {
             frame_dt: 0.1,
             gravity: 1.0,
         }
-    }
-
-    #[test]
-    fn mean_acceleration_averages_each_material_separately() {
-        // Particle 0 (water) accelerates by +0.01 in x every frame, particle 1 (sand) is at rest.
-        let frames: Vec<Vec<[f32; 3]>> = (0..5)
-            .map(|t| vec![[0.005 * (t * t) as f32, 0.5, 0.5], [0.2, 0.2, 0.2]])
-            .collect();
-        let s = scene(frames, vec![0, 1], NormalGrid::empty(0.1));
-        let mean = MeanAcceleration::of_scenes([(s.statics.types.as_slice(), s.positions.as_slice(), s.frames)]);
-        assert_eq!(mean.counts, [3, 3, 0], "frames 1..=3 have a true acceleration");
-        assert!(
-            (mean.of(Material::Water)[0] - 0.01).abs() < 1e-7,
-            "{:?}",
-            mean.per_material
-        );
-        assert_eq!(mean.of(Material::Sand), [0.0; 3]);
-        assert_eq!(mean.predict(&[1, 0])[1], [0.01, 0.0, 0.0]);
     }
 
     #[test]
@@ -346,5 +318,33 @@ mod tests {
             "not resting on the top: {heights:?}"
         );
         assert!(heights.windows(2).all(|w| w[0] == w[1]), "still moving: {heights:?}");
+    }
+
+    /// Criterion: free fall's law (x'' = -g, exact on the parabola the scene's particles follow)
+    /// and the floor's (a particle at rest on it does not accelerate). The gravity baseline
+    /// predicts both exactly, so its error is zero; constant velocity misses g on the falling
+    /// particle, g^2 per frame summed over x, y, z.
+    #[test]
+    fn the_gravity_one_step_baseline_is_exact_in_free_fall_and_at_rest_on_the_floor() {
+        // dt = 0.1 s, g = 1 m/s^2: 0.01 a frame^2. Particle 0 falls from y = 0.9, particle 1 rests
+        // on the floor.
+        let frames: Vec<Vec<[f32; 3]>> = (0..8)
+            .map(|t| vec![[0.5, 0.9 - 0.005 * (t * t) as f32, 0.5], [0.3, 0.0, 0.3]])
+            .collect();
+        let s = scene(frames, vec![0, 1], NormalGrid::empty(0.1));
+        let n = crate::Normaliser::identity();
+        let gravity = one_step_baseline(OneStepBaseline::Gravity, &s, 2, 1, &n);
+        let still = one_step_baseline(OneStepBaseline::ConstantVelocity, &s, 2, 1, &n);
+        assert_eq!(gravity.len(), 5, "frames 2..=6 have a next frame");
+        for (g, c) in gravity.iter().zip(&still) {
+            assert!(g.normalised < 1e-10, "frame {}: {}", g.frame, g.normalised);
+            // Mean over the two particles of 0.01^2 on the falling one.
+            assert!(
+                (c.normalised - 0.5e-4).abs() < 1e-8,
+                "frame {}: {}",
+                c.frame,
+                c.normalised
+            );
+        }
     }
 }

@@ -8,11 +8,12 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use eval::accuracy::{AccuracyOptions, Summary, accuracy};
+use eval::paired::PairedRatio;
 use models::LearnedSimulator;
 use models::train::{Snapshot, snapshots};
 
 use crate::config::BudgetsPlan;
-use crate::records::{Budget, BudgetRow, BudgetsRecord};
+use crate::records::{Budget, BudgetRow, BudgetsRecord, SceneErrors};
 use crate::{DatasetKind, Study, TrainedRun};
 
 /// The weights a run had after `steps` steps: its last snapshot at or before them.
@@ -34,6 +35,50 @@ pub fn common_budget(runs: &[Vec<Snapshot>]) -> Option<(u64, f64)> {
     let steps = ends.iter().map(|s| s.step).min()?;
     let seconds = ends.iter().map(|s| s.train_seconds).fold(f64::INFINITY, f64::min);
     Some((steps, seconds))
+}
+
+/// One model against another at the same budget, paired over the scenes both were scored on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelPair {
+    pub budget: Budget,
+    pub model: String,
+    pub against: String,
+    pub one_step: PairedRatio,
+    pub rollout: PairedRatio,
+}
+
+/// Every pair of a record's models at each budget (in the config's order: the earlier model
+/// over the later), where both have weights within the budget.
+pub fn model_pairs(record: &BudgetsRecord) -> Vec<ModelPair> {
+    let mut out = Vec::new();
+    for budget in [Budget::EqualSteps, Budget::EqualSeconds] {
+        let rows: Vec<&BudgetRow> = record
+            .rows
+            .iter()
+            .filter(|r| r.budget == budget && !r.scenes.is_empty())
+            .collect();
+        for (i, a) in rows.iter().enumerate() {
+            for b in &rows[i + 1..] {
+                let common: Vec<(&SceneErrors, &SceneErrors)> = a
+                    .scenes
+                    .iter()
+                    .filter_map(|x| b.scenes.iter().find(|y| y.scene == x.scene).map(|y| (x, y)))
+                    .collect();
+                let ratio = |f: fn(&SceneErrors) -> f64| {
+                    let (num, den): (Vec<f64>, Vec<f64>) = common.iter().map(|(x, y)| (f(x), f(y))).unzip();
+                    PairedRatio::of(&num, &den)
+                };
+                out.push(ModelPair {
+                    budget,
+                    model: a.model.clone(),
+                    against: b.model.clone(),
+                    one_step: ratio(|e| e.one_step),
+                    rollout: ratio(|e| e.rollout),
+                });
+            }
+        }
+    }
+    out
 }
 
 impl Study {
@@ -65,7 +110,7 @@ impl Study {
             ..Default::default()
         };
         // One evaluation per set of weights: the quickest run's last is in both budgets.
-        let mut seen: HashMap<PathBuf, Summary> = HashMap::new();
+        let mut seen: HashMap<PathBuf, (Summary, Vec<SceneErrors>)> = HashMap::new();
         let mut rows = Vec::new();
         for (run, kept) in runs.iter().zip(&kept) {
             for budget in [Budget::EqualSteps, Budget::EqualSeconds] {
@@ -76,28 +121,33 @@ impl Study {
                 let summary = match pick {
                     Some(s) if !seen.contains_key(&s.dir) => {
                         let model = LearnedSimulator::load(&s.dir, self.opts.device)?;
-                        let sum = accuracy(&model, &run.dataset_dir, &opts)?.summary();
+                        let a = accuracy(&model, &run.dataset_dir, &opts)?;
+                        let sum = a.summary();
                         self.log(&format!(
-                            "  {} at {} (step {}, {:.0} s): one-step {:.2}x, rollout {:.2}x the better baseline",
+                            "  {} at {} (step {}, {:.0} s): one-step {} the {}, rollout {} the {}",
                             run.model,
                             budget.name(),
                             s.step,
                             s.train_seconds,
-                            sum.one_step_ratio,
-                            sum.rollout_ratio
+                            sum.one_step_ratio.text(),
+                            sum.one_step_baseline,
+                            sum.rollout_ratio.text(),
+                            sum.rollout_baseline
                         ));
-                        seen.insert(s.dir.clone(), sum.clone());
-                        Some(sum)
+                        seen.insert(s.dir.clone(), (sum, SceneErrors::of(&a)));
+                        seen.get(&s.dir).cloned()
                     }
                     Some(s) => seen.get(&s.dir).cloned(),
                     None => None,
                 };
+                let (summary, scenes) = summary.map_or((None, vec![]), |(sum, scenes)| (Some(sum), scenes));
                 rows.push(BudgetRow {
                     model: run.model.clone(),
                     budget,
                     step: pick.map(|s| s.step),
                     train_seconds: pick.map(|s| s.train_seconds),
                     summary,
+                    scenes,
                 });
             }
         }

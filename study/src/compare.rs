@@ -351,10 +351,10 @@ mod tests {
                 train: 6.0,
                 valid: one_step,
             },
-            mean_acceleration: TrainValid {
+            gravity: Some(TrainValid {
                 train: 6.0,
                 valid: one_step + 1.0,
-            },
+            }),
             stay: TrainValid { train: 0.3, valid: 0.4 },
             ballistic: TrainValid { train: 0.2, valid: 0.2 },
         }

@@ -108,6 +108,11 @@ pub struct ModelEntry {
     /// Whether the stability suite runs this model (a model seconds a frame would take hours).
     #[serde(default = "yes")]
     pub stability: bool,
+    /// Further training seeds: each trains as a run of its own, `<model>-seed<N>` (the budget
+    /// with `seed = N`), and is evaluated beside the first, for the seed spread the report gives
+    /// beside the intervals over scenes. The other stages use the first seed's run only.
+    #[serde(default)]
+    pub seeds: Vec<u64>,
 }
 
 fn yes() -> bool {
@@ -119,8 +124,27 @@ fn yes() -> bool {
 pub struct AccuracyPlan {
     pub splits: Vec<String>,
     pub scenes: usize,
+    /// Scenes of the test split, where it is held out (the dataset's `test_seed`): 20 or more
+    /// for a paired interval worth citing. Absent: `scenes`. A model's `eval_scenes` wins.
+    #[serde(default)]
+    pub test_scenes: Option<usize>,
+    /// Each model evaluated again with each of these walls (`models::Walls`), on its own
+    /// weights, beside its own config's: `none` is the paper's rollout, which the default
+    /// projection into the box is not.
+    #[serde(default)]
+    pub walls: Vec<models::Walls>,
     /// One-step MSE over every N-th frame.
     pub frame_stride: usize,
+}
+
+impl AccuracyPlan {
+    /// How many scenes of `split` are evaluated.
+    pub fn scenes_of(&self, split: dataset::Split) -> usize {
+        match split {
+            dataset::Split::Test => self.test_scenes.unwrap_or(self.scenes),
+            _ => self.scenes,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -228,6 +252,7 @@ impl ConfigFile for BenchConfig {
         }
         for (what, v) in [
             ("accuracy.scenes", self.accuracy.scenes),
+            ("accuracy.test_scenes", self.accuracy.test_scenes.unwrap_or(1)),
             ("accuracy.frame_stride", self.accuracy.frame_stride),
             ("timing.scenes", self.timing.scenes),
             ("timing.stride", self.timing.stride),

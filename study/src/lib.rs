@@ -66,6 +66,21 @@ pub struct TrainedRun {
     pub model: String,
     pub config: PathBuf,
     pub run_dir: PathBuf,
+    /// A further seed's run (`ModelEntry::seeds`): the model config of the entry it repeats
+    /// and its seed; None for an entry's first run.
+    #[serde(default)]
+    pub seed_of: Option<(PathBuf, u64)>,
+}
+
+impl TrainedRun {
+    /// The bench config's model entry this run trains.
+    pub fn entry<'a>(&self, models: &'a [crate::config::ModelEntry]) -> &'a crate::config::ModelEntry {
+        let config = self.seed_of.as_ref().map_or(&self.config, |(c, _)| c);
+        models
+            .iter()
+            .find(|m| &m.config == config)
+            .expect("a run of a configured model")
+    }
 }
 
 impl DatasetKind {
@@ -260,28 +275,50 @@ impl Study {
         Ok(steps.into_iter().min().expect("the config names a model"))
     }
 
-    fn train_all(&self) -> Result<Vec<TrainedRun>> {
-        let mut runs = Vec::new();
+    /// Every model's run on every dataset it trains on, then (second) the runs of the further
+    /// seeds.
+    fn train_all(&self) -> Result<(Vec<TrainedRun>, Vec<TrainedRun>)> {
+        let (mut runs, mut seeds) = (Vec::new(), Vec::new());
         let budgets = self.budgets()?;
         for &kind in &self.cfg.train_on {
             let data = self.dataset_dir(kind)?;
             for (entry, budget) in self.cfg.models.iter().zip(&budgets) {
                 let model = models::ModelConfig::load(&entry.config)?.name;
-                let run = self.stage(&format!("train-{}-{model}", kind.label()), || {
-                    let run_dir = self.dir.join("runs").join(kind.label()).join(&model);
-                    self.train(&entry.config, budget, &data, &run_dir)?;
-                    Ok(TrainedRun {
-                        dataset_kind: kind,
-                        dataset_dir: data.clone(),
-                        model: model.clone(),
-                        config: entry.config.clone(),
-                        run_dir,
-                    })
-                })?;
-                runs.push(run);
+                runs.push(self.train_run(kind, &data, &model, &entry.config, budget, None)?);
+                for &seed in &entry.seeds {
+                    let name = format!("{model}-seed{seed}");
+                    let configs = self.dir.join("configs");
+                    let config = derive::model(&entry.config, &configs, &name, |_| Ok(()))?;
+                    let budget = derive::budget(budget, &configs, &format!("budget-{name}"), |b| b.seed = seed)?;
+                    let seed_of = Some((entry.config.clone(), seed));
+                    seeds.push(self.train_run(kind, &data, &name, &config, &budget, seed_of)?);
+                }
             }
         }
-        Ok(runs)
+        Ok((runs, seeds))
+    }
+
+    fn train_run(
+        &self,
+        kind: DatasetKind,
+        data: &Path,
+        model: &str,
+        config: &Path,
+        budget: &Path,
+        seed_of: Option<(PathBuf, u64)>,
+    ) -> Result<TrainedRun> {
+        self.stage(&format!("train-{}-{model}", kind.label()), || {
+            let run_dir = self.dir.join("runs").join(kind.label()).join(model);
+            self.train(config, budget, data, &run_dir)?;
+            Ok(TrainedRun {
+                dataset_kind: kind,
+                dataset_dir: data.to_path_buf(),
+                model: model.to_string(),
+                config: config.to_path_buf(),
+                run_dir,
+                seed_of: seed_of.clone(),
+            })
+        })
     }
 }
 
@@ -292,8 +329,8 @@ pub fn run(opts: StudyOptions) -> Result<PathBuf> {
     for kind in [DatasetKind::Obstacles, DatasetKind::NoObstacles] {
         study.dataset_dir(kind)?;
     }
-    let runs = study.train_all()?;
-    study.accuracy(&runs)?;
+    let (runs, seeds) = study.train_all()?;
+    study.accuracy(&[runs.as_slice(), seeds.as_slice()].concat())?;
     study.predictability(&runs)?;
     study.budgets_stage(&runs)?;
     study.timing()?;

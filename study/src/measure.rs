@@ -8,6 +8,7 @@ use dataset::config_file::ConfigFile;
 use dataset::{Manifest, Scene, Split, triples};
 use models::metrics::{EvalScene, mean, mean_squared_error};
 use models::rollout::{BlowUpLimits, rollout, rollout_scene};
+use models::train::EvaluatedWeights;
 use models::{Architecture, LearnedSimulator, ModelConfig, NetworkConfig, Normaliser, ObstacleInput};
 
 use crate::config::{MpmVariant, SweepVariant};
@@ -23,9 +24,19 @@ use eval::scaling::{Axis, Point, cloud, time_point};
 use eval::stability;
 
 fn load_run(run: &TrainedRun, device: tch::Device) -> Result<LearnedSimulator> {
-    let best = run.run_dir.join("best");
-    let dir = if best.is_dir() { best } else { run.run_dir.join("last") };
-    Ok(LearnedSimulator::load(&dir, device)?)
+    Ok(LearnedSimulator::load(
+        &run.run_dir.join(evaluated_folder(run)),
+        device,
+    )?)
+}
+
+/// The checkpoint the single-model stages evaluate: `best/`, else `last/`.
+fn evaluated_folder(run: &TrainedRun) -> &'static str {
+    if run.run_dir.join("best").is_dir() {
+        "best"
+    } else {
+        "last"
+    }
 }
 
 impl Study {
@@ -43,20 +54,23 @@ impl Study {
     pub(super) fn accuracy(&self, runs: &[TrainedRun]) -> Result<Vec<AccuracyRecord>> {
         let mut out = Vec::new();
         for run in runs {
-            let entry = self
-                .cfg
-                .models
-                .iter()
-                .find(|m| m.config == run.config)
-                .expect("a run of a configured model");
-            for split in &self.cfg.accuracy.splits {
-                let key = format!("accuracy-{}-{}-{split}", run.dataset_kind.label(), run.model);
+            let entry = run.entry(&self.cfg.models);
+            let own = ModelConfig::load(&run.config)?.walls;
+            let settings = std::iter::once(own).chain(self.cfg.accuracy.walls.iter().copied().filter(|&w| w != own));
+            for (walls, split) in settings.flat_map(|w| self.cfg.accuracy.splits.iter().map(move |s| (w, s))) {
+                // The model's own walls keep the stage name records had before the setting.
+                let suffix = if walls == own {
+                    String::new()
+                } else {
+                    format!("-walls-{}", walls.name())
+                };
+                let key = format!("accuracy-{}-{}-{split}{suffix}", run.dataset_kind.label(), run.model);
                 out.push(self.stage(&key, || {
-                    let model = load_run(run, self.opts.device)?;
+                    let model = load_run(run, self.opts.device)?.with_walls(walls);
                     let split = Split::parse(split).expect("checked with the config");
                     let opts = AccuracyOptions {
                         split,
-                        scenes: entry.eval_scenes.unwrap_or(self.cfg.accuracy.scenes),
+                        scenes: entry.eval_scenes.unwrap_or(self.cfg.accuracy.scenes_of(split)),
                         frame_stride: entry.eval_frame_stride.unwrap_or(self.cfg.accuracy.frame_stride),
                         rollout_frames: entry.eval_frames,
                         keep_rollouts: 1,
@@ -69,26 +83,43 @@ impl Study {
                         let index: usize = name.rsplit('/').next().and_then(|i| i.parse().ok()).unwrap_or(0);
                         let truth_path = run.dataset_dir.join(&manifest.split(split)[index]);
                         let truth = Scene::read(&truth_path)?;
-                        let file = self.dir.join("rollouts").join(format!("{}-{}-{}.h5", run.dataset_kind.label(), run.model, name.replace('/', "-")));
+                        let file = self.dir.join("rollouts").join(format!(
+                            "{}-{}-{}{suffix}.h5",
+                            run.dataset_kind.label(),
+                            run.model,
+                            name.replace('/', "-")
+                        ));
                         std::fs::create_dir_all(file.parent().expect("a folder"))?;
                         rollout_scene(&truth, &r, &run.model).write(&file)?;
                         (rollout_file, truth_file) = (Some(file), Some(truth_path));
                     }
                     for s in &a.scenes {
-                        self.log(&format!("  {} {}: one-step {:.3e}, rollout {:.3e} ({}/{} frames)", run.model, s.scene, s.one_step_mse, s.rollout_mse, s.frames_reached, s.frames));
+                        self.log(&format!(
+                            "  {} {}: one-step {:.3e}, rollout {:.3e} ({}/{} frames)",
+                            run.model, s.scene, s.one_step_mse, s.rollout_mse, s.frames_reached, s.frames
+                        ));
                     }
                     let sum = a.summary();
                     self.log(&format!(
-                        "  {} on {split:?}: one-step {} ({:.2}x the better baseline), rollout {} ({:.2}x), {}/{} survived",
+                        "  {} on {split:?}: one-step {} ({} the {}), rollout {} ({} the {}), {}/{} survived",
                         run.model,
                         sum.one_step.text(),
-                        sum.one_step_ratio,
+                        sum.one_step_ratio.text(),
+                        sum.one_step_baseline,
                         sum.rollout.text(),
-                        sum.rollout_ratio,
+                        sum.rollout_ratio.text(),
+                        sum.rollout_baseline,
                         sum.survived,
                         sum.scenes
                     ));
-                    Ok(AccuracyRecord { dataset_kind: run.dataset_kind, accuracy: a, rollout_file, truth_file })
+                    let weights = EvaluatedWeights::of(&run.run_dir, evaluated_folder(run))?;
+                    Ok(AccuracyRecord {
+                        dataset_kind: run.dataset_kind,
+                        accuracy: a,
+                        weights,
+                        rollout_file,
+                        truth_file,
+                    })
                 })?);
             }
         }
@@ -549,13 +580,7 @@ impl Study {
         let main = self.main_run(runs);
         let mut outcomes = Vec::new();
         for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind) {
-            let entry = self
-                .cfg
-                .models
-                .iter()
-                .find(|m| m.config == run.config)
-                .expect("a configured model");
-            if !entry.stability {
+            if !run.entry(&self.cfg.models).stability {
                 continue;
             }
             outcomes.extend(self.stage(&format!("stability-{}", run.model), || {

@@ -15,6 +15,10 @@ use crate::DatasetKind;
 pub struct AccuracyRecord {
     pub dataset_kind: DatasetKind,
     pub accuracy: Accuracy,
+    /// The weights evaluated (None in records made before it was kept, or where the folder
+    /// kept no state).
+    #[serde(default)]
+    pub weights: Option<models::train::EvaluatedWeights>,
     /// The first scene's rollout, written as a scene file (for renders and VTK export).
     pub rollout_file: Option<PathBuf>,
     pub truth_file: Option<PathBuf>,
@@ -122,6 +126,31 @@ pub struct BudgetRow {
     pub step: Option<u64>,
     pub train_seconds: Option<f64>,
     pub summary: Option<Summary>,
+    /// Each scene's one-step and rollout MSE, so two models pair by scene (empty in records
+    /// made before it was kept).
+    #[serde(default)]
+    pub scenes: Vec<SceneErrors>,
+}
+
+/// One scene's normalised one-step MSE and rollout position MSE (m^2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneErrors {
+    pub scene: String,
+    pub one_step: f64,
+    pub rollout: f64,
+}
+
+impl SceneErrors {
+    pub fn of(a: &Accuracy) -> Vec<SceneErrors> {
+        a.scenes
+            .iter()
+            .map(|s| SceneErrors {
+                scene: s.scene.clone(),
+                one_step: s.one_step_mse,
+                rollout: s.rollout_mse,
+            })
+            .collect()
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

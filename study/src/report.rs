@@ -126,14 +126,26 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
 
 /// What the accuracy tables hold and how each measure is defined.
 const ACCURACY_INTRO: &str = "## Accuracy\n\nEvery model beside the baselines it must beat (`models::baselines`). One step: constant velocity \
-             (zero acceleration) and each material's mean acceleration over the training scenes; rollouts: every particle \
+             (zero acceleration; the training set's mean acceleration is ~0, since scenes start and end at rest) and \
+             gravity (g, or the ballistic step's stop at the floor, walls and obstacles: what knowing g is worth); rollouts: every particle \
              staying where the last given frame left it, and every particle falling ballistically and stopping at the floor, \
-             walls and obstacles (where a step would enter an obstacle's inside, at its last point outside). `ratio` is the model's error over the better baseline's (below 1: it learned \
-             something). Means over scenes with 95% bootstrap intervals over scenes in brackets; the one-step error's \
+             walls and obstacles (where a step would enter an obstacle's inside, at its last point outside). `ratio` is the model's error over the better baseline's (the one with the \
+             lower mean over the split, named under `against`), taken per scene: the geometric mean of the per-scene ratios \
+             with a paired 95% Student-t interval on their log and the scenes where the model was the lower (below 1 with \
+             the interval: it learned something; an interval across 1: no difference shown). `walls`: what the rollouts did \
+             with a particle predicted outside the box: `project` moves it back onto the face, so no rollout can escape \
+             and `survived` means only that positions stayed finite; `none` is the paper's rollout. `valid` scenes are \
+             development scenes (the training log's validation scenes, which choose `best/`, are the first of them); \
+             `test` scenes are held out when the dataset draws them from a seed of their own (`test_seed`). Means over \
+             scenes with 95% percentile-bootstrap intervals over scenes in brackets (marginal, and too narrow at 5 scenes: \
+             compare with the paired ratios); the one-step error's \
              per-frame median, 90th percentile and max over all frames show its heavy tail (impacts). One-step MSE: the \
              paper's, the squared acceleration error summed over x, y, z and averaged over particles, normalised by the \
-             training set's statistics and in (m/s^2)^2. A rollout that blew up is scored on the frames it never reached at \
-             the larger of its last error and the stay baseline's, and `survived` stands beside it. MSE@h (LB): \
+             training set's statistics and in (m/s^2)^2. One frame rule: the rollout MSE and MSE@h score every \
+             predicted frame, a rollout that blew up on the frames it never reached at the larger of its last error and \
+             the stay baseline's, and `survived` stands beside it; the measures over the frames a rollout reached \
+             (Sinkhorn, KE error, by material, entered obstacles) are averaged over the surviving rollouts only, and a \
+             diverged scene shows `diverged at N` in their per-scene cells. MSE@h (LB): \
              LagrangeBench's, averaged over dimensions too (a third of the paper's measure), over the first h predicted \
              frames where more than h were predicted; Sinkhorn (eps fixed): the debiased divergence averaged over every \
              10th frame as LagrangeBench does, with eps = (dx/2)^2 rather than ott's default; KE error (LB): LagrangeBench's \
@@ -142,8 +154,9 @@ const ACCURACY_INTRO: &str = "## Accuracy\n\nEvery model beside the baselines it
              these scenes known exactly, whose bias a rollout pays for every frame while the one-step MSE barely sees \
              it. `entered obstacles (ballistic; truth)`: the share of particles inside an obstacle (the cells its \
              surface closes off) at some predicted frame, the ballistic baseline's and the truth's on the same frames in \
-             brackets (ours; the MPM stops its particles at the surface, so any entry is the model's). `steps` and `train s` give each model's training budget: rows \
-             are comparable only at equal budgets.\n\n";
+             brackets (ours; the MPM stops its particles at the surface, so any entry is the model's). `steps`, `train s` and `averaged from` describe the weights evaluated \
+             (`best/`, else `last/`; with weight averaging the mean of the weights after each step from `averaged from` \
+             on; `-` in records made before they were kept): rows are comparable only at equal budgets.\n\n";
 
 fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
     w.md += ACCURACY_INTRO;
@@ -151,12 +164,8 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
     let (mut one_step, mut roll, mut per_scene) = (one_step_table(), rollout_table(), per_scene_table());
     let (mut materials, mut any_material) = (material_table(), false);
     for r in &records {
-        let run = runs
-            .iter()
-            .find(|t| t.model == r.accuracy.model && t.dataset_kind == r.dataset_kind);
-        let state = run.and_then(|t| models::train::TrainState::read(&t.run_dir).ok().flatten());
         let sum = r.accuracy.summary();
-        one_step.row(one_step_row(r, &sum, state.as_ref()));
+        one_step.row(one_step_row(r, &sum));
         roll.row(rollout_row(r, &sum));
         for s in &r.accuracy.scenes {
             per_scene.row(scene_row(r, s));
@@ -170,6 +179,7 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
     w.table(one_step, "accuracy")?;
     w.md += "Rollouts:\n\n";
     w.table(roll, "accuracy-rollouts")?;
+    seed_spread(w, &records, runs)?;
     if any_material {
         w.md += "Rollouts by material: the rollout position MSE over each material's particles (m^2, over the frames \
                  each rollout reached), the ballistic baseline's on the same particles, and the material's share of its \
@@ -181,18 +191,86 @@ fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<(
     curve_figures(w, runs)
 }
 
+/// Each model trained with further seeds (`ModelEntry::seeds`): the range of its ratios over
+/// its seeds, on each split and walls setting, beside the intervals over scenes above.
+fn seed_spread(w: &mut Writer, records: &[AccuracyRecord], runs: &[TrainedRun]) -> Result<()> {
+    // A seed run's name -> its entry's first run's name.
+    let base_of = |model: &str| -> String {
+        runs.iter()
+            .find(|r| r.model == model)
+            .and_then(|r| r.seed_of.as_ref())
+            .and_then(|(config, _)| runs.iter().find(|b| &b.config == config && b.seed_of.is_none()))
+            .map_or(model.to_string(), |b| b.model.clone())
+    };
+    // (dataset, model, split, walls)
+    type Group = (&'static str, String, String, &'static str);
+    let mut groups: Vec<(Group, Vec<&AccuracyRecord>)> = Vec::new();
+    for r in records {
+        let key = (
+            r.dataset_kind.label(),
+            base_of(&r.accuracy.model),
+            r.accuracy.split_label(),
+            r.accuracy.walls.map_or("-", |w| w.name()),
+        );
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, g)) => g.push(r),
+            None => groups.push((key, vec![r])),
+        }
+    }
+    groups.retain(|(_, g)| g.len() > 1);
+    if groups.is_empty() {
+        return Ok(());
+    }
+    w.md += "Seed spread: each model trained again with other seeds (the same budget, data and evaluation), the lowest \
+             and highest of its seeds' paired ratios to the better baseline; a difference between models or recipes \
+             smaller than this spread is not one a single seed can show.\n\n";
+    let mut t = TableBuilder::new(&[
+        "dataset",
+        "model",
+        "split",
+        "walls",
+        "seeds",
+        "one-step ratio",
+        "rollout ratio",
+    ]);
+    for ((dataset, model, split, walls), g) in &groups {
+        let range = |f: fn(&eval::accuracy::Summary) -> f64| -> String {
+            let v: Vec<f64> = g.iter().map(|r| f(&r.accuracy.summary())).collect();
+            let (lo, hi) = v
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+            format!("{lo:.2}x - {hi:.2}x")
+        };
+        let mut names: Vec<&str> = g.iter().map(|r| r.accuracy.model.as_str()).collect();
+        names.sort();
+        t.row(vec![
+            (*dataset).into(),
+            model.clone().into(),
+            split.clone().into(),
+            (*walls).into(),
+            names.join(", ").into(),
+            range(|s| s.one_step_ratio.ratio).into(),
+            range(|s| s.rollout_ratio.ratio).into(),
+        ]);
+    }
+    w.table(t, "accuracy-seeds")
+}
+
 fn one_step_table() -> TableBuilder {
     TableBuilder::new(&[
         "dataset",
         "model",
         "split",
+        "walls",
         "steps",
         "train s",
+        "averaged from",
         "scenes",
         "one-step MSE",
         "constant velocity",
-        "mean acceleration",
-        "ratio",
+        "gravity",
+        "ratio (paired 95%)",
+        "against",
         "frame median",
         "frame p90",
         "frame max",
@@ -206,13 +284,15 @@ fn rollout_table() -> TableBuilder {
         "dataset",
         "model",
         "split",
+        "walls",
         "scenes",
         "frames",
         "survived",
         "rollout MSE (m^2)",
         "stay",
         "ballistic",
-        "ratio",
+        "ratio (paired 95%)",
+        "against",
     ]
     .map(String::from)
     .into();
@@ -234,6 +314,7 @@ fn per_scene_table() -> TableBuilder {
         "dataset",
         "model",
         "split",
+        "walls",
         "scene",
         "particles",
         "one-step MSE",
@@ -252,6 +333,7 @@ fn material_table() -> TableBuilder {
         "dataset",
         "model",
         "split",
+        "walls",
         "material",
         "scenes",
         "rollout MSE (m^2)",
@@ -279,20 +361,24 @@ fn accuracy_head(r: &AccuracyRecord) -> Vec<Cell> {
     vec![
         r.dataset_kind.label().into(),
         r.accuracy.model.clone().into(),
-        r.accuracy.split.clone().into(),
+        r.accuracy.split_label().into(),
+        r.accuracy.walls.map_or("-", |w| w.name()).into(),
     ]
 }
 
-fn one_step_row(r: &AccuracyRecord, sum: &Summary, state: Option<&models::train::TrainState>) -> Vec<Cell> {
+fn one_step_row(r: &AccuracyRecord, sum: &Summary) -> Vec<Cell> {
     let mut row = accuracy_head(r);
+    let w = r.weights.as_ref();
     row.extend([
-        state.map(|s| s.step as usize).into(),
-        state.map(|s| s.train_seconds).into(),
+        w.map(|w| w.step as usize).into(),
+        w.map(|w| w.train_seconds).into(),
+        w.and_then(|w| w.averaged_from).map(|f| f as usize).into(),
         sum.scenes.into(),
         sum.one_step.text().into(),
         sum.constant_velocity.text().into(),
-        sum.mean_acceleration.text().into(),
-        sum.one_step_ratio.into(),
+        sum.gravity.map_or_else(|| "-".into(), |g| g.text()).into(),
+        sum.one_step_ratio.text().into(),
+        sum.one_step_baseline.clone().into(),
         sum.frame_median.into(),
         sum.frame_p90.into(),
         sum.frame_max.into(),
@@ -317,14 +403,16 @@ fn rollout_row(r: &AccuracyRecord, sum: &Summary) -> Vec<Cell> {
         sum.rollout.text().into(),
         sum.stay.text().into(),
         sum.ballistic.text().into(),
-        sum.rollout_ratio.into(),
+        sum.rollout_ratio.text().into(),
+        sum.rollout_baseline.clone().into(),
     ]);
     for k in 0..HORIZONS.len() {
         row.push(avg(&|s| s.horizon_mse.get(k).and_then(|h| h.1)).into());
     }
     row.extend([
-        avg(&|s| Some(s.sinkhorn)).into(),
-        avg(&|s| Some(s.kinetic_energy_error)).into(),
+        // Over the frames reached: the surviving rollouts only (`Accuracy::survivors`).
+        avg(&|s| s.blow_up.is_none().then_some(s.sinkhorn)).into(),
+        avg(&|s| s.blow_up.is_none().then_some(s.kinetic_energy_error)).into(),
         // "model (ballistic; truth)"; "-" for records made before the measure.
         sum.obstacle_entries
             .map_or_else(
@@ -895,17 +983,53 @@ fn budgets_section(w: &mut Writer, dir: &Path) -> Result<()> {
                 s.map(|s| s.constant_velocity.text())
                     .unwrap_or_else(|| "-".into())
                     .into(),
-                s.map(|s| s.one_step_ratio).into(),
+                s.map(|s| s.one_step_ratio.text()).unwrap_or_else(|| "-".into()).into(),
                 s.map(|s| s.rollout.text()).unwrap_or_else(|| "-".into()).into(),
                 s.map(|s| s.ballistic.text()).unwrap_or_else(|| "-".into()).into(),
-                s.map(|s| s.rollout_ratio).into(),
+                s.map(|s| s.rollout_ratio.text()).unwrap_or_else(|| "-".into()).into(),
                 s.map(|s| format!("{}/{}", s.survived, s.scenes))
                     .unwrap_or_else(|| "-".into())
                     .into(),
             ]);
         }
     }
-    w.table(t, "budgets")
+    w.table(t, "budgets")?;
+    budget_pairs_table(w, &records)
+}
+
+/// Each model over each later one at the same budget, paired by scene: the paper's claim that
+/// HGN errs less than GNS is this table's HGN / GNS rows.
+fn budget_pairs_table(w: &mut Writer, records: &[BudgetsRecord]) -> Result<()> {
+    let pairs: Vec<(DatasetKind, crate::budgets::ModelPair)> = records
+        .iter()
+        .flat_map(|r| crate::budgets::model_pairs(r).into_iter().map(|p| (r.dataset_kind, p)))
+        .collect();
+    if pairs.is_empty() {
+        return Ok(());
+    }
+    w.md += "Model against model at the same budget, on the same scenes and frames: the geometric mean of the per-scene \
+             ratios of their errors with a paired 95% Student-t interval on its log, and the scenes where the first \
+             model was the lower. Below 1 with the interval: the first model errs less at that budget; an interval \
+             across 1: no difference shown on these scenes.\n\n";
+    let mut t = TableBuilder::new(&[
+        "dataset",
+        "budget",
+        "model",
+        "against",
+        "one-step ratio",
+        "rollout ratio",
+    ]);
+    for (kind, p) in &pairs {
+        t.row(vec![
+            kind.label().into(),
+            p.budget.name().into(),
+            p.model.clone().into(),
+            p.against.clone().into(),
+            p.one_step.text().into(),
+            p.rollout.text().into(),
+        ]);
+    }
+    w.table(t, "budgets-pairs")
 }
 
 /// The MPM against itself (`eval::predictability`), each model's rollout ratio beside it on
@@ -1096,7 +1220,7 @@ mod tests {
         .unwrap();
         let baselines = models::baselines::EvalBaselines {
             constant_velocity: models::baselines::TrainValid { train: 4.0, valid: 5.0 },
-            mean_acceleration: models::baselines::TrainValid { train: 4.0, valid: 5.0 },
+            gravity: Some(models::baselines::TrainValid { train: 4.0, valid: 5.0 }),
             stay: models::baselines::TrainValid { train: 0.3, valid: 0.4 },
             ballistic: models::baselines::TrainValid { train: 0.2, valid: 0.3 },
         };
@@ -1121,16 +1245,28 @@ mod tests {
             model: "tiny".into(),
             config: "tiny.toml".into(),
             run_dir,
+            seed_of: None,
         };
         std::fs::write(stages.join("train-tiny.json"), serde_json::to_string(&run).unwrap()).unwrap();
         let a = accuracy(&model, &data, &AccuracyOptions::default()).unwrap();
-        let budget_row = |model: &str, budget, step: Option<u64>, summary| crate::records::BudgetRow {
+        let budget_row = |model: &str, budget, step: Option<u64>, summary, scenes| crate::records::BudgetRow {
             model: model.into(),
             budget,
             step,
             train_seconds: step.map(|s| s as f64 * 0.625),
             summary,
+            scenes,
         };
+        // A second model at the same steps with twice tiny's errors on every scene.
+        let scenes = crate::records::SceneErrors::of(&a);
+        let doubled: Vec<crate::records::SceneErrors> = scenes
+            .iter()
+            .map(|e| crate::records::SceneErrors {
+                one_step: 2.0 * e.one_step,
+                rollout: 2.0 * e.rollout,
+                ..e.clone()
+            })
+            .collect();
         let budgets = BudgetsRecord {
             dataset_kind: DatasetKind::Obstacles,
             split: dataset::Split::Valid,
@@ -1141,8 +1277,21 @@ mod tests {
             steps: 20,
             seconds: 12.5,
             rows: vec![
-                budget_row("tiny", crate::records::Budget::EqualSteps, Some(20), Some(a.summary())),
-                budget_row("late", crate::records::Budget::EqualSeconds, None, None),
+                budget_row(
+                    "tiny",
+                    crate::records::Budget::EqualSteps,
+                    Some(20),
+                    Some(a.summary()),
+                    scenes,
+                ),
+                budget_row(
+                    "twice",
+                    crate::records::Budget::EqualSteps,
+                    Some(20),
+                    Some(a.summary()),
+                    doubled,
+                ),
+                budget_row("late", crate::records::Budget::EqualSeconds, None, None, vec![]),
             ],
         };
         std::fs::write(
@@ -1166,12 +1315,37 @@ mod tests {
         let record = AccuracyRecord {
             dataset_kind: DatasetKind::Obstacles,
             accuracy: a,
+            weights: Some(models::train::EvaluatedWeights {
+                folder: "best".into(),
+                step: 20,
+                train_seconds: 12.5,
+                averaged_from: Some(10),
+            }),
             rollout_file: None,
             truth_file: None,
         };
         std::fs::write(
             stages.join("accuracy-obstacles-tiny-valid.json"),
             serde_json::to_string(&record).unwrap(),
+        )
+        .unwrap();
+        // The same model again with a second seed (its record a copy under its own name).
+        let seed2 = TrainedRun {
+            model: "tiny-seed2".into(),
+            config: "tiny-seed2.toml".into(),
+            seed_of: Some(("tiny.toml".into(), 2)),
+            ..run.clone()
+        };
+        std::fs::write(
+            stages.join("train-tiny-seed2.json"),
+            serde_json::to_string(&seed2).unwrap(),
+        )
+        .unwrap();
+        let mut again = record.clone();
+        again.accuracy.model = "tiny-seed2".into();
+        std::fs::write(
+            stages.join("accuracy-obstacles-tiny-seed2-valid.json"),
+            serde_json::to_string(&again).unwrap(),
         )
         .unwrap();
         let bench = bench_of(vec![
@@ -1196,8 +1370,11 @@ mod tests {
         let md = std::fs::read_to_string(write(tmp.path()).unwrap()).unwrap();
         for column in [
             "constant velocity",
-            "mean acceleration",
-            "ratio",
+            "gravity",
+            "ratio (paired 95%)",
+            "against",
+            "walls",
+            "averaged from",
             "steps",
             "train s",
             "frame p90",
@@ -1210,7 +1387,16 @@ mod tests {
         ] {
             assert!(md.contains(column), "the accuracy tables lack {column:?}:\n{md}");
         }
-        assert!(md.contains("| 20 | 12.5"), "the run's steps and training seconds: {md}");
+        assert!(
+            md.contains("| obstacles | tiny | valid (development) | project | 20 | 12.5 | 10 |"),
+            "the split's role, the walls and the evaluated weights' steps, seconds and averaging: {md}"
+        );
+        assert!(md.contains("walls = project") || md.contains("`project` moves it back"));
+        assert!(
+            md.contains("Seed spread")
+                && md.contains("| obstacles | tiny | valid (development) | project | tiny, tiny-seed2 |"),
+            "a model's seeds grouped under its first run's name: {md}"
+        );
         let by_material = md
             .split("Rollouts by material")
             .nth(1)
@@ -1218,7 +1404,7 @@ mod tests {
         assert!(
             by_material.is_some_and(|t| ["water", "sand", "snow"]
                 .iter()
-                .any(|m| t.contains(&format!("| obstacles | tiny | valid | {m} |")))),
+                .any(|m| t.contains(&format!("| obstacles | tiny | valid (development) | project | {m} |")))),
             "the rollout error split by material, a row per material: {md}"
         );
         let floor = md
@@ -1226,7 +1412,7 @@ mod tests {
             .nth(1)
             .and_then(|s| s.split("\n## ").next());
         assert!(
-            floor.is_some_and(|t| t.contains("| 1e-3 | all | 1 | 3.00e-6 |") && t.contains("| tiny ")),
+            floor.is_some_and(|t| t.contains("| 1e-3 | all | 1 | 3.00e-6 |") && t.contains(" tiny 0.")),
             "the MPM's twins, the model's ratio beside them: {md}"
         );
         assert!(md.contains("a lower bound"), "the timing caveat reaches the report");
@@ -1236,6 +1422,10 @@ mod tests {
                 && md.contains("| obstacles | equal steps | tiny | 20 | 12.5")
                 && md.contains("| obstacles | equal training seconds | late | - | - | - |"),
             "each model at each budget, and a run with no weights within it shown as such: {md}"
+        );
+        assert!(
+            md.contains("| obstacles | equal steps | tiny | twice | 0.50x [0.50, 0.50], lower on 2/2 | 0.50x [0.50, 0.50], lower on 2/2 |"),
+            "each model against each later one, paired by scene: {md}"
         );
         assert!(
             md.contains("## The solver's physics") && md.contains("| sand column on the floor | flank angle"),

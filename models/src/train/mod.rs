@@ -23,7 +23,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
-use crate::baselines::{EvalBaselines, MeanAcceleration};
+use crate::baselines::EvalBaselines;
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT};
 use crate::config::{Architecture, FrameSampling, ModelConfig, TrainConfig, TrainingLoss};
 use crate::features::{History, Normaliser, SceneStatics};
@@ -35,7 +35,9 @@ use crate::simulator::LearnedSimulator;
 use adam::Adam;
 pub use args::TrainArgs;
 use average::WeightAverage;
-pub use run_dir::{LogRow, Resumable, RunDir, RunDirError, RunStamp, Snapshot, TrainState, snapshots};
+pub use run_dir::{
+    EvaluatedWeights, LogRow, Resumable, RunDir, RunDirError, RunStamp, Snapshot, TrainState, snapshots,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
@@ -184,14 +186,7 @@ impl<'a> Session<'a> {
         run.drop_snapshots_after(state.step)?;
         let train_eval = eval_scenes(dataset_dir, &manifest.train, budget.eval_scenes)?;
         let valid_eval = eval_scenes(dataset_dir, &manifest.valid, budget.eval_scenes)?;
-        let baselines = run_baselines(
-            &run,
-            dataset_dir,
-            (&train_eval, &valid_eval),
-            &config,
-            budget,
-            &normaliser,
-        )?;
+        let baselines = run_baselines(&run, (&train_eval, &valid_eval), &config, budget, &normaliser)?;
         if opts.progress || state.step == 0 {
             eprintln!("{}", baselines.describe());
         }
@@ -331,8 +326,9 @@ impl<'a> Session<'a> {
         if keeps_as_best(&self.state, step, e.one_step_valid, self.budget.average_weights_from) {
             self.state.best_valid = Some(e.one_step_valid);
             self.state.best_step = Some(step);
+            // With its state: the step and seconds behind the weights every table reports.
             self.run
-                .save("best", &self.evaluated().vs, &self.meta(step), None, None)?;
+                .save("best", &self.evaluated().vs, &self.meta(step), Some(&self.state), None)?;
         }
         Ok(())
     }
@@ -386,17 +382,16 @@ fn eval_scenes(dataset_dir: &Path, paths: &[PathBuf], n: usize) -> Result<Vec<Ev
 /// the scenes and frames they depend on) and read back on resumption.
 fn run_baselines(
     run: &RunDir,
-    dataset_dir: &Path,
     (train_eval, valid_eval): (&[EvalScene], &[EvalScene]),
     config: &ModelConfig,
     budget: &TrainConfig,
     normaliser: &Normaliser,
 ) -> Result<EvalBaselines, TrainError> {
-    if let Some(b) = RunDir::read_baselines(&run.root) {
+    // A run made before the gravity baseline gets all of them measured again.
+    if let Some(b) = RunDir::read_baselines(&run.root).filter(|b| b.gravity.is_some()) {
         return Ok(b);
     }
     let plan = EvalPlan::of(budget);
-    let mean_acceleration = MeanAcceleration::of_training_split(dataset_dir, 50)?;
     let b = EvalBaselines::measure(
         train_eval,
         valid_eval,
@@ -404,7 +399,6 @@ fn run_baselines(
         plan.frame_stride,
         plan.rollout_frames,
         normaliser,
-        &mean_acceleration,
     );
     run.write_baselines(&b)?;
     Ok(b)

@@ -163,6 +163,36 @@ pub struct Snapshot {
     pub train_seconds: f64,
 }
 
+/// What the weights an evaluation used are: their checkpoint folder in the run, the steps and
+/// training seconds behind them, and with weight averaging the step the mean starts at. A
+/// table beside a figure gives these, not the run's last state: `best/` may be older.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EvaluatedWeights {
+    pub folder: String,
+    pub step: u64,
+    pub train_seconds: f64,
+    pub averaged_from: Option<u64>,
+}
+
+impl EvaluatedWeights {
+    /// Of the checkpoint `folder` of the run in `run_dir`; None where it has no state (a
+    /// `best/` written before best kept one).
+    pub fn of(run_dir: &Path, folder: &str) -> Result<Option<EvaluatedWeights>, RunDirError> {
+        let Some(state) = TrainState::read_in(&run_dir.join(folder))? else {
+            return Ok(None);
+        };
+        let averaged_from = RunDir::read_stamp(run_dir)?
+            .and_then(|s| s.train.average_weights_from)
+            .filter(|&from| from < state.step);
+        Ok(Some(EvaluatedWeights {
+            folder: folder.into(),
+            step: state.step,
+            train_seconds: state.train_seconds,
+            averaged_from,
+        }))
+    }
+}
+
 /// The folder, relative to the run's, of the snapshot after `step`.
 pub fn snapshot_name(step: u64) -> String {
     format!("snapshots/step-{step:07}")
