@@ -145,6 +145,9 @@ pub struct SolverConfig {
     pub grid_resolution: u32,
     pub frame_dt: f32,
     /// Substep size as a fraction of dx / (max particle speed + max material wave speed).
+    /// Default 0.5: an isolated particle's pressure mode is stable only below 1/sqrt(3) =
+    /// 0.577 (generator/tests/stability.rs derives it); 0.6 turned one water particle resting
+    /// near the floor into NaN within 2 frames.
     pub cfl: f32,
     /// A frame that would need more substeps than this has blown up.
     pub max_substeps: u32,
@@ -156,7 +159,7 @@ impl Default for SolverConfig {
         SolverConfig {
             grid_resolution: 64,
             frame_dt: 1.0 / 60.0,
-            cfl: 0.6,
+            cfl: 0.5,
             max_substeps: 4000,
             gravity: 9.8,
         }

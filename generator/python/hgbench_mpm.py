@@ -151,6 +151,9 @@ class Solver:
         self.speed = ti.Vector.field(2, ti.f32, ())
         # Substeps the last frame took; minus the count it asked for when that passed the limit.
         self.frame_substeps = ti.field(ti.i32, ())
+        # Particles whose velocity left the finite floats in the frame's last substep: a max over
+        # speeds drops a NaN, so the blow-up is counted, not read from the largest speed.
+        self.nonfinite = ti.field(ti.i32, ())
         # The nodes the last substep gave mass, in the order it did: only they are updated and
         # cleared (a scene's groups are far apart, so their bounding box is mostly empty grid).
         self.touched = ti.Vector.field(3, ti.i32, nodes**3)
@@ -241,8 +244,12 @@ class Solver:
         self._advance(self.n, frame_dt, cfl, max_substeps)
         substeps = self.frame_substeps[None]
         vmax, cmax = self.speed[None][0], self.speed[None][1]
-        if not (math.isfinite(vmax) and math.isfinite(cmax)):
-            raise FloatingPointError("particle velocities are not finite: the simulation blew up")
+        bad = self.nonfinite[None]
+        if bad > 0 or not (math.isfinite(vmax) and math.isfinite(cmax)):
+            raise FloatingPointError(
+                f"{bad} particle velocities are not finite (largest finite speed {vmax:.3g} m/s): "
+                "the simulation blew up"
+            )
         if substeps < 0:
             raise FloatingPointError(
                 f"CFL bound asks for {-substeps} substeps (max speed {vmax:.3g} m/s), over the limit {max_substeps}"
@@ -386,10 +393,14 @@ class Solver:
         # Each node's update reads only that node, so the order does not matter.
         for t in range(self.n_touched[None]):
             self.grid_update(self.touched[t], dt)
-        v2max = 0.0
+        v2max, bad = 0.0, 0
         for p in range(n):
-            v2max = ti.max(v2max, self.g2p(p, dt))
+            v2 = self.g2p(p, dt)
+            if not (v2 <= 1e30):  # true for NaN and inf
+                bad += 1
+            v2max = ti.max(v2max, v2)
         self.speed[None] = [ti.sqrt(v2max), cmax]
+        self.nonfinite[None] = bad
 
     @ti.func
     def sep_cell(self, xp):

@@ -7,7 +7,9 @@ use crate::sampler::{SamplingError, SceneSpec, sample_scene, scene_rng};
 use crate::surface::obstacle_normal_grid;
 use dataset::config::{DatasetConfig, SceneId};
 
-pub const GENERATOR_VERSION: &str = concat!("hgbench-generator ", env!("CARGO_PKG_VERSION"));
+/// Names the solver as well as the crate: a scene made by another revision is made again
+/// (`pool::is_complete`). Revision 2: the default CFL number 0.5 (issue 41).
+pub const GENERATOR_VERSION: &str = concat!("hgbench-generator ", env!("CARGO_PKG_VERSION"), " solver 2");
 
 #[derive(Debug, thiserror::Error)]
 pub enum GenerateError {

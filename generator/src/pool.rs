@@ -198,9 +198,11 @@ fn holds_scenes(out: &Path) -> bool {
     })
 }
 
-/// A scene is done when its file exists and its header reads back with this config.
+/// A scene is done when its file exists and its header reads back with this config and this
+/// solver: a default changed in the code leaves the config's text as it was.
 fn is_complete(out: &Path, id: SceneId, text: &str) -> bool {
-    Scene::read_header(&out.join(id.relative_path())).is_ok_and(|h| h.config == text)
+    Scene::read_header(&out.join(id.relative_path()))
+        .is_ok_and(|h| h.config == text && h.generator_version == crate::generate::GENERATOR_VERSION)
 }
 
 struct Worker {

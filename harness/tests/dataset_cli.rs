@@ -395,6 +395,20 @@ fn an_interrupted_generation_resumes_and_completes_with_the_same_data() {
         "the finished scene was generated again: {err}"
     );
     assert_eq!(scenes_of(&out), scenes_of(&reference));
+
+    // A scene made by another solver revision, with the same config text (a default changed in
+    // the code), is made again.
+    let script = "import h5py, sys, json\nwith h5py.File(sys.argv[1], 'r+') as f:\n    \
+                  f.attrs['generator_version'] = 'hgbench-generator 0.1.0'\nprint(json.dumps(0))";
+    python_json(script, &out.join("train/00000.h5"));
+    let o = dataset(&config, &out, 1);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("scene train/0:"),
+        "a scene of another solver revision was kept: {}",
+        stderr(&o)
+    );
+    assert_eq!(scenes_of(&out), scenes_of(&reference));
 }
 
 use std::os::unix::process::CommandExt;
