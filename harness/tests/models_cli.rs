@@ -136,15 +136,21 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
     // Rollout from the best checkpoint: a scene file with the ground truth's layout.
     let truth = data.join("valid/00000.h5");
     let out = tmp.path().join("rollout.h5");
-    let o = run(&[
-        "rollout",
-        "--checkpoint",
-        straight.join("best").to_str().unwrap(),
-        "--scene",
-        truth.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let rollout = |out: &Path, extra: &[&str]| {
+        let best = straight.join("best");
+        let mut args = vec![
+            "rollout",
+            "--checkpoint",
+            best.to_str().unwrap(),
+            "--scene",
+            truth.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        run(&args)
+    };
+    let o = rollout(&out, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let (t, r) = (Scene::read(&truth).unwrap(), Scene::read(&out).unwrap());
     assert_eq!(
@@ -154,6 +160,16 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
     assert_eq!(r.frame(3), t.frame(3), "the first m + 1 frames are the ground truth's");
     assert_ne!(r.frame(19), t.frame(19));
     assert!(r.header.generator_version.contains("rollout of small-hgn"));
+
+    // Past the scene's frames a rollout has nothing to be scored against: refused, naming both.
+    let frames = (t.header.frames + 1).to_string();
+    let o = rollout(&tmp.path().join("long.h5"), &["--frames", &frames]);
+    let e = stderr(&o);
+    assert!(
+        !o.status.success() && e.contains(&format!("--frames {frames}")) && e.contains("valid/00000.h5"),
+        "{e}"
+    );
+    assert!(!tmp.path().join("long.h5").exists());
 }
 
 #[test]
@@ -203,4 +219,16 @@ fn bad_model_configs_checkpoints_and_datasets_are_named_in_the_error() {
         "y.h5",
     ]));
     assert!(e.contains("none.json") && e.contains("no such checkpoint"), "{e}");
+
+    // --stop-after 0 would still take a step: refused when parsed.
+    let model = write(tmp.path(), "m.toml", SMALL_MODEL);
+    let mut args = train_args(&model, &budget, &data, &out);
+    args.extend(["--stop-after", "0"]);
+    let o = run(&args);
+    assert!(
+        !o.status.success() && stderr(&o).contains("--stop-after"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.join("last").exists(), "no step was taken");
 }

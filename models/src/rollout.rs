@@ -221,6 +221,8 @@ pub enum RolloutFileError {
     },
     #[error("a rollout of {frames} frames predicts none: the first {given} are given (m + 1)")]
     NothingToPredict { frames: usize, given: usize },
+    #[error("--frames {frames}: {path} has {scene} frames, and a rollout is scored against them; at most {scene}")]
+    PastTheScene { path: PathBuf, frames: usize, scene: usize },
     #[error("{0}")]
     Memory(String),
     #[error("rollout stopped: {reason}; the {frames} good frames before it are in {out}")]
@@ -255,6 +257,13 @@ pub fn rollout_to_file(
     let start = History::from_frames(&initial);
     crate::memory::check_inference(model, &statics, &start, None).map_err(RolloutFileError::Memory)?;
     let frames = frames.unwrap_or(scene.header.frames);
+    if frames > scene.header.frames {
+        return Err(RolloutFileError::PastTheScene {
+            path: truth.into(),
+            frames,
+            scene: scene.header.frames,
+        });
+    }
     if frames <= m + 1 {
         return Err(RolloutFileError::NothingToPredict { frames, given: m + 1 });
     }

@@ -492,6 +492,23 @@ fn a_run_folder_of_another_config_is_refused_and_an_oversized_run_never_starts()
         &opts(),
     )
     .unwrap();
+    // A folder whose run.json does not parse is refused, never overwritten, checkpoint or not.
+    let garbage = tmp.path().join("garbage");
+    std::fs::create_dir_all(&garbage).unwrap();
+    std::fs::write(garbage.join("run.json"), "not a stamp").unwrap();
+    let e = train(
+        common::small_model(Architecture::Hgn),
+        common::budget(2),
+        &data,
+        &garbage,
+        &opts(),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("run.json"), "{e}");
+    assert_eq!(
+        std::fs::read_to_string(garbage.join("run.json")).unwrap(),
+        "not a stamp"
+    );
 }
 
 #[test]

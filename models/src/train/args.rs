@@ -24,8 +24,8 @@ pub struct TrainArgs {
     pub out: Option<PathBuf>,
     #[command(flatten)]
     pub compute: Compute,
-    /// Stop (with a checkpoint) after this many steps in this session
-    #[arg(long)]
+    /// Stop (with a checkpoint) after this many steps in this session (at least 1)
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub stop_after: Option<u64>,
 }
 

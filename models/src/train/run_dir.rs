@@ -270,8 +270,10 @@ impl RunDir {
         let path = root.join("run.json");
         // A start that failed before its first checkpoint trained nothing: its stamp does not
         // hold the folder against a corrected config.
+        // A stamp that does not parse is refused either way: overwritten, it could be a file
+        // that was never this tool's.
         let trained = root.join("last").exists() || root.join("last.old").exists();
-        let old = if trained { Self::read_stamp(root)? } else { None };
+        let old = Self::read_stamp(root)?.filter(|_| trained);
         match &old {
             Some(old) if old == stamp => {}
             Some(old) if !old.is_continued_by(stamp) => {
