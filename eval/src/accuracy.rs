@@ -322,8 +322,9 @@ pub struct Summary {
     pub frame_median: Option<f64>,
     pub frame_p90: Option<f64>,
     pub frame_max: Option<f64>,
-    /// Model / better one-step baseline, per scene, and that baseline's name.
-    #[serde(default)]
+    /// Model / better one-step baseline, per scene, and that baseline's name. Stored under
+    /// another key than the ratio of means older records hold, which they read as unmeasured.
+    #[serde(default, rename = "one_step_paired")]
     pub one_step_ratio: PairedRatio,
     #[serde(default)]
     pub one_step_baseline: String,
@@ -339,7 +340,7 @@ pub struct Summary {
     pub stay: Estimate,
     pub ballistic: Estimate,
     /// Model / better rollout baseline, per scene, and that baseline's name.
-    #[serde(default)]
+    #[serde(default, rename = "rollout_paired")]
     pub rollout_ratio: PairedRatio,
     #[serde(default)]
     pub rollout_baseline: String,
@@ -751,6 +752,39 @@ mod tests {
         assert!(!a.held_out, "a validation split is development data");
         assert!(a.markdown().starts_with("# tiny on") && a.markdown().contains("(valid (development))"));
         assert!(a.markdown().contains("walls = project"));
+    }
+
+    /// A summary stored before the paired ratios (equal-budget records keep summaries) held the
+    /// ratio of means as a number: it reads back, its ratios unmeasured.
+    #[test]
+    fn an_older_summary_with_ratios_of_means_reads_back_unmeasured() {
+        let tmp = tempfile::tempdir().unwrap();
+        let manifest = dataset::synthetic::damped_fall_dataset(tmp.path(), 1, 2, 30, 10).unwrap();
+        let a = accuracy(
+            &crate::fixtures::tiny_hgn(&manifest.stats),
+            tmp.path(),
+            &Default::default(),
+        )
+        .unwrap();
+        let mut json = serde_json::to_value(a.summary()).unwrap();
+        let old = json.as_object_mut().unwrap();
+        for key in [
+            "one_step_paired",
+            "rollout_paired",
+            "one_step_baseline",
+            "rollout_baseline",
+            "gravity",
+        ] {
+            old.remove(key);
+        }
+        old.insert("one_step_ratio".into(), 0.22.into());
+        old.insert("rollout_ratio".into(), 0.6.into());
+        let back: Summary = serde_json::from_value(json).unwrap();
+        assert_eq!(
+            (back.one_step_ratio.scenes, back.rollout_ratio.text()),
+            (0, "-".to_string())
+        );
+        assert!(back.gravity.is_none());
     }
 
     #[test]
