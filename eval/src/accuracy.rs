@@ -655,15 +655,15 @@ pub fn evaluate_to_files(
     opts: &AccuracyOptions,
     out: Option<&Path>,
 ) -> anyhow::Result<String> {
-    let model = LearnedSimulator::load(checkpoint, device)?;
-    let result = accuracy(&model, dataset_dir, opts)?;
     let beside = if checkpoint.is_dir() {
         checkpoint
     } else {
         checkpoint.parent().unwrap_or(Path::new("."))
     };
     let out = out.unwrap_or(beside);
-    std::fs::create_dir_all(out).map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", out.display()))?;
+    writable_folder(out)?;
+    let model = LearnedSimulator::load(checkpoint, device)?;
+    let result = accuracy(&model, dataset_dir, opts)?;
     let name = format!("accuracy-{}-{}", result.dataset, result.split);
     dataset::atomic::write(
         &out.join(format!("{name}.json")),
@@ -674,9 +674,39 @@ pub fn evaluate_to_files(
     Ok(md)
 }
 
+/// `out` exists as a folder (made if need be) that takes a file: checked before an evaluation
+/// that may take hours, not after it.
+fn writable_folder(out: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out)
+        .map_err(|e| anyhow::anyhow!("--out {}: cannot create the folder: {e}", out.display()))?;
+    let probe = out.join(format!(".hgbench-write-check-{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .and_then(|_| std::fs::remove_file(&probe))
+        .map_err(|e| anyhow::anyhow!("--out {}: cannot write there: {e}", out.display()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_output_that_is_a_file_is_refused_before_any_work() {
+        let tmp = tempfile::tempdir().unwrap();
+        let file = tmp.path().join("taken");
+        std::fs::write(&file, "x").unwrap();
+        // No checkpoint, no dataset: the refusal comes first, naming the flag and the path.
+        let e = evaluate_to_files(
+            &tmp.path().join("none"),
+            models::Device::Cpu,
+            &tmp.path().join("nowhere"),
+            &AccuracyOptions::default(),
+            Some(&file),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("--out") && e.contains("taken"), "{e}");
+        assert!(writable_folder(&tmp.path().join("new")).is_ok());
+    }
 
     #[test]
     fn every_scene_of_the_split_gets_every_metric_and_a_survival_record() {
