@@ -170,6 +170,9 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
         "{e}"
     );
     assert!(!tmp.path().join("long.h5").exists());
+    // An --out that is a folder is refused before the rollout, naming the flag.
+    let e = stderr(&rollout(tmp.path(), &[]));
+    assert!(e.contains("--out") && e.contains("is a folder"), "{e}");
 }
 
 #[test]

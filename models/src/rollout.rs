@@ -225,12 +225,32 @@ pub enum RolloutFileError {
     PastTheScene { path: PathBuf, frames: usize, scene: usize },
     #[error("{0}")]
     Memory(String),
+    #[error("--out {path}: {what}")]
+    Output { path: PathBuf, what: String },
     #[error("rollout stopped: {reason}; the {frames} good frames before it are in {out}")]
     BlewUp {
         reason: String,
         frames: usize,
         out: PathBuf,
     },
+}
+
+/// `out` can be written as a file: not a folder, its folder made and taking a file. Checked
+/// before the rollout, which may take hours, not after it.
+fn writable_file(out: &Path) -> Result<(), RolloutFileError> {
+    let refuse = |what: String| RolloutFileError::Output { path: out.into(), what };
+    if out.is_dir() {
+        return Err(refuse("is a folder; a rollout is written as one scene file".into()));
+    }
+    let folder = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let probe = folder.join(format!(".hgbench-write-check-{}", std::process::id()));
+    std::fs::create_dir_all(folder)
+        .and_then(|_| std::fs::write(&probe, b""))
+        .and_then(|_| std::fs::remove_file(&probe))
+        .map_err(|e| refuse(format!("cannot write in {}: {e}", folder.display())))
 }
 
 /// `harness rollout`: `model` rolled out from the first m + 1 frames of the scene file `truth`
@@ -243,6 +263,7 @@ pub fn rollout_to_file(
     out: &Path,
     frames: Option<usize>,
 ) -> Result<(usize, f64), RolloutFileError> {
+    writable_file(out)?;
     let scene = Scene::read(truth)?;
     let m = model.config.history;
     if scene.header.frames <= m {
