@@ -7,6 +7,15 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{DatasetError, Result};
 
+/// Makes `folder` if need be and checks that it takes a file (a probe written and removed):
+/// what a command that writes its result there after hours of work checks before starting.
+pub fn check_writable_folder(folder: &Path) -> std::io::Result<()> {
+    let probe = folder.join(format!(".hgbench-write-check-{}", std::process::id()));
+    std::fs::create_dir_all(folder)
+        .and_then(|_| std::fs::write(&probe, b""))
+        .and_then(|_| std::fs::remove_file(&probe))
+}
+
 /// The temporary file `replace_with` writes before renaming: `<path>.tmp`.
 pub fn tmp_path(path: &Path) -> PathBuf {
     let mut name = path.as_os_str().to_owned();

@@ -349,13 +349,13 @@ pub struct Summary {
 /// The better of two baselines over a split (the lower mean over its scenes), by name, and
 /// the model's per-scene ratio to it. `a` and `b` are (name, per-scene values); `b` may be
 /// unmeasured (empty).
-fn against_better(model: &[f64], a: (&str, Vec<f64>), b: (&str, Vec<f64>)) -> (PairedRatio, String) {
-    let better = if b.1.len() == model.len() && mean(&b.1) < mean(&a.1) {
+fn against_better(model: &[f64], a: (&str, &[f64]), b: (&str, &[f64])) -> (PairedRatio, String) {
+    let better = if b.1.len() == model.len() && mean(b.1) < mean(a.1) {
         b
     } else {
         a
     };
-    (PairedRatio::of(model, &better.1), better.0.to_string())
+    (PairedRatio::of(model, better.1), better.0.to_string())
 }
 
 /// Means over scenes of `ObstacleEntries`.
@@ -463,11 +463,10 @@ impl Accuracy {
         );
         let (one_step_ratio, one_step_baseline) = against_better(
             &one_step,
-            ("constant velocity", constant_velocity.clone()),
-            ("gravity", gravity.clone()),
+            ("constant velocity", &constant_velocity),
+            ("gravity", &gravity),
         );
-        let (rollout_ratio, rollout_baseline) =
-            against_better(&rollout, ("stay", stay.clone()), ("ballistic", ballistic.clone()));
+        let (rollout_ratio, rollout_baseline) = against_better(&rollout, ("stay", &stay), ("ballistic", &ballistic));
         Summary {
             scenes: self.scenes.len(),
             survived: self.scenes.iter().filter(|s| s.blow_up.is_none()).count(),
@@ -677,11 +676,7 @@ pub fn evaluate_to_files(
 /// `out` exists as a folder (made if need be) that takes a file: checked before an evaluation
 /// that may take hours, not after it.
 fn writable_folder(out: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(out)
-        .map_err(|e| anyhow::anyhow!("--out {}: cannot create the folder: {e}", out.display()))?;
-    let probe = out.join(format!(".hgbench-write-check-{}", std::process::id()));
-    std::fs::write(&probe, b"")
-        .and_then(|_| std::fs::remove_file(&probe))
+    dataset::atomic::check_writable_folder(out)
         .map_err(|e| anyhow::anyhow!("--out {}: cannot write there: {e}", out.display()))
 }
 

@@ -246,10 +246,7 @@ fn writable_file(out: &Path) -> Result<(), RolloutFileError> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let probe = folder.join(format!(".hgbench-write-check-{}", std::process::id()));
-    std::fs::create_dir_all(folder)
-        .and_then(|_| std::fs::write(&probe, b""))
-        .and_then(|_| std::fs::remove_file(&probe))
+    dataset::atomic::check_writable_folder(folder)
         .map_err(|e| refuse(format!("cannot write in {}: {e}", folder.display())))
 }
 
