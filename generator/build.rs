@@ -1,5 +1,6 @@
 //! Finds the project venv's Python at build time so the binary loads the same libpython at run
-//! time (rpath) and can put the venv's site-packages on the embedded interpreter's path.
+//! time (rpath), starts it from that Python's home (not the PATH's) and can put the venv's
+//! site-packages on the embedded interpreter's path.
 use std::process::Command;
 
 fn main() {
@@ -19,13 +20,18 @@ fn main() {
     let out = Command::new(&python)
         .args([
             "-c",
-            "import site, sys; print(site.getsitepackages()[0]); print(sys.prefix)",
+            "import site, sys; print(site.getsitepackages()[0]); print(sys.base_prefix); \
+             print(f'python{sys.version_info[0]}.{sys.version_info[1]}')",
         ])
         .output()
         .expect("cannot run the venv's python");
     let text = String::from_utf8(out.stdout).expect("utf-8 paths");
     let mut lines = text.lines();
     let site = lines.next().expect("site-packages path");
+    let home = lines.next().expect("base prefix");
+    let lib = lines.next().expect("pythonX.Y");
+    println!("cargo:rustc-env=HGBENCH_BUILD_PYTHON_HOME={home}");
+    println!("cargo:rustc-env=HGBENCH_BUILD_PYTHON_LIB={lib}");
     println!("cargo:rustc-env=HGBENCH_BUILD_SITE_PACKAGES={site}");
     println!("cargo:rustc-env=HGBENCH_BUILD_PYTHON={python}");
     println!("cargo:rerun-if-env-changed=PYO3_PYTHON");

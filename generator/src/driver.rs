@@ -77,34 +77,9 @@ fn cache_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.cache/taichi"))
 }
 
-/// The venv's site-packages: HGBENCH_VENV if set, else the venv the build was made against.
-fn site_packages() -> PathBuf {
-    match std::env::var_os("HGBENCH_VENV") {
-        Some(venv) => {
-            let lib = PathBuf::from(venv).join("lib");
-            std::fs::read_dir(&lib)
-                .ok()
-                .and_then(|mut it| {
-                    it.find_map(|e| e.ok().filter(|e| e.file_name().to_string_lossy().starts_with("python")))
-                })
-                .map(|e| e.path().join("site-packages"))
-                .unwrap_or(lib)
-        }
-        None => PathBuf::from(env!("HGBENCH_BUILD_SITE_PACKAGES")),
-    }
-}
-
-/// Imports one of our Python modules (`python/<name>.py`) with the venv's packages on the path.
+/// Imports one of our Python modules (`python/<name>.py`); the venv's packages are on the path
+/// from the interpreter's start (`interpreter::ensure_started`).
 pub(crate) fn import_ours<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyModule>> {
-    let site = py.import("site")?;
-    let sp = site_packages();
-    if !sp.is_dir() {
-        return Err(pyo3::exceptions::PyImportError::new_err(format!(
-            "the project venv's site-packages {} does not exist: run `make setup` (or set HGBENCH_VENV)",
-            sp.display()
-        )));
-    }
-    site.call_method1("addsitedir", (sp.to_string_lossy().to_string(),))?;
     let sys = py.import("sys")?;
     let dir = python_dir().to_string_lossy().to_string();
     let path = sys.getattr("path")?;
@@ -231,6 +206,7 @@ pub fn shutdown() -> Result<(), SolverError> {
 /// Runs `f` on this process's embedded solver module, importing it (and initialising Taichi)
 /// on the first call; one caller at a time.
 fn with_embedded<T>(f: impl FnOnce(Python<'_>, &mut Embedded) -> Result<T, SolverError>) -> Result<T, SolverError> {
+    crate::interpreter::ensure_started()?;
     let mut guard = EMBEDDED.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     Python::attach(|py| {
         if guard.is_none() {

@@ -110,6 +110,7 @@ pub fn export_gns(dataset_dir: &Path, out_dir: &Path, radius: f64) -> Result<usi
 }
 
 fn save(path: &Path, trajectories: &[Trajectory]) -> Result<()> {
+    crate::interpreter::ensure_started()?;
     Python::attach(|py| -> Result<()> {
         let e = |err| anyhow::Error::new(py_err(py, err));
         let np = py.import("numpy").map_err(e)?;

@@ -8,6 +8,7 @@ pub mod driver;
 pub mod export_gns;
 pub mod generate;
 pub mod geometry;
+mod interpreter;
 pub mod physics;
 pub mod pool;
 pub mod sampler;

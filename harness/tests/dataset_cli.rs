@@ -600,3 +600,53 @@ fn a_dataset_run_leaves_its_compiled_kernels_in_the_cache_folder() {
     // the worker must finalise it, or every run and every worker compiles again.
     assert!(files >= 2, "{} holds {files} cache files", cache.display());
 }
+
+/// As cron, systemd or a minimal batch job would run it: no venv on the PATH, no PYTHONHOME.
+/// The embedded interpreter must start from the Python the binary was built against, not from
+/// the system's `python3` that such a PATH finds (issue 43, item 4).
+fn clean_env(args: &[&str]) -> std::process::Output {
+    let mut c = Command::new(HARNESS);
+    c.args(args)
+        .env_clear()
+        .env("HOME", std::env::var_os("HOME").unwrap_or_default())
+        .env("PATH", "/usr/bin:/bin");
+    if let Some(cache) = std::env::var_os("HGBENCH_CACHE_DIR") {
+        c.env("HGBENCH_CACHE_DIR", cache);
+    }
+    c.output().unwrap()
+}
+
+#[test]
+fn dataset_and_exports_run_in_a_clean_environment() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = write_config(tmp.path(), "tiny.toml", TINY);
+    let data = tmp.path().join("data");
+    let (config, data_s) = (config.to_str().unwrap(), data.to_str().unwrap());
+    let o = clean_env(&["dataset", "--config", config, "--out", data_s, "--jobs", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for format in ["gns", "lagrangebench"] {
+        let out = tmp.path().join(format);
+        let o = clean_env(&[
+            "export",
+            "--format",
+            format,
+            "--dataset",
+            data_s,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "export {format}: {}", stderr(&o));
+    }
+    assert!(tmp.path().join("gns/train.npz").is_file());
+
+    // A Python home without a standard library is named, not a ModuleNotFoundError.
+    let o = Command::new(HARNESS)
+        .args(["export", "--format", "gns", "--dataset", data_s])
+        .args(["--out", tmp.path().join("gns2").to_str().unwrap()])
+        .env("PYTHONHOME", tmp.path().join("nowhere"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(err.contains("PYTHONHOME=") && err.contains("standard library"), "{err}");
+}
