@@ -73,7 +73,7 @@ lint: setup
 
 # The property tests with 50x their cases (make test runs a few thousand).
 fuzz: build
-	HGBENCH_FUZZ_FACTOR=50 cargo test --release -p dataset -p models --test fuzz
+	HGBENCH_FUZZ_FACTOR=50 cargo test --release -p dataset -p models -p harness --test fuzz
 
 # Ends with one "N passed, N failed" line over all test binaries (cargo's last line is often a
 # crate with no tests).

@@ -13,6 +13,7 @@ pub mod manifest;
 pub mod material;
 pub mod normal_grid;
 pub mod obstacle;
+pub mod resources;
 pub mod scene;
 pub mod stats;
 pub mod synthetic;

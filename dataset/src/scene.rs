@@ -241,7 +241,7 @@ impl Scene {
         let header = read_header_of(&file, path)?;
         let (f, n) = (header.frames, header.particles);
         let positions: Vec<f32> = read_array(&file, path, "positions", &[f, n, 3])?;
-        check_positions(path, &positions, n, 0)?;
+        check_positions(path, &positions, &header, 0)?;
         read_rest(&file, path, header, positions)
     }
 }
@@ -291,7 +291,7 @@ impl SceneReader {
             .read_slice((start..start + count, .., ..))
             .at(&self.path, "read /positions (is the file truncated?)")?;
         let values: Vec<f32> = block.iter().copied().collect();
-        check_positions(&self.path, &values, self.scene.header.particles, start)?;
+        check_positions(&self.path, &values, &self.scene.header, start)?;
         Ok(values)
     }
 }
@@ -661,13 +661,37 @@ fn first_non_finite(positions: &[f32], particles: usize, start: usize) -> Option
     Some((start + i / per_frame, (i % per_frame) / 3))
 }
 
-fn check_positions(path: &Path, positions: &[f32], particles: usize, start: usize) -> Result<()> {
-    match first_non_finite(positions, particles, start) {
-        None => Ok(()),
-        Some((frame, particle)) => Err(invalid(
+/// Finite, and nowhere a simulation can put a particle: the solver stops a scene whose
+/// particles leave the domain by 5% and a learned rollout stops half a side out
+/// (`BlowUpLimits`), so a value more than a whole side outside the box is a damaged file.
+fn check_positions(path: &Path, positions: &[f32], header: &SceneHeader, start: usize) -> Result<()> {
+    let particles = header.particles;
+    if let Some((frame, particle)) = first_non_finite(positions, particles, start) {
+        return Err(invalid(
             path,
             format!("/positions is not finite at frame {frame}, particle {particle}"),
-        )),
+        ));
+    }
+    let (lo, hi) = (header.domain_min, header.domain_max);
+    let side = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max);
+    let outside = positions
+        .iter()
+        .enumerate()
+        .position(|(i, &v)| v < lo[i % 3] - side || v > hi[i % 3] + side);
+    match outside {
+        None => Ok(()),
+        Some(i) => {
+            let per_frame = 3 * particles.max(1);
+            let (frame, particle) = (start + i / per_frame, (i % per_frame) / 3);
+            let p = &positions[i - i % 3..i - i % 3 + 3];
+            Err(invalid(
+                path,
+                format!(
+                    "/positions at frame {frame}, particle {particle} is {p:?}, more than the domain's side {side} \
+                     outside its box {lo:?}..{hi:?}: no simulation puts a particle there"
+                ),
+            ))
+        }
     }
 }
 
@@ -769,6 +793,19 @@ mod tests {
                 .to_string()
                 .contains("frame 4, particle 7")
         );
+
+        // Finite but far outside the domain (issue 43): 1e30 passed `inspect` and the VTK export.
+        let mut far = good.clone();
+        far.positions[(2 * 10 + 3) * 3] = 1e30;
+        let path = dir.path().join("far.h5");
+        far.write(&path).unwrap();
+        let err = Scene::read(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("far.h5") && err.contains("frame 2, particle 3") && err.contains("outside"),
+            "{err}"
+        );
+        let reader = SceneReader::open(&path).unwrap();
+        assert!(reader.frames(0, 2).is_ok() && reader.frames(1, 3).is_err());
 
         let mut bad_dx = good.clone();
         bad_dx.header.dx = f32::NAN;

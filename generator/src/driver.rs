@@ -17,7 +17,7 @@ use crate::shapes::Constraint;
 use dataset::config::{DatasetConfig, SolverConfig};
 
 /// Smallest particle capacity of the solver's fields; bigger scenes round up to a power of two.
-const MIN_CAPACITY: usize = 1 << 16;
+pub(crate) const MIN_CAPACITY: usize = 1 << 16;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SolverError {

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod cpu_time;
 pub mod driver;
 pub mod export_gns;
+pub mod footprint;
 pub mod generate;
 pub mod geometry;
 mod interpreter;

@@ -68,6 +68,16 @@ pub struct DatasetArgs {
     /// Only this slice of the scenes, K/N with K from 0 (cluster array jobs)
     #[arg(long)]
     pub shard: Option<Shard>,
+    /// Memory all workers together may plan on [default: 70% of the available memory]
+    #[arg(long, value_parser = positive_gib)]
+    pub max_memory_gib: Option<f64>,
+}
+
+fn positive_gib(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("expected a positive number of GiB, got {text}")),
+    }
 }
 
 impl DatasetArgs {
@@ -84,6 +94,9 @@ impl DatasetArgs {
         }
         if let Some(shard) = self.shard {
             args.extend(["--shard".into(), shard.to_string().into()]);
+        }
+        if let Some(limit) = self.max_memory_gib {
+            args.extend(["--max-memory-gib".into(), limit.to_string().into()]);
         }
         args
     }
@@ -131,6 +144,7 @@ pub struct Summary {
 /// Generates the dataset `args` asks for; `exe` is the binary whose `dataset-worker` runs a worker.
 pub fn generate_dataset(args: &DatasetArgs, exe: &Path) -> Result<Summary> {
     let (config, text) = DatasetConfig::load(&args.config)?;
+    check_memory(args, &config)?;
     let out = args
         .out
         .clone()
@@ -168,6 +182,19 @@ pub fn generate_dataset(args: &DatasetArgs, exe: &Path) -> Result<Summary> {
         summary.manifest_written = true;
     }
     Ok(summary)
+}
+
+/// Refuses, before any folder or worker exists, a config whose largest scene would not fit
+/// the memory the workers may use (`Footprint`).
+fn check_memory(args: &DatasetArgs, config: &DatasetConfig) -> Result<()> {
+    let scenes = config.scene_ids().len() / args.shard.map_or(1, |s| s.count as usize);
+    let jobs = args.jobs.unwrap_or_else(cores).clamp(1, scenes.max(1));
+    let limit = args
+        .max_memory_gib
+        .unwrap_or_else(dataset::resources::default_limit_gib);
+    crate::footprint::Footprint::of(config)
+        .check(config, jobs, limit)
+        .map_err(|message| anyhow::anyhow!("{}: {message}", args.config.display()))
 }
 
 /// A folder belongs to one config: refuse to mix scenes of two.

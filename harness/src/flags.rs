@@ -289,12 +289,14 @@ mod tests {
             out: Some("data/x".into()),
             jobs: Some(2),
             shard: Some(Shard { index: 1, count: 4 }),
+            max_memory_gib: Some(3.5),
         };
         assert!(matches!(parse(dataset.to_args()), Command::Dataset(a) if a == dataset));
         let bare = DatasetArgs {
             out: None,
             jobs: None,
             shard: None,
+            max_memory_gib: None,
             ..dataset
         };
         assert!(matches!(parse(bare.to_args()), Command::Dataset(a) if a == bare));

@@ -639,6 +639,19 @@ fn dataset_and_exports_run_in_a_clean_environment() {
     }
     assert!(tmp.path().join("gns/train.npz").is_file());
 
+    // An --out that cannot be a folder is refused before the export reads a scene.
+    let file = tmp.path().join("a-file");
+    std::fs::write(&file, "").unwrap();
+    let blocked = file.join("out");
+    for format in ["gns", "lagrangebench"] {
+        let o = export(format, &data, &blocked);
+        assert!(
+            !o.status.success() && stderr(&o).contains(blocked.to_str().unwrap()),
+            "{}",
+            stderr(&o)
+        );
+    }
+
     // A Python home without a standard library is named, not a ModuleNotFoundError.
     let o = Command::new(HARNESS)
         .args(["export", "--format", "gns", "--dataset", data_s])

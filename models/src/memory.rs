@@ -12,11 +12,7 @@ use crate::features::{History, SceneStatics};
 use crate::metrics::EvalScene;
 use crate::simulator::LearnedSimulator;
 
-/// What a run may use when its budget names no limit: 70% of the machine's available memory
-/// (the fit, measured at smaller sizes, ran ~15% low at 20 GiB here; keep a margin).
-pub fn default_limit_gib() -> f64 {
-    available_memory().map_or(f64::INFINITY, |b| 0.7 * b as f64 / (1u64 << 30) as f64)
-}
+pub use dataset::resources::{available_memory, default_limit_gib};
 
 /// Refuses an inference on `history`'s frame that would not fit `limit_gib` (default: 70% of
 /// the available memory), with the figure; `Ok(None)` where it cannot be measured.
@@ -123,18 +119,6 @@ impl HeapTrimmer {
             Some(_) => false,
         }
     }
-}
-
-/// MemAvailable of the machine, bytes.
-pub fn available_memory() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    text.lines()
-        .find(|l| l.starts_with("MemAvailable:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse::<u64>()
-        .ok()
-        .map(|k| k * 1024)
 }
 
 fn status_kib(key: &str) -> Option<u64> {

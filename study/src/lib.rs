@@ -211,6 +211,7 @@ impl Study {
             out: Some(out.clone()),
             jobs: Some(self.opts.jobs),
             shard: None,
+            max_memory_gib: None,
         };
         self.harness(args.to_args())?;
         dataset::Manifest::read(&out).with_context(|| format!("{name} was generated, yet"))?;
