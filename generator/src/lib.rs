@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod cpu_time;
+pub mod dam_break;
 pub mod driver;
 pub mod export_gns;
 pub mod footprint;

@@ -584,6 +584,7 @@ fn water_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
         format!("{:+.2}%", 100.0 * change),
         Some(change.abs() < 0.01),
     );
+    dam_break_rows(rows, seconds)?;
     let clumps = dam_break_clumps(seconds.max(2.0))?;
     rows.add(
         "dam break in the tank (at least 2 s)",
@@ -591,6 +592,30 @@ fn water_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
         format!("{:.1}%", 100.0 * clumps),
         Some(clumps < 0.01),
     );
+    Ok(())
+}
+
+/// The surge front of a collapsing column against Martin & Moyce 1952 (`dam_break`), at the
+/// dataset's resolution and, in runs of 3 s or more, one finer (16x the work: ~min).
+fn dam_break_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
+    let spread = crate::dam_break::experiments_spread();
+    let resolutions: &[u32] = if seconds >= 3.0 { &[64, 128] } else { &[64] };
+    for &res in resolutions {
+        let front = crate::dam_break::surge_front(0.1, res, 5.5)?;
+        let d: Vec<_> = crate::dam_break::EXPERIMENTS.iter().map(|e| front.against(e)).collect();
+        rows.add(
+            &format!("dam break n^2 = 2, a = 0.1 m, {res} cells"),
+            &format!(
+                "front within the experiments' scatter ({:.1}%) of Martin & Moyce 1952 and Koshizuka & Oka 1996, on average",
+                100.0 * spread
+            ),
+            d.iter()
+                .map(|d| format!("{:+.1}% (max {:.1}%)", 100.0 * d.mean, 100.0 * d.max_abs))
+                .collect::<Vec<_>>()
+                .join(" / "),
+            Some(d.iter().all(|d| d.mean.abs() <= spread)),
+        );
+    }
     Ok(())
 }
 
