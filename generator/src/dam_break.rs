@@ -16,8 +16,8 @@ use dataset::Material;
 use serde::Serialize;
 
 use crate::driver::SolverError;
-use crate::geometry::{IDENTITY, Vec3};
-use crate::physics::{Part, config, run, scene, solid};
+use crate::geometry::IDENTITY;
+use crate::physics::{Part, block_at, config, run, scene, solid};
 use crate::shapes::Solid;
 use dataset::ObstacleKind;
 
@@ -114,21 +114,6 @@ fn channel(x0: f32, x1: f32, z0: f32, z1: f32) -> Vec<Solid> {
     .collect()
 }
 
-/// A lattice block at `spacing`, its lowest corner at `lo`.
-fn block(lo: Vec3, size: Vec3, spacing: f32) -> Vec<Vec3> {
-    let n = size.map(|s| (s / spacing).round() as usize);
-    let mut out = Vec::with_capacity(n[0] * n[1] * n[2]);
-    for i in 0..n[0] {
-        for j in 0..n[1] {
-            for k in 0..n[2] {
-                let site = [i, j, k].map(|q| (q as f32 + 0.5) * spacing);
-                out.push(std::array::from_fn(|d| lo[d] + site[d]));
-            }
-        }
-    }
-    out
-}
-
 /// The column `a` wide (and as deep across the channel), `2a` tall, at `resolution` cells a
 /// metre, simulated until T = `t_max`, 240 frames a second.
 pub fn surge_front(a: f32, resolution: u32, t_max: f32) -> Result<Front, SolverError> {
@@ -150,7 +135,7 @@ pub fn surge_front(a: f32, resolution: u32, t_max: f32) -> Result<Front, SolverE
         x0 - 0.04 > 0.05,
         "a column {a} m wide needs a channel longer than the domain"
     );
-    let column = block([x0, 0.0, z0], [a, 2.0 * a, a], spacing);
+    let column = block_at([x0, 0.0, z0], [a, 2.0 * a, a], spacing);
     let spec = scene(
         vec![Part::at_rest(column, Material::Water)],
         channel(x0, x0 + length, z0, z0 + a),

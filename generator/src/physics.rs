@@ -32,12 +32,17 @@ pub fn config(seconds: f32, extra: &str) -> DatasetConfig {
 
 /// A lattice block of particles at the dataset's spacing, its lowest corner at `lo`.
 pub fn block(lo: Vec3, size: Vec3) -> Vec<Vec3> {
-    let n = size.map(|s| (s / SPACING).round() as usize);
+    block_at(lo, size, SPACING)
+}
+
+/// A lattice block of particles at `spacing`, its lowest corner at `lo`.
+pub fn block_at(lo: Vec3, size: Vec3, spacing: f32) -> Vec<Vec3> {
+    let n = size.map(|s| (s / spacing).round() as usize);
     let mut out = Vec::with_capacity(n[0] * n[1] * n[2]);
     for i in 0..n[0] {
         for j in 0..n[1] {
             for k in 0..n[2] {
-                let site = [i, j, k].map(|q| (q as f32 + 0.5) * SPACING);
+                let site = [i, j, k].map(|q| (q as f32 + 0.5) * spacing);
                 out.push(std::array::from_fn(|d| lo[d] + site[d]));
             }
         }
