@@ -653,46 +653,33 @@ fn check_dtype<T: hdf5::H5Type>(ds: &hdf5::Dataset, path: &Path, name: &str) -> 
     Ok(())
 }
 
-/// The first non-finite value of `[frames, particles, 3]` positions starting at frame `start`,
-/// as (frame, particle).
-fn first_non_finite(positions: &[f32], particles: usize, start: usize) -> Option<(usize, usize)> {
-    let i = positions.iter().position(|v| !v.is_finite())?;
-    let per_frame = 3 * particles.max(1);
-    Some((start + i / per_frame, (i % per_frame) / 3))
-}
-
 /// Finite, and nowhere a simulation can put a particle: the solver stops a scene whose
 /// particles leave the domain by 5% and a learned rollout stops half a side out
 /// (`BlowUpLimits`), so a value more than a whole side outside the box is a damaged file.
+/// `positions` are `[frames, particles, 3]` from frame `start`; the first bad value is named.
 fn check_positions(path: &Path, positions: &[f32], header: &SceneHeader, start: usize) -> Result<()> {
-    let particles = header.particles;
-    if let Some((frame, particle)) = first_non_finite(positions, particles, start) {
-        return Err(invalid(
-            path,
-            format!("/positions is not finite at frame {frame}, particle {particle}"),
-        ));
-    }
     let (lo, hi) = (header.domain_min, header.domain_max);
     let side = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max);
-    let outside = positions
+    // Written as "inside" so that a NaN, which compares false, fails it too.
+    let Some(i) = positions
         .iter()
         .enumerate()
-        .position(|(i, &v)| v < lo[i % 3] - side || v > hi[i % 3] + side);
-    match outside {
-        None => Ok(()),
-        Some(i) => {
-            let per_frame = 3 * particles.max(1);
-            let (frame, particle) = (start + i / per_frame, (i % per_frame) / 3);
-            let p = &positions[i - i % 3..i - i % 3 + 3];
-            Err(invalid(
-                path,
-                format!(
-                    "/positions at frame {frame}, particle {particle} is {p:?}, more than the domain's side {side} \
-                     outside its box {lo:?}..{hi:?}: no simulation puts a particle there"
-                ),
-            ))
-        }
-    }
+        .position(|(i, &v)| !(v >= lo[i % 3] - side && v <= hi[i % 3] + side))
+    else {
+        return Ok(());
+    };
+    let per_frame = 3 * header.particles.max(1);
+    let (frame, particle) = (start + i / per_frame, (i % per_frame) / 3);
+    let message = if positions[i].is_finite() {
+        let p = &positions[i - i % 3..i - i % 3 + 3];
+        format!(
+            "/positions at frame {frame}, particle {particle} is {p:?}, more than the domain's side {side} \
+             outside its box {lo:?}..{hi:?}: no simulation puts a particle there"
+        )
+    } else {
+        format!("/positions is not finite at frame {frame}, particle {particle}")
+    };
+    Err(invalid(path, message))
 }
 
 fn write_scalar_attr<T: hdf5::H5Type>(g: &hdf5::Location, path: &Path, name: &str, v: T) -> Result<()> {
