@@ -219,7 +219,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
     tch::manual_seed(0);
     let model = LearnedSimulator::new(config.clone(), Normaliser::from_stats(&manifest.stats), opts.device);
 
-    let limit = memory::default_limit_gib();
+    let limit = dataset::resources::default_limit_gib();
     let on_cpu = opts.device == Device::Cpu;
     let inference_estimate = if on_cpu {
         memory::estimate_densest_frame(&model, &valid[0], Pass::Inference)

@@ -157,23 +157,24 @@ pub fn surge_front(a: f32, resolution: u32, t_max: f32) -> Result<Front, SolverE
     })
 }
 
-impl Front {
-    /// Z at T, linear between frames; `None` past the last frame.
-    fn at(&self, t: f32) -> Option<f32> {
-        let i = self.points.iter().position(|&(ti, _)| ti >= t)?;
-        if i == 0 {
-            return Some(self.points[0].1);
-        }
-        let ((t0, z0), (t1, z1)) = (self.points[i - 1], self.points[i]);
-        Some(z0 + (z1 - z0) * (t - t0) / (t1 - t0))
+/// Z at T along (T, Z) points, linear between them; the first Z before them, `None` past them.
+fn interpolate(points: &[(f32, f32)], t: f32) -> Option<f32> {
+    let i = points.iter().position(|&(ti, _)| ti >= t)?;
+    if i == 0 {
+        return Some(points[0].1);
     }
+    let ((t0, z0), (t1, z1)) = (points[i - 1], points[i]);
+    Some(z0 + (z1 - z0) * (t - t0) / (t1 - t0))
+}
 
+impl Front {
     pub fn against(&self, e: &Experiment) -> Deviation {
+        // Ours at the experiment's times, relative to the experiment: (ours - z) / z.
         let d: Vec<f32> = e
             .points
             .iter()
             .filter(|&&(_, z)| z < CHANNEL_WIDTHS - 1.0)
-            .filter_map(|&(t, z)| self.at(t).map(|ours| (ours - z) / z))
+            .filter_map(|&(t, z)| interpolate(&self.points, t).map(|ours| (ours - z) / z))
             .collect();
         Deviation {
             experiment: e.name,
@@ -187,21 +188,10 @@ impl Front {
 /// How far the experiments lie from one another: the largest relative difference of a point of
 /// the others from the first (Martin & Moyce's larger column), within the first's range.
 pub fn experiments_spread() -> f32 {
-    let reference = Front {
-        column_width: 0.0,
-        grid_resolution: 0,
-        points: EXPERIMENTS[0].points.to_vec(),
-    };
+    let reference = EXPERIMENTS[0].points;
     EXPERIMENTS[1..]
         .iter()
-        .map(|e| {
-            let d: Vec<f32> = e
-                .points
-                .iter()
-                .filter(|&&(t, _)| t >= EXPERIMENTS[0].points[0].0)
-                .filter_map(|&(t, z)| reference.at(t).map(|r| (z - r) / r))
-                .collect();
-            d.iter().map(|v| v.abs()).fold(0.0, f32::max)
-        })
+        .flat_map(|e| e.points.iter().filter(|&&(t, _)| t >= reference[0].0))
+        .filter_map(|&(t, z)| interpolate(reference, t).map(|r| ((z - r) / r).abs()))
         .fold(0.0, f32::max)
 }

@@ -25,7 +25,7 @@ fn home() -> PathBuf {
 }
 
 /// The venv's site-packages: HGBENCH_VENV if set, else the venv the build was made against.
-pub(crate) fn site_packages() -> PathBuf {
+fn site_packages() -> PathBuf {
     match std::env::var_os("HGBENCH_VENV") {
         Some(venv) => {
             let lib = PathBuf::from(venv).join("lib");

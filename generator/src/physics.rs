@@ -601,7 +601,8 @@ fn water_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
 }
 
 /// The surge front of a collapsing column against Martin & Moyce 1952 (`dam_break`), at the
-/// dataset's resolution and, in runs of 3 s or more, one finer (16x the work: ~min).
+/// dataset's resolution and, in runs of 3 s or more, one finer (35k particles: 162 s here
+/// against 5 s, docs/solver-references.md).
 fn dam_break_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     let spread = crate::dam_break::experiments_spread();
     let resolutions: &[u32] = if seconds >= 3.0 { &[64, 128] } else { &[64] };

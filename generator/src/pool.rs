@@ -187,7 +187,7 @@ pub fn generate_dataset(args: &DatasetArgs, exe: &Path) -> Result<Summary> {
 /// Refuses, before any folder or worker exists, a config whose largest scene would not fit
 /// the memory the workers may use (`Footprint`).
 fn check_memory(args: &DatasetArgs, config: &DatasetConfig) -> Result<()> {
-    let scenes = config.scene_ids().len() / args.shard.map_or(1, |s| s.count as usize);
+    let scenes = (config.total_scenes() / args.shard.map_or(1, |s| s.count)) as usize;
     let jobs = args.jobs.unwrap_or_else(cores).clamp(1, scenes.max(1));
     let limit = args
         .max_memory_gib

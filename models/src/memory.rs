@@ -12,7 +12,7 @@ use crate::features::{History, SceneStatics};
 use crate::metrics::EvalScene;
 use crate::simulator::LearnedSimulator;
 
-pub use dataset::resources::{available_memory, default_limit_gib};
+use dataset::resources::default_limit_gib;
 
 /// Refuses an inference on `history`'s frame that would not fit `limit_gib` (default: 70% of
 /// the available memory), with the figure; `Ok(None)` where it cannot be measured.

@@ -1100,7 +1100,7 @@ fn check_memory(
     let limit = if budget.memory_limit_gib > 0.0 {
         budget.memory_limit_gib
     } else {
-        memory::default_limit_gib()
+        dataset::resources::default_limit_gib()
     };
     if estimate.predicted_gib() > limit {
         return Err(TrainError::WouldNotFit {
