@@ -47,9 +47,137 @@ fn cgroup_room() -> Option<u64> {
     Some(max.saturating_sub(current))
 }
 
+/// The exit status of a process the watchdog stopped (sysexits' EX_TEMPFAIL: try again smaller).
+pub const OVER_MEMORY: i32 = 75;
+
+/// Stops this process, with a message naming `what` it was doing, once its resident memory
+/// passes a ceiling. The doors that allocate check a fitted estimate first; a fit that runs
+/// low (the ghost-particle GNS's ran ~1.5x low on some frames) must still not take the machine
+/// from the user, and the kernel's OOM killer would take a process without a word.
+pub struct Watchdog {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// How often the watchdog looks: page faults add a few GiB per second at most on these
+/// machines, well inside the ceiling's margin.
+const WATCH_EVERY: std::time::Duration = std::time::Duration::from_millis(20);
+
+impl Watchdog {
+    /// Watches against `ceiling` bytes of resident memory; `None` where this platform reports
+    /// none (not Linux).
+    pub fn start(ceiling: u64, what: impl Into<String>) -> Option<Watchdog> {
+        resident_bytes()?;
+        let what = what.into();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("memory-watchdog".into())
+            .spawn(move || {
+                while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+                    if let Some(rss) = resident_bytes().filter(|&r| r > ceiling) {
+                        eprintln!(
+                            "error: {what}: resident memory reached {:.1} GiB, past the ceiling of {:.1} GiB \
+                             (the resident size at start plus {:.0}% of the memory then available): stopped \
+                             before it takes the machine; the memory estimate at the start ran low, \
+                             so please report it with the command",
+                            gib(rss as f64),
+                            gib(ceiling as f64),
+                            100.0 * CEILING_SHARE,
+                        );
+                        // SAFETY: _exit ends the process without running other threads' code
+                        // (the embedded interpreter's exit handlers could allocate more).
+                        unsafe { libc::_exit(OVER_MEMORY) };
+                    }
+                    std::thread::sleep(WATCH_EVERY);
+                }
+            })
+            .ok()?;
+        Some(Watchdog {
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// The default ceiling: this process's resident size now plus `CEILING_SHARE` of the
+    /// memory available now (a cgroup's limit included).
+    pub fn default_ceiling() -> Option<u64> {
+        Some(resident_bytes()? + (CEILING_SHARE * available_memory()? as f64) as u64)
+    }
+}
+
+/// What the watchdog lets a process take of the memory available at its start: more than the
+/// doors' planned 70% (their estimates' margin), less than all of it.
+pub const CEILING_SHARE: f64 = 0.85;
+
+impl Drop for Watchdog {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// This process's resident memory, bytes (Linux's /proc/self/statm, in pages).
+pub fn resident_bytes() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: u64 = text.split_whitespace().nth(1)?.parse().ok()?;
+    // SAFETY: sysconf only reads a system constant.
+    let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
+    Some(pages * u64::try_from(page).ok()?)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Set in the child that `the_watchdog_stops_a_process_past_its_ceiling` starts.
+    const WATCHDOG_CHILD: &str = "HGBENCH_WATCHDOG_CHILD";
+
+    #[test]
+    fn the_watchdog_stops_a_process_past_its_ceiling() {
+        if std::env::var_os(WATCHDOG_CHILD).is_some() {
+            let ceiling = resident_bytes().unwrap() + (256 << 20);
+            let _watchdog = Watchdog::start(ceiling, "the test's child").unwrap();
+            // Touched pages (a non-zero fill), 16 MiB every 5 ms, up to 2 GiB.
+            let mut held = Vec::new();
+            for _ in 0..128 {
+                held.push(vec![1u8; 16 << 20]);
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            std::process::exit(0);
+        }
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            // Uncaptured: the harness would keep the message and lose it at _exit.
+            .args([
+                "--exact",
+                "resources::tests::the_watchdog_stops_a_process_past_its_ceiling",
+                "--nocapture",
+            ])
+            .env(WATCHDOG_CHILD, "1")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(OVER_MEMORY), "{stderr}");
+        assert!(stderr.contains("the test's child: resident memory reached"), "{stderr}");
+    }
+
+    #[test]
+    fn the_resident_size_is_what_the_kernel_reports_in_status() {
+        let status_kib: u64 = std::fs::read_to_string("/proc/self/status")
+            .unwrap()
+            .lines()
+            .find(|l| l.starts_with("VmRSS:"))
+            .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+            .unwrap();
+        let statm = resident_bytes().expect("Linux has /proc/self/statm");
+        // Read a moment apart: within 16 MiB of each other.
+        assert!(
+            statm.abs_diff(status_kib * 1024) < 16 << 20,
+            "{statm} vs {status_kib} KiB"
+        );
+    }
 
     #[test]
     fn a_linux_machine_reports_some_available_memory_below_its_total() {

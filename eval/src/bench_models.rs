@@ -662,12 +662,15 @@ impl ModelsBench {
             .results
             .iter()
             .flat_map(|r| {
-                [("inference", &r.inference_skipped), ("training", &r.training_skipped)]
-                    .into_iter()
-                    .filter_map(move |(phase, n)| {
-                        n.as_ref()
-                            .map(|n| format!("- {} on {}, {phase}: {n}\n", r.model, r.dataset))
-                    })
+                let memory = [("inference", &r.inference_memory), ("training", &r.training_memory)]
+                    .map(|(phase, c)| (phase, c.and_then(|c| c.text())));
+                [
+                    ("inference", r.inference_skipped.clone()),
+                    ("training", r.training_skipped.clone()),
+                ]
+                .into_iter()
+                .chain(memory)
+                .filter_map(move |(phase, n)| n.map(|n| format!("- {} on {}, {phase}: {n}\n", r.model, r.dataset)))
             })
             .collect();
         if !notes.is_empty() {
@@ -875,6 +878,8 @@ pub mod fixtures {
             inference_profile_gflop: Some(8.0),
             inference_frames: vec![],
             training_frames: vec![],
+            inference_memory: None,
+            training_memory: None,
         }
     }
 

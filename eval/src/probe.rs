@@ -12,7 +12,7 @@ use dataset::config_file::ConfigFile;
 
 use dataset::{Manifest, Scene};
 use models::ghost::GhostSelector;
-use models::memory::{self, Pass, PeakMeter};
+use models::memory::{self, Pass};
 use models::metrics::EvalScene;
 use models::metrics::true_accelerations;
 use models::profile;
@@ -79,6 +79,11 @@ pub struct ProbeResult {
     /// The same for the training steps, on training scenes.
     #[serde(default)]
     pub training_frames: Vec<(usize, usize, f64)>,
+    /// Each phase's frames measured against the memory estimate that admitted them.
+    #[serde(default)]
+    pub inference_memory: Option<MemoryCheck>,
+    #[serde(default)]
+    pub training_memory: Option<MemoryCheck>,
 }
 
 /// `harness bench-probe`'s flags: one model timed on one dataset in a process of its own (so
@@ -180,7 +185,7 @@ pub enum ProbeError {
 
 impl Phase {
     /// From per-frame milliseconds and the FLOPs of all of them.
-    fn of(times: &[f64], flops: f64, meter: &Option<PeakMeter>) -> Phase {
+    fn of(times: &[f64], flops: f64, peak_mib: Option<f64>) -> Phase {
         let k = times.len().max(1) as f64;
         let (ms, ms_std) = mean_std(times);
         Phase {
@@ -189,7 +194,7 @@ impl Phase {
             ms_std,
             gflop_per_frame: flops / k / 1e9,
             achieved_gflops: flops / k / 1e9 / (ms / 1e3),
-            peak_mib: mib(meter),
+            peak_mib,
         }
     }
 }
@@ -198,15 +203,6 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let mean = v.iter().sum::<f64>() / n;
     (mean, (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt())
-}
-
-/// Resident memory says nothing of a GPU's: measured on the CPU only.
-fn peak_meter(device: Device) -> Option<PeakMeter> {
-    (device == Device::Cpu).then(PeakMeter::start)
-}
-
-fn mib(meter: &Option<PeakMeter>) -> Option<f64> {
-    Some(meter.as_ref()?.bytes()? as f64 / (1u64 << 20) as f64)
 }
 
 pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Result<ProbeResult, ProbeError> {
@@ -234,15 +230,23 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
         None
     };
     let ghosts: Vec<_> = valid.iter().map(|s| model.ghost_selector(&s.statics)).collect();
-    let timing = time_inference(&model, &valid, &ghosts, opts, inference_estimate.as_ref(), limit);
+    let mut timing = time_inference(&model, &valid, &ghosts, opts, inference_estimate.as_ref(), limit);
+    let (inference_profile, profile_flops) = profile_inference(
+        &model,
+        &valid,
+        &ghosts,
+        (&timing.timed, &timing.times),
+        &mut timing.memory,
+        opts,
+    );
     let (times, sizes) = (&timing.times, timing.sizes);
-    let inference = timing.phase;
-    let (inference_profile, profile_flops) = profile_inference(&model, &valid, &ghosts, &timing.timed, times, opts);
+    let inference = timing.phase.clone();
     let k = times.len().max(1) as f64;
-    let inference_note = timing.skipped.note(times.len(), limit);
+    let inference_note = timing.memory.note(times.len());
+    let inference_memory = timing.memory.check();
 
     let (mut training, mut training_skipped, mut training_estimate_gib) = (None, None, None);
-    let (mut training_profile, mut training_frames) = (Vec::new(), Vec::new());
+    let (mut training_profile, mut training_frames, mut training_memory) = (Vec::new(), Vec::new(), None);
     if opts.train && !train.is_empty() {
         let estimate = if opts.device == Device::Cpu {
             memory::estimate_densest_frame(&model, &train[0], Pass::Training { checkpoint: false })
@@ -251,9 +255,8 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
         };
         training_estimate_gib = estimate.as_ref().map(|e| e.predicted_gib());
         let timing = time_training(&model, &train, opts, estimate.as_ref(), limit);
-        training_skipped = timing
-            .skipped
-            .note(timing.phase.as_ref().map_or(0, |p| p.frames), limit);
+        training_skipped = timing.memory.note(timing.phase.as_ref().map_or(0, |p| p.frames));
+        training_memory = timing.memory.check();
         training = timing.phase;
         training_profile = timing.profile;
         training_frames = timing.frames;
@@ -284,6 +287,8 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
             .map(|(&(i, t), &ms)| (i, t, ms))
             .collect(),
         training_frames,
+        inference_memory,
+        training_memory,
     })
 }
 
@@ -312,14 +317,15 @@ fn profile_inference(
     model: &LearnedSimulator,
     scenes: &[EvalScene],
     ghosts: &[Option<GhostSelector>],
-    timed: &[(usize, usize)],
-    times_ms: &[f64],
+    (timed, times_ms): (&[(usize, usize)], &[f64]),
+    memory: &mut PhaseMemory,
     opts: &ProbeOptions,
 ) -> (Vec<profile::Section>, f64) {
     let m = model.config.history;
     let _ = models::fcn::take_flops();
     profile::start(opts.device);
     for (i, t) in profiled(timed, times_ms, opts.seconds_per_phase) {
+        memory.make_room_for((i, t));
         let mut history = History::from_frames(&scenes[i].window(t, m));
         profile::section(profile::FRAME, || {
             let a = model.accelerations(&scenes[i].statics, &history, ghosts[i].as_ref());
@@ -329,45 +335,179 @@ fn profile_inference(
     (profile::stop(), models::fcn::take_flops())
 }
 
-/// Frames left out because their pass would not fit in memory.
-struct Skipped {
-    count: usize,
-    largest_gib: f64,
+/// A phase's memory, frame by frame: admits a frame whose estimate fits the limit, first
+/// handing the allocator's cached blocks back where they and the frame together would not
+/// (blocks kept between frames of other sizes pile up: the ghost-particle GNS reached 24 GB
+/// resident on a 23 GiB machine with every frame's own estimate under 16 GiB), and measures
+/// each frame's peak against its estimate.
+struct PhaseMemory {
+    /// Resident bytes at the phase's start, after a trim (CPU only: RSS says nothing of a GPU).
+    baseline: Option<u64>,
+    limit_gib: f64,
+    skipped: usize,
+    largest_skipped_gib: f64,
+    check: MemoryCheck,
+    /// The estimate of the frame admitted last, GiB.
+    admitted_gib: Option<f64>,
+    /// Whether the admitted frame starts with no cached blocks (the phase's first, or just
+    /// after a trim): only then is its peak its own.
+    fresh: bool,
+    /// Whether a frame has run since the phase's start.
+    ran: bool,
+    /// Each admitted (scene, frame)'s estimate, GiB, for the profile's second pass over them.
+    needs: std::collections::HashMap<(usize, usize), f64>,
+    peak: u64,
 }
 
-impl Skipped {
-    /// Whether the frame prepared as `p` fits `limit_gib` by the estimate (always, without one);
-    /// counts it when not.
+impl PhaseMemory {
+    fn start(device: Device, limit_gib: f64) -> PhaseMemory {
+        memory::trim_heap();
+        let baseline = (device == Device::Cpu).then(memory::current_rss).flatten();
+        PhaseMemory {
+            baseline,
+            limit_gib,
+            skipped: 0,
+            largest_skipped_gib: 0.0,
+            check: MemoryCheck::default(),
+            admitted_gib: None,
+            fresh: true,
+            ran: false,
+            needs: Default::default(),
+            peak: 0,
+        }
+    }
+
+    /// Whether `frame`, prepared as `p`, fits by `estimate` (always, without one); counts it
+    /// when not, and makes room for it and resets the peak when it does.
     fn admits(
         &mut self,
         estimate: Option<&memory::MemoryEstimate>,
         p: &models::simulator::Prepared,
-        limit_gib: f64,
+        frame: (usize, usize),
     ) -> bool {
-        let Some(e) = estimate else { return true };
-        let gib = e.gib_at(p.nodes(), p.edges());
-        if gib <= limit_gib {
-            return true;
+        self.admitted_gib = None;
+        if let Some(e) = estimate {
+            let need = e.gib_at(p.nodes(), p.edges());
+            if need > self.limit_gib {
+                self.skipped += 1;
+                self.largest_skipped_gib = self.largest_skipped_gib.max(need);
+                return false;
+            }
+            self.needs.insert(frame, need);
+            self.make_room(need);
+            self.admitted_gib = Some(need);
         }
-        self.count += 1;
-        self.largest_gib = self.largest_gib.max(gib);
-        false
+        memory::reset_peak();
+        true
     }
 
-    fn note(&self, timed: usize, limit_gib: f64) -> Option<String> {
-        (self.count > 0).then(|| {
+    /// Before an admitted frame runs again (the profile): room for its estimate.
+    fn make_room_for(&mut self, frame: (usize, usize)) {
+        if let Some(&need) = self.needs.get(&frame) {
+            self.make_room(need);
+        }
+    }
+
+    /// Hands the cached blocks back where the frame, reusing them as far as they go, would
+    /// pass the limit. Trimming every frame instead re-faults each frame's pages: GNS's
+    /// training steps took 1.7x as long.
+    fn make_room(&mut self, need_gib: f64) {
+        self.fresh = !self.ran;
+        if self.held_gib() + (need_gib - memory::cached_free_gib()).max(0.0) > self.limit_gib {
+            memory::trim_heap();
+            self.check.trims += 1;
+            self.fresh = true;
+        }
+    }
+
+    /// Resident memory above the baseline now, GiB (the allocator's cached blocks included).
+    fn held_gib(&self) -> f64 {
+        let (Some(b), Some(now)) = (self.baseline, memory::current_rss()) else {
+            return 0.0;
+        };
+        dataset::resources::gib(now.saturating_sub(b) as f64)
+    }
+
+    /// After an admitted frame: its peak above the baseline against its estimate, where the
+    /// frame started fresh (else the peak can be the earlier frames' cached blocks').
+    fn after_frame(&mut self) {
+        let (Some(b), Some(peak)) = (self.baseline, memory::peak_rss()) else {
+            return;
+        };
+        let bytes = peak.saturating_sub(b);
+        self.peak = self.peak.max(bytes);
+        self.ran = true;
+        if let Some(estimated) = self.admitted_gib.filter(|_| self.fresh) {
+            let measured = dataset::resources::gib(bytes as f64);
+            tracing::info!(measured, estimated, trims = self.check.trims, "frame's memory (GiB)");
+            self.check.record(measured, estimated);
+        }
+    }
+
+    fn peak_mib(&self) -> Option<f64> {
+        self.baseline.map(|_| self.peak as f64 / (1u64 << 20) as f64)
+    }
+
+    fn note(&self, timed: usize) -> Option<String> {
+        (self.skipped > 0).then(|| {
             format!(
-                "{} of {} frames not timed: they would need up to {:.1} GiB, more than the {limit_gib:.1} GiB available",
-                self.count,
-                self.count + timed,
-                self.largest_gib
+                "{} of {} frames not timed: they would need up to {:.1} GiB, more than the {:.1} GiB available",
+                self.skipped,
+                self.skipped + timed,
+                self.largest_skipped_gib,
+                self.limit_gib
             )
         })
     }
+
+    fn check(&self) -> Option<MemoryCheck> {
+        (self.check.frames > 0).then_some(self.check)
+    }
 }
 
-/// Times training steps on the frames whose predicted memory fits `limit_gib` (all of them
-/// where there is no estimate); `None` when none fits.
+/// How a phase's frames measured against the memory estimate that admitted them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct MemoryCheck {
+    /// Frames compared: those with an estimate that started with no cached blocks.
+    pub frames: usize,
+    /// The frame whose measured peak was largest against its estimate: (measured, estimated)
+    /// GiB, among frames estimated at 1 GiB or more (below, the fit's constant term dominates).
+    pub worst: Option<(f64, f64)>,
+    /// Times the allocator's cached blocks were handed back for a frame to fit.
+    pub trims: usize,
+}
+
+impl MemoryCheck {
+    /// Frames estimated under this are counted but not compared.
+    const COMPARED_FROM_GIB: f64 = 1.0;
+
+    fn record(&mut self, measured_gib: f64, estimated_gib: f64) {
+        self.frames += 1;
+        if estimated_gib < Self::COMPARED_FROM_GIB {
+            return;
+        }
+        let ratio = |(m, e): (f64, f64)| m / e;
+        if self
+            .worst
+            .is_none_or(|w| ratio((measured_gib, estimated_gib)) > ratio(w))
+        {
+            self.worst = Some((measured_gib, estimated_gib));
+        }
+    }
+
+    /// "14.2 GiB measured against 13.9 estimated (1.02x)", or None where no frame was compared.
+    pub fn text(&self) -> Option<String> {
+        let (m, e) = self.worst?;
+        Some(format!(
+            "largest frame against its estimate: {m:.1} GiB measured, {e:.1} estimated ({:.2}x), over {} frames; \
+             {} heap trims",
+            m / e,
+            self.frames,
+            self.trims
+        ))
+    }
+}
+
 /// The inference phase's timed frames and what they cost.
 struct InferenceTiming {
     phase: Phase,
@@ -376,7 +516,7 @@ struct InferenceTiming {
     timed: Vec<(usize, usize)>,
     /// Particles, graph nodes and graph edges summed over the timed frames.
     sizes: [f64; 3],
-    skipped: Skipped,
+    memory: PhaseMemory,
 }
 
 /// Times one prediction per scheduled frame until the phase's time is spent, skipping frames
@@ -390,15 +530,11 @@ fn time_inference(
     limit_gib: f64,
 ) -> InferenceTiming {
     let m = model.config.history;
-    let mut skipped = Skipped {
-        count: 0,
-        largest_gib: 0.0,
-    };
     let mut warmed_up = false;
     // Frames run back to back, as in a rollout or the trainer: a return of freed memory before
-    // each would time the page faults of its first touch (measured: HGN's inference ~1.8x).
-    memory::trim_heap();
-    let meter = peak_meter(opts.device);
+    // each would time the page faults of its first touch (measured: HGN's inference ~1.8x), so
+    // the memory is handed back only where a frame would not fit otherwise.
+    let mut memory = PhaseMemory::start(opts.device, limit_gib);
     let (mut times, mut timed, mut sizes) = (Vec::new(), Vec::new(), [0.0; 3]);
     for (i, t) in schedule(scenes, m, opts.stride) {
         let (scene, ghosts) = (&scenes[i], &ghosts[i]);
@@ -407,7 +543,7 @@ fn time_inference(
         }
         let mut history = History::from_frames(&scene.window(t, m));
         let p = model.prepare(&scene.statics, &history, [0.0; 3], ghosts.as_ref());
-        if !skipped.admits(estimate, &p, limit_gib) {
+        if !memory.admits(estimate, &p, (i, t)) {
             continue;
         }
         sizes[0] += scene.particles as f64;
@@ -426,13 +562,14 @@ fn time_inference(
         sync(opts.device);
         times.push(start.elapsed().as_secs_f64() * 1e3);
         timed.push((i, t));
+        memory.after_frame();
     }
     InferenceTiming {
-        phase: Phase::of(&times, models::fcn::take_flops(), &meter),
+        phase: Phase::of(&times, models::fcn::take_flops(), memory.peak_mib()),
         times,
         timed,
         sizes,
-        skipped,
+        memory,
     }
 }
 
@@ -440,11 +577,13 @@ fn time_inference(
 /// the profile, and each timed step's (scene, frame, ms).
 struct TrainingTiming {
     phase: Option<Phase>,
-    skipped: Skipped,
+    memory: PhaseMemory,
     profile: Vec<profile::Section>,
     frames: Vec<(usize, usize, f64)>,
 }
 
+/// Times training steps on the frames whose predicted memory fits `limit_gib` (all of them
+/// where there is no estimate).
 fn time_training(
     model: &LearnedSimulator,
     scenes: &[EvalScene],
@@ -454,13 +593,8 @@ fn time_training(
 ) -> TrainingTiming {
     let m = model.config.history;
     let mut adam = Adam::new(&model.vs);
-    let mut skipped = Skipped {
-        count: 0,
-        largest_gib: 0.0,
-    };
     models::fcn::take_flops();
-    memory::trim_heap();
-    let meter = peak_meter(opts.device);
+    let mut memory = PhaseMemory::start(opts.device, limit_gib);
     let (mut times, mut timed) = (Vec::new(), Vec::new());
     let ghosts: Vec<_> = scenes.iter().map(|s| model.ghost_selector(&s.statics)).collect();
     for (i, t) in schedule(scenes, m, opts.stride) {
@@ -468,32 +602,32 @@ fn time_training(
         if out_of_time(&times, opts) {
             break;
         }
-        {
-            if estimate.is_some() {
-                let history = History::from_frames(&scene.window(t, m));
-                let p = model.prepare(&scene.statics, &history, [0.0; 3], ghosts.as_ref());
-                if !skipped.admits(estimate, &p, limit_gib) {
-                    continue;
-                }
+        if estimate.is_some() {
+            let history = History::from_frames(&scene.window(t, m));
+            let p = model.prepare(&scene.statics, &history, [0.0; 3], ghosts.as_ref());
+            if !memory.admits(estimate, &p, (i, t)) {
+                continue;
             }
-            let start = Instant::now();
-            train_on(model, &mut adam, scene, ghosts.as_ref(), t);
-            sync(opts.device);
-            times.push(start.elapsed().as_secs_f64() * 1e3);
-            timed.push((i, t));
         }
+        let start = Instant::now();
+        train_on(model, &mut adam, scene, ghosts.as_ref(), t);
+        sync(opts.device);
+        times.push(start.elapsed().as_secs_f64() * 1e3);
+        timed.push((i, t));
+        memory.after_frame();
     }
     let flops = 3.0 * models::fcn::take_flops();
-    let phase = (!times.is_empty()).then(|| Phase::of(&times, flops, &meter));
+    let phase = (!times.is_empty()).then(|| Phase::of(&times, flops, memory.peak_mib()));
     profile::start(opts.device);
     for (i, t) in profiled(&timed, &times, opts.seconds_per_phase) {
+        memory.make_room_for((i, t));
         profile::section(profile::FRAME, || {
             train_on(model, &mut adam, &scenes[i], ghosts[i].as_ref(), t)
         });
     }
     TrainingTiming {
         phase,
-        skipped,
+        memory,
         profile: profile::stop(),
         frames: timed.iter().zip(&times).map(|(&(i, t), &ms)| (i, t, ms)).collect(),
     }

@@ -22,7 +22,13 @@ fn main() {
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("HGBENCH_LOG").unwrap_or_else(|_| "warn".into()))
         .with_writer(std::io::stderr)
         .init();
-    match run(Cli::parse().command) {
+    let cli = Cli::parse();
+    // The last line of defence behind each door's estimate; held until the command returns.
+    let _watchdog = dataset::resources::Watchdog::default_ceiling().and_then(|ceiling| {
+        let command: Vec<String> = std::env::args().skip(1).take(3).collect();
+        dataset::resources::Watchdog::start(ceiling, format!("harness {}", command.join(" ")))
+    });
+    match run(cli.command) {
         Ok(Done::Finished) => {}
         Ok(Done::Interrupted) => std::process::exit(INTERRUPTED),
         Err(e) => {

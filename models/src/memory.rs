@@ -26,10 +26,7 @@ pub fn check_inference(
         return Ok(None);
     }
     let limit = limit_gib.unwrap_or_else(default_limit_gib);
-    // Probes up to 1/16 of the limit: fitted from 256 MiB probes alone, the ghost-particle GNS
-    // at 2 obstacles was predicted 18 GiB, while the larger 5-obstacle frame measured 14.
-    let probe_bytes = (limit * (1u64 << 30) as f64 / 16.0).clamp(256.0 * 1024.0 * 1024.0, 4.0 * (1u64 << 30) as f64);
-    let Some(e) = estimate(model, statics, history, probe_bytes, Pass::Inference) else {
+    let Some(e) = estimate(model, statics, history, probe_bytes(limit), Pass::Inference) else {
         return Ok(None);
     };
     if e.predicted_gib() > limit {
@@ -61,8 +58,18 @@ pub fn estimate_densest_frame(model: &LearnedSimulator, scene: &EvalScene, pass:
         })
         .max_by_key(|(e, _)| *e)
         .map(|(_, h)| h)?;
-    estimate(model, &scene.statics, &densest, 256.0 * 1024.0 * 1024.0, pass)
+    estimate(model, &scene.statics, &densest, probe_bytes(default_limit_gib()), pass)
 }
+
+/// How large the measured subsets grow: up to 1/16 of the limit (fitted from 256 MiB probes
+/// alone, the ghost-particle GNS at 2 obstacles was predicted 18 GiB, while the larger
+/// 5-obstacle frame measured 14), between 256 MiB and 4 GiB.
+fn probe_bytes(limit_gib: f64) -> f64 {
+    (limit_gib * GIB / 16.0).clamp(256.0 * MIB, 4.0 * GIB)
+}
+
+const MIB: f64 = (1u64 << 20) as f64;
+const GIB: f64 = (1u64 << 30) as f64;
 
 /// Peak resident memory of this process since the last `reset_peak`, bytes (Linux).
 pub fn peak_rss() -> Option<u64> {
@@ -83,6 +90,12 @@ pub fn reset_peak() -> bool {
 pub fn trim_heap() {
     // SAFETY: malloc_trim only releases free memory of glibc's allocator.
     unsafe { libc::malloc_trim(0) };
+}
+
+/// Freed heap the allocator keeps for reuse, GiB (glibc's arenas, all of them).
+pub fn cached_free_gib() -> f64 {
+    // SAFETY: mallinfo2 only reads glibc's allocator statistics.
+    unsafe { libc::mallinfo2() }.fordblks as f64 / GIB
 }
 
 /// Bounds the freed heap the allocator caches between training steps.
@@ -145,13 +158,12 @@ pub struct MemoryEstimate {
 
 impl MemoryEstimate {
     pub fn predicted_gib(&self) -> f64 {
-        self.predicted_bytes / (1u64 << 30) as f64
+        self.predicted_bytes / GIB
     }
 
     /// Predicted GiB of a training step on a graph of this size.
     pub fn gib_at(&self, nodes: usize, edges: usize) -> f64 {
-        let f = self.fit;
-        (f[0] + f[1] * nodes as f64 + f[2] * edges as f64).max(0.0) / (1u64 << 30) as f64
+        predict(&self.fit, nodes, edges).max(0.0) / GIB
     }
 }
 
@@ -250,7 +262,19 @@ pub fn estimate(
         let p = model.prepare(&s, &h, [0.0; 3], None);
         let (pn, pe) = (p.nodes(), p.edges());
         drop(p);
+        // Edges grow with the square of the fraction: a subset four times the last can be the
+        // one that takes the machine, so one predicted past 4x the probe size is not measured.
+        if measured.len() >= 2 && predict(&fit(&measured), pn, pe) > 4.0 * probe_bytes {
+            break;
+        }
         let bytes = measure_step(model, &s, &h, pass)?;
+        tracing::info!(
+            ?pass,
+            nodes = pn,
+            edges = pe,
+            gib = dataset::resources::gib(bytes),
+            "memory measured on a subset"
+        );
         measured.push((pn, pe, bytes));
         if k == n {
             let fit = fit(&measured);
@@ -268,9 +292,17 @@ pub fn estimate(
         fraction *= 2.0;
     }
     let fit = fit(&measured);
-    let at_full = fit[0] + fit[1] * nodes as f64 + fit[2] * edges as f64;
+    let at_full = predict(&fit, nodes, edges);
     // A fit must not predict less than the largest measurement.
     let predicted_bytes = at_full.max(measured.last().map_or(0.0, |p| p.2));
+    tracing::info!(
+        ?pass,
+        nodes,
+        edges,
+        gib = dataset::resources::gib(predicted_bytes),
+        ?fit,
+        "memory predicted"
+    );
     Some(MemoryEstimate {
         predicted_bytes,
         measured,
@@ -280,37 +312,81 @@ pub fn estimate(
     })
 }
 
-/// Least squares of bytes on (1, nodes, edges); a line through the origin in edges (the
-/// largest per-edge cost seen) where the system is degenerate.
+fn predict(fit: &[f64; 3], nodes: usize, edges: usize) -> f64 {
+    fit[0] + fit[1] * nodes as f64 + fit[2] * edges as f64
+}
+
+/// Least squares of bytes on (1, nodes, edges) with no coefficient negative: a negative one
+/// (the ghost-particle GNS's exact fit through three points gave -130 kB a node) predicts next
+/// to nothing for a frame of many nodes and few edges. Small enough to try every subset of the
+/// terms and keep the best feasible one (non-negative least squares by enumeration); the
+/// largest per-edge cost seen where none is feasible.
 fn fit(points: &[(usize, usize, f64)]) -> [f64; 3] {
-    // Normal equations, 3x3, solved by Cramer's rule.
-    let mut a = [[0.0f64; 3]; 3];
-    let mut b = [0.0f64; 3];
-    for &(n, e, y) in points {
-        let x = [1.0, n as f64, e as f64];
-        for i in 0..3 {
-            for j in 0..3 {
-                a[i][j] += x[i] * x[j];
+    let x = |p: &(usize, usize, f64)| [1.0, p.0 as f64, p.1 as f64];
+    let mut best: Option<(f64, [f64; 3])> = None;
+    for mask in 1u8..8 {
+        let terms: Vec<usize> = (0..3).filter(|k| mask & (1 << k) != 0).collect();
+        if terms.len() > points.len() {
+            continue;
+        }
+        let Some(c) = least_squares(points.iter().map(|p| (x(p), p.2)), &terms) else {
+            continue;
+        };
+        if c.iter().any(|&v| v < 0.0) {
+            continue;
+        }
+        let sse: f64 = points
+            .iter()
+            .map(|p| (x(p).iter().zip(&c).map(|(a, b)| a * b).sum::<f64>() - p.2).powi(2))
+            .sum();
+        // Fewer terms win a tie within rounding: the masks run from one term up.
+        if best.is_none_or(|(b, _)| sse < b * (1.0 - 1e-9) - 1e-9) {
+            best = Some((sse, c));
+        }
+    }
+    best.map_or_else(
+        || {
+            let per_edge = points.iter().map(|p| p.2 / (p.1.max(1) as f64)).fold(0.0, f64::max);
+            [0.0, 0.0, per_edge]
+        },
+        |(_, c)| c,
+    )
+}
+
+/// Least squares on the `terms` of x only (the others held at zero), by the normal equations
+/// and Gaussian elimination with partial pivoting; `None` where they are singular.
+fn least_squares(rows: impl Iterator<Item = ([f64; 3], f64)>, terms: &[usize]) -> Option<[f64; 3]> {
+    let k = terms.len();
+    let mut a = vec![vec![0.0f64; k + 1]; k];
+    for (x, y) in rows {
+        for i in 0..k {
+            for j in 0..k {
+                a[i][j] += x[terms[i]] * x[terms[j]];
             }
-            b[i] += x[i] * y;
+            a[i][k] += x[terms[i]] * y;
         }
     }
-    let det = |m: [[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let d = det(a);
-    if d.abs() < 1e-9 * a[1][1].max(1.0) * a[2][2].max(1.0) {
-        let per_edge = points.iter().map(|p| p.2 / (p.1.max(1) as f64)).fold(0.0, f64::max);
-        return [0.0, 0.0, per_edge];
-    }
-    std::array::from_fn(|k| {
-        let mut m = a;
-        for i in 0..3 {
-            m[i][k] = b[i];
+    for col in 0..k {
+        let pivot = (col..k).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        a.swap(col, pivot);
+        let scale = (0..k).map(|i| a[i][col].abs()).fold(0.0, f64::max);
+        if a[col][col].abs() <= 1e-12 * scale.max(f64::MIN_POSITIVE) {
+            return None;
         }
-        det(m) / d
-    })
+        for row in 0..k {
+            if row != col {
+                let f = a[row][col] / a[col][col];
+                for c in col..=k {
+                    a[row][c] -= f * a[col][c];
+                }
+            }
+        }
+    }
+    let mut out = [0.0; 3];
+    for (i, &t) in terms.iter().enumerate() {
+        out[t] = a[i][k] / a[i][i];
+    }
+    Some(out)
 }
 
 #[cfg(test)]
@@ -327,5 +403,21 @@ mod tests {
         let f = fit(&pts);
         let p = f[0] + f[1] * 3200.0 + f[2] * 2_900_000.0;
         assert!((p / cost(3200, 2_900_000) - 1.0).abs() < 1e-6, "{p}");
+    }
+
+    #[test]
+    fn no_fitted_cost_is_negative_and_the_fit_bounds_what_it_saw() {
+        // The ghost-particle GNS's three measurements (nodes, edges, bytes), whose exact fit
+        // had a negative cost a node: a frame of many nodes and few edges came out near zero.
+        let pts = [
+            (1435, 13624, 0.0703 * GIB),
+            (3038, 59160, 0.1867 * GIB),
+            (6209, 243_984, 1.0711 * GIB),
+        ];
+        let f = fit(&pts);
+        assert!(f.iter().all(|&c| c >= 0.0), "{f:?}");
+        let at = |n: f64, e: f64| f[0] + f[1] * n + f[2] * e;
+        // Never below the measurement at a frame at least as large in both.
+        assert!(at(40_000.0, 244_000.0) >= 0.9 * 1.0711 * GIB, "{f:?}");
     }
 }

@@ -483,6 +483,17 @@ fn a_run_folder_of_another_config_is_refused_and_an_oversized_run_never_starts()
     }
     assert!(e.to_string().contains("not started"));
     assert!(!fresh.join("last").exists(), "no step was taken");
+    // Evaluation scenes read whole (2 x 3000 particles x 8 frames: 0.5 MiB) past the limit:
+    // refused from the headers, before the run folder exists.
+    let mut tighter = common::budget(5);
+    tighter.memory_limit_gib = 1e-4;
+    let never = tmp.path().join("never");
+    let e = train(common::small_model(Architecture::Hgn), tighter, &big, &never, &opts()).unwrap_err();
+    assert!(
+        e.to_string().contains("eval_scenes = ") && e.to_string().contains("not started"),
+        "{e}"
+    );
+    assert!(!never.exists(), "nothing written");
     // That failed start trained nothing: the corrected rerun in the same folder goes ahead.
     train(
         common::small_model(Architecture::Hgn),
