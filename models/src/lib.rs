@@ -19,6 +19,7 @@ pub mod profile;
 pub mod rollout;
 pub mod runtime;
 pub mod simulator;
+pub mod sleep;
 pub mod train;
 
 pub use config::{

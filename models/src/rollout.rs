@@ -96,6 +96,11 @@ impl Rollout {
 pub fn step(model: &LearnedSimulator, statics: &SceneStatics, history: &mut History, ghosts: Option<&GhostSelector>) {
     let a = model.accelerations(statics, history, ghosts);
     history.advance(&a);
+    project(model, statics, history);
+}
+
+/// The model's contact and wall projections after an update.
+pub(crate) fn project(model: &LearnedSimulator, statics: &SceneStatics, history: &mut History) {
     if model.config.obstacle_contact == ObstacleContact::Project {
         let grid = &statics.normal_grid;
         let inside = grid.interior(statics.domain_min, statics.domain_max);
@@ -114,6 +119,19 @@ pub fn rollout(
     frames: usize,
     limits: BlowUpLimits,
 ) -> Rollout {
+    rollout_with(model, statics, initial, frames, limits, None).0
+}
+
+/// `rollout`, with particles at rest put to sleep by `sleep` (`crate::sleep`) where given;
+/// also returns the particles awake after each predicted frame (all of them without a rule).
+pub fn rollout_with(
+    model: &LearnedSimulator,
+    statics: &SceneStatics,
+    initial: &[&[f32]],
+    frames: usize,
+    limits: BlowUpLimits,
+    sleep: Option<crate::sleep::SleepRule>,
+) -> (Rollout, Vec<usize>) {
     let m = model.config.history;
     assert_eq!(initial.len(), m + 1, "a rollout starts from m + 1 frames");
     let particles = initial[0].len() / 3;
@@ -127,10 +145,16 @@ pub fn rollout(
     let mut step_seconds = Vec::new();
     let mut blow_up = None;
     let mut good = m + 1;
+    let mut sleeping = sleep.map(|rule| crate::sleep::Sleep::new(particles, rule));
+    let mut awake = Vec::new();
     for frame in m + 1..frames {
         let start = Instant::now();
-        step(model, statics, &mut history, ghosts.as_ref());
+        match sleeping.as_mut() {
+            Some(s) => crate::sleep::step(model, statics, &mut history, ghosts.as_ref(), s),
+            None => step(model, statics, &mut history, ghosts.as_ref()),
+        }
         step_seconds.push(start.elapsed().as_secs_f64());
+        awake.push(sleeping.as_ref().map_or(particles, |s| s.awake()));
         if let Some(b) = check(&history, statics, frame, extent, limits) {
             blow_up = Some(b);
             break;
@@ -138,13 +162,14 @@ pub fn rollout(
         positions.extend(history.positions.iter().flatten());
         good += 1;
     }
-    Rollout {
+    let r = Rollout {
         positions,
         frames: good,
         particles,
         step_seconds,
         blow_up,
-    }
+    };
+    (r, awake)
 }
 
 fn check(h: &History, statics: &SceneStatics, frame: usize, extent: f32, limits: BlowUpLimits) -> Option<BlowUp> {

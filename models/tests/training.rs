@@ -764,3 +764,47 @@ fn a_non_finite_loss_stops_training_naming_the_step_and_saves_nothing() {
         "nothing saved"
     );
 }
+
+#[test]
+fn a_sleeping_rollout_is_the_full_one_until_a_particle_sleeps_and_then_holds_it_still() {
+    use models::rollout::rollout_with;
+    use models::sleep::SleepRule;
+    let _rng = torch_rng();
+    let scene = common::damped_fall_scene(5, 60, 30, "valid");
+    let statics = SceneStatics::of(&scene);
+    let m = common::small_model(Architecture::Hgn).history;
+    // Material at rest (m + 1 copies of the first frame) under a network whose accelerations
+    // are ~1e-9: every particle stays still.
+    let still = Normaliser {
+        acceleration_std: [1e-9; 3],
+        ..Normaliser::identity()
+    };
+    tch::manual_seed(7);
+    let model = LearnedSimulator::new(common::small_model(Architecture::Hgn), still, Device::Cpu);
+    let init: Vec<&[f32]> = (0..=m).map(|_| scene.frame(0)).collect();
+    let full = rollout(&model, &statics, &init, 20, BlowUpLimits::default());
+    let never = SleepRule {
+        still_frames: u32::MAX,
+        ..SleepRule::default()
+    };
+    let (awake_all, awake) = rollout_with(&model, &statics, &init, 20, BlowUpLimits::default(), Some(never));
+    assert_eq!(
+        awake_all.positions, full.positions,
+        "nobody asleep: the full model's frames, bit for bit"
+    );
+    assert!(awake.iter().all(|&a| a == 60));
+    let rule = SleepRule {
+        still_frames: 3,
+        ..SleepRule::default()
+    };
+    let (slept, awake) = rollout_with(&model, &statics, &init, 20, BlowUpLimits::default(), Some(rule));
+    assert_eq!(&awake[..4], &[60, 60, 0, 0], "asleep after 3 still frames");
+    let asleep_from = m + 1 + 3;
+    for t in asleep_from..slept.frames {
+        assert_eq!(
+            slept.frame(t),
+            slept.frame(asleep_from - 1),
+            "frame {t}: held where they slept"
+        );
+    }
+}

@@ -8,11 +8,12 @@ use dataset::config::DatasetConfig;
 use dataset::{Manifest, Scene, Split};
 use models::LearnedSimulator;
 use models::metrics::{EvalScene, mean};
-use models::rollout::{BlowUpLimits, rollout};
+use models::rollout::{BlowUpLimits, rollout, rollout_with};
+use models::sleep::SleepRule;
 
 use crate::derive::{self, validation_only};
 use crate::measure::load_run;
-use crate::records::{SolverRecord, SolverScene};
+use crate::records::{SleepingRollout, SolverRecord, SolverScene};
 use crate::{Study, TrainedRun};
 use generator::cpu_time::process_cpu_seconds;
 
@@ -45,6 +46,16 @@ impl Study {
                     scene.model_cpu_seconds_per_frame.unwrap_or(f64::NAN),
                     scene.model_ms_per_frame
                 ));
+                if let Some(z) = &scene.sleeping {
+                    self.log(&format!(
+                        "    sleeping: {:.3} CPU-s / {:.0} ms a frame, {:.0}% awake, rollout MSE {:.3e} against {:.3e}",
+                        z.cpu_seconds_per_frame.unwrap_or(f64::NAN),
+                        z.ms_per_frame,
+                        100.0 * z.awake_fraction,
+                        z.rollout_mse,
+                        scene.model_rollout_mse
+                    ));
+                }
                 scenes.push(scene);
             }
             Ok(SolverRecord {
@@ -72,6 +83,7 @@ impl Study {
         let r = rollout(model, &s.statics, &s.window(m, m), s.frames, BlowUpLimits::default());
         let cpu = (process_cpu_seconds() - cpu) / r.step_seconds.len().max(1) as f64;
         let errors = models::metrics::position_errors(&r, &s, m + 1);
+        let sleeping = sleeping_rollout(model, &s);
         Ok(SolverScene {
             scene: s.name.clone(),
             particles: s.particles,
@@ -85,6 +97,33 @@ impl Study {
             model_frames_reached: r.frames,
             model_rollout_mse: mean(&errors),
             blow_up: r.blow_up.map(|b| b.to_string()),
+            sleeping: Some(sleeping),
         })
+    }
+}
+
+/// The scene rolled out again with the default sleep rule, timed the same way.
+fn sleeping_rollout(model: &LearnedSimulator, s: &EvalScene) -> SleepingRollout {
+    let m = model.config.history;
+    let rule = SleepRule::default();
+    let cpu = process_cpu_seconds();
+    let (r, awake) = rollout_with(
+        model,
+        &s.statics,
+        &s.window(m, m),
+        s.frames,
+        BlowUpLimits::default(),
+        Some(rule),
+    );
+    let cpu = (process_cpu_seconds() - cpu) / r.step_seconds.len().max(1) as f64;
+    let awake_fraction =
+        awake.iter().map(|&a| a as f64).sum::<f64>() / (awake.len().max(1) * s.particles.max(1)) as f64;
+    SleepingRollout {
+        rule,
+        cpu_seconds_per_frame: (!r.step_seconds.is_empty()).then_some(cpu),
+        ms_per_frame: 1e3 * mean(&r.step_seconds),
+        rollout_mse: mean(&models::metrics::position_errors(&r, s, m + 1)),
+        frames_reached: r.frames,
+        awake_fraction,
     }
 }

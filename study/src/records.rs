@@ -45,6 +45,22 @@ pub struct SolverScene {
     pub model_frames_reached: usize,
     pub model_rollout_mse: f64,
     pub blow_up: Option<String>,
+    /// The same rollout with particles at rest put to sleep (`models::sleep`); absent from
+    /// records made before it.
+    #[serde(default)]
+    pub sleeping: Option<SleepingRollout>,
+}
+
+/// A rollout with sleeping particles, timed and scored as the full one beside it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SleepingRollout {
+    pub rule: models::sleep::SleepRule,
+    pub cpu_seconds_per_frame: Option<f64>,
+    pub ms_per_frame: f64,
+    pub rollout_mse: f64,
+    pub frames_reached: usize,
+    /// Mean share of the particles awake over the predicted frames.
+    pub awake_fraction: f64,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

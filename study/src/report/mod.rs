@@ -9,7 +9,7 @@ use dataset::{Scene, triples};
 use serde::de::DeserializeOwned;
 
 use crate::figures::{self, BASELINE_COLOUR, LinePlot, Panel, Render, Series, Style};
-use crate::records::{AccuracyRecord, BudgetsRecord, Family, SolverRecord, SolverScene, SweepPoint};
+use crate::records::{AccuracyRecord, BudgetsRecord, Family, SleepingRollout, SolverRecord, SolverScene, SweepPoint};
 use crate::{DatasetKind, TrainedRun};
 use eval::accuracy::{HORIZONS, Summary};
 use eval::bench_models::ModelsBench;

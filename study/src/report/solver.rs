@@ -21,6 +21,9 @@ pub(super) fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
         "MPM / model, wall",
         "model rollout MSE",
         "frames reached",
+        "sleeping: CPU-s/frame",
+        "sleeping: awake",
+        "sleeping: rollout MSE",
     ]);
     for c in &s.scenes {
         let (cpu, wall) = solver_ratios(c);
@@ -37,6 +40,13 @@ pub(super) fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
             wall.into(),
             c.model_rollout_mse.into(),
             c.model_frames_reached.into(),
+            c.sleeping.as_ref().and_then(|z| z.cpu_seconds_per_frame).into(),
+            c.sleeping
+                .as_ref()
+                .map(|z| format!("{:.0}%", 100.0 * z.awake_fraction))
+                .unwrap_or("-".into())
+                .into(),
+            c.sleeping.as_ref().map(|z| z.rollout_mse).into(),
         ]);
     }
     w.table(t, "solver")
@@ -85,8 +95,42 @@ pub(super) fn solver_caption(s: &SolverRecord) -> String {
             );
         }
     }
+    md += &sleeping_lines(s);
     if s.scenes.iter().any(|c| c.mpm_reproduced == Some(false)) {
         md += "- A replay did not reproduce its stored frames bit for bit (another CPU or code made the data).\n";
     }
     md + "\n"
+}
+
+/// The sleeping rollouts against the MPM (CPU seconds) and against the full rollouts (error),
+/// paired over the scenes; empty for records made before them.
+fn sleeping_lines(s: &SolverRecord) -> String {
+    let with: Vec<(&SolverScene, &SleepingRollout)> = s
+        .scenes
+        .iter()
+        .filter_map(|c| c.sleeping.as_ref().map(|z| (c, z)))
+        .collect();
+    let Some((_, first)) = with.first() else {
+        return String::new();
+    };
+    let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
+    let col = |f: &dyn Fn(&SolverScene, &SleepingRollout) -> f64| with.iter().map(|(c, z)| f(c, z)).collect::<Vec<_>>();
+    let speed = PairedRatio::of(
+        &col(&|c, _| nan(c.mpm_cpu_seconds_per_frame)),
+        &col(&|_, z| nan(z.cpu_seconds_per_frame)),
+    );
+    let error = PairedRatio::of(&col(&|_, z| z.rollout_mse), &col(&|c, _| c.model_rollout_mse));
+    let awake = col(&|_, z| z.awake_fraction);
+    let r = first.rule;
+    format!(
+        "- With particles at rest asleep (still under {} a frame for {} frames; context and wake-up within {} \
+         connectivity radii; `models::sleep`), {:.0}% of the particles awake on average: MPM / model in CPU seconds \
+         {}; rollout MSE with sleeping / without {}\n",
+        r.still_speed,
+        r.still_frames,
+        r.reach_radii,
+        100.0 * models::metrics::mean(&awake),
+        speed.text(),
+        error.text()
+    )
 }

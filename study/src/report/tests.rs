@@ -345,6 +345,15 @@ fn the_solver_comparison_pairs_both_sides_timed_on_one_named_host() {
         model_frames_reached: 20,
         model_rollout_mse: 0.01,
         blow_up: None,
+        // Sleeping: a tenth of the model's CPU seconds (20x faster than the MPM), 1.1x its error.
+        sleeping: Some(SleepingRollout {
+            rule: models::sleep::SleepRule::default(),
+            cpu_seconds_per_frame: Some(mpm / 20.0),
+            ms_per_frame: 1e3 * mpm / 40.0,
+            rollout_mse: 0.011,
+            frames_reached: 20,
+            awake_fraction: 0.25,
+        }),
     };
     let record = SolverRecord {
         groups_factor: 10,
@@ -373,4 +382,8 @@ fn the_solver_comparison_pairs_both_sides_timed_on_one_named_host() {
         "{md}"
     );
     assert_eq!(solver_ratios(&record.scenes[0]), (Some(2.0), Some(4.0)));
+    assert!(
+        md.contains("25% of the particles awake on average: MPM / model in CPU seconds 20.00x [20.00, 20.00], lower on 0/2; rollout MSE with sleeping / without 1.10x [1.10, 1.10], lower on 0/2"),
+        "{md}"
+    );
 }
