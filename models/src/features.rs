@@ -107,6 +107,19 @@ impl History {
         self.positions.len()
     }
 
+    /// The particles `keep` (indices into this history), in that order.
+    pub fn subset(&self, keep: &[usize]) -> History {
+        let m = self.steps;
+        History {
+            positions: keep.iter().map(|&i| self.positions[i]).collect(),
+            velocities: keep
+                .iter()
+                .flat_map(|&i| self.velocities[i * m..(i + 1) * m].iter().copied())
+                .collect(),
+            steps: m,
+        }
+    }
+
     pub fn velocity(&self, i: usize) -> [f32; 3] {
         self.velocities[i * self.steps]
     }

@@ -215,7 +215,6 @@ pub fn measure_step(model: &LearnedSimulator, statics: &SceneStatics, history: &
 /// The particles `keep`, and the same fraction of the obstacle surface (the ghost-particle
 /// graph would otherwise stay near full size around any subset of particles).
 fn subset(statics: &SceneStatics, history: &History, keep: &[usize], rng: &mut ChaCha8Rng) -> (SceneStatics, History) {
-    let m = history.steps;
     let surface = &statics.obstacle_surface;
     let fraction = keep.len() as f64 / history.particles().max(1) as f64;
     let k = (surface.len() as f64 * fraction).round() as usize;
@@ -226,15 +225,7 @@ fn subset(statics: &SceneStatics, history: &History, keep: &[usize], rng: &mut C
         obstacle_surface: chosen.iter().map(|&i| surface[i]).collect(),
         ..statics.clone()
     };
-    let history = History {
-        positions: keep.iter().map(|&i| history.positions[i]).collect(),
-        velocities: keep
-            .iter()
-            .flat_map(|&i| history.velocities[i * m..(i + 1) * m].iter().copied())
-            .collect(),
-        steps: m,
-    };
-    (statics, history)
+    (statics, history.subset(keep))
 }
 
 /// Measures the memory of a pass on growing random subsets of the frame (until one takes

@@ -120,7 +120,6 @@ pub fn step(
     sleep: &mut Sleep,
 ) {
     let n = history.particles();
-    let m = history.steps;
     let held = |i: usize| history.velocity(i).map(|v| -v);
     let mut a: Vec<[f32; 3]> = (0..n).map(held).collect();
     let radius = model.config.radius;
@@ -131,14 +130,7 @@ pub fn step(
         let mut sub_statics = sleep.context.take().unwrap_or_else(|| statics.clone());
         sub_statics.types.clear();
         sub_statics.types.extend(keep.iter().map(|&i| statics.types[i]));
-        let sub = History {
-            positions: keep.iter().map(|&i| history.positions[i]).collect(),
-            velocities: keep
-                .iter()
-                .flat_map(|&i| history.velocities[i * m..(i + 1) * m].iter().copied())
-                .collect(),
-            steps: m,
-        };
+        let sub = history.subset(&keep);
         let predicted = model.accelerations(&sub_statics, &sub, ghosts);
         sleep.context = Some(sub_statics);
         for (&i, p) in keep.iter().zip(predicted) {

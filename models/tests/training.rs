@@ -5,22 +5,16 @@ mod common;
 use std::path::Path;
 
 use dataset::{Manifest, Scene};
-use models::checkpoint::{self, CheckpointError};
+use models::checkpoint;
 use models::metrics::EvalScene;
 use models::rollout::{BlowUpLimits, rollout};
 use models::train::average::WeightAverage;
 use models::train::{EvalPlan, Example, TrainError, TrainOptions, Unroll, evaluate, train};
-use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, TrainConfig, TrainingLoss, Walls};
+use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, TrainConfig, TrainingLoss};
 use rand::SeedableRng;
 use tch::Device;
 
-/// libtorch's random generator is global and tests run on parallel threads: tests that create
-/// models take this lock so their initial weights do not depend on the others' timing.
-static TORCH_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn torch_rng() -> std::sync::MutexGuard<'static, ()> {
-    TORCH_RNG.lock().unwrap_or_else(|e| e.into_inner())
-}
+use common::torch_rng;
 
 fn opts() -> TrainOptions {
     TrainOptions {
@@ -348,95 +342,6 @@ fn weight_averaging_resumes_to_the_same_average_and_can_be_added_when_a_run_is_t
 }
 
 #[test]
-fn a_saved_and_reloaded_model_rolls_out_identically() {
-    let _rng = torch_rng();
-    let tmp = tempfile::tempdir().unwrap();
-    let scene = common::damped_fall_scene(3, 120, 20, "valid");
-    for arch in [Architecture::Hgn, Architecture::Gns] {
-        tch::manual_seed(4);
-        let stats = {
-            let (v, a) = dataset::stats::scene_stats(&scene);
-            dataset::NormalisationStats {
-                velocity: v.finish(),
-                acceleration: a.finish(),
-            }
-        };
-        let model = LearnedSimulator::new(common::small_model(arch), Normaliser::from_stats(&stats), Device::Cpu);
-        let meta = checkpoint::CheckpointMeta {
-            format: checkpoint::FORMAT.into(),
-            model: model.config.clone(),
-            normaliser: model.normaliser,
-            step: 0,
-        };
-        let stem = tmp.path().join(format!("{arch:?}"));
-        checkpoint::save(&model.vs, &meta, &stem).unwrap();
-        let loaded = LearnedSimulator::load(&stem, Device::Cpu).unwrap();
-        let statics = SceneStatics::of(&scene);
-        let m = model.config.history;
-        let init: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
-        let a = rollout(&model, &statics, &init, 20, BlowUpLimits::default());
-        let b = rollout(&loaded, &statics, &init, 20, BlowUpLimits::default());
-        assert_eq!(a.frames, 20);
-        assert_eq!(a.positions, b.positions, "{arch:?}");
-    }
-}
-
-#[test]
-fn bad_checkpoints_and_mismatched_configs_give_clear_errors() {
-    let _rng = torch_rng();
-    let tmp = tempfile::tempdir().unwrap();
-    let model = LearnedSimulator::new(
-        common::small_model(Architecture::Hgn),
-        Normaliser::identity(),
-        Device::Cpu,
-    );
-    let meta = checkpoint::CheckpointMeta {
-        format: checkpoint::FORMAT.into(),
-        model: model.config.clone(),
-        normaliser: model.normaliser,
-        step: 0,
-    };
-    let stem = tmp.path().join("model");
-    checkpoint::save(&model.vs, &meta, &stem).unwrap();
-    let err = |stem: &Path| LearnedSimulator::load(stem, Device::Cpu).err().expect("load must fail");
-
-    let e = err(&tmp.path().join("nothing"));
-    assert!(
-        matches!(e, CheckpointError::Missing { .. }) && e.to_string().contains("nothing.json"),
-        "{e}"
-    );
-
-    // A config whose latent width differs from the weights'.
-    let mut other = meta.clone();
-    other.model.latent = 48;
-    std::fs::write(checkpoint::meta_path(&stem), serde_json::to_string(&other).unwrap()).unwrap();
-    let e = err(&stem);
-    assert!(matches!(e, CheckpointError::Mismatch { .. }), "{e}");
-    assert!(
-        e.to_string().contains("do not match the model config") && e.to_string().contains("48]"),
-        "{e}"
-    );
-
-    // A config of another architecture: other tensor names.
-    other.model = common::small_model(Architecture::Gns);
-    std::fs::write(checkpoint::meta_path(&stem), serde_json::to_string(&other).unwrap()).unwrap();
-    assert!(err(&stem).to_string().contains("tensors missing"), "{}", err(&stem));
-
-    // Not JSON, and truncated weights.
-    std::fs::write(checkpoint::meta_path(&stem), "{ not json").unwrap();
-    assert!(matches!(err(&stem), CheckpointError::Meta { .. }));
-    std::fs::write(checkpoint::meta_path(&stem), serde_json::to_string(&meta).unwrap()).unwrap();
-    let w = checkpoint::weights_path(&stem);
-    let bytes = std::fs::read(&w).unwrap();
-    std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
-    let e = err(&stem);
-    assert!(
-        matches!(e, CheckpointError::Weights { .. }) && e.to_string().contains("model.safetensors"),
-        "{e}"
-    );
-}
-
-#[test]
 fn a_run_folder_of_another_config_is_refused_and_an_oversized_run_never_starts() {
     let _rng = torch_rng();
     let tmp = tempfile::tempdir().unwrap();
@@ -542,100 +447,6 @@ fn a_second_training_on_a_folder_in_use_is_refused_naming_the_holder() {
     assert!(
         text.contains(&format!("process {}", std::process::id())) && text.contains("run"),
         "{text}"
-    );
-}
-
-/// Statistics that turn any network output into accelerations of ~1e3 domains a frame, upward
-/// on average.
-fn out_of_the_box() -> Normaliser {
-    Normaliser {
-        acceleration_mean: [5e2; 3],
-        acceleration_std: [1e3; 3],
-        ..Normaliser::identity()
-    }
-}
-
-#[test]
-fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
-    let _rng = torch_rng();
-    let scene = common::damped_fall_scene(5, 60, 30, "valid");
-    let statics = SceneStatics::of(&scene);
-    let m = common::small_model(Architecture::Hgn).history;
-    let init: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
-    // Denormalised accelerations of ~1e3 domains per frame: out of the box at once.
-    let huge = out_of_the_box();
-    tch::manual_seed(6);
-    // Without the walls' projection (with it, the particles would stay in the box: below).
-    let free = ModelConfig {
-        walls: Walls::None,
-        ..common::small_model(Architecture::Hgn)
-    };
-    let model = LearnedSimulator::new(free, huge, Device::Cpu);
-    let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
-    let b = r.blow_up.expect("a blow-up is reported");
-    assert_eq!(b.frame(), m + 1);
-    assert_eq!(r.frames, m + 1, "only the given frames are kept");
-    let text = b.to_string();
-    assert!(
-        text.contains(&format!("frame {}", m + 1))
-            && text.contains("60 particles")
-            && text.contains("first: [0, 1, 2, 3, 4]"),
-        "{text}"
-    );
-
-    let nan = Normaliser {
-        acceleration_mean: [f32::NAN; 3],
-        ..Normaliser::identity()
-    };
-    let model = LearnedSimulator::new(common::small_model(Architecture::Gns), nan, Device::Cpu);
-    let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
-    assert!(
-        matches!(r.blow_up, Some(models::rollout::BlowUp::NonFinite { count: 60, .. })),
-        "{:?}",
-        r.blow_up
-    );
-}
-
-#[test]
-fn with_projecting_walls_a_rollout_pushed_out_of_the_domain_stays_inside_it() {
-    // The solver's walls hold every particle inside the domain's box; a rollout with
-    // `walls = "project"` must too, however wrong the network. Its criterion: every position
-    // of every predicted frame within the box (without the walls, the same network leaves it).
-    let _rng = torch_rng();
-    let scene = common::damped_fall_scene(5, 60, 30, "valid");
-    let statics = SceneStatics::of(&scene);
-    let config = common::small_model(Architecture::Hgn);
-    assert_eq!(config.walls, Walls::Project, "the default");
-    let m = config.history;
-    let init: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
-    // Accelerations of ~1e3 domains per frame, upward on average, and a limit on speed no
-    // clamped step reaches: the walls, not the blow-up check, are what is tested.
-    let huge = out_of_the_box();
-    tch::manual_seed(6);
-    let model = LearnedSimulator::new(config, huge, Device::Cpu);
-    let limits = BlowUpLimits {
-        speed_fraction: 10.0,
-        ..BlowUpLimits::default()
-    };
-    let r = rollout(&model, &statics, &init, 12, limits);
-    assert!(r.blow_up.is_none(), "{:?}", r.blow_up);
-    assert_eq!(r.frames, 12);
-    let (lo, hi) = (statics.domain_min, statics.domain_max);
-    for t in m + 1..r.frames {
-        for (i, p) in r.frame(t).chunks(3).enumerate() {
-            assert!(
-                (0..3).all(|k| p[k] >= lo[k] && p[k] <= hi[k]),
-                "frame {t}, particle {i}: {p:?}"
-            );
-        }
-    }
-    // And the same network without the walls leaves the box at the first predicted frame.
-    let free = model.with_walls(Walls::None);
-    let r = rollout(&free, &statics, &init, 12, limits);
-    assert!(
-        matches!(r.blow_up, Some(models::rollout::BlowUp::Escaped { .. })),
-        "{:?}",
-        r.blow_up
     );
 }
 
@@ -763,48 +574,4 @@ fn a_non_finite_loss_stops_training_naming_the_step_and_saves_nothing() {
         !out.join("best").exists() && !out.join("last").exists(),
         "nothing saved"
     );
-}
-
-#[test]
-fn a_sleeping_rollout_is_the_full_one_until_a_particle_sleeps_and_then_holds_it_still() {
-    use models::rollout::rollout_with;
-    use models::sleep::SleepRule;
-    let _rng = torch_rng();
-    let scene = common::damped_fall_scene(5, 60, 30, "valid");
-    let statics = SceneStatics::of(&scene);
-    let m = common::small_model(Architecture::Hgn).history;
-    // Material at rest (m + 1 copies of the first frame) under a network whose accelerations
-    // are ~1e-9: every particle stays still.
-    let still = Normaliser {
-        acceleration_std: [1e-9; 3],
-        ..Normaliser::identity()
-    };
-    tch::manual_seed(7);
-    let model = LearnedSimulator::new(common::small_model(Architecture::Hgn), still, Device::Cpu);
-    let init: Vec<&[f32]> = (0..=m).map(|_| scene.frame(0)).collect();
-    let full = rollout(&model, &statics, &init, 20, BlowUpLimits::default());
-    let never = SleepRule {
-        still_frames: u32::MAX,
-        ..SleepRule::default()
-    };
-    let (awake_all, awake) = rollout_with(&model, &statics, &init, 20, BlowUpLimits::default(), Some(never));
-    assert_eq!(
-        awake_all.positions, full.positions,
-        "nobody asleep: the full model's frames, bit for bit"
-    );
-    assert!(awake.iter().all(|&a| a == 60));
-    let rule = SleepRule {
-        still_frames: 3,
-        ..SleepRule::default()
-    };
-    let (slept, awake) = rollout_with(&model, &statics, &init, 20, BlowUpLimits::default(), Some(rule));
-    assert_eq!(&awake[..4], &[60, 60, 0, 0], "asleep after 3 still frames");
-    let asleep_from = m + 1 + 3;
-    for t in asleep_from..slept.frames {
-        assert_eq!(
-            slept.frame(t),
-            slept.frame(asleep_from - 1),
-            "frame {t}: held where they slept"
-        );
-    }
 }

@@ -169,14 +169,8 @@ pub(super) fn accumulate(
     checkpoint: bool,
     objective: Objective,
 ) -> f64 {
-    let n = ex.history.particles();
-    let target: Vec<f32> = ex
-        .target
-        .iter()
-        .flat_map(|a| model.normaliser.normalise_acceleration(*a))
-        .collect();
     let prepared = model.prepare(statics, &ex.history, ex.origin, ghosts);
-    let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
+    let target = ex.normalised_target(model);
     let loss = model.backward(&prepared, checkpoint, &|pred| objective.of(&(pred - &target)) * weight);
     loss.double_value(&[]) / weight
 }
@@ -243,6 +237,18 @@ pub struct Unroll<'a> {
 }
 
 impl Example {
+    /// The target accelerations normalised as the network predicts them, `[n, 3]` on its device.
+    fn normalised_target(&self, model: &LearnedSimulator) -> Tensor {
+        let target: Vec<f32> = self
+            .target
+            .iter()
+            .flat_map(|a| model.normaliser.normalise_acceleration(*a))
+            .collect();
+        Tensor::from_slice(&target)
+            .view([self.history.particles() as i64, 3])
+            .to(model.device())
+    }
+
     /// From m + 2 true frames: the history of the first m + 1, the accelerations of the last.
     pub fn draw(block: &[f32], n: usize, m: usize, noise_std: f32, jitter: Option<f64>, rng: &mut impl Rng) -> Example {
         let views: Vec<&[f32]> = block.chunks_exact(3 * n).collect();
@@ -314,14 +320,8 @@ pub fn example_loss(
     ghosts: Option<&GhostSelector>,
     ex: &Example,
 ) -> f64 {
-    let n = ex.history.particles();
-    let target: Vec<f32> = ex
-        .target
-        .iter()
-        .flat_map(|a| model.normaliser.normalise_acceleration(*a))
-        .collect();
     let prepared = model.prepare(statics, &ex.history, ex.origin, ghosts);
-    let target = Tensor::from_slice(&target).view([n as i64, 3]).to(model.device());
+    let target = ex.normalised_target(model);
     tch::no_grad(|| {
         (model.forward(&prepared) - &target)
             .square()

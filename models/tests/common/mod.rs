@@ -62,3 +62,11 @@ pub fn budget(steps: u64) -> TrainConfig {
         huber_delta: None,
     }
 }
+
+/// libtorch's random generator is global and tests run on parallel threads: tests that create
+/// models take this lock so their initial weights do not depend on the others' timing.
+static TORCH_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+pub fn torch_rng() -> std::sync::MutexGuard<'static, ()> {
+    TORCH_RNG.lock().unwrap_or_else(|e| e.into_inner())
+}

@@ -1,0 +1,256 @@
+//! `harness bench physics`: every scene of this module over a longer simulated time, one row a
+//! law (its criterion, the measured value, whether it holds), as a table and markdown.
+
+use super::*;
+
+/// One row of `harness bench physics`: what was simulated, the law's criterion, the measured
+/// value and whether it holds (None for a row that only reports).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Check {
+    pub scene: String,
+    pub criterion: String,
+    pub measured: String,
+    pub holds: Option<bool>,
+}
+
+/// The physics checks over `seconds` of simulated time (the tests use 1 s; the dam break runs at
+/// least 2 s); `log` gets each row as it is measured.
+pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, SolverError> {
+    let mut rows = Rows {
+        out: Vec::new(),
+        log: &mut log,
+    };
+    sand_rows(&mut rows, seconds)?;
+    crate::granular::rows(&mut rows, seconds)?;
+    drop_and_incline_rows(&mut rows, seconds)?;
+    obstacle_rows(&mut rows, seconds)?;
+    water_rows(&mut rows, seconds)?;
+    snow_rows(&mut rows, seconds)?;
+    Ok(rows.out)
+}
+
+/// The checks measured so far, each also given to the log as it comes.
+pub(crate) struct Rows<'a> {
+    out: Vec<Check>,
+    log: &'a mut dyn FnMut(&Check),
+}
+
+impl Rows<'_> {
+    pub(crate) fn add(&mut self, scene: &str, criterion: &str, measured: String, holds: Option<bool>) {
+        let c = Check {
+            scene: scene.into(),
+            criterion: criterion.into(),
+            measured,
+            holds,
+        };
+        (self.log)(&c);
+        self.out.push(c);
+    }
+}
+
+/// Heaps: the flank at three friction angles, and a tall column's heap.
+fn sand_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
+    let angles: Vec<f32> = [20.0, 30.0, 40.0]
+        .into_iter()
+        .map(|phi| sand_collapse(phi, 0.24, 0.144, seconds).map(|h| h.map_or(f32::NAN, |h| h.angle_deg)))
+        .collect::<Result<_, _>>()?;
+    let grows = angles[0] < angles[1] && angles[1] < angles[2];
+    rows.add(
+        "sand column h/w 0.6 on the floor",
+        "flank in [20, 34] deg at friction angle 30",
+        format!("{:.1} deg", angles[1]),
+        Some((20.0..=34.0).contains(&angles[1])),
+    );
+    rows.add(
+        "same, friction angle 20 / 30 / 40",
+        "flank grows with the angle",
+        format!("{:.1} / {:.1} / {:.1} deg", angles[0], angles[1], angles[2]),
+        Some(grows),
+    );
+    let tall = sand_collapse(30.0, 0.16, 0.24, seconds)?;
+    let (angle, top) = tall.map_or((f32::NAN, 0.0), |h| (h.angle_deg, h.top));
+    rows.add(
+        "sand column h/w 1.5",
+        "a heap: top > 0.25 width, flank > 10 deg",
+        format!("top {top:.3} m, flank {angle:.1} deg"),
+        Some(top > 0.04 && angle > 10.0),
+    );
+    Ok(())
+}
+
+/// Spreading on the floor by material, and sliding off a 15-degree incline.
+fn drop_and_incline_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
+    let (sand, water) = (
+        drop_on_floor(Material::Sand, seconds)?,
+        drop_on_floor(Material::Water, seconds)?,
+    );
+    rows.add(
+        "0.1 m cube dropped 0.3 m",
+        "sand spreads < 0.7 x water",
+        format!("{:.3} against {:.3} m", sand.spread, water.spread),
+        Some(sand.spread < 0.7 * water.spread),
+    );
+    rows.add(
+        "same",
+        "lowest particle above the floor (no criterion)",
+        format!("sand {:.2}, water {:.2} cells", sand.lowest_cells, water.lowest_cells),
+        None,
+    );
+    let (w, s) = (
+        left_on_incline(Material::Water, seconds)?,
+        left_on_incline(Material::Sand, seconds)?,
+    );
+    rows.add(
+        "15-degree incline",
+        "water left <= 50%, sand left >= 90%",
+        format!("water {:.1}%, sand {:.1}%", 100.0 * w, 100.0 * s),
+        Some(w <= 0.5 && s >= 0.9),
+    );
+    Ok(())
+}
+
+/// Penetration into each obstacle shape at several alignments with the grid.
+fn obstacle_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
+    let mut deepest = 0.0f32;
+    for kind in ObstacleKind::ALL {
+        for shift in [0.0, 0.25, 0.5] {
+            deepest = deepest.max(deepest_inside(kind, shift, seconds)?);
+        }
+    }
+    rows.add(
+        "5 shapes x 3 grid alignments",
+        "no particle deeper than 0.25 dx",
+        format!("{deepest:.2e} dx"),
+        Some(deepest <= 0.25),
+    );
+    Ok(())
+}
+
+/// Water at rest (level, volume) and after a dam break (no tensile clumps).
+fn water_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
+    let rest = water_at_rest(seconds)?;
+    let change = rest.depth_end / rest.depth_start - 1.0;
+    rows.add(
+        "water layer at rest in a tank",
+        "surface sd < 0.5 dx",
+        format!("{:.2} dx", rest.surface_sd_cells),
+        Some(rest.surface_sd_cells < 0.5),
+    );
+    rows.add(
+        "same",
+        "depth within 1%",
+        format!("{:+.2}%", 100.0 * change),
+        Some(change.abs() < 0.01),
+    );
+    dam_break_rows(rows, seconds)?;
+    let clumps = dam_break_clumps(seconds.max(2.0))?;
+    rows.add(
+        "dam break in the tank (at least 2 s)",
+        "< 1% of particles within spacing / 4 of another",
+        format!("{:.1}%", 100.0 * clumps),
+        Some(clumps < 0.01),
+    );
+    Ok(())
+}
+
+/// The surge front of a collapsing column against Martin & Moyce 1952 (`dam_break`), at the
+/// dataset's resolution and, in runs of 3 s or more, one finer (35k particles: 162 s here
+/// against 5 s, docs/solver-references.md).
+fn dam_break_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
+    let spread = crate::dam_break::experiments_spread();
+    let resolutions: &[u32] = if seconds >= 3.0 { &[64, 128] } else { &[64] };
+    for &res in resolutions {
+        let front = crate::dam_break::surge_front(0.1, res, 5.5)?;
+        let d: Vec<_> = crate::dam_break::EXPERIMENTS.iter().map(|e| front.against(e)).collect();
+        rows.add(
+            &format!("dam break n^2 = 2, a = 0.1 m, {res} cells"),
+            &format!(
+                "front within the experiments' scatter ({:.1}%) of Martin & Moyce 1952 and Koshizuka & Oka 1996, on average",
+                100.0 * spread
+            ),
+            d.iter()
+                .map(|d| format!("{:+.1}% (max {:.1}%)", 100.0 * d.mean, 100.0 * d.max_abs))
+                .collect::<Vec<_>>()
+                .join(" / "),
+            Some(d.iter().all(|d| d.mean.abs() <= spread)),
+        );
+    }
+    Ok(())
+}
+
+/// Snow: angular momentum in free flight (APIC) and a plastic landing.
+fn snow_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
+    let spin = spin_change(seconds)?;
+    rows.add(
+        "spinning snow block, no gravity",
+        "angular momentum within 1%",
+        format!("{:.1e}", spin),
+        Some(spin < 0.01),
+    );
+    let b = snow_bounce(seconds)?;
+    rows.add(
+        "snow cube dropped 0.4 m",
+        "rebound < 0.2 x impact, spread < 0.12 m",
+        format!("{:.2} of {:.2} m/s, {:.3} m", b.rebound, b.impact, b.spread),
+        Some(b.rebound < 0.2 * b.impact && b.spread < 0.12),
+    );
+    Ok(())
+}
+
+/// `harness bench physics`'s flags, parsed by the binary and written by the study's physics
+/// stage (which runs it as a child process: the solver's Python stays out of the study).
+#[derive(clap::Args, Debug, Clone, PartialEq)]
+pub struct PhysicsArgs {
+    /// Simulated seconds per scene (the tests use 1)
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f32,
+    /// Where the JSON and markdown results go
+    #[arg(long, default_value = "results/bench")]
+    pub out: std::path::PathBuf,
+}
+
+impl PhysicsArgs {
+    /// The command and its flags, as `harness` parses them back.
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        vec![
+            "bench".into(),
+            "physics".into(),
+            "--seconds".into(),
+            self.seconds.to_string().into(),
+            "--out".into(),
+            self.out.clone().into(),
+        ]
+    }
+
+    /// The checks this command writes (`<out>/physics.json`).
+    pub fn results(&self) -> std::path::PathBuf {
+        self.out.join("physics.json")
+    }
+}
+
+/// The checks as a table: what was simulated, the criterion, the value, whether it holds.
+pub fn table(checks: &[Check]) -> TableBuilder {
+    let mut t = TableBuilder::new(&["scene", "criterion", "measured", "holds"]);
+    for c in checks {
+        let holds = match c.holds {
+            Some(true) => "yes",
+            Some(false) => "**no**",
+            None => "-",
+        };
+        t.row(vec![
+            c.scene.clone().into(),
+            c.criterion.clone().into(),
+            c.measured.clone().into(),
+            holds.into(),
+        ]);
+    }
+    t
+}
+
+/// The checks as a markdown table.
+pub fn markdown(checks: &[Check], seconds: f32) -> String {
+    let t = table(checks);
+    let mut s = format!("Physics checks over {seconds} s of simulated time (`harness bench physics`).\n\n");
+    s += &t.markdown();
+    s
+}
