@@ -13,6 +13,7 @@ pub mod figures;
 mod measure;
 pub mod records;
 pub mod report;
+mod scaling_stage;
 pub mod twins;
 
 use std::ffi::OsString;
