@@ -5,7 +5,7 @@ mod common;
 
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::CommandExt;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
 use common::*;
 use dataset::{Manifest, Scene};
@@ -272,16 +272,7 @@ fn an_interrupted_generation_resumes_and_completes_with_the_same_data() {
 
     // Kill the run (parent and its worker) as soon as the first scene is reported done.
     let out = tmp.path().join("interrupted");
-    let mut child = Command::new(HARNESS)
-        .args([
-            "dataset",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--jobs",
-            "1",
-        ])
+    let mut child = dataset_command(&config, &out, 1)
         .stderr(Stdio::piped())
         .process_group(0)
         .spawn()

@@ -24,18 +24,8 @@ fn processes_with(needle: &str) -> Vec<i32> {
 /// group, SIGINT at its default: a test run in the background inherits it ignored), once both
 /// workers are up; returns the run and its workers' command-line marker.
 fn start_two_workers(config: &Path, out: &Path) -> (std::process::Child, String) {
-    let mut command = Command::new(HARNESS);
-    command
-        .args([
-            "dataset",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .args(["--jobs", "2"])
-        .stderr(Stdio::null())
-        .process_group(0);
+    let mut command = dataset_command(config, out, 2);
+    command.stderr(Stdio::null()).process_group(0);
     // SAFETY: signal() is async-signal-safe, as pre_exec requires.
     unsafe {
         command.pre_exec(|| {

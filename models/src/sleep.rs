@@ -119,29 +119,43 @@ pub fn step(
     ghosts: Option<&GhostSelector>,
     sleep: &mut Sleep,
 ) {
-    let n = history.particles();
-    let held = |i: usize| history.velocity(i).map(|v| -v);
-    let mut a: Vec<[f32; 3]> = (0..n).map(held).collect();
-    let radius = model.config.radius;
-    if sleep.awake() == n {
-        a = model.accelerations(statics, history, ghosts);
-    } else if sleep.awake() > 0 {
-        let keep = sleep.in_graph(&history.positions, radius);
-        let mut sub_statics = sleep.context.take().unwrap_or_else(|| statics.clone());
-        sub_statics.types.clear();
-        sub_statics.types.extend(keep.iter().map(|&i| statics.types[i]));
-        let sub = history.subset(&keep);
-        let predicted = model.accelerations(&sub_statics, &sub, ghosts);
-        sleep.context = Some(sub_statics);
-        for (&i, p) in keep.iter().zip(predicted) {
-            if !sleep.is_asleep(i) {
-                a[i] = p;
-            }
-        }
-    }
+    let a = accelerations(model, statics, history, ghosts, sleep);
     history.advance(&a);
     crate::rollout::project(model, statics, history);
-    sleep.update(history, radius);
+    sleep.update(history, model.config.radius);
+}
+
+/// The frame's accelerations: the full model's where nobody sleeps; else the sleepers' own
+/// velocity taken back (held still) and the awake ones' from the network on them and their
+/// sleeping context.
+fn accelerations(
+    model: &LearnedSimulator,
+    statics: &SceneStatics,
+    history: &History,
+    ghosts: Option<&GhostSelector>,
+    sleep: &mut Sleep,
+) -> Vec<[f32; 3]> {
+    let n = history.particles();
+    let awake = sleep.awake();
+    if awake == n {
+        return model.accelerations(statics, history, ghosts);
+    }
+    let mut a: Vec<[f32; 3]> = (0..n).map(|i| history.velocity(i).map(|v| -v)).collect();
+    if awake == 0 {
+        return a;
+    }
+    let keep = sleep.in_graph(&history.positions, model.config.radius);
+    let mut sub_statics = sleep.context.take().unwrap_or_else(|| statics.clone());
+    sub_statics.types.clear();
+    sub_statics.types.extend(keep.iter().map(|&i| statics.types[i]));
+    let predicted = model.accelerations(&sub_statics, &history.subset(&keep), ghosts);
+    sleep.context = Some(sub_statics);
+    for (&i, p) in keep.iter().zip(predicted) {
+        if !sleep.is_asleep(i) {
+            a[i] = p;
+        }
+    }
+    a
 }
 
 /// Particle indices hashed by cells of side `size`, for "is one of them within `size`".

@@ -244,7 +244,7 @@ pub fn probe(config: ModelConfig, dataset_dir: &Path, opts: &ProbeOptions) -> Re
         opts,
     );
     let (times, sizes) = (&timing.times, timing.sizes);
-    let inference = timing.phase.clone();
+    let inference = timing.phase;
     let k = times.len().max(1) as f64;
     let inference_note = timing.memory.note(times.len());
     let inference_memory = timing.memory.check();

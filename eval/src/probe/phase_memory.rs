@@ -83,7 +83,7 @@ impl PhaseMemory {
     /// Hands the cached blocks back where the frame, reusing them as far as they go, would
     /// pass the limit. Trimming every frame instead re-faults each frame's pages: GNS's
     /// training steps took 1.7x as long.
-    pub(super) fn make_room(&mut self, need_gib: f64) {
+    fn make_room(&mut self, need_gib: f64) {
         self.fresh = !self.ran;
         if self.held_gib() + (need_gib - memory::cached_free_gib()).max(0.0) > self.limit_gib {
             memory::trim_heap();
@@ -93,7 +93,7 @@ impl PhaseMemory {
     }
 
     /// Resident memory above the baseline now, GiB (the allocator's cached blocks included).
-    pub(super) fn held_gib(&self) -> f64 {
+    fn held_gib(&self) -> f64 {
         let (Some(b), Some(now)) = (self.baseline, memory::current_rss()) else {
             return 0.0;
         };
@@ -167,7 +167,8 @@ impl MemoryCheck {
         }
     }
 
-    /// "14.2 GiB measured against 13.9 estimated (1.02x)", or None where no frame was compared.
+    /// "largest frame against its estimate: 13.9 GiB measured, 12.4 estimated (1.12x), over 3
+    /// frames; 3 heap trims", or None where no frame was compared.
     pub fn text(&self) -> Option<String> {
         let (m, e) = self.worst?;
         Some(format!(

@@ -47,15 +47,21 @@ pub fn harness(args: &[&str]) -> std::process::Output {
 }
 
 pub fn dataset(config: &Path, out: &Path, jobs: u32) -> std::process::Output {
-    harness(&[
+    dataset_command(config, out, jobs).output().expect("harness runs")
+}
+
+/// `harness dataset --config <config> --out <out> --jobs <jobs>`, not started.
+pub fn dataset_command(config: &Path, out: &Path, jobs: u32) -> Command {
+    let mut command = Command::new(HARNESS);
+    command.args([
         "dataset",
         "--config",
         config.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
-        "--jobs",
-        &jobs.to_string(),
-    ])
+    ]);
+    command.args(["--jobs", &jobs.to_string()]);
+    command
 }
 
 /// `harness export --format <format> --dataset <dataset> --out <out>`.
