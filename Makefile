@@ -108,7 +108,10 @@ export: build
 # runs its inference (scripts/lagrangebench_check.py). It gets a venv of its own, pinned in
 # scripts/lagrangebench-requirements.txt, that borrows the project venv's torch, numpy and h5py
 # through a .pth file: LagrangeBench pins torch 2.3.1+cpu, which only PyTorch's own index has.
-# It declares Python <= 3.11, so 3.11.x needs --ignore-requires-python.
+# It declares Python <= 3.11, so 3.11.x needs --ignore-requires-python. Its set has 32 cells
+# (configs/dataset/lagrangebench.toml: its neighbour list's memory goes with the cells of the
+# box), and the radius is the quick export's 1.92 particle spacings.
+LB_RADIUS := 0.03
 LB_VENV := .venv-lb
 LB_REQ := scripts/lagrangebench-requirements.txt
 LB_STAMP := $(LB_VENV)/.installed-$(shell sha256sum $(LB_REQ) | cut -c1-16)
@@ -124,7 +127,7 @@ $(LB_STAMP): $(LB_REQ) $(STAMP)
 
 check-lagrangebench: build $(LB_STAMP)
 	$(HARNESS) dataset --config configs/dataset/lagrangebench.toml --jobs $(JOBS)
-	$(HARNESS) export --dataset data/lagrangebench --out data/lagrangebench-lb
+	$(HARNESS) export --dataset data/lagrangebench --out data/lagrangebench-lb --radius $(LB_RADIUS)
 	$(LB_VENV)/bin/python scripts/lagrangebench_check.py data/lagrangebench-lb --out results/lagrangebench-check
 
 # Issue 16: geoelements/gns (its train.py, unmodified, from its own tree) trains on our npz

@@ -23,18 +23,20 @@ import time
 
 import numpy as np
 
-from check_report import finish, loss_summary
+from check_report import Watchdog, finish, loss_summary
 
 # geoelements/gns's train.py: particles of this type follow their recorded positions.
 KINEMATIC_PARTICLE_ID = 3
 
 
-def run(gns_dir, flags):
-    """One `python gns/train.py` run from GNS's own tree; its printed lines, echoed."""
+def run(gns_dir, flags, watchdog):
+    """One `python gns/train.py` run from GNS's own tree, its memory watched; its printed
+    lines, echoed."""
     command = [sys.executable, os.path.join(gns_dir, "gns", "train.py"), *flags]
     print("+", " ".join(command), flush=True)
     lines = []
     with subprocess.Popen(command, cwd=gns_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as child:
+        watchdog.watch_child(child.pid)
         for line in child.stdout:
             sys.stdout.write(line)
             lines.append(line.rstrip("\n"))
@@ -78,6 +80,7 @@ def main():
     with open(os.path.join(args.dataset, "metadata.json")) as f:
         codes = json.load(f)["particle_types"]
 
+    watchdog = Watchdog("gns", f"GNS trained and rolled out on {args.dataset}")
     start = time.monotonic()
     train = run(
         args.gns_dir,
@@ -90,6 +93,7 @@ def main():
             f"--validation_interval={max(args.steps // 2, 1)}",
             f"--nsave_steps={args.steps}",
         ],
+        watchdog,
     )
     trained = time.monotonic() - start
     rollout = run(
@@ -101,6 +105,7 @@ def main():
             f"--model_file=model-{args.steps}.pt",
             f"--output_path={rollouts}",
         ],
+        watchdog,
     )
     seconds = time.monotonic() - start
 

@@ -6,7 +6,9 @@ Run by `make check-lagrangebench` in the venv it builds (.venv-lb). Prints Lagra
 log and ends with one JSON line: the losses, the kinematic counts its mask gives, the
 validation metrics, seconds and peak memory. Exits non-zero when a loss is not finite, when
 the simulated particles count as kinematic or the obstacle particles do not, or when no step
-was logged.
+was logged. Refuses before LagrangeBench starts when the neighbour lists the export estimates
+(its metadata's `neighbour_list`) do not fit in the memory available, and stops it with a
+message (status 75) if it grows past that anyway.
 """
 
 import argparse
@@ -27,7 +29,15 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", "0.75")
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from check_report import finish, loss_summary  # noqa: E402
+from check_report import (  # noqa: E402
+    CEILING_SHARE,
+    GIB,
+    OVER_MEMORY,
+    Watchdog,
+    available_bytes,
+    finish,
+    loss_summary,
+)
 
 
 class Tee(io.TextIOBase):
@@ -94,6 +104,27 @@ def kinematic_counts(dataset):
     }
 
 
+def neighbour_lists_fit(metadata):
+    """None when the export's estimate of LagrangeBench's neighbour lists fits in the memory
+    available (or it has none), else why not."""
+    estimate = metadata.get("neighbour_list")
+    if estimate is None:
+        return None
+    available = available_bytes()
+    if estimate["peak_bytes"] <= CEILING_SHARE * available:
+        return None
+    return (
+        f"LagrangeBench's neighbour lists would take {estimate['peak_bytes'] / GIB:.1f} GiB "
+        f"({estimate['first_frame_bytes'] / GIB:.1f} built for the first frames, "
+        f"{estimate['worst_bytes'] / GIB:.1f} for the densest: {estimate['particles']} particles, "
+        f"{estimate['mean_neighbours']:.1f} neighbours each at radius {estimate['radius']}, "
+        f"{estimate['cells']} cells holding up to {estimate['worst_occupancy']}), and "
+        f"{available / GIB:.1f} GiB is available: its cell list takes memory in the cells of the box "
+        "times the square of the densest cell's count, so export a coarser grid "
+        "(solver.grid_resolution) or run it on a larger machine"
+    )
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("dataset", help="a `harness export` folder (metadata.json, train.h5, ...)")
@@ -105,8 +136,13 @@ def main():
 
     with open(os.path.join(args.dataset, "metadata.json")) as f:
         metadata = json.load(f)
+    refusal = neighbour_lists_fit(metadata)
+    if refusal:
+        print(f"lagrangebench check: {refusal}", file=sys.stderr)
+        return OVER_MEMORY
     counts = kinematic_counts(args.dataset)
     walls = int(metadata.get("obstacle_particles", 0))
+    Watchdog("lagrangebench", f"LagrangeBench trained and evaluated on {args.dataset}")
 
     from lagrangebench.runner import train_or_infer
 
@@ -125,6 +161,9 @@ def main():
         "valid_metrics": metrics[-1] if metrics else None,
         "seconds": round(seconds, 1),
         "peak_rss_gib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2),
+        "estimated_neighbour_lists_gib": (
+            round(metadata["neighbour_list"]["peak_bytes"] / GIB, 2) if "neighbour_list" in metadata else None
+        ),
     }
     print(json.dumps(summary))
 

@@ -81,8 +81,8 @@ pub struct ExportArgs {
     pub out: PathBuf,
     #[arg(long, value_enum, default_value = "lagrangebench")]
     pub format: ExportFormat,
-    /// lagrangebench, gns: the connectivity radius its neighbour list is built for (at 0.015 it
-    /// needs ~5.4 GB, up to ~14 GB in a validation rollout, on the quick set)
+    /// lagrangebench, gns: the connectivity radius its neighbour list is built for (the
+    /// lagrangebench export states the memory LagrangeBench's list will take at it)
     #[arg(long, default_value_t = 0.015)]
     pub radius: f64,
     /// vtk: every N-th frame

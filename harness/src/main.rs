@@ -118,6 +118,19 @@ fn export(args: &ExportArgs) -> Result<()> {
                 "{} trajectories of {} particles ({} of them fixed obstacle particles at spacing {})",
                 s.trajectories, s.particles, s.obstacle_particles, s.particle_spacing
             );
+            let n = &s.neighbour_list;
+            let gib = |b: u64| b as f64 / f64::from(1u32 << 30);
+            eprintln!(
+                "LagrangeBench's neighbour list at radius {}: {:.1} neighbours a particle, {:?} cells, \
+                 densest cell {} (first frames) and {} (any frame): {:.2} + {:.2} GiB",
+                n.radius,
+                n.mean_neighbours,
+                n.cells,
+                n.first_frame_occupancy,
+                n.worst_occupancy,
+                gib(n.first_frame_bytes),
+                gib(n.worst_bytes)
+            );
         }
         ExportFormat::Gns => {
             let dataset = args.dataset.as_ref().context("--dataset is required for gns")?;

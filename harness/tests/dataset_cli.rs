@@ -207,6 +207,7 @@ import sys, json, h5py, numpy as np
 d = sys.argv[1]
 meta = json.load(open(d + "/metadata.json"))
 shapes, types, static, vels = set(), set(), True, []
+first, worst, neighbours = [], [], []
 for split in ("train", "valid", "test"):
     with h5py.File(f"{d}/{split}.h5", "r") as f:
         for k in f.keys():
@@ -217,12 +218,23 @@ for split in ("train", "valid", "test"):
             static &= bool(np.all(pos[:, wall] == pos[0, wall]))
             if split == "train":
                 vels.append((pos[1:] - pos[:-1])[:, ~wall].reshape(-1, 3))
+            # jax-md's cell list: floor(extent / radius) cells an axis, the densest one's count.
+            lo, hi = np.array(meta["bounds"]).T
+            cells = np.floor((hi - lo) / meta["default_connectivity_radius"]).astype(int)
+            c = np.clip(np.floor((pos - lo) / ((hi - lo) / cells)).astype(int), 0, cells - 1)
+            key = (c[..., 0] * cells[1] + c[..., 1]) * cells[2] + c[..., 2]
+            densest = [np.bincount(frame).max() for frame in key]
+            first.append(densest[0]); worst.append(max(densest))
+            d2 = ((pos[0][:, None] - pos[0][None]) ** 2).sum(-1)
+            neighbours.append((d2 < meta["default_connectivity_radius"] ** 2).sum() / len(pos[0]))
 v = np.concatenate(vels)
 print(json.dumps({"shapes": [list(s) for s in shapes], "types": sorted(types), "static": static,
     "max": meta["num_particles_max"], "obstacles": meta["obstacle_particles"], "dx": meta["dx"],
     "grid_dx": meta["mpm_grid_dx"], "radius": meta["default_connectivity_radius"],
     "vel_std": meta["vel_std"], "vel_std_recomputed": v.std(axis=0).tolist(),
-    "trajs": [meta["num_trajs_train"], meta["num_trajs_valid"], meta["num_trajs_test"]]}))
+    "trajs": [meta["num_trajs_train"], meta["num_trajs_valid"], meta["num_trajs_test"]],
+    "neighbour_list": meta["neighbour_list"], "cells": cells.tolist(),
+    "occupancy": [int(max(first)), int(max(worst))], "neighbours": float(np.mean(neighbours))}))
 "#;
     let v = python_json(check, &lb);
     let shapes = v["shapes"].as_array().unwrap();
@@ -250,6 +262,41 @@ print(json.dumps({"shapes": [list(s) for s in shapes], "types": sorted(types), "
     );
     assert_eq!(v["radius"], 0.015);
     assert_eq!(v["trajs"], serde_json::json!([3, 1, 1]));
+    // The neighbour-list estimate, recomputed from the exported positions.
+    let n = &v["neighbour_list"];
+    assert_eq!(n["cells"], v["cells"]);
+    assert_eq!(
+        [&n["first_frame_occupancy"], &n["worst_occupancy"]],
+        [&v["occupancy"][0], &v["occupancy"][1]]
+    );
+    let mean = |x: &serde_json::Value| x.as_f64().unwrap();
+    assert!((mean(&n["mean_neighbours"]) - mean(&v["neighbours"])).abs() < 1e-3 * mean(&v["neighbours"]));
+    let cells: u64 = n["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap())
+        .product();
+    let worst = n["worst_occupancy"].as_u64().unwrap() as usize;
+    assert_eq!(
+        n["worst_bytes"].as_u64().unwrap(),
+        dataset::export::list_bytes(cells, worst)
+    );
+    // A radius under the particle spacing leaves every particle alone: refused.
+    let o = harness(&[
+        "export",
+        "--dataset",
+        out.to_str().unwrap(),
+        "--out",
+        tmp.path().join("lb-small").to_str().unwrap(),
+        "--radius",
+        "0.001",
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("under the particle spacing"),
+        "{}",
+        stderr(&o)
+    );
     for k in 0..3 {
         let (a, b) = (
             v["vel_std"][k].as_f64().unwrap(),

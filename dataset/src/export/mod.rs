@@ -11,6 +11,11 @@
 //!   a dataset of groups of random shapes is refused, and obstacle particles are padded to one
 //!   count by repeating a scene's own points;
 //! - `dx` is the particle spacing (its kinetic energy uses dx^dim); the MPM cell is `mpm_grid_dx`.
+//!
+//! The memory its neighbour list will take is estimated from the trajectories (`cell_list`) and
+//! written beside its keys as `neighbour_list`.
+
+mod cell_list;
 
 use std::path::Path;
 
@@ -20,6 +25,7 @@ use crate::config::DatasetConfig;
 use crate::error::{DatasetError, Hdf5Context, Result, io_at};
 use crate::scene::{SURFACE_SAMPLE_SPACING_IN_DX, write_trajectory};
 use crate::{Manifest, Material, Scene, SceneHeader, SceneReader, Split};
+pub use cell_list::{CellOccupancy, NeighbourListMemory, list_bytes};
 
 /// LagrangeBench's code for a material's particles.
 pub fn lagrangebench_type(m: Material) -> i32 {
@@ -35,9 +41,8 @@ pub const LAGRANGEBENCH_OBSTACLE: i32 = 1;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LagrangeBenchOptions {
-    /// `default_connectivity_radius`. LagrangeBench's neighbour list grows with it: at 0.035 it
-    /// asked for 45 GB on the quick set, at 0.015 for 5.4 GB (up to 13.9 GB in a validation
-    /// rollout), which a 24 GiB machine holds.
+    /// `default_connectivity_radius`, at least the particle spacing (or a particle has no
+    /// neighbour but itself).
     pub radius: f64,
 }
 
@@ -55,6 +60,7 @@ pub struct ExportSummary {
     pub particles: usize,
     pub obstacle_particles: usize,
     pub particle_spacing: f32,
+    pub neighbour_list: NeighbourListMemory,
 }
 
 pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path, opts: &LagrangeBenchOptions) -> Result<ExportSummary> {
@@ -75,6 +81,15 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path, opts: &LagrangeB
         .collect::<Result<Vec<_>>>()?;
     let particles = equal_particle_count(dataset_dir, &scenes, &headers)?;
     let spacing = particle_spacing(&headers[0], &dataset_dir.join(scenes[0].1))?;
+    if opts.radius < f64::from(spacing) {
+        return Err(invalid(
+            out_dir,
+            format!(
+                "--radius {} is under the particle spacing {spacing}: no particle would have a neighbour",
+                opts.radius
+            ),
+        ));
+    }
     let mut obstacles = Vec::with_capacity(scenes.len());
     for (_, rel) in &scenes {
         // Everything but the positions, which the write below reads once.
@@ -84,7 +99,8 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path, opts: &LagrangeB
     let obstacle_particles = obstacles.iter().map(Vec::len).max().unwrap_or(0);
 
     std::fs::create_dir_all(out_dir).map_err(io_at(out_dir))?;
-    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    let (lo, hi) = bounds(&headers);
+    let mut occupancy = CellOccupancy::new(opts.radius, lo, hi);
     for split in Split::ALL {
         let path = out_dir.join(format!("{}.h5", split.name()));
         let write = |tmp: &Path| -> Result<()> {
@@ -92,11 +108,6 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path, opts: &LagrangeB
             let mine = scenes.iter().zip(&obstacles).filter(|((s, _), _)| *s == split);
             for (i, ((_, rel), fixed)) in mine.enumerate() {
                 let scene = Scene::read(&dataset_dir.join(rel))?;
-                let h = &scene.header;
-                for k in 0..3 {
-                    lo[k] = lo[k].min(h.domain_min[k]);
-                    hi[k] = hi[k].max(h.domain_max[k]);
-                }
                 let fixed = padded(fixed, obstacle_particles);
                 if fixed.len() != obstacle_particles {
                     return Err(invalid(
@@ -107,14 +118,16 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path, opts: &LagrangeB
                 let g = file
                     .create_group(&format!("{i:05}"))
                     .at(tmp, "create trajectory group")?;
-                write_lagrangebench_trajectory(&g, tmp, &scene, &fixed)?;
+                write_lagrangebench_trajectory(&g, tmp, &scene, &fixed, &mut occupancy)?;
             }
             file.close().at(tmp, "close")
         };
         crate::atomic::replace_with(&path, write, |p, e| io_at(p)(e))?;
     }
     let total = particles + obstacle_particles;
-    let metadata = lagrangebench_metadata(&manifest, spacing, (lo, hi), opts, total, obstacle_particles);
+    let neighbour_list = occupancy.estimate();
+    let mut metadata = lagrangebench_metadata(&manifest, spacing, (lo, hi), opts, total, obstacle_particles);
+    metadata["neighbour_list"] = serde_json::to_value(&neighbour_list).expect("json");
     crate::atomic::write(
         &out_dir.join("metadata.json"),
         serde_json::to_string_pretty(&metadata).expect("json"),
@@ -124,12 +137,31 @@ pub fn export_lagrangebench(dataset_dir: &Path, out_dir: &Path, opts: &LagrangeB
         particles: total,
         obstacle_particles,
         particle_spacing: spacing,
+        neighbour_list,
     })
 }
 
+/// The box every scene's domain fits in.
+fn bounds(headers: &[SceneHeader]) -> ([f32; 3], [f32; 3]) {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for h in headers {
+        for k in 0..3 {
+            lo[k] = lo[k].min(h.domain_min[k]);
+            hi[k] = hi[k].max(h.domain_max[k]);
+        }
+    }
+    (lo, hi)
+}
+
 /// One trajectory's group: every frame's positions with the fixed obstacle points after the
-/// simulated ones, and each particle's LagrangeBench type.
-fn write_lagrangebench_trajectory(g: &hdf5::Group, file: &Path, scene: &Scene, fixed: &[[f32; 3]]) -> Result<()> {
+/// simulated ones, and each particle's LagrangeBench type; its cells counted into `occupancy`.
+fn write_lagrangebench_trajectory(
+    g: &hdf5::Group,
+    file: &Path,
+    scene: &Scene,
+    fixed: &[[f32; 3]],
+    occupancy: &mut CellOccupancy,
+) -> Result<()> {
     let h = &scene.header;
     let n = h.particles + fixed.len();
     let mut positions = Vec::with_capacity(h.frames * n * 3);
@@ -139,6 +171,7 @@ fn write_lagrangebench_trajectory(g: &hdf5::Group, file: &Path, scene: &Scene, f
     }
     let mut types: Vec<i32> = scene.particle_type.iter().map(|&m| lagrangebench_type(m)).collect();
     types.resize(n, LAGRANGEBENCH_OBSTACLE);
+    occupancy.add_trajectory(&positions, h.frames, n);
     write_trajectory(g, file, "position", &positions, h.frames, n)?;
     g.new_dataset::<i32>()
         .shape([n])
