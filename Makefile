@@ -24,7 +24,7 @@ export HGBENCH_CACHE_DIR ?= $(CURDIR)/.cache/taichi
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),target)
 HARNESS := $(TARGET_DIR)/release/harness
 
-.PHONY: setup build lint fuzz dataset datasets test train bench figures bench-generator bench-physics bench-models gpu-check export check-lagrangebench check-gns help
+.PHONY: setup build lint fuzz dataset datasets test train bench figures bench-generator bench-physics bench-models gpu-check export check-lagrangebench check-gns check-taichi-elements help
 
 help:
 	@echo "make bench            the whole study on configs/bench/\$$BENCH.toml (default quick): results/\$$BENCH/REPORT.md"
@@ -39,6 +39,7 @@ help:
 	@echo "make bench-models     HGN, HGN-small, GNS: inference/training ms, peak memory, GFLOP/s"
 	@echo "make check-lagrangebench  LagrangeBench 0.2.0 trains its GNS on our export (its own venv, .venv-lb)"
 	@echo "make check-gns         geoelements/gns trains on our npz export (its venv .venv-gns, GNS_DIR=its checkout)"
+	@echo "make check-taichi-elements  Taichi Elements beside this solver on the same scenes (TE_DIR=its checkout)"
 	@echo "make gpu-check        on a CUDA machine: the model benchmark and HGN training in f32 and bf16 (<10 min)"
 
 setup: $(STAMP)
@@ -159,3 +160,17 @@ check-gns: build $(GNS_STAMP) $(GNS_DIR)/gns/train.py
 	$(HARNESS) dataset --config configs/dataset/$(CONFIG).toml --jobs $(JOBS)
 	$(HARNESS) export --format gns --dataset data/$(CONFIG) --out data/$(CONFIG)-gns
 	$(GNS_VENV)/bin/python scripts/gns_check.py $(GNS_DIR) data/$(CONFIG)-gns --out results/gns-check
+
+# Issue 41: Taichi Elements, the paper's data source, runs this solver's reference scenes (the
+# dam break, a sand column, a snow drop) beside it: generator::taichi_elements. It is not on
+# PyPI: TE_DIR is a checkout of it (cloned at TE_COMMIT when absent), run unmodified in the
+# project venv, whose Taichi 1.7.4 it takes.
+TE_DIR ?= .taichi-elements
+TE_COMMIT := 2451c9843a7058a1edcd10e448460f4ba509ecc4
+
+$(TE_DIR)/engine/mpm_solver.py:
+	git clone --quiet https://github.com/taichi-dev/taichi_elements $(TE_DIR)
+	git -C $(TE_DIR) checkout --quiet $(TE_COMMIT)
+
+check-taichi-elements: build $(TE_DIR)/engine/mpm_solver.py
+	$(HARNESS) bench taichi-elements --te-dir $(TE_DIR) --python $(PY) --out results/taichi-elements

@@ -10,10 +10,12 @@ use std::path::{Path, PathBuf};
 use dataset::config::{DatasetConfig, SceneId};
 use dataset::config_file::ConfigFile;
 use dataset::{Scene, Split};
-use models::metrics::{EvalScene, one_step_mse, rollout_mse};
-use models::rollout::{BlowUpLimits, rollout};
-use models::{LearnedSimulator, ModelConfig, Normaliser, TrainConfig};
+use models::metrics::{one_step_mse, rollout_mse};
+use models::rollout::rollout;
+use models::trajectory::{BlowUpLimits, EvalScene};
+use models::{LearnedSimulator, ModelConfig, Normaliser};
 use regression::{Quantity, compare, read_reference, write_reference};
+use train::TrainConfig;
 
 fn here(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
@@ -159,13 +161,13 @@ fn the_tiny_scene_and_model_reproduce_the_reference_table() {
     ));
 
     let run = dir.path().join("run");
-    let opts = models::train::TrainOptions {
+    let opts = train::TrainOptions {
         device: models::Device::Cpu,
         progress: false,
         stop_after: None,
         check_memory: false,
     };
-    models::train::train(model_config, budget, &data, &run, &opts).unwrap();
+    train::train(model_config, budget, &data, &run, &opts).unwrap();
     let trained = LearnedSimulator::load(&run.join("last"), models::Device::Cpu).unwrap();
     measured.push(q("model.trained.one_step_mse", one_step_mse(&trained, &valid, 1), 0.05));
     let r = rollout(

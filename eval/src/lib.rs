@@ -10,6 +10,7 @@ pub mod matmul;
 pub mod paired;
 pub mod predictability;
 pub mod probe;
+pub mod rollout_file;
 pub mod scaling;
 pub mod stability;
 

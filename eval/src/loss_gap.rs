@@ -5,20 +5,21 @@
 use std::path::Path;
 
 use dataset::config_file::ConfigFile;
-use models::metrics::{EvalScene, mean};
-use models::train::LossGap;
+use models::metrics::mean;
+use models::trajectory::EvalScene;
+use train::LossGap;
 
 /// The first `scenes` training scenes of `dataset`, every `stride`-th frame, with `budget`'s
 /// noise and seed.
 pub fn print(model: &Path, budget: &Path, dataset: &Path, scenes: usize, stride: usize) -> anyhow::Result<()> {
     let model = models::LearnedSimulator::load(model, models::Device::Cpu)?;
-    let budget = models::TrainConfig::load(budget)?;
+    let budget = train::TrainConfig::load(budget)?;
     let manifest = dataset::Manifest::read(dataset)?;
     println!("scene,frame,evaluation,plain,jitter,noise,both");
     let mut rows = Vec::new();
     for rel in manifest.train.iter().take(scenes) {
         let scene = EvalScene::of(dataset::Scene::read(&dataset.join(rel))?);
-        for g in models::train::loss_gap(&model, &scene, stride, budget.noise_std, budget.seed) {
+        for g in train::loss_gap(&model, &scene, stride, budget.noise_std, budget.seed) {
             println!(
                 "{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e}",
                 scene.name, g.frame, g.evaluation, g.plain, g.jitter, g.noise, g.both

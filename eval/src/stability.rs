@@ -8,8 +8,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use dataset::triples;
 use models::LearnedSimulator;
 use models::features::SceneStatics;
-use models::metrics::EvalScene;
-use models::rollout::{BlowUpLimits, rollout};
+use models::rollout::rollout;
+use models::trajectory::{BlowUpLimits, EvalScene};
 use serde::{Deserialize, Serialize};
 
 use models::metrics::specific_kinetic_energy;

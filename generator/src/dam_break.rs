@@ -15,11 +15,13 @@
 use dataset::Material;
 use serde::Serialize;
 
-use crate::driver::SolverError;
+use crate::error::SolverError;
 use crate::geometry::IDENTITY;
-use crate::physics::{Part, block_at, config, run, scene, solid};
+use crate::physics::{Part, Run, block_at, config, run, scene, solid};
+use crate::sampler::SceneSpec;
 use crate::shapes::Solid;
 use dataset::ObstacleKind;
+use dataset::config::DatasetConfig;
 
 /// One published series of (T, Z) points.
 pub struct Experiment {
@@ -114,9 +116,22 @@ fn channel(x0: f32, x1: f32, z0: f32, z1: f32) -> Vec<Solid> {
     .collect()
 }
 
+/// The dam break as set up for a solver: the config, the scene, and where its channel lies.
+pub struct DamBreak {
+    pub config: DatasetConfig,
+    pub spec: SceneSpec,
+    pub column_width: f32,
+    pub grid_resolution: u32,
+    /// The channel's back and far walls along x, its sides along z.
+    pub channel_x: [f32; 2],
+    pub channel_z: [f32; 2],
+    /// Seconds per unit of T: sqrt(a / 2g).
+    pub time_unit: f32,
+}
+
 /// The column `a` wide (and as deep across the channel), `2a` tall, at `resolution` cells a
-/// metre, simulated until T = `t_max`, 240 frames a second.
-pub fn surge_front(a: f32, resolution: u32, t_max: f32) -> Result<Front, SolverError> {
+/// metre, to be simulated until T = `t_max`, 240 frames a second.
+pub fn dam_break(a: f32, resolution: u32, t_max: f32) -> DamBreak {
     let g = 9.81f32;
     let time_unit = (a / (2.0 * g)).sqrt();
     let seconds = t_max * time_unit;
@@ -140,21 +155,41 @@ pub fn surge_front(a: f32, resolution: u32, t_max: f32) -> Result<Front, SolverE
         vec![Part::at_rest(column, Material::Water)],
         channel(x0, x0 + length, z0, z0 + a),
     );
-    let r = run(&c, &spec)?;
-    let points = r
-        .frames
-        .iter()
-        .enumerate()
-        .map(|(i, f)| {
-            let front = f.iter().map(|p| p[0]).fold(f32::MIN, f32::max) - x0;
-            (i as f32 * frame_dt / time_unit, front / a)
-        })
-        .collect();
-    Ok(Front {
+    DamBreak {
+        config: c,
+        spec,
         column_width: a,
         grid_resolution: resolution,
-        points,
-    })
+        channel_x: [x0, x0 + length],
+        channel_z: [z0, z0 + a],
+        time_unit,
+    }
+}
+
+impl DamBreak {
+    /// The front (the largest x of any particle, from the back wall) of a run of this scene.
+    pub fn front(&self, r: &Run) -> Front {
+        let points = r
+            .frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                let front = f.iter().map(|p| p[0]).fold(f32::MIN, f32::max) - self.channel_x[0];
+                (i as f32 * r.frame_dt / self.time_unit, front / self.column_width)
+            })
+            .collect();
+        Front {
+            column_width: self.column_width,
+            grid_resolution: self.grid_resolution,
+            points,
+        }
+    }
+}
+
+/// The surge front of `dam_break(a, resolution, t_max)` in this project's solver.
+pub fn surge_front(a: f32, resolution: u32, t_max: f32) -> Result<Front, SolverError> {
+    let d = dam_break(a, resolution, t_max);
+    Ok(d.front(&run(&d.config, &d.spec)?))
 }
 
 /// Z at T along (T, Z) points, linear between them; the first Z before them, `None` past them.

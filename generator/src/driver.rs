@@ -11,6 +11,7 @@ use pyo3::buffer::PyBuffer;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
+use crate::error::{SolverError, py_err};
 use crate::geometry::Vec3;
 use crate::sampler::SceneSpec;
 use crate::shapes::Constraint;
@@ -18,25 +19,6 @@ use dataset::config::{DatasetConfig, SolverConfig};
 
 /// Smallest particle capacity of the solver's fields; bigger scenes round up to a power of two.
 pub(crate) const MIN_CAPACITY: usize = 1 << 16;
-
-#[derive(Debug, thiserror::Error)]
-pub enum SolverError {
-    #[error("the Python side failed: {0}")]
-    Python(String),
-    #[error("frame {frame}: {message}")]
-    BlowUp { frame: usize, message: String },
-    #[error("the initial state: {0}")]
-    Initial(String),
-}
-
-/// The exception in one line for the user; its traceback to stderr (a worker's log), where a
-/// developer looks.
-pub(crate) fn py_err(py: Python<'_>, e: PyErr) -> SolverError {
-    if let Some(tb) = e.traceback(py).and_then(|tb| tb.format().ok()) {
-        eprintln!("{tb}{e}");
-    }
-    SolverError::Python(e.to_string())
-}
 
 /// The simulated frames of one scene.
 pub struct Trajectory {

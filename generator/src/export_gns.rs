@@ -17,7 +17,8 @@ use dataset::{Manifest, Material, Scene, Split};
 use pyo3::prelude::*;
 use serde_json::json;
 
-use crate::driver::{import_ours, numpy_array, py_err};
+use crate::driver::{import_ours, numpy_array};
+use crate::error::py_err;
 
 pub fn gns_type(m: Material) -> i64 {
     match m {

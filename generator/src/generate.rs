@@ -2,7 +2,8 @@
 
 use dataset::{Material, Scene, SceneHeader};
 
-use crate::driver::{SolverError, simulate};
+use crate::driver::simulate;
+use crate::error::SolverError;
 use crate::sampler::{SamplingError, SceneSpec, sample_scene, scene_rng};
 use crate::surface::obstacle_normal_grid;
 use dataset::config::{DatasetConfig, SceneId};

@@ -26,11 +26,13 @@
 //! aspect ratio is the envelope of every fit valid there, each at +- 1 sigma where one is given.
 
 use dataset::Material;
+use dataset::config::DatasetConfig;
 use serde::Serialize;
 
-use crate::driver::SolverError;
+use crate::error::SolverError;
 use crate::geometry::Vec3;
-use crate::physics::{Part, Rows, config, run, scene};
+use crate::physics::{Part, Run, config, run, scene};
+use crate::sampler::SceneSpec;
 
 /// One published fit's range at an aspect ratio.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -167,31 +169,55 @@ fn edge_and_summit(points: &[Vec3], dx: f32, spacing: f32) -> (f32, f32) {
     (edge as f32 * dx, summit)
 }
 
-/// Collapses a column of aspect ratio `a` and radius `r0` (m) at `resolution` cells a metre
-/// (8 particles a cell, the dataset's sand), and measures the deposit after `seconds`.
-pub fn collapse(a: f32, r0: f32, resolution: u32, seconds: f32) -> Result<Deposit, SolverError> {
-    let dx = 1.0 / resolution as f32;
-    let spacing = dx / 2.0;
+/// The collapse as set up for a solver: the config, the scene, and the column as discretised.
+pub struct Collapse {
+    pub config: DatasetConfig,
+    pub spec: SceneSpec,
+    pub grid_resolution: u32,
+    /// The column's radius (from its footprint's area) and height (its layers), m.
+    pub r0: f32,
+    pub h0: f32,
+}
+
+/// A column of aspect ratio `a` and radius `r0` (m) at `resolution` cells a metre (8 particles a
+/// cell, the dataset's sand) on the domain floor, to be simulated for `seconds`.
+pub fn collapse_scene(a: f32, r0: f32, resolution: u32, seconds: f32) -> Collapse {
+    let spacing = 0.5 / resolution as f32;
     let layers = (a * r0 / spacing).round() as usize;
     let (column, footprint) = cylinder(r0, layers, spacing);
-    // The column as discretised: its radius from the footprint's area, its height from the layers.
-    let r0 = (footprint as f32 * spacing * spacing / std::f32::consts::PI).sqrt();
-    let h0 = layers as f32 * spacing;
-    let c = config(seconds, &format!("[solver]\ngrid_resolution = {resolution}\n"));
-    let r = run(&c, &scene(vec![Part::at_rest(column, Material::Sand)], vec![]))?;
-    let last = r.last();
-    let motion = r.largest_motion(0.1);
-    let (edge, summit) = edge_and_summit(last, dx, spacing);
-    Ok(Deposit {
-        aspect_ratio: h0 / r0,
+    Collapse {
+        config: config(seconds, &format!("[solver]\ngrid_resolution = {resolution}\n")),
+        spec: scene(vec![Part::at_rest(column, Material::Sand)], vec![]),
         grid_resolution: resolution,
-        r0,
-        h0,
-        runout: (edge - r0) / r0,
-        height: summit / r0,
-        last_motion_cells: motion / dx,
-        particles: last.len(),
-    })
+        r0: (footprint as f32 * spacing * spacing / std::f32::consts::PI).sqrt(),
+        h0: layers as f32 * spacing,
+    }
+}
+
+impl Collapse {
+    /// The deposit at the end of a run of this scene.
+    pub fn deposit(&self, r: &Run) -> Deposit {
+        let dx = 1.0 / self.grid_resolution as f32;
+        let last = r.last();
+        let (edge, summit) = edge_and_summit(last, dx, dx / 2.0);
+        Deposit {
+            aspect_ratio: self.h0 / self.r0,
+            grid_resolution: self.grid_resolution,
+            r0: self.r0,
+            h0: self.h0,
+            runout: (edge - self.r0) / self.r0,
+            height: summit / self.r0,
+            last_motion_cells: r.largest_motion(0.1) / dx,
+            particles: last.len(),
+        }
+    }
+}
+
+/// Collapses a column of aspect ratio `a` and radius `r0` in this project's solver
+/// (`collapse_scene`) and measures the deposit after `seconds`.
+pub fn collapse(a: f32, r0: f32, resolution: u32, seconds: f32) -> Result<Deposit, SolverError> {
+    let c = collapse_scene(a, r0, resolution, seconds);
+    Ok(c.deposit(&run(&c.config, &c.spec)?))
 }
 
 /// The largest column radius whose deposit at aspect ratio `a` stays `margin` m inside the unit
@@ -199,46 +225,6 @@ pub fn collapse(a: f32, r0: f32, resolution: u32, seconds: f32) -> Result<Deposi
 pub fn radius_for(a: f32, cap: f32, margin: f32) -> f32 {
     let (_, high) = envelope(&published_runout(a));
     ((0.5 - margin) / (1.0 + high)).min(cap)
-}
-
-/// The bench's rows: the deposit at three aspect ratios at the dataset's resolution and, in runs
-/// of 3 s or more, a = 1 on a grid twice as fine (216k particles).
-pub(crate) fn rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
-    let mut cases: Vec<(f32, u32)> = [0.5, 1.0, 2.0].into_iter().map(|a| (a, 64)).collect();
-    if seconds >= 3.0 {
-        cases.push((1.0, 128));
-    }
-    for (a, resolution) in cases {
-        let d = collapse(a, radius_for(a, 0.16, 0.05), resolution, 1.0)?;
-        let (lo, hi) = envelope(&published_runout(d.aspect_ratio));
-        let slack = 2.0 / resolution as f32 / d.r0;
-        let scene = format!(
-            "sand column, axisymmetric, a = {:.2}, r0 {:.1} cells",
-            d.aspect_ratio,
-            d.r0 * resolution as f32
-        );
-        rows.add(
-            &scene,
-            &format!("run-out in the laboratories' fits [{lo:.2}, {hi:.2}] +- 2 dx (Lube 2004 and others)"),
-            format!(
-                "{:.3} ({:.0}% of Lube's)",
-                d.runout,
-                100.0 * d.runout / published_runout(d.aspect_ratio)[0].low
-            ),
-            Some(d.runout >= lo - slack && d.runout <= hi + slack),
-        );
-        if let Some(fits) = published_height(d.aspect_ratio) {
-            let (hlo, hhi) = envelope(&fits);
-            let slack = 1.0 / resolution as f32 / d.r0;
-            rows.add(
-                &scene,
-                &format!("summit h / r0 in the fits [{hlo:.2}, {hhi:.2}] +- 1 dx"),
-                format!("{:.3}", d.height),
-                Some(d.height >= hlo - slack && d.height <= hhi + slack),
-            );
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]

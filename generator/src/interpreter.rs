@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 use pyo3::ffi;
 use pyo3::prelude::*;
 
-use crate::driver::SolverError;
+use crate::error::SolverError;
 
 static STARTED: OnceLock<Result<(), String>> = OnceLock::new();
 

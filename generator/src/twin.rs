@@ -7,7 +7,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::driver::{SolverError, simulate};
+use crate::driver::simulate;
+use crate::error::SolverError;
 use crate::geometry::{Vec3, add, dot, norm, scale, sub};
 use crate::sampler::{SamplingError, sample_scene, scene_rng};
 use dataset::Scene;

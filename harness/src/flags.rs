@@ -7,12 +7,7 @@ use std::path::PathBuf;
 
 use clap::builder::RangedU64ValueParser;
 use clap::{Parser, Subcommand};
-use eval::predictability::PredictabilityArgs;
-use eval::probe::ProbeArgs;
-use generator::physics::PhysicsArgs;
-use generator::pool::{DatasetArgs, WorkerArgs};
-use models::runtime::Compute;
-use models::train::TrainArgs;
+use commands::{Compute, DatasetArgs, PhysicsArgs, PredictabilityArgs, ProbeArgs, TrainArgs, WorkerArgs};
 
 /// hgbench: learned 3D multi-material MPM, from dataset to benchmark.
 /// Counts, strides and frames of 0 mean nothing: refused when parsed, not taken as 1.
@@ -234,6 +229,21 @@ pub enum Bench {
     /// The solver's physics checks (heap angles, incline, penetration, water at rest, dam-break
     /// clumping, angular momentum, snow's rebound) over a longer simulated time than the tests.
     Physics(PhysicsArgs),
+    /// Taichi Elements (the paper's data source) beside this solver on the same scenes: the dam
+    /// break against experiment, a sand column's collapse, a snow drop, at 64 cells.
+    TaichiElements {
+        /// A checkout of taichi-dev/taichi_elements (holds engine/mpm_solver.py)
+        #[arg(long)]
+        te_dir: PathBuf,
+        /// The Python with Taichi 1.7.4 that runs it
+        #[arg(long, default_value = ".venv/bin/python")]
+        python: PathBuf,
+        #[arg(long, default_value = "scripts/taichi_elements_run.py")]
+        script: PathBuf,
+        /// Where taichi-elements.{json,md} and the runs' files go
+        #[arg(long, default_value = "results/taichi-elements")]
+        out: PathBuf,
+    },
     /// HGN, HGN-small and GNS (and the ghost-particle GNS on obstacle scenes): inference and
     /// training ms per frame, peak memory, achieved GFLOP/s against the machine's matmul.
     Models(ModelsArgs),
@@ -270,7 +280,7 @@ mod tests {
     use std::ffi::OsString;
 
     use super::*;
-    use generator::pool::Shard;
+    use commands::Shard;
 
     fn parse(args: Vec<OsString>) -> Command {
         let mut argv: Vec<OsString> = vec!["harness".into()];

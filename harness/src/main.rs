@@ -7,11 +7,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use commands::{Compute, DatasetArgs, TrainArgs, cores};
 use dataset::config_file::ConfigFile;
 use flags::{Bench, Cli, Command, EvaluateArgs, ExportArgs, ExportFormat, ModelsArgs, RolloutArgs};
-use generator::pool::DatasetArgs;
-use models::runtime::{Compute, cores};
-use models::train::TrainArgs;
 
 /// The exit status of a command stopped by Ctrl-C (128 + SIGINT), so `train && evaluate` stops.
 const INTERRUPTED: i32 = 130;
@@ -69,7 +67,7 @@ fn run(command: Command) -> Result<Done> {
         Command::Rollout(args) => rollout(&args)?,
         Command::Evaluate(args) => evaluate(&args)?,
         Command::Predictability(args) => study::twins::predictability(&args)?,
-        Command::BenchProbe(args) => args.run()?,
+        Command::BenchProbe(args) => eval::probe::run_probe(&args)?,
         Command::Bench { which } => bench(which)?,
     }
     Ok(Done::Finished)
@@ -80,7 +78,7 @@ fn exe() -> Result<PathBuf> {
 }
 
 fn setup(compute: &Compute) -> Result<models::Device> {
-    Ok(compute.setup()?)
+    Ok(models::runtime::setup(compute)?)
 }
 
 fn dataset(args: &DatasetArgs) -> Result<()> {
@@ -153,15 +151,15 @@ fn export(args: &ExportArgs) -> Result<()> {
 fn train(args: &TrainArgs) -> Result<Done> {
     let device = setup(&args.compute)?;
     let model = models::ModelConfig::load(&args.config)?;
-    let budget = models::TrainConfig::load(&args.budget)?;
-    let out = args.run_dir(&dataset::Manifest::read(&args.dataset)?.name, &model);
-    let opts = models::train::TrainOptions {
+    let budget = train::TrainConfig::load(&args.budget)?;
+    let out = args.run_dir(&dataset::Manifest::read(&args.dataset)?.name, &model.name);
+    let opts = train::TrainOptions {
         device,
         progress: true,
         stop_after: args.stop_after,
         check_memory: true,
     };
-    let outcome = models::train::train(model, budget, &args.dataset, &out, &opts)?;
+    let outcome = train::train(model, budget, &args.dataset, &out, &opts)?;
     eprintln!("{}", outcome.summary(&out));
     Ok(if outcome.interrupted {
         Done::Interrupted
@@ -172,7 +170,7 @@ fn train(args: &TrainArgs) -> Result<Done> {
 
 fn rollout(args: &RolloutArgs) -> Result<()> {
     let model = models::LearnedSimulator::load(&args.checkpoint, setup(&args.compute)?)?;
-    let (frames, ms) = models::rollout::rollout_to_file(&model, &args.scene, &args.out, args.frames)?;
+    let (frames, ms) = eval::rollout_file::rollout_to_file(&model, &args.scene, &args.out, args.frames)?;
     eprintln!("{}: {frames} frames, {ms:.1} ms per frame", args.out.display());
     Ok(())
 }
@@ -221,6 +219,12 @@ fn bench(which: Bench) -> Result<()> {
         }
         Bench::Curves { runs, out, title } => println!("{}", study::compare::write(&runs, &out, &title)?.display()),
         Bench::Physics(args) => bench_physics(args.seconds, &args.out)?,
+        Bench::TaichiElements {
+            te_dir,
+            python,
+            script,
+            out,
+        } => bench_taichi_elements(&te_dir, &python, &script, &out)?,
         Bench::Generator {
             config,
             scenes,
@@ -286,10 +290,36 @@ fn bench_physics(seconds: f32, out: &Path) -> Result<()> {
         seconds.is_finite() && (0.1..=60.0).contains(&seconds),
         "--seconds must be in [0.1, 60], got {seconds}"
     );
-    let checks = generator::physics::checks(seconds, |c| eprintln!("{}: {} -> {}", c.scene, c.criterion, c.measured))?;
+    let checks =
+        generator::physics_checks::checks(seconds, |c| eprintln!("{}: {} -> {}", c.scene, c.criterion, c.measured))?;
     generator::driver::shutdown()?;
-    let md = generator::physics::markdown(&checks, seconds);
+    let md = generator::physics_checks::markdown(&checks, seconds);
     write_bench(out, "physics", &serde_json::to_string_pretty(&checks)?, &md)
+}
+
+fn bench_taichi_elements(dir: &Path, python: &Path, script: &Path, out: &Path) -> Result<()> {
+    let engine = dir.join("engine/mpm_solver.py");
+    anyhow::ensure!(
+        engine.is_file(),
+        "--te-dir {}: no engine/mpm_solver.py; a checkout of taichi-dev/taichi_elements is expected",
+        dir.display()
+    );
+    anyhow::ensure!(script.is_file(), "--script {}: not found", script.display());
+    let te = generator::taichi_elements::TaichiElements {
+        dir: dir.into(),
+        python: python.into(),
+        script: script.into(),
+        work: out.join("runs"),
+    };
+    let c = generator::taichi_elements::compare(&te, |scene| eprintln!("{scene}: both solvers"))?;
+    generator::driver::shutdown()?;
+    let md = format!(
+        "This solver and Taichi Elements ({}) on the same particles, grid (64 cells) and frames \
+         (`harness bench taichi-elements`).\n\n{}",
+        dir.display(),
+        generator::taichi_elements::table(&c).markdown()
+    );
+    write_bench(out, "taichi-elements", &serde_json::to_string_pretty(&c)?, &md)
 }
 
 /// A benchmark's result as `<out>/<stem>.json` and `<out>/<stem>.md`; the markdown also to stdout.

@@ -34,3 +34,13 @@ fn a_missing_or_malformed_bench_config_and_a_folder_without_results_are_named() 
         &["no stage results"],
     );
 }
+
+#[test]
+fn the_taichi_elements_comparison_names_a_folder_that_is_not_its_checkout() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    fails_with(
+        &["bench", "taichi-elements", "--te-dir", d, "--out", d],
+        &["engine/mpm_solver.py", "taichi-dev/taichi_elements"],
+    );
+}

@@ -107,11 +107,8 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
     );
     // The kept snapshots (for the bench's equal-budget comparisons) survive the kill too: the
     // same steps, the same weights, and training seconds that grow with the steps.
-    let (kept, kept_again) = (
-        models::train::snapshots(&straight).unwrap(),
-        models::train::snapshots(&killed).unwrap(),
-    );
-    let steps = |s: &[models::train::Snapshot]| s.iter().map(|s| s.step).collect::<Vec<_>>();
+    let (kept, kept_again) = (train::snapshots(&straight).unwrap(), train::snapshots(&killed).unwrap());
+    let steps = |s: &[train::Snapshot]| s.iter().map(|s| s.step).collect::<Vec<_>>();
     assert_eq!(steps(&kept), [30, 100, 200, 300]);
     assert_eq!(steps(&kept_again), steps(&kept));
     assert!(

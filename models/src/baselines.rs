@@ -19,8 +19,7 @@ use dataset::normal_grid::dot;
 
 use crate::contact::entry;
 use crate::features::{History, SceneStatics};
-use crate::metrics::EvalScene;
-use crate::rollout::Rollout;
+use crate::trajectory::{EvalScene, Rollout};
 
 /// Zero acceleration for each particle: the constant-velocity prediction.
 pub fn constant_velocity(particles: usize) -> Vec<[f32; 3]> {

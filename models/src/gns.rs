@@ -8,6 +8,25 @@ use tch::{Device, Kind, Tensor};
 use crate::fcn::{Fcn, gathered, rows, scatter_sum};
 use crate::profile::section;
 
+/// Graph network simulator (Sanchez-Gonzalez et al. 2020) on a radius graph.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GnsConfig {
+    /// Interaction steps.
+    pub message_passing: usize,
+    pub obstacles: GnsObstacles,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GnsObstacles {
+    None,
+    Normals,
+    /// Obstacle surface samples within `range_radii` radii of a particle join the graph as
+    /// static nodes (GNS as published).
+    GhostParticles {
+        range_radii: f32,
+    },
+}
+
 /// A radius graph as tensors; the first `simulated` nodes are the particles that move, any
 /// after them are static obstacle (ghost) particles.
 pub struct GnsGraph {
@@ -57,7 +76,8 @@ pub struct Gns {
 
 impl Gns {
     /// `kind`: what the layers compute in (`Precision::kind`).
-    pub fn new(p: nn::Path, input: i64, latent: i64, steps: usize, kind: Kind) -> Gns {
+    pub fn new(p: nn::Path, input: i64, latent: i64, config: GnsConfig, kind: Kind) -> Gns {
+        let steps = config.message_passing;
         let fcn = |name: String, i: i64| Fcn::new(&p / name, i, latent, latent, true, kind);
         Gns {
             node_encoder: fcn("node_encoder".into(), input),
@@ -137,7 +157,11 @@ mod tests {
     fn checkpointed_training_gives_the_gradients_of_the_plain_backward_pass() {
         tch::manual_seed(8);
         let vs = VarStore::new(Device::Cpu);
-        let gns = Gns::new(vs.root() / "gns", 5, 16, 3, Kind::Float);
+        let config = GnsConfig {
+            message_passing: 3,
+            obstacles: GnsObstacles::None,
+        };
+        let gns = Gns::new(vs.root() / "gns", 5, 16, config, Kind::Float);
         let positions: Vec<[f32; 3]> = (0..30)
             .map(|i| [0.01 * i as f32, 0.005 * (i % 7) as f32, 0.0])
             .collect();

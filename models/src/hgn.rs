@@ -7,6 +7,17 @@ use crate::fcn::{Fcn, gathered, rows, scatter_sum};
 use crate::grid::HierarchicalGrid;
 use crate::profile::section;
 
+/// The paper's hierarchical graph network.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HgnConfig {
+    /// Levels of the hierarchy (L).
+    pub levels: usize,
+    /// Message-passing iterations per level visit (M).
+    pub message_passing: usize,
+    /// HGN sees obstacles through the normal grid or not at all.
+    pub normals: bool,
+}
+
 /// A hierarchical grid as tensors on the model's device.
 pub struct HgnGraph {
     pub particles: i64,
@@ -145,7 +156,8 @@ pub struct Hgn {
 
 impl Hgn {
     /// `kind`: what the layers compute in (`Precision::kind`).
-    pub fn new(p: nn::Path, input: i64, latent: i64, levels: usize, iterations: usize, kind: Kind) -> Hgn {
+    pub fn new(p: nn::Path, input: i64, latent: i64, config: HgnConfig, kind: Kind) -> Hgn {
+        let (levels, iterations) = (config.levels, config.message_passing);
         let fcn = |name: String, i: i64| Fcn::new(&p / name, i, latent, latent, true, kind);
         Hgn {
             encoder: fcn("encoder".into(), input),
@@ -227,6 +239,14 @@ impl Hgn {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn config(levels: usize, message_passing: usize) -> HgnConfig {
+        HgnConfig {
+            levels,
+            message_passing,
+            normals: false,
+        }
+    }
     use tch::nn::VarStore;
 
     /// Central differences against autograd, in f64, for d(sum(w * f(x)))/dx.
@@ -293,7 +313,7 @@ mod tests {
         let target = Tensor::randn([400, 3], (Kind::Float, Device::Cpu));
         let run = |kind: Kind, weights: Option<&VarStore>| {
             let mut vs = VarStore::new(Device::Cpu);
-            let net = Hgn::new(vs.root() / "hgn", 20, 32, 4, 2, kind);
+            let net = Hgn::new(vs.root() / "hgn", 20, 32, config(4, 2), kind);
             if let Some(w) = weights {
                 vs.copy(w).unwrap();
             }
@@ -393,7 +413,7 @@ mod tests {
         let grid = HierarchicalGrid::build(&positions, 0.035, levels, [0.0; 3]);
         let g = HgnGraph::new(&grid, positions.len(), Device::Cpu);
         let vs = VarStore::new(Device::Cpu);
-        let net = Hgn::new(vs.root() / "hgn", input, d, levels, m, Kind::Float);
+        let net = Hgn::new(vs.root() / "hgn", input, d, config(levels, m), Kind::Float);
         let nodes = Tensor::randn([300, input], (Kind::Float, Device::Cpu));
         let _ = crate::fcn::take_flops();
         let _ = tch::no_grad(|| net.forward(&nodes, &g));

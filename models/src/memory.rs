@@ -9,8 +9,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::features::{History, SceneStatics};
-use crate::metrics::EvalScene;
 use crate::simulator::LearnedSimulator;
+use crate::trajectory::EvalScene;
 
 use dataset::resources::default_limit_gib;
 

@@ -6,89 +6,14 @@
 //! particles far outside the domain or speeds beyond a bound stop the rollout with a report;
 //! the frames before the failure are kept.
 
-use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use dataset::{DatasetError, Scene, SceneHeader};
+use dataset::{Scene, SceneHeader};
 
-use crate::config::{ObstacleContact, Walls};
 use crate::features::{History, SceneStatics};
 use crate::ghost::GhostSelector;
 use crate::simulator::LearnedSimulator;
-
-/// When a rollout counts as blown up.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BlowUpLimits {
-    /// Distance outside the domain box, as a fraction of its largest side.
-    pub escape_fraction: f32,
-    /// Speed per frame, as a fraction of the domain's largest side.
-    pub speed_fraction: f32,
-}
-
-impl Default for BlowUpLimits {
-    fn default() -> Self {
-        // The solver keeps particles inside the box and moves them < 0.1 of it per frame; a
-        // particle half a domain out, or crossing half of it in one frame, is no physics.
-        BlowUpLimits {
-            escape_fraction: 0.5,
-            speed_fraction: 0.5,
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum BlowUp {
-    #[error("frame {frame}: {count} particles have non-finite positions (first: {first:?})")]
-    NonFinite {
-        frame: usize,
-        count: usize,
-        first: Vec<usize>,
-    },
-    #[error("frame {frame}: {count} particles are more than {limit:.3} outside the domain (first: {first:?})")]
-    Escaped {
-        frame: usize,
-        count: usize,
-        first: Vec<usize>,
-        limit: f32,
-    },
-    #[error(
-        "frame {frame}: {count} particles move faster than {limit:.3} per frame (first: {first:?}, fastest {fastest:.3})"
-    )]
-    TooFast {
-        frame: usize,
-        count: usize,
-        first: Vec<usize>,
-        limit: f32,
-        fastest: f32,
-    },
-}
-
-impl BlowUp {
-    pub fn frame(&self) -> usize {
-        match self {
-            BlowUp::NonFinite { frame, .. } | BlowUp::Escaped { frame, .. } | BlowUp::TooFast { frame, .. } => *frame,
-        }
-    }
-}
-
-#[derive(Debug, Clone)]
-pub struct Rollout {
-    /// `frames * particles * 3`, the m + 1 given frames first.
-    pub positions: Vec<f32>,
-    pub frames: usize,
-    pub particles: usize,
-    /// Wall seconds of each predicted frame: features, graph, network and update.
-    pub step_seconds: Vec<f64>,
-    /// Set when the rollout stopped early; `frames` counts the good frames before it.
-    pub blow_up: Option<BlowUp>,
-}
-
-impl Rollout {
-    pub fn frame(&self, t: usize) -> &[f32] {
-        let n = self.particles * 3;
-        &self.positions[t * n..(t + 1) * n]
-    }
-}
+use crate::trajectory::{BlowUp, BlowUpLimits, Rollout};
 
 /// One frame of Algorithm 1, no gradients: predict the accelerations, integrate, with
 /// `obstacle_contact = "project"` cut the steps into obstacles (`contact`), and with
@@ -96,19 +21,7 @@ impl Rollout {
 pub fn step(model: &LearnedSimulator, statics: &SceneStatics, history: &mut History, ghosts: Option<&GhostSelector>) {
     let a = model.accelerations(statics, history, ghosts);
     history.advance(&a);
-    project(model, statics, history);
-}
-
-/// The model's contact and wall projections after an update.
-pub(crate) fn project(model: &LearnedSimulator, statics: &SceneStatics, history: &mut History) {
-    if model.config.obstacle_contact == ObstacleContact::Project {
-        let grid = &statics.normal_grid;
-        let inside = grid.interior(statics.domain_min, statics.domain_max);
-        crate::contact::project_out_of_obstacles(history, grid, &inside);
-    }
-    if model.config.walls == Walls::Project {
-        history.project_into_box(statics.domain_min, statics.domain_max);
-    }
+    model.project(statics, history);
 }
 
 /// Rolls out to `frames` frames in all, starting from `initial` (m + 1 frames, oldest first).
@@ -231,94 +144,5 @@ pub fn rollout_scene(truth: &Scene, rollout: &Rollout, model_name: &str) -> Scen
         obstacles: truth.obstacles.clone(),
         normal_grid: truth.normal_grid.clone(),
         obstacle_surface: truth.obstacle_surface.clone(),
-    }
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum RolloutFileError {
-    #[error(transparent)]
-    Dataset(#[from] DatasetError),
-    #[error("{path}: {frames} frames, a rollout starts from {needed}")]
-    TooShort {
-        path: PathBuf,
-        frames: usize,
-        needed: usize,
-    },
-    #[error("a rollout of {frames} frames predicts none: the first {given} are given (m + 1)")]
-    NothingToPredict { frames: usize, given: usize },
-    #[error("--frames {frames}: {path} has {scene} frames, and a rollout is scored against them; at most {scene}")]
-    PastTheScene { path: PathBuf, frames: usize, scene: usize },
-    #[error("{0}")]
-    Memory(String),
-    #[error("--out {path}: {what}")]
-    Output { path: PathBuf, what: String },
-    #[error("rollout stopped: {reason}; the {frames} good frames before it are in {out}")]
-    BlewUp {
-        reason: String,
-        frames: usize,
-        out: PathBuf,
-    },
-}
-
-/// `out` can be written as a file: not a folder, its folder made and taking a file. Checked
-/// before the rollout, which may take hours, not after it.
-fn writable_file(out: &Path) -> Result<(), RolloutFileError> {
-    let refuse = |what: String| RolloutFileError::Output { path: out.into(), what };
-    if out.is_dir() {
-        return Err(refuse("is a folder; a rollout is written as one scene file".into()));
-    }
-    let folder = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    dataset::atomic::check_writable_folder(folder)
-        .map_err(|e| refuse(format!("cannot write in {}: {e}", folder.display())))
-}
-
-/// `harness rollout`: `model` rolled out from the first m + 1 frames of the scene file `truth`
-/// for `frames` frames in all (the scene's by default), written to `out` as a scene file.
-/// A blow-up is an error, after the good frames before it are written. Returns the frames
-/// written and the mean milliseconds a frame.
-pub fn rollout_to_file(
-    model: &LearnedSimulator,
-    truth: &Path,
-    out: &Path,
-    frames: Option<usize>,
-) -> Result<(usize, f64), RolloutFileError> {
-    writable_file(out)?;
-    let scene = Scene::read(truth)?;
-    let m = model.config.history;
-    if scene.header.frames <= m {
-        return Err(RolloutFileError::TooShort {
-            path: truth.into(),
-            frames: scene.header.frames,
-            needed: m + 1,
-        });
-    }
-    let statics = SceneStatics::of(&scene);
-    let initial: Vec<&[f32]> = (0..=m).map(|t| scene.frame(t)).collect();
-    let start = History::from_frames(&initial);
-    crate::memory::check_inference(model, &statics, &start, None).map_err(RolloutFileError::Memory)?;
-    let frames = frames.unwrap_or(scene.header.frames);
-    if frames > scene.header.frames {
-        return Err(RolloutFileError::PastTheScene {
-            path: truth.into(),
-            frames,
-            scene: scene.header.frames,
-        });
-    }
-    if frames <= m + 1 {
-        return Err(RolloutFileError::NothingToPredict { frames, given: m + 1 });
-    }
-    let r = rollout(model, &statics, &initial, frames, Default::default());
-    rollout_scene(&scene, &r, &model.config.name).write(out)?;
-    let ms = 1e3 * r.step_seconds.iter().sum::<f64>() / r.step_seconds.len().max(1) as f64;
-    match &r.blow_up {
-        None => Ok((r.frames, ms)),
-        Some(b) => Err(RolloutFileError::BlewUp {
-            reason: b.to_string(),
-            frames: r.frames,
-            out: out.into(),
-        }),
     }
 }

@@ -2,51 +2,8 @@
 //! (oversubscribed cores made libtorch 10x slower here), and the device is named on the
 //! command line: `cpu`, `cuda`, `cuda:N`, or `auto` (the first GPU if there is one).
 
-use std::ffi::OsString;
-
+use commands::Compute;
 use tch::Device;
-
-/// Where and on how many threads a command computes: the `--device` and `--threads` flags of
-/// every command that runs a network, parsed and written back (for child commands) here.
-#[derive(clap::Args, Debug, Clone, PartialEq)]
-pub struct Compute {
-    /// cpu, cuda, cuda:N or auto
-    #[arg(long, default_value = "cpu")]
-    pub device: String,
-    /// Threads for libtorch and graph building [default: one per core]
-    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=4096))]
-    pub threads: Option<usize>,
-}
-
-impl Default for Compute {
-    fn default() -> Compute {
-        Compute {
-            device: "cpu".into(),
-            threads: None,
-        }
-    }
-}
-
-impl Compute {
-    pub fn threads(&self) -> usize {
-        self.threads.unwrap_or_else(cores)
-    }
-
-    /// Sets the thread counts and resolves the device.
-    pub fn setup(&self) -> Result<Device, DeviceError> {
-        set_threads(self.threads());
-        parse_device(&self.device)
-    }
-
-    /// The flags that give a child command the same settings.
-    pub fn to_args(&self) -> Vec<OsString> {
-        let mut args: Vec<OsString> = vec!["--device".into(), self.device.clone().into()];
-        if let Some(t) = self.threads {
-            args.extend(["--threads".into(), t.to_string().into()]);
-        }
-        args
-    }
-}
 
 /// The machine's cores, the default for threads and worker processes.
 /// Waits for queued GPU work, so wall-clock timings mean something there.
@@ -83,8 +40,10 @@ fn cpu_has_bf16() -> bool {
     false
 }
 
-pub fn cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+/// Sets the thread counts `compute` asks for and resolves its device.
+pub fn setup(compute: &Compute) -> Result<Device, DeviceError> {
+    set_threads(compute.threads());
+    parse_device(&compute.device)
 }
 
 pub fn set_threads(threads: usize) {

@@ -7,10 +7,12 @@ use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
 use crate::checkpoint::{self, CheckpointError};
-use crate::config::{GnsObstacles, ModelConfig, NetworkConfig, OBSTACLE_TYPE, ObstacleInput, Precision, TYPES, Walls};
+use crate::config::{
+    ModelConfig, NetworkConfig, OBSTACLE_TYPE, ObstacleContact, ObstacleInput, Precision, TYPES, Walls,
+};
 use crate::features::{History, Normaliser, SceneStatics, particle_features, wall_distances};
 use crate::ghost::GhostSelector;
-use crate::gns::{Gns, GnsGraph};
+use crate::gns::{Gns, GnsGraph, GnsObstacles};
 use crate::grid::HierarchicalGrid;
 use crate::hgn::{Hgn, HgnGraph};
 use crate::neighbours::radius_graph;
@@ -64,6 +66,20 @@ pub struct LearnedSimulator {
 }
 
 impl LearnedSimulator {
+    /// The unlearned projections its config asks for after an update: steps into obstacles cut
+    /// at their surface (`obstacle_contact = "project"`), escaped particles moved back onto
+    /// the domain's box (`walls = "project"`).
+    pub fn project(&self, statics: &SceneStatics, history: &mut History) {
+        if self.config.obstacle_contact == ObstacleContact::Project {
+            let grid = &statics.normal_grid;
+            let inside = grid.interior(statics.domain_min, statics.domain_max);
+            crate::contact::project_out_of_obstacles(history, grid, &inside);
+        }
+        if self.config.walls == Walls::Project {
+            history.project_into_box(statics.domain_min, statics.domain_max);
+        }
+    }
+
     pub fn new(config: ModelConfig, normaliser: Normaliser, device: Device) -> LearnedSimulator {
         let vs = nn::VarStore::new(device);
         let root = vs.root();
@@ -82,17 +98,8 @@ impl LearnedSimulator {
         }
         let kind = config.precision.kind();
         let network = match config.network {
-            NetworkConfig::Hgn(h) => Network::Hgn(Hgn::new(
-                &root / "hgn",
-                input,
-                config.latent,
-                h.levels,
-                h.message_passing,
-                kind,
-            )),
-            NetworkConfig::Gns(g) => {
-                Network::Gns(Gns::new(&root / "gns", input, config.latent, g.message_passing, kind))
-            }
+            NetworkConfig::Hgn(h) => Network::Hgn(Hgn::new(&root / "hgn", input, config.latent, h, kind)),
+            NetworkConfig::Gns(g) => Network::Gns(Gns::new(&root / "gns", input, config.latent, g, kind)),
         };
         LearnedSimulator {
             config,

@@ -121,7 +121,7 @@ pub fn step(
 ) {
     let a = accelerations(model, statics, history, ghosts, sleep);
     history.advance(&a);
-    crate::rollout::project(model, statics, history);
+    model.project(statics, history);
     sleep.update(history, model.config.radius);
 }
 

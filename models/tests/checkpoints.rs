@@ -6,7 +6,8 @@ use std::path::Path;
 
 use common::torch_rng;
 use models::checkpoint::{self, CheckpointError};
-use models::rollout::{BlowUpLimits, rollout};
+use models::rollout::rollout;
+use models::trajectory::BlowUpLimits;
 use models::{Architecture, LearnedSimulator, Normaliser, SceneStatics};
 use tch::Device;
 

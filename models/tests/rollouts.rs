@@ -3,7 +3,8 @@
 mod common;
 
 use common::torch_rng;
-use models::rollout::{BlowUpLimits, rollout};
+use models::rollout::rollout;
+use models::trajectory::BlowUpLimits;
 use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, Walls};
 use tch::Device;
 
@@ -52,7 +53,7 @@ fn a_blowing_up_rollout_stops_with_the_frame_and_the_particles_named() {
     let model = LearnedSimulator::new(common::small_model(Architecture::Gns), nan, Device::Cpu);
     let r = rollout(&model, &statics, &init, 30, BlowUpLimits::default());
     assert!(
-        matches!(r.blow_up, Some(models::rollout::BlowUp::NonFinite { count: 60, .. })),
+        matches!(r.blow_up, Some(models::trajectory::BlowUp::NonFinite { count: 60, .. })),
         "{:?}",
         r.blow_up
     );
@@ -95,7 +96,7 @@ fn with_projecting_walls_a_rollout_pushed_out_of_the_domain_stays_inside_it() {
     let free = model.with_walls(Walls::None);
     let r = rollout(&free, &statics, &init, 12, limits);
     assert!(
-        matches!(r.blow_up, Some(models::rollout::BlowUp::Escaped { .. })),
+        matches!(r.blow_up, Some(models::trajectory::BlowUp::Escaped { .. })),
         "{:?}",
         r.blow_up
     );

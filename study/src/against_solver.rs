@@ -7,13 +7,15 @@ use anyhow::Result;
 use dataset::config::DatasetConfig;
 use dataset::{Manifest, Scene, Split};
 use models::LearnedSimulator;
-use models::metrics::{EvalScene, mean};
-use models::rollout::{BlowUpLimits, rollout, rollout_with};
+use models::metrics::mean;
+use models::rollout::{rollout, rollout_with};
 use models::sleep::SleepRule;
+use models::trajectory::{BlowUpLimits, EvalScene};
 
 use crate::derive::{self, validation_only};
 use crate::measure::load_run;
 use crate::records::{SleepingRollout, SolverRecord, SolverScene};
+use crate::stages::Stage;
 use crate::{Study, TrainedRun};
 use generator::cpu_time::process_cpu_seconds;
 
@@ -21,7 +23,7 @@ impl Study {
     /// Returns that dataset's folder for the stability suite.
     pub(super) fn solver(&self, runs: &[TrainedRun]) -> Result<Option<std::path::PathBuf>> {
         let plan = &self.cfg.solver;
-        let record = self.stage("solver", || {
+        let record = self.stage(Stage::Solver, || {
             let base = &self.cfg.datasets.obstacles;
             let (base_config, _) = DatasetConfig::load(base)?;
             let name = format!("{}-{}x-groups", base_config.name, plan.groups_factor);

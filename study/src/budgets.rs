@@ -10,10 +10,11 @@ use anyhow::Result;
 use eval::accuracy::{AccuracyOptions, Summary, accuracy};
 use eval::paired::PairedRatio;
 use models::LearnedSimulator;
-use models::train::{Snapshot, snapshots};
+use train::{Snapshot, snapshots};
 
 use crate::config::BudgetsPlan;
 use crate::records::{Budget, BudgetRow, BudgetsRecord, SceneErrors};
+use crate::stages::Stage;
 use crate::{DatasetKind, Study, TrainedRun};
 
 /// The weights a run had after `steps` steps: its last snapshot at or before them.
@@ -92,7 +93,7 @@ impl Study {
             if runs.len() < 2 {
                 continue;
             }
-            out.push(self.stage(&format!("budgets-{}", kind.label()), || self.compare(kind, &runs, plan))?);
+            out.push(self.stage(Stage::Budgets(kind), || self.compare(kind, &runs, plan))?);
         }
         Ok(out)
     }

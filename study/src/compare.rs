@@ -10,9 +10,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail, ensure};
 use models::baselines::EvalBaselines;
-use models::train::{LogRow, RunDir, RunStamp};
 use tables::{Cell, TableBuilder};
+use train::{LogRow, RunDir, RunStamp};
 
+use crate::curves::{Metric, XAxis};
 use crate::figures::{self, BASELINE_COLOUR, LinePlot, Series, Style};
 
 /// A run folder and the name its curve carries.
@@ -158,57 +159,13 @@ fn text(v: &toml::Value) -> String {
     }
 }
 
-/// Which column of the log a figure draws.
-#[derive(Debug, Clone, Copy)]
-enum Metric {
-    OneStep,
-    Rollout,
-}
-
-impl Metric {
-    fn name(self) -> &'static str {
-        match self {
-            Metric::OneStep => "one-step",
-            Metric::Rollout => "rollout",
-        }
-    }
-
-    fn of(self, r: &LogRow) -> f64 {
-        match self {
-            Metric::OneStep => r.one_step_valid,
-            Metric::Rollout => r.rollout_valid,
-        }
-    }
-
-    fn baseline(self, b: &EvalBaselines) -> f64 {
-        match self {
-            Metric::OneStep => b.one_step_valid(),
-            Metric::Rollout => b.rollout_valid(),
-        }
-    }
-
-    fn axis(self) -> &'static str {
-        match self {
-            Metric::OneStep => "validation one-step MSE (normalised acceleration)",
-            Metric::Rollout => "validation rollout position MSE (m^2)",
-        }
-    }
-
-    fn baseline_name(self) -> &'static str {
-        match self {
-            Metric::OneStep => "better baseline: constant velocity / mean acceleration",
-            Metric::Rollout => "better baseline: stay / ballistic",
-        }
-    }
-}
-
 /// The palette index of the k-th run: every colour but the baseline's grey.
 fn run_colour(k: usize) -> usize {
     if k < BASELINE_COLOUR { k } else { k + 1 }
 }
 
 fn plot(runs: &[Run], metric: Metric, by_seconds: bool, title: &str) -> LinePlot {
-    let x = |r: &LogRow| if by_seconds { r.elapsed_s } else { r.step as f64 };
+    let x = |r: &LogRow| XAxis::of(by_seconds).value(r);
     let mut series: Vec<Series> = runs
         .iter()
         .enumerate()
@@ -223,7 +180,7 @@ fn plot(runs: &[Run], metric: Metric, by_seconds: bool, title: &str) -> LinePlot
     let xs = runs.iter().flat_map(|r| r.log.iter().map(x));
     let (lo, hi) = xs.fold((0.0f64, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
     series.push(Series {
-        label: metric.baseline_name().into(),
+        label: metric.baseline_name(),
         points: vec![
             (lo, metric.baseline(&runs[0].baselines)),
             (hi, metric.baseline(&runs[0].baselines)),

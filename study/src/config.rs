@@ -122,7 +122,7 @@ fn yes() -> bool {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AccuracyPlan {
-    pub splits: Vec<String>,
+    pub splits: Vec<dataset::Split>,
     pub scenes: usize,
     /// Scenes of the test split, where it is held out (the dataset's `test_seed`): 20 or more
     /// for a paired interval worth citing. Absent: `scenes`. A model's `eval_scenes` wins.
@@ -244,11 +244,6 @@ impl ConfigFile for BenchConfig {
         }
         if self.train_on.is_empty() {
             return Err("train_on: at least one dataset".into());
-        }
-        for s in &self.accuracy.splits {
-            if dataset::Split::parse(s).is_none() {
-                return Err(format!("accuracy.splits: {s:?} is not train, valid or test"));
-            }
         }
         for (what, v) in [
             ("accuracy.scenes", self.accuracy.scenes),

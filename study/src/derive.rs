@@ -9,8 +9,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use dataset::config::DatasetConfig;
 use dataset::config_file::ConfigFile;
-use models::{ModelConfig, TrainConfig};
+use models::ModelConfig;
 use serde::Serialize;
+use train::TrainConfig;
 
 /// `base` with `edit` applied, named `name`, written to `dir/<name>.toml`.
 pub fn dataset(base: &Path, dir: &Path, name: &str, edit: impl FnOnce(&mut DatasetConfig)) -> Result<PathBuf> {

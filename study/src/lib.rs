@@ -8,12 +8,14 @@ mod against_solver;
 mod budgets;
 pub mod compare;
 pub mod config;
+mod curves;
 mod derive;
 pub mod figures;
 mod measure;
 pub mod records;
 pub mod report;
 mod scaling_stage;
+pub mod stages;
 pub mod twins;
 
 use std::ffi::OsString;
@@ -22,12 +24,11 @@ use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use commands::{Compute, DatasetArgs, TrainArgs};
 use dataset::config_file::ConfigFile;
-use generator::pool::DatasetArgs;
-use models::runtime::Compute;
-use models::train::TrainArgs;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use stages::Stage;
 
 pub use config::{BenchConfig, DatasetKind};
 
@@ -125,7 +126,7 @@ impl Study {
         }
         for m in &cfg.models {
             models::ModelConfig::load(&m.config)?;
-            models::TrainConfig::load(&m.budget)?;
+            train::TrainConfig::load(&m.budget)?;
         }
         let dir = opts.results_root.join(&cfg.name);
         std::fs::create_dir_all(dir.join("stages")).with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -161,8 +162,9 @@ impl Study {
         eprintln!("[bench {:02}:{:02}] {line}", s / 60, s % 60);
     }
 
-    /// Runs `f` unless stage `key` already has a result; stores what it returns.
-    fn stage<T: Serialize + DeserializeOwned>(&self, key: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    /// Runs `f` unless `stage` already has a result; stores what it returns.
+    fn stage<T: Serialize + DeserializeOwned>(&self, stage: Stage, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        let key = stage.key();
         let path = self.dir.join("stages").join(format!("{key}.json"));
         if let Ok(text) = std::fs::read_to_string(&path)
             && let Ok(v) = serde_json::from_str(&text)
@@ -241,7 +243,7 @@ impl Study {
             DatasetKind::Obstacles => &self.cfg.datasets.obstacles,
             DatasetKind::NoObstacles => &self.cfg.datasets.no_obstacles,
         };
-        self.stage(&format!("dataset-{}", kind.label()), || self.generate(config))
+        self.stage(Stage::Dataset(kind), || self.generate(config))
     }
 
     /// Each model's budget, with the snapshots the equal-budget comparison reads where the
@@ -274,7 +276,7 @@ impl Study {
     fn smallest_steps(&self) -> Result<u64> {
         let mut steps = Vec::new();
         for entry in &self.cfg.models {
-            steps.push(models::TrainConfig::load(&entry.budget)?.steps);
+            steps.push(train::TrainConfig::load(&entry.budget)?.steps);
         }
         Ok(steps.into_iter().min().expect("the config names a model"))
     }
@@ -311,7 +313,7 @@ impl Study {
         budget: &Path,
         seed_of: Option<(PathBuf, u64)>,
     ) -> Result<TrainedRun> {
-        self.stage(&format!("train-{}-{model}", kind.label()), || {
+        self.stage(Stage::Train(kind, model), || {
             let run_dir = self.dir.join("runs").join(kind.label()).join(model);
             self.train(config, budget, data, &run_dir)?;
             Ok(TrainedRun {
@@ -410,13 +412,13 @@ mod tests {
         let config = config_in(dir.path(), "");
         let runs = Cell::new(0);
         let study = Study::open(options(config.clone(), dir.path())).unwrap();
-        let failed: Result<u32> = study.stage("s", || {
+        let failed: Result<u32> = study.stage(Stage::Timing, || {
             runs.set(runs.get() + 1);
             bail!("killed half way")
         });
         assert!(failed.is_err());
         assert!(
-            !study.dir.join("stages/s.json").exists(),
+            !study.dir.join("stages/timing.json").exists(),
             "a failed stage leaves no result"
         );
         // A second study on the folder while the first holds it: refused, naming the holder.
@@ -429,7 +431,7 @@ mod tests {
         let study = Study::open(options(config.clone(), dir.path())).unwrap();
         for _ in 0..2 {
             let v: u32 = study
-                .stage("s", || {
+                .stage(Stage::Timing, || {
                     runs.set(runs.get() + 1);
                     Ok(7)
                 })
@@ -458,7 +460,7 @@ mod tests {
         drop(Study::open(options(config.clone(), dir.path())).unwrap());
         config_in(dir.path(), "latent = 32\n");
         let study = Study::open(options(config.clone(), dir.path())).expect("nothing finished yet");
-        let _: u32 = study.stage("s", || Ok(1)).unwrap();
+        let _: u32 = study.stage(Stage::Timing, || Ok(1)).unwrap();
         drop(study);
         // A comment added to a config is the same study: the folder reopens.
         config_in(dir.path(), "latent = 32\n# measured: why 32\n");

@@ -7,14 +7,16 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use dataset::config_file::ConfigFile;
 use dataset::{Manifest, Scene, Split, triples};
-use models::metrics::{EvalScene, mean, mean_squared_error};
+use models::metrics::{mean, mean_squared_error};
 use models::rollout::rollout_scene;
-use models::train::EvaluatedWeights;
+use models::trajectory::EvalScene;
 use models::{Architecture, LearnedSimulator, ModelConfig, NetworkConfig};
+use train::EvaluatedWeights;
 
 use crate::config::{MpmVariant, SweepVariant};
 use crate::derive::{self, validation_only};
 use crate::records::{AccuracyRecord, Family, StabilityRecord, SweepPoint, SweepRecord};
+use crate::stages::Stage;
 use crate::{DatasetKind, Study, TrainedRun};
 use dataset::config::DatasetConfig;
 use eval::accuracy::{AccuracyOptions, accuracy};
@@ -57,15 +59,17 @@ impl Study {
             let settings = std::iter::once(own).chain(self.cfg.accuracy.walls.iter().copied().filter(|&w| w != own));
             for (walls, split) in settings.flat_map(|w| self.cfg.accuracy.splits.iter().map(move |s| (w, s))) {
                 // The model's own walls keep the stage name records had before the setting.
-                let suffix = if walls == own {
-                    String::new()
-                } else {
-                    format!("-walls-{}", walls.name())
+                let other_walls = (walls != own).then_some(walls);
+                let suffix = crate::stages::walls_suffix(other_walls);
+                let key = Stage::Accuracy {
+                    kind: run.dataset_kind,
+                    model: &run.model,
+                    split: split.name(),
+                    walls: other_walls,
                 };
-                let key = format!("accuracy-{}-{}-{split}{suffix}", run.dataset_kind.label(), run.model);
-                out.push(self.stage(&key, || {
+                out.push(self.stage(key, || {
                     let model = load_run(run, self.opts.device)?.with_walls(walls);
-                    let split = Split::parse(split).expect("checked with the config");
+                    let split = *split;
                     let opts = AccuracyOptions {
                         split,
                         scenes: entry.eval_scenes.unwrap_or(self.cfg.accuracy.scenes_of(split)),
@@ -125,7 +129,7 @@ impl Study {
     }
 
     pub(super) fn timing(&self) -> Result<ModelsBench> {
-        self.stage("timing", || {
+        self.stage(Stage::Timing, || {
             let (no_obstacles, obstacles) = (
                 self.dataset_dir(DatasetKind::NoObstacles)?,
                 self.dataset_dir(DatasetKind::Obstacles)?,
@@ -171,7 +175,7 @@ impl Study {
         // and memory are in the timing stage.)
         let is_hgn = |r: &TrainedRun| ModelConfig::load(&r.config).is_ok_and(|c| c.architecture() == Architecture::Hgn);
         for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind && is_hgn(r)) {
-            points.push(self.stage(&format!("sweep-trained-{}", run.model), || {
+            points.push(self.stage(Stage::SweepTrained(&run.model), || {
                 let model = load_run(run, self.opts.device)?;
                 learned(
                     &run.model,
@@ -182,10 +186,10 @@ impl Study {
             for &precision in &plan.precisions {
                 let name = format!("{}-{}", run.model, precision.name());
                 if precision == models::Precision::Bf16 && !models::runtime::native_bf16(self.opts.device) {
-                    points.push(self.stage(&format!("sweep-trained-{name}"), || Ok(emulated_bf16_point(&name)))?);
+                    points.push(self.stage(Stage::SweepTrained(&name), || Ok(emulated_bf16_point(&name)))?);
                     continue;
                 }
-                points.push(self.stage(&format!("sweep-trained-{name}"), || {
+                points.push(self.stage(Stage::SweepTrained(&name), || {
                     let model = load_run(run, self.opts.device)?.with_precision(precision);
                     let settings = format!(
                         "{} (trained budget, its weights in {})",
@@ -197,7 +201,7 @@ impl Study {
             }
             for &walls in &plan.walls {
                 let name = format!("{}-walls-{}", run.model, walls.name());
-                points.push(self.stage(&format!("sweep-trained-{name}"), || {
+                points.push(self.stage(Stage::SweepTrained(&name), || {
                     let model = load_run(run, self.opts.device)?.with_walls(walls);
                     let settings = format!("{} (trained budget, walls {})", describe(&model.config), walls.name());
                     learned(&name, settings, &model)
@@ -205,7 +209,7 @@ impl Study {
             }
         }
         for v in &plan.variants {
-            points.push(self.stage(&format!("sweep-{}", v.name), || {
+            points.push(self.stage(Stage::SweepVariant(&v.name), || {
                 let model = self.train_variant(main, v)?;
                 learned(&v.name, format!("{} (sweep budget)", describe(&model.config)), &model)
             })?);
@@ -241,7 +245,7 @@ impl Study {
         let mut points = Vec::new();
         let (base_config, _) = DatasetConfig::load(&self.cfg.datasets.obstacles)?;
         let ref_manifest = Manifest::read(reference)?;
-        points.push(self.stage("sweep-mpm-reference", || {
+        points.push(self.stage(Stage::SweepMpmReference, || {
             // The reference scenes simulated again here, over the frames the other points cover.
             let mut ms = Vec::new();
             for rel in ref_manifest.split(Split::Valid).iter().take(plan.scenes) {
@@ -261,7 +265,7 @@ impl Study {
             })
         })?);
         for v in &plan.mpm {
-            points.push(self.stage(&format!("sweep-mpm-{}", v.name), || {
+            points.push(self.stage(Stage::SweepMpm(&v.name), || {
                 self.mpm_point(v, &base_config.name, main_history(runs), reference, &ref_manifest)
             })?);
         }
@@ -332,8 +336,8 @@ impl Study {
             return Ok(None);
         };
         let main = self.main_run(runs);
-        self.stage("predictability", || {
-            let args = eval::predictability::PredictabilityArgs {
+        self.stage(Stage::Predictability, || {
+            let args = commands::PredictabilityArgs {
                 dataset: main.dataset_dir.clone(),
                 split: plan.split,
                 scenes: plan.scenes,
@@ -352,12 +356,12 @@ impl Study {
 
     /// The solver's physics checks, in a child process (the solver's Python stays out of the
     /// study); `None` where the config plans none.
-    pub(super) fn physics(&self) -> Result<Option<Vec<generator::physics::Check>>> {
+    pub(super) fn physics(&self) -> Result<Option<Vec<generator::physics_checks::Check>>> {
         let Some(plan) = &self.cfg.physics else {
             return Ok(None);
         };
-        self.stage("physics", || {
-            let args = generator::physics::PhysicsArgs {
+        self.stage(Stage::Physics, || {
+            let args = commands::PhysicsArgs {
                 seconds: plan.seconds,
                 out: self.dir.join("physics"),
             };
@@ -377,7 +381,7 @@ impl Study {
             if !run.entry(&self.cfg.models).stability {
                 continue;
             }
-            outcomes.extend(self.stage(&format!("stability-{}", run.model), || {
+            outcomes.extend(self.stage(Stage::Stability(&run.model), || {
                 let model = load_run(run, self.opts.device)?;
                 let m = model.config.history;
                 let manifest = Manifest::read(&run.dataset_dir)?;

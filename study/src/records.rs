@@ -18,7 +18,7 @@ pub struct AccuracyRecord {
     /// The weights evaluated (None in records made before it was kept, or where the folder
     /// kept no state).
     #[serde(default)]
-    pub weights: Option<models::train::EvaluatedWeights>,
+    pub weights: Option<train::EvaluatedWeights>,
     /// The first scene's rollout, written as a scene file (for renders and VTK export).
     pub rollout_file: Option<PathBuf>,
     pub truth_file: Option<PathBuf>,

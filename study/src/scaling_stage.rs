@@ -6,12 +6,13 @@ use std::path::Path;
 use anyhow::Result;
 use dataset::config_file::ConfigFile;
 use dataset::{Manifest, Scene};
-use models::metrics::EvalScene;
+use models::trajectory::EvalScene;
 use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, ObstacleInput};
 
 use crate::derive::{self, validation_only};
 use crate::measure::{load_run, main_history};
 use crate::records::ScalingRecord;
+use crate::stages::Stage;
 use crate::{Study, TrainedRun};
 use dataset::config::DatasetConfig;
 use eval::scaling::{Axis, Point, cloud, time_point};
@@ -31,7 +32,7 @@ impl Study {
                 .take(1),
         );
         for run in learned {
-            points.extend(self.stage(&format!("scaling-{}", run.model), || self.scaling_clouds(run))?);
+            points.extend(self.stage(Stage::Scaling(&run.model), || self.scaling_clouds(run))?);
         }
         // Obstacle count: a one-scene dataset each; HGN against the ghost-particle GNS.
         let ghost = self
@@ -43,7 +44,7 @@ impl Study {
             .cloned();
         let base_name = DatasetConfig::load(&self.cfg.datasets.obstacles)?.0.name;
         for &k in &self.cfg.scaling.obstacles {
-            points.extend(self.stage(&format!("scaling-obstacles-{k}"), || {
+            points.extend(self.stage(Stage::ScalingObstacles(k), || {
                 self.scaling_obstacles(runs, k, &base_name, ghost.as_deref())
             })?);
         }

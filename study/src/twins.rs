@@ -2,7 +2,8 @@
 //! scored by `eval::predictability`, saved after each twin (a rerun resumes).
 
 use anyhow::{Context, Result};
-use eval::predictability::{Predictability, PredictabilityArgs, metres, score_twin};
+use commands::PredictabilityArgs;
+use eval::predictability::{Predictability, metres, score_twin};
 
 pub fn predictability(args: &PredictabilityArgs) -> Result<()> {
     let manifest = dataset::Manifest::read(&args.dataset)?;
@@ -27,7 +28,7 @@ pub fn predictability(args: &PredictabilityArgs) -> Result<()> {
             file.display(),
             scene.header.frames
         );
-        let truth = models::metrics::EvalScene::of(scene.clone());
+        let truth = models::trajectory::EvalScene::of(scene.clone());
         for &d in &args.displacements {
             if record.has(&truth.name, d, args.seed, args.given) {
                 continue;

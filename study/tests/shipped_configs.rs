@@ -6,8 +6,9 @@ use std::path::{Path, PathBuf};
 
 use dataset::config::DatasetConfig;
 use dataset::config_file::ConfigFile;
-use models::{ModelConfig, TrainConfig};
+use models::ModelConfig;
 use study::BenchConfig;
+use train::TrainConfig;
 
 /// The `*.toml` files of `configs/<kind>/`, sorted.
 fn shipped(kind: &str) -> Vec<PathBuf> {

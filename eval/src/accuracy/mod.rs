@@ -11,10 +11,11 @@ use models::LearnedSimulator;
 use models::baselines::{OneStepBaseline, RolloutBaseline, baseline_rollout, one_step_baseline};
 use models::config::Walls;
 use models::metrics::{
-    EvalScene, FrameError, FreeFall, MaterialError, mean, mean_normalised, model_one_step_errors, position_errors,
+    FrameError, FreeFall, MaterialError, mean, mean_normalised, model_one_step_errors, position_errors,
     position_errors_by_material,
 };
-use models::rollout::{BlowUpLimits, rollout};
+use models::rollout::rollout;
+use models::trajectory::{BlowUpLimits, EvalScene};
 use serde::{Deserialize, Serialize};
 use tables::{Cell, TableBuilder};
 
@@ -84,8 +85,8 @@ pub struct ObstacleEntries {
 impl ObstacleEntries {
     /// On the frames `given..rollout.frames` of both.
     fn of(
-        rollout: &models::rollout::Rollout,
-        ballistic: &models::rollout::Rollout,
+        rollout: &models::trajectory::Rollout,
+        ballistic: &models::trajectory::Rollout,
         truth: &EvalScene,
         given: usize,
     ) -> ObstacleEntries {
@@ -126,7 +127,7 @@ pub struct Accuracy {
     pub scenes: Vec<SceneAccuracy>,
     /// The rollouts of the first `keep_rollouts` scenes, with their scene names (not saved).
     #[serde(skip)]
-    pub rollouts: Vec<(String, models::rollout::Rollout)>,
+    pub rollouts: Vec<(String, models::trajectory::Rollout)>,
 }
 
 pub struct AccuracyOptions {
@@ -206,7 +207,7 @@ fn scene_accuracy(
     s: &EvalScene,
     spacing: f64,
     opts: &AccuracyOptions,
-) -> (SceneAccuracy, models::rollout::Rollout) {
+) -> (SceneAccuracy, models::trajectory::Rollout) {
     let m = model.config.history;
     let given = m + 1;
     // The rollouts' scene: from `rollout_start` on (at most where m + 2 frames are left).

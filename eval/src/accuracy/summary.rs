@@ -158,8 +158,8 @@ pub fn material_summaries(rows: &[MaterialRollout]) -> Vec<MaterialSummary> {
 /// `rollout`'s error split by material (`metrics::position_errors_by_material`) beside the
 /// ballistic baseline's on the same particles, over the predicted frames up to `frames`.
 pub fn material_rollouts(
-    rollout: &models::rollout::Rollout,
-    ballistic: &models::rollout::Rollout,
+    rollout: &models::trajectory::Rollout,
+    ballistic: &models::trajectory::Rollout,
     scene: &EvalScene,
     given: usize,
     frames: usize,

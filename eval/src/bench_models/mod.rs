@@ -7,8 +7,8 @@ use std::process::Command;
 
 use serde::{Deserialize, Serialize};
 
-use crate::probe::{Phase, ProbeArgs, ProbeResult};
-use models::runtime::Compute;
+use crate::probe::{Phase, ProbeResult};
+use commands::{Compute, ProbeArgs};
 use tables::{Cell, TableBuilder};
 
 mod markdown;

@@ -4,23 +4,22 @@
 //! process's peak memory above its baseline. Run in a child process per model, so peaks and
 //! caches of one model never colour another's.
 
-use std::ffi::OsString;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use dataset::config_file::ConfigFile;
 
+use commands::ProbeArgs;
 use dataset::{Manifest, Scene};
 use models::ghost::GhostSelector;
 use models::memory::{self, Pass};
-use models::metrics::EvalScene;
 use models::metrics::true_accelerations;
 use models::profile;
-use models::runtime::Compute;
-use models::train::adam::Adam;
-use models::train::{UpdateSettings, fit_to_dataset, update};
+use models::trajectory::EvalScene;
 use models::{Device, History, LearnedSimulator, ModelConfig, Normaliser};
 use serde::{Deserialize, Serialize};
+use train::adam::Adam;
+use train::{UpdateSettings, fit_to_dataset, update};
 
 use crate::matmul::sync;
 
@@ -90,59 +89,22 @@ pub struct ProbeResult {
     pub training_memory: Option<MemoryCheck>,
 }
 
-/// `harness bench-probe`'s flags: one model timed on one dataset in a process of its own (so
-/// its peak memory is its own), parsed by the binary and written by the model benchmark.
-#[derive(clap::Args, Debug, Clone, PartialEq)]
-pub struct ProbeArgs {
-    #[arg(long)]
-    pub model: PathBuf,
-    #[arg(long)]
-    pub dataset: PathBuf,
-    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
-    pub scenes: usize,
-    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
-    pub stride: usize,
-    #[arg(long)]
-    pub seconds_per_phase: f64,
-    /// The probe's result (JSON)
-    #[arg(long)]
-    pub out: PathBuf,
-    #[command(flatten)]
-    pub compute: Compute,
-}
-
-impl ProbeArgs {
-    pub const SUBCOMMAND: &'static str = "bench-probe";
-
-    /// The subcommand and its flags, as `harness` parses them back.
-    pub fn to_args(&self) -> Vec<OsString> {
-        let mut args: Vec<OsString> = vec![Self::SUBCOMMAND.into()];
-        args.extend(["--model".into(), self.model.clone().into()]);
-        args.extend(["--dataset".into(), self.dataset.clone().into()]);
-        args.extend(["--scenes".into(), self.scenes.to_string().into()]);
-        args.extend(["--stride".into(), self.stride.to_string().into()]);
-        args.extend(["--seconds-per-phase".into(), self.seconds_per_phase.to_string().into()]);
-        args.extend(["--out".into(), self.out.clone().into()]);
-        args.extend(self.compute.to_args());
-        args
-    }
-
-    /// Times the model (inference and training) and writes the result to `out`.
-    pub fn run(&self) -> anyhow::Result<()> {
-        let device = self.compute.setup()?;
-        let config = ModelConfig::load(&self.model)?;
-        let opts = ProbeOptions {
-            scenes: self.scenes,
-            stride: self.stride,
-            device,
-            threads: self.compute.threads(),
-            train: true,
-            seconds_per_phase: self.seconds_per_phase,
-        };
-        let result = probe(config, &self.dataset, &opts)?;
-        dataset::atomic::write(&self.out, serde_json::to_string_pretty(&result)?)?;
-        Ok(())
-    }
+/// `harness bench-probe`: times the model of `args` (inference and training) and writes the
+/// result to its `out`.
+pub fn run_probe(args: &ProbeArgs) -> anyhow::Result<()> {
+    let device = models::runtime::setup(&args.compute)?;
+    let config = ModelConfig::load(&args.model)?;
+    let opts = ProbeOptions {
+        scenes: args.scenes,
+        stride: args.stride,
+        device,
+        threads: args.compute.threads(),
+        train: true,
+        seconds_per_phase: args.seconds_per_phase,
+    };
+    let result = probe(config, &args.dataset, &opts)?;
+    dataset::atomic::write(&args.out, serde_json::to_string_pretty(&result)?)?;
+    Ok(())
 }
 
 pub struct ProbeOptions {

@@ -1,23 +1,20 @@
 //! Physics checks of the solver: small scenes built from lattice blocks and obstacles, and the
 //! quantities the laws speak of (a heap's flank angle, the share of a block left on an incline,
 //! the depth of the deepest particle inside an obstacle, ...). `generator/tests/boundaries.rs`
-//! asserts the laws on one simulated second; `harness bench physics` runs longer versions and
-//! tabulates them.
+//! asserts the laws on one simulated second; `harness bench physics` (`physics_checks`) runs
+//! longer versions and tabulates them.
 
 use std::collections::HashMap;
 
 use dataset::{Material, ObstacleKind, ObstacleRecord, Split};
-use serde::{Deserialize, Serialize};
-use tables::TableBuilder;
+use serde::Serialize;
 
-use crate::driver::{SolverError, simulate};
+use crate::driver::simulate;
+use crate::error::SolverError;
 use crate::geometry::{IDENTITY, Mat3, Vec3, cross, mat_vec, norm, sub};
 use crate::sampler::{Group, GroupShape, SceneSpec};
 use crate::shapes::Solid;
 use dataset::config::{DatasetConfig, SceneId};
-
-mod checks;
-pub use checks::*;
 
 /// The dataset's cell and particle spacing (64 cells, 8 particles a cell).
 pub const DX: f32 = 1.0 / 64.0;
@@ -438,8 +435,8 @@ pub struct Bounce {
     pub spread: f32,
 }
 
-/// An 8 cm snow cube dropped from 0.4 m onto the floor.
-pub fn snow_bounce(seconds: f32) -> Result<Bounce, SolverError> {
+/// An 8 cm snow cube dropped from 0.4 m onto the floor, simulated for `seconds`.
+pub fn snow_bounce_scene(seconds: f32) -> (DatasetConfig, SceneSpec) {
     let spec = scene(
         vec![Part::at_rest(
             block([0.46, 0.4, 0.46], [0.08, 0.08, 0.08]),
@@ -447,7 +444,11 @@ pub fn snow_bounce(seconds: f32) -> Result<Bounce, SolverError> {
         )],
         vec![],
     );
-    let r = run(&config(seconds, ""), &spec)?;
+    (config(seconds, ""), spec)
+}
+
+/// The fastest fall and rise of a run's centroid, and its spread at the end.
+pub fn bounce_of(r: &Run) -> Bounce {
     let dt = r.frame_dt as f64;
     let vy: Vec<f64> = (1..r.frames.len() - 1)
         .map(|t| (centroid(&r.frames[t + 1])[1] - centroid(&r.frames[t - 1])[1]) / (2.0 * dt))
@@ -458,9 +459,15 @@ pub fn snow_bounce(seconds: f32) -> Result<Bounce, SolverError> {
         .enumerate()
         .fold((0, 0.0), |best, (i, v)| if v < best.1 { (i, v) } else { best });
     let rebound = vy[after..].iter().copied().fold(0.0, f64::max);
-    Ok(Bounce {
+    Bounce {
         impact: -impact as f32,
         rebound: rebound as f32,
         spread: spread(r.last()),
-    })
+    }
+}
+
+/// `snow_bounce_scene` in this project's solver.
+pub fn snow_bounce(seconds: f32) -> Result<Bounce, SolverError> {
+    let (config, spec) = snow_bounce_scene(seconds);
+    Ok(bounce_of(&run(&config, &spec)?))
 }

@@ -1,11 +1,11 @@
 //! Model configs (`configs/model/*.toml`) and training budgets (`configs/train/*.toml`, in `train`), read
 //! as `dataset::config_file` reads every config: unknown keys are errors.
 
-mod train;
-
 use dataset::config_file::{ConfigFile, in_range, positive_up_to};
 use serde::{Deserialize, Serialize};
-pub use train::{FrameSampling, TrainConfig, TrainingLoss};
+
+use crate::gns::{GnsConfig, GnsObstacles};
+use crate::hgn::HgnConfig;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -147,36 +147,6 @@ pub enum NetworkConfig {
     Gns(GnsConfig),
 }
 
-/// The paper's hierarchical graph network.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct HgnConfig {
-    /// Levels of the hierarchy (L).
-    pub levels: usize,
-    /// Message-passing iterations per level visit (M).
-    pub message_passing: usize,
-    /// HGN sees obstacles through the normal grid or not at all.
-    pub normals: bool,
-}
-
-/// Graph network simulator (Sanchez-Gonzalez et al. 2020) on a radius graph.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GnsConfig {
-    /// Interaction steps.
-    pub message_passing: usize,
-    pub obstacles: GnsObstacles,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum GnsObstacles {
-    None,
-    Normals,
-    /// Obstacle surface samples within `range_radii` radii of a particle join the graph as
-    /// static nodes (GNS as published).
-    GhostParticles {
-        range_radii: f32,
-    },
-}
-
 /// The file's flat layout, every key of every architecture; `ModelConfig` is what it means.
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -311,7 +281,8 @@ impl From<ModelConfig> for ModelFile {
 }
 
 /// Zero, or the default variant: left out of a written config.
-fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+/// Whether a value is its default: a serde helper that leaves such keys out of a written config.
+pub fn is_default<T: Default + PartialEq>(v: &T) -> bool {
     *v == T::default()
 }
 
@@ -324,9 +295,6 @@ pub const TYPES: i64 = 4;
 pub const OBSTACLE_TYPE: i64 = 3;
 
 mod defaults {
-    pub fn frames_per_step() -> usize {
-        1
-    }
     pub fn latent() -> i64 {
         128
     }
@@ -347,9 +315,6 @@ mod defaults {
     }
     pub fn ghost_range_radii() -> f32 {
         10.0
-    }
-    pub fn eval_frame_stride() -> usize {
-        1
     }
 }
 

@@ -1,6 +1,5 @@
 //! The model configs' parsing, defaults and refusals.
 
-use super::train::quick_budget;
 use super::*;
 
 /// The shortest HGN config: every other key at its default.
@@ -163,54 +162,5 @@ fn sizes_no_machine_can_build_and_non_finite_rates_are_refused_naming_the_key() 
     ] {
         let e = parse(&text).and_then(|c| c.validate()).unwrap_err();
         assert!(e.contains(key), "{text}: {e}");
-    }
-    let train = quick_budget();
-    train.validate().unwrap();
-    for (edit, key) in [
-        (
-            TrainConfig {
-                learning_rate: [f64::INFINITY, 1e-4],
-                ..train.clone()
-            },
-            "learning_rate[0]",
-        ),
-        (
-            TrainConfig {
-                learning_rate: [1e-3, 1e300],
-                ..train.clone()
-            },
-            "learning_rate[1]",
-        ),
-        (
-            TrainConfig {
-                noise_std: f32::INFINITY,
-                ..train.clone()
-            },
-            "noise_std",
-        ),
-        (
-            TrainConfig {
-                memory_limit_gib: f64::NAN,
-                ..train.clone()
-            },
-            "memory_limit_gib",
-        ),
-        (
-            TrainConfig {
-                memory_limit_gib: -5.0,
-                ..train.clone()
-            },
-            "memory_limit_gib",
-        ),
-        (
-            TrainConfig {
-                pushforward_steps: 1000,
-                ..train.clone()
-            },
-            "pushforward_steps",
-        ),
-    ] {
-        let e = edit.validate().unwrap_err();
-        assert!(e.contains(key), "{e}");
     }
 }

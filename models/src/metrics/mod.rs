@@ -9,11 +9,11 @@ mod rollout;
 
 pub use rollout::*;
 
-use dataset::{Material, Scene, triples};
+use dataset::{Material, triples};
 
-use crate::features::{History, Normaliser, SceneStatics};
-use crate::rollout::Rollout;
+use crate::features::{History, Normaliser};
 use crate::simulator::LearnedSimulator;
+use crate::trajectory::{EvalScene, Rollout};
 
 /// |p - q|^2 in f64: the squared error every position measure here sums.
 pub fn squared_distance(p: &[f32; 3], q: &[f32; 3]) -> f64 {
@@ -36,56 +36,6 @@ pub fn true_accelerations(positions: &[f32], particles: usize, t: usize) -> Vec<
     (0..particles)
         .map(|i| std::array::from_fn(|k| x(t + 1, i, k) - 2.0 * x(t, i, k) + x(t - 1, i, k)))
         .collect()
-}
-
-/// A scene as evaluation reads it: all frames in memory.
-pub struct EvalScene {
-    pub name: String,
-    pub statics: SceneStatics,
-    pub positions: Vec<f32>,
-    pub frames: usize,
-    pub particles: usize,
-    /// Seconds between frames, and gravity's magnitude (m/s^2, along -y): the physical units.
-    pub frame_dt: f32,
-    pub gravity: f32,
-}
-
-impl EvalScene {
-    /// Takes the scene's positions over (no copy of the trajectory).
-    pub fn of(scene: Scene) -> EvalScene {
-        EvalScene {
-            name: format!("{}/{}", scene.header.split, scene.header.index),
-            statics: SceneStatics::of(&scene),
-            frames: scene.header.frames,
-            particles: scene.header.particles,
-            frame_dt: scene.header.frame_dt,
-            gravity: scene.header.gravity,
-            positions: scene.positions,
-        }
-    }
-
-    pub fn frame(&self, t: usize) -> &[f32] {
-        let n = self.particles * 3;
-        &self.positions[t * n..(t + 1) * n]
-    }
-
-    /// The scene from frame `t0` on, a copy: the rollouts that start after the scenes' free fall
-    /// (where the ballistic baseline is exact and every ratio to it meaningless).
-    pub fn from_frame(&self, t0: usize) -> EvalScene {
-        assert!(t0 < self.frames, "frame {t0} of {}", self.frames);
-        EvalScene {
-            name: self.name.clone(),
-            statics: self.statics.clone(),
-            positions: self.positions[t0 * self.particles * 3..].to_vec(),
-            frames: self.frames - t0,
-            ..*self
-        }
-    }
-
-    /// The m + 1 frames a prediction of frame `t + 1` starts from.
-    pub fn window(&self, t: usize, m: usize) -> Vec<&[f32]> {
-        (t - m..=t).map(|f| self.frame(f)).collect()
-    }
 }
 
 /// The one-step error of one frame's predicted accelerations.

@@ -19,7 +19,7 @@
 use std::cmp::Ordering;
 
 use super::EvalScene;
-use crate::rollout::Rollout;
+use crate::trajectory::Rollout;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 

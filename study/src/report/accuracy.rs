@@ -38,7 +38,7 @@ const ACCURACY_INTRO: &str = "## Accuracy\n\nEvery model beside the baselines it
 
 pub(super) fn accuracy_section(w: &mut Writer, dir: &Path, runs: &[TrainedRun]) -> Result<()> {
     w.md += ACCURACY_INTRO;
-    let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
+    let records: Vec<AccuracyRecord> = stages(dir)?;
     let (mut one_step, mut roll, mut per_scene) = (one_step_table(), rollout_table(), per_scene_table());
     let (mut materials, mut any_material) = (material_table(), false);
     for r in &records {

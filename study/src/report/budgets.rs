@@ -4,7 +4,7 @@ use super::*;
 
 /// The solver's physics checks, where the study ran them (`[physics]` in its config).
 pub(super) fn budgets_section(w: &mut Writer, dir: &Path) -> Result<()> {
-    let records: Vec<BudgetsRecord> = stages(dir, "budgets-")?;
+    let records: Vec<BudgetsRecord> = stages(dir)?;
     if records.is_empty() {
         return Ok(());
     }

@@ -5,12 +5,12 @@ use super::*;
 /// The MPM against itself (`eval::predictability`), each model's rollout ratio beside it on
 /// the same dataset, split and particles.
 pub(super) fn predictability_section(w: &mut Writer, dir: &Path) -> Result<()> {
-    let path = dir.join("stages").join("predictability.json");
+    let path = stage_path(dir, Stage::Predictability);
     if !path.exists() {
         return Ok(());
     }
     let p: eval::predictability::Predictability = read(&path)?;
-    let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
+    let records: Vec<AccuracyRecord> = stages(dir)?;
     let beside: Vec<eval::predictability::Beside> = records
         .iter()
         .filter(|r| r.accuracy.dataset == p.dataset && r.accuracy.split == p.split)
@@ -28,12 +28,12 @@ pub(super) fn predictability_section(w: &mut Writer, dir: &Path) -> Result<()> {
 }
 
 pub(super) fn physics_section(w: &mut Writer, dir: &Path) -> Result<()> {
-    let path = dir.join("stages").join("physics.json");
+    let path = stage_path(dir, Stage::Physics);
     if !path.exists() {
         return Ok(());
     }
     use dataset::config_file::ConfigFile;
-    let checks: Vec<generator::physics::Check> = read(&path)?;
+    let checks: Vec<generator::physics_checks::Check> = read(&path)?;
     let seconds = crate::config::BenchConfig::load(&dir.join(crate::CONFIG_STAMP))
         .ok()
         .and_then(|c| c.physics)
@@ -46,14 +46,14 @@ The data's solver against laws it must obey (`generator::physics`, the scenes of
          physics tests): {seconds} s of simulated time per scene. A criterion states the law; `holds` is `-` where a row \
          only reports.\n\n"
     );
-    w.table(generator::physics::table(&checks), "physics")
+    w.table(generator::physics_checks::table(&checks), "physics")
 }
 
 pub(super) fn stability_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## Stability at the extremes\n\nEach case starts from a validation scene changed as named; a rollout stops where \
              particles turn non-finite, leave the domain by half its size or cross half of it in a frame. Drifts compare the \
              last frame reached with the first predicted one.\n\n";
-    let outcomes: Vec<Outcome> = flatten(stages(dir, "stability-")?);
+    let outcomes: Vec<Outcome> = flatten(stages(dir)?);
     let mut t = TableBuilder::new(&[
         "model",
         "case",

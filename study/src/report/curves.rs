@@ -8,17 +8,14 @@ pub(super) fn curve_figures(w: &mut Writer, runs: &[TrainedRun]) -> Result<()> {
     let mut kinds: Vec<_> = runs.iter().map(|r| r.dataset_kind).collect();
     kinds.dedup();
     for kind in kinds {
-        for (metric, cols, y) in [
-            ("one-step", (1, 2), "one-step MSE (normalised acceleration)"),
-            ("rollout", (3, 4), "rollout position MSE"),
-        ] {
+        for metric in Metric::ALL {
             // Against steps (the paper's axis) and against training seconds (what a budget buys).
-            for (x, x_label, suffix) in [(0, "training step", ""), (5, "training seconds", "-time")] {
-                let plot = curve_plot(runs, kind, metric, cols, y, (x, x_label));
+            for (x, suffix) in [(XAxis::Step, ""), (XAxis::Seconds, "-time")] {
+                let plot = curve_plot(runs, kind, metric, x);
                 w.figure(
                     &plot,
-                    &format!("curves-{}-{metric}{suffix}", kind.label()),
-                    &format!("{metric} MSE against {x_label}, {}", kind.label()),
+                    &format!("curves-{}-{}{suffix}", kind.label(), metric.name()),
+                    &format!("{} MSE against {}, {}", metric.name(), x.label(), kind.label()),
                 )?;
             }
         }
@@ -26,32 +23,29 @@ pub(super) fn curve_figures(w: &mut Writer, runs: &[TrainedRun]) -> Result<()> {
     Ok(())
 }
 
+/// A metric's value in a log row, of the validation or the training scenes.
+type RowValue = fn(Metric, &LogRow) -> f64;
+
 /// One training-curve figure: each run's validation (solid) and training (dashed) error in one
-/// colour per model, against column `x.0` of `curves` (step or training seconds), with the
-/// first run's better baseline.
-pub(super) fn curve_plot(
-    runs: &[TrainedRun],
-    kind: DatasetKind,
-    metric: &str,
-    cols: (usize, usize),
-    y: &str,
-    x: (usize, &str),
-) -> LinePlot {
+/// colour per model, against `x` (step or training seconds), with the first run's better
+/// baseline.
+pub(super) fn curve_plot(runs: &[TrainedRun], kind: DatasetKind, metric: Metric, x: XAxis) -> LinePlot {
     let mut series = Vec::new();
     let mut span = (f64::INFINITY, f64::NEG_INFINITY);
     let mut baselines: Baselines = Vec::new();
     for (model, run) in runs.iter().filter(|r| r.dataset_kind == kind).enumerate() {
-        let rows = curves(run);
+        let rows = train::RunDir::read_log(&run.run_dir).unwrap_or_default();
         for r in &rows {
-            span = (span.0.min(r[x.0]), span.1.max(r[x.0]));
+            span = (span.0.min(x.value(r)), span.1.max(x.value(r)));
         }
-        for (split, col, style) in [
-            ("valid", cols.1, Style::LineAndPoints),
-            ("train", cols.0, Style::Dashed),
-        ] {
+        let splits: [(&str, RowValue, Style); 2] = [
+            ("valid", Metric::of, Style::LineAndPoints),
+            ("train", Metric::train_of, Style::Dashed),
+        ];
+        for (split, value, style) in splits {
             series.push(Series {
                 label: format!("{} {split}", run.model),
-                points: rows.iter().map(|r| (r[x.0], r[col])).collect(),
+                points: rows.iter().map(|r| (x.value(r), value(metric, r))).collect(),
                 style,
                 names: vec![],
                 colour: Some(model),
@@ -59,12 +53,8 @@ pub(super) fn curve_plot(
         }
         // Budgets that evaluate on other scenes or frames (GNS's fewer) have other baselines:
         // each is drawn, named by the models it belongs to.
-        if let Some(b) = models::train::RunDir::read_baselines(&run.run_dir) {
-            let value = if metric == "one-step" {
-                b.one_step_valid()
-            } else {
-                b.rollout_valid()
-            };
+        if let Some(b) = train::RunDir::read_baselines(&run.run_dir) {
+            let value = metric.baseline(&b);
             match baselines
                 .iter_mut()
                 .find(|(v, _)| (v - value).abs() <= 1e-9 * value.abs())
@@ -75,13 +65,11 @@ pub(super) fn curve_plot(
         }
     }
     if span.0 <= span.1 {
-        let which = if metric == "one-step" {
-            "constant velocity / mean acceleration"
-        } else {
-            "stay / ballistic"
-        };
         let (drawn, off_axis) = split_off_axis(baselines, lowest_positive(&series));
-        let mut label = format!("better baseline (valid, on each model's frames): {which}");
+        let mut label = format!(
+            "better baseline (valid, on each model's frames): {}",
+            metric.baselines()
+        );
         for (value, names) in &off_axis {
             let _ = write!(label, "; on {}'s frames {value:.1e}, off the axis", names.join(", "));
         }
@@ -100,9 +88,9 @@ pub(super) fn curve_plot(
         }
     }
     LinePlot {
-        title: format!("{metric} MSE during training, {} dataset", kind.label()),
-        x_label: x.1.into(),
-        y_label: y.into(),
+        title: format!("{} MSE during training, {} dataset", metric.name(), kind.label()),
+        x_label: x.label().into(),
+        y_label: metric.curve_label().into(),
         log_x: false,
         log_y: true,
         series,

@@ -8,8 +8,10 @@ use anyhow::{Context, Result};
 use dataset::{Scene, triples};
 use serde::de::DeserializeOwned;
 
+use crate::curves::{Metric, XAxis};
 use crate::figures::{self, BASELINE_COLOUR, LinePlot, Panel, Render, Series, Style};
 use crate::records::{AccuracyRecord, BudgetsRecord, Family, SleepingRollout, SolverRecord, SolverScene, SweepPoint};
+use crate::stages::{Record, Stage};
 use crate::{DatasetKind, TrainedRun};
 use eval::accuracy::{HORIZONS, Summary};
 use eval::bench_models::ModelsBench;
@@ -17,6 +19,7 @@ use eval::paired::PairedRatio;
 use eval::scaling::{Axis, Point, log_log_slope};
 use eval::stability::Outcome;
 use tables::{self, Cell, TableBuilder};
+use train::LogRow;
 
 mod accuracy;
 mod budgets;
@@ -45,8 +48,9 @@ fn read<T: DeserializeOwned>(path: &Path) -> Result<T> {
     serde_json::from_str(&text).with_context(|| format!("{}: not a stage result of this build", path.display()))
 }
 
-/// Stage results whose key starts with `prefix`, in key order.
-fn stages<T: DeserializeOwned>(dir: &Path, prefix: &str) -> Result<Vec<T>> {
+/// Every record of `T`'s family (`crate::stages`), in key order.
+fn stages<T: Record>(dir: &Path) -> Result<Vec<T>> {
+    let prefix = T::FAMILY.prefix();
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir.join("stages"))
         .with_context(|| format!("{}: no stage results (run `make bench` first)", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -57,6 +61,11 @@ fn stages<T: DeserializeOwned>(dir: &Path, prefix: &str) -> Result<Vec<T>> {
         .collect();
     paths.sort();
     paths.iter().map(|p| read(p)).collect()
+}
+
+/// Where `stage`'s record is.
+fn stage_path(dir: &Path, stage: Stage) -> PathBuf {
+    dir.join("stages").join(format!("{}.json", stage.key()))
 }
 
 fn flatten<T>(v: Vec<Vec<T>>) -> Vec<T> {
@@ -79,9 +88,9 @@ impl Writer {
         Ok(())
     }
 
-    /// Stage `key`'s record, or None after saying in the report that it is not measured yet.
-    fn record<T: DeserializeOwned>(&mut self, dir: &Path, key: &str) -> Result<Option<T>> {
-        let path = dir.join("stages").join(format!("{key}.json"));
+    /// `stage`'s record, or None after saying in the report that it is not measured yet.
+    fn record<T: DeserializeOwned>(&mut self, dir: &Path, stage: Stage) -> Result<Option<T>> {
+        let path = stage_path(dir, stage);
         if !path.exists() {
             self.md += "_Not measured yet._\n\n";
             return Ok(None);
@@ -101,23 +110,6 @@ impl Writer {
 
 /// Rows of a run's log.csv: (step, one_step_train, one_step_valid, rollout_train, rollout_valid).
 /// A run's evaluations: step, one-step train and valid, rollout train and valid, training seconds.
-fn curves(run: &TrainedRun) -> Vec<[f64; 6]> {
-    models::train::RunDir::read_log(&run.run_dir)
-        .unwrap_or_default()
-        .into_iter()
-        .map(|r| {
-            [
-                r.step as f64,
-                r.one_step_train,
-                r.one_step_valid,
-                r.rollout_train,
-                r.rollout_valid,
-                r.elapsed_s,
-            ]
-        })
-        .collect()
-}
-
 pub fn write(dir: &Path) -> Result<PathBuf> {
     let mut w = Writer {
         dir: dir.to_path_buf(),
@@ -141,7 +133,7 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
         dir.join(crate::CONFIG_STAMP).display(),
         total / 60.0
     );
-    let runs: Vec<TrainedRun> = stages(dir, "train-")?;
+    let runs: Vec<TrainedRun> = stages(dir)?;
     accuracy_section(&mut w, dir, &runs)?;
     predictability_section(&mut w, dir)?;
     budgets_section(&mut w, dir)?;

@@ -6,7 +6,7 @@ pub(super) fn renders_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## Renders (paper figures 1 and 8)\n\nThe first test scene: ground truth above each model's rollout, side view \
              (x across, y up), water blue, sand ochre, snow pale cyan, obstacle surfaces grey. `harness export --format vtk \
              --scene <file>` writes any of these files for ParaView (`rollouts/`).\n\n";
-    let records: Vec<AccuracyRecord> = stages(dir, "accuracy-")?;
+    let records: Vec<AccuracyRecord> = stages(dir)?;
     let tests: Vec<&AccuracyRecord> = records
         .iter()
         .filter(|r| r.accuracy.split == "test" && r.rollout_file.is_some())

@@ -5,7 +5,7 @@ use super::*;
 pub(super) fn scaling_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## Scaling\n\nSynthetic clouds (cubes of particles at the datasets' spacing) for particle count and domain extent; \
              generated one-scene datasets for obstacle count. Inference, graph building included, median of the timed frames.\n\n";
-    let points: Vec<Point> = flatten(stages(dir, "scaling-")?);
+    let points: Vec<Point> = flatten(stages(dir)?);
     w.table(scaling_table(&points), "scaling")?;
     let mut model_names: Vec<String> = points.iter().map(|p| p.model.clone()).collect();
     model_names.sort();

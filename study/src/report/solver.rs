@@ -4,7 +4,7 @@ use super::*;
 
 pub(super) fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## Against the solver\n\n";
-    let Some(s) = w.record::<SolverRecord>(dir, "solver")? else {
+    let Some(s) = w.record::<SolverRecord>(dir, Stage::Solver)? else {
         return Ok(());
     };
     w.md += &solver_caption(&s);

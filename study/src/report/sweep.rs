@@ -15,7 +15,7 @@ pub(super) fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
              position MSE against the reference MPM; time: wall ms per frame in this run (learned: on the study's threads; MPM: \
              re-simulated on one thread, every frame after the first). The Pareto front is the points no other beats on both, among those whose every rollout survived (a \
              diverged rollout is scored on its missing frames at the larger of its last error and the stay baseline's).\n\n";
-    let points: Vec<SweepPoint> = stages(dir, "sweep-")?;
+    let points: Vec<SweepPoint> = stages(dir)?;
     let (xy, front) = pareto_front(&points);
     w.table(sweep_table(&points, &front), "sweep")?;
     w.figure(

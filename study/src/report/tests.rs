@@ -13,7 +13,7 @@ fn fixture(dir: &Path) {
     std::fs::create_dir_all(&stages).unwrap();
     let run_dir = dir.join("runs").join("tiny");
     std::fs::create_dir_all(run_dir.join("last")).unwrap();
-    let row = |step, one_step_train, one_step_valid, rollout_train, rollout_valid| models::train::LogRow {
+    let row = |step, one_step_train, one_step_valid, rollout_train, rollout_valid| train::LogRow {
         step,
         learning_rate: 1e-4,
         train_loss: 1.0,
@@ -28,11 +28,7 @@ fn fixture(dir: &Path) {
     let log = [row(10, 2.0, 3.0, 0.1, 0.2), row(20, 1.5, 2.5, 0.08, 0.15)]
         .map(|r| r.to_line())
         .join("\n");
-    std::fs::write(
-        run_dir.join("log.csv"),
-        format!("{}\n{log}\n", models::train::LogRow::HEADER),
-    )
-    .unwrap();
+    std::fs::write(run_dir.join("log.csv"), format!("{}\n{log}\n", train::LogRow::HEADER)).unwrap();
     let baselines = models::baselines::EvalBaselines {
         constant_velocity: models::baselines::TrainValid { train: 4.0, valid: 5.0 },
         gravity: Some(models::baselines::TrainValid { train: 4.0, valid: 5.0 }),
@@ -44,7 +40,7 @@ fn fixture(dir: &Path) {
         serde_json::to_string(&baselines).unwrap(),
     )
     .unwrap();
-    let state = models::train::TrainState {
+    let state = train::TrainState {
         step: 20,
         train_seconds: 12.5,
         ..Default::default()
@@ -115,7 +111,7 @@ fn fixture(dir: &Path) {
     )
     .unwrap();
     // The floor: one twin of valid/0, every particle 1 mm off in x, y and z at every frame.
-    let valid0 = models::metrics::EvalScene::of(Scene::read(&data.join(&manifest.valid[0])).unwrap());
+    let valid0 = models::trajectory::EvalScene::of(Scene::read(&data.join(&manifest.valid[0])).unwrap());
     let twin: Vec<f32> = valid0.positions.iter().map(|x| x + 1e-3).collect();
     let floor = eval::predictability::Predictability {
         dataset: a.dataset.clone(),
@@ -130,7 +126,7 @@ fn fixture(dir: &Path) {
     let record = AccuracyRecord {
         dataset_kind: DatasetKind::Obstacles,
         accuracy: a,
-        weights: Some(models::train::EvaluatedWeights {
+        weights: Some(train::EvaluatedWeights {
             folder: "best".into(),
             step: 20,
             train_seconds: 12.5,
@@ -169,7 +165,7 @@ fn fixture(dir: &Path) {
         result("gns-ghost", 80.0, None, Some("would need 40 GiB")),
     ]);
     std::fs::write(stages.join("timing.json"), serde_json::to_string(&bench).unwrap()).unwrap();
-    let checks = vec![generator::physics::Check {
+    let checks = vec![generator::physics_checks::Check {
         scene: "sand column on the floor".into(),
         criterion: "flank angle in [20, 34] degrees".into(),
         measured: "26.1 degrees".into(),
@@ -294,14 +290,7 @@ fn a_baseline_decades_below_every_curve_is_named_in_the_legend_not_drawn() {
         run_dir: far_dir,
         ..tiny.clone()
     };
-    let plot = curve_plot(
-        &[tiny, far],
-        DatasetKind::Obstacles,
-        "rollout",
-        (3, 4),
-        "rollout position MSE",
-        (0, "training step"),
-    );
+    let plot = curve_plot(&[tiny, far], DatasetKind::Obstacles, Metric::Rollout, XAxis::Step);
     let drawn: Vec<f64> = plot
         .series
         .iter()

@@ -4,7 +4,7 @@ use super::*;
 
 pub(super) fn timing_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += "## Timing and memory\n\n";
-    let Some(bench) = w.record::<ModelsBench>(dir, "timing")? else {
+    let Some(bench) = w.record::<ModelsBench>(dir, Stage::Timing)? else {
         return Ok(());
     };
     let _ = write!(

@@ -6,13 +6,13 @@ use std::path::Path;
 
 use dataset::{Manifest, Scene};
 use models::checkpoint;
-use models::metrics::EvalScene;
-use models::rollout::{BlowUpLimits, rollout};
-use models::train::average::WeightAverage;
-use models::train::{EvalPlan, Example, TrainError, TrainOptions, Unroll, evaluate, train};
-use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics, TrainConfig, TrainingLoss};
+use models::rollout::rollout;
+use models::trajectory::{BlowUpLimits, EvalScene};
+use models::{Architecture, LearnedSimulator, ModelConfig, Normaliser, SceneStatics};
 use rand::SeedableRng;
 use tch::Device;
+use train::average::WeightAverage;
+use train::{EvalPlan, Example, TrainConfig, TrainError, TrainOptions, TrainingLoss, Unroll, evaluate, train};
 
 use common::torch_rng;
 
@@ -466,7 +466,7 @@ fn the_training_loss_of_a_frame_without_noise_or_jitter_is_its_evaluation_error(
         Normaliser::from_stats(&manifest.stats),
         Device::Cpu,
     );
-    let gaps = models::train::loss_gap(&model, &scene, 3, 1e-3, 1);
+    let gaps = train::loss_gap(&model, &scene, 3, 1e-3, 1);
     assert_eq!(gaps.len(), (model.config.history..13).step_by(3).count());
     for g in &gaps {
         assert!(

@@ -20,8 +20,9 @@ use serde::{Deserialize, Serialize};
 
 use dataset::lock::FolderLock;
 
-use crate::checkpoint::{self, CheckpointError, CheckpointMeta};
-use crate::config::{ModelConfig, TrainConfig};
+use crate::config::TrainConfig;
+use models::checkpoint::{self, CheckpointError, CheckpointMeta};
+use models::config::ModelConfig;
 
 /// One row of `log.csv`, an evaluation during training: written, parsed and trimmed only
 /// through this type, so the file's columns are named once (`HEADER`).
@@ -391,7 +392,7 @@ impl RunDir {
     }
 
     /// The baselines on the run's evaluation scenes, beside its log (`baselines.json`).
-    pub fn write_baselines(&self, b: &crate::baselines::EvalBaselines) -> Result<(), RunDirError> {
+    pub fn write_baselines(&self, b: &models::baselines::EvalBaselines) -> Result<(), RunDirError> {
         write_atomic(
             &self.root.join("baselines.json"),
             &serde_json::to_string_pretty(b).expect("baselines serialise"),
@@ -399,7 +400,7 @@ impl RunDir {
     }
 
     /// A run folder's baselines, if its training wrote them.
-    pub fn read_baselines(run_dir: &Path) -> Option<crate::baselines::EvalBaselines> {
+    pub fn read_baselines(run_dir: &Path) -> Option<models::baselines::EvalBaselines> {
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("baselines.json")).ok()?).ok()
     }
 

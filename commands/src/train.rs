@@ -1,12 +1,9 @@
-//! `harness train`'s flags: parsed by the binary, written back by the study, which runs it as
-//! a child process (one definition, so the two cannot drift apart), and the line it ends with.
+//! `harness train`'s flags.
 
 use std::ffi::OsString;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use crate::config::ModelConfig;
-use crate::runtime::Compute;
-use crate::train::TrainOutcome;
+use crate::Compute;
 
 #[derive(clap::Args, Debug, Clone, PartialEq)]
 pub struct TrainArgs {
@@ -53,40 +50,9 @@ impl TrainArgs {
     }
 
     /// The run folder: `--out`, or `results/runs/<dataset name>/<model name>`.
-    pub fn run_dir(&self, dataset_name: &str, model: &ModelConfig) -> PathBuf {
+    pub fn run_dir(&self, dataset_name: &str, model_name: &str) -> PathBuf {
         self.out
             .clone()
-            .unwrap_or_else(|| PathBuf::from("results/runs").join(dataset_name).join(&model.name))
-    }
-}
-
-impl TrainOutcome {
-    /// How the run ended, in one line: step, speed, best validation error, folder.
-    pub fn summary(&self, run_dir: &Path) -> String {
-        let s = &self.state;
-        let what = if self.finished {
-            "finished"
-        } else if self.interrupted {
-            "interrupted"
-        } else {
-            "stopped"
-        };
-        let mut line = String::new();
-        if let Some(m) = &self.memory {
-            line += &format!(
-                "training memory: about {:.2} GiB per step (measured at {} sizes)\n",
-                m.predicted_gib(),
-                m.measured.len()
-            );
-        }
-        line += &format!(
-            "{what} at step {} ({:.1} steps/s); best validation one-step MSE {} at step {}; {}",
-            s.step,
-            s.step as f64 / s.train_seconds.max(1e-9),
-            s.best_valid.map_or("-".into(), |v| format!("{v:.4e}")),
-            s.best_step.map_or("-".into(), |v| v.to_string()),
-            run_dir.display()
-        );
-        line
+            .unwrap_or_else(|| PathBuf::from("results/runs").join(dataset_name).join(model_name))
     }
 }

@@ -1,7 +1,13 @@
-//! `harness bench physics`: every scene of this module over a longer simulated time, one row a
+//! `harness bench physics`: every scene of `physics` over a longer simulated time, one row a
 //! law (its criterion, the measured value, whether it holds), as a table and markdown.
 
-use super::*;
+use dataset::{Material, ObstacleKind};
+use serde::{Deserialize, Serialize};
+use tables::TableBuilder;
+
+use crate::error::SolverError;
+use crate::granular;
+use crate::physics::*;
 
 /// One row of `harness bench physics`: what was simulated, the law's criterion, the measured
 /// value and whether it holds (None for a row that only reports).
@@ -21,7 +27,7 @@ pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, S
         log: &mut log,
     };
     sand_rows(&mut rows, seconds)?;
-    crate::granular::rows(&mut rows, seconds)?;
+    granular_rows(&mut rows, seconds)?;
     drop_and_incline_rows(&mut rows, seconds)?;
     obstacle_rows(&mut rows, seconds)?;
     water_rows(&mut rows, seconds)?;
@@ -30,13 +36,13 @@ pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, S
 }
 
 /// The checks measured so far, each also given to the log as it comes.
-pub(crate) struct Rows<'a> {
+struct Rows<'a> {
     out: Vec<Check>,
     log: &'a mut dyn FnMut(&Check),
 }
 
 impl Rows<'_> {
-    pub(crate) fn add(&mut self, scene: &str, criterion: &str, measured: String, holds: Option<bool>) {
+    fn add(&mut self, scene: &str, criterion: &str, measured: String, holds: Option<bool>) {
         let c = Check {
             scene: scene.into(),
             criterion: criterion.into(),
@@ -79,6 +85,46 @@ fn sand_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
 }
 
 /// Spreading on the floor by material, and sliding off a 15-degree incline.
+/// The axisymmetric sand collapses (`granular`): the deposit at three aspect ratios at the dataset's resolution and, in runs
+/// of 3 s or more, a = 1 on a grid twice as fine (216k particles).
+fn granular_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
+    let mut cases: Vec<(f32, u32)> = [0.5, 1.0, 2.0].into_iter().map(|a| (a, 64)).collect();
+    if seconds >= 3.0 {
+        cases.push((1.0, 128));
+    }
+    for (a, resolution) in cases {
+        let d = granular::collapse(a, granular::radius_for(a, 0.16, 0.05), resolution, 1.0)?;
+        let (lo, hi) = granular::envelope(&granular::published_runout(d.aspect_ratio));
+        let slack = 2.0 / resolution as f32 / d.r0;
+        let scene = format!(
+            "sand column, axisymmetric, a = {:.2}, r0 {:.1} cells",
+            d.aspect_ratio,
+            d.r0 * resolution as f32
+        );
+        rows.add(
+            &scene,
+            &format!("run-out in the laboratories' fits [{lo:.2}, {hi:.2}] +- 2 dx (Lube 2004 and others)"),
+            format!(
+                "{:.3} ({:.0}% of Lube's)",
+                d.runout,
+                100.0 * d.runout / granular::published_runout(d.aspect_ratio)[0].low
+            ),
+            Some(d.runout >= lo - slack && d.runout <= hi + slack),
+        );
+        if let Some(fits) = granular::published_height(d.aspect_ratio) {
+            let (hlo, hhi) = granular::envelope(&fits);
+            let slack = 1.0 / resolution as f32 / d.r0;
+            rows.add(
+                &scene,
+                &format!("summit h / r0 in the fits [{hlo:.2}, {hhi:.2}] +- 1 dx"),
+                format!("{:.3}", d.height),
+                Some(d.height >= hlo - slack && d.height <= hhi + slack),
+            );
+        }
+    }
+    Ok(())
+}
+
 fn drop_and_incline_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     let (sand, water) = (
         drop_on_floor(Material::Sand, seconds)?,
@@ -195,37 +241,6 @@ fn snow_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
         Some(b.rebound < 0.2 * b.impact && b.spread < 0.12),
     );
     Ok(())
-}
-
-/// `harness bench physics`'s flags, parsed by the binary and written by the study's physics
-/// stage (which runs it as a child process: the solver's Python stays out of the study).
-#[derive(clap::Args, Debug, Clone, PartialEq)]
-pub struct PhysicsArgs {
-    /// Simulated seconds per scene (the tests use 1)
-    #[arg(long, default_value_t = 3.0)]
-    pub seconds: f32,
-    /// Where the JSON and markdown results go
-    #[arg(long, default_value = "results/bench")]
-    pub out: std::path::PathBuf,
-}
-
-impl PhysicsArgs {
-    /// The command and its flags, as `harness` parses them back.
-    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
-        vec![
-            "bench".into(),
-            "physics".into(),
-            "--seconds".into(),
-            self.seconds.to_string().into(),
-            "--out".into(),
-            self.out.clone().into(),
-        ]
-    }
-
-    /// The checks this command writes (`<out>/physics.json`).
-    pub fn results(&self) -> std::path::PathBuf {
-        self.out.join("physics.json")
-    }
 }
 
 /// The checks as a table: what was simulated, the criterion, the value, whether it holds.

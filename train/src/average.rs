@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 
 use tch::Tensor;
 
-use crate::simulator::LearnedSimulator;
+use models::simulator::LearnedSimulator;
 
 /// The averaged copy of a model and how to fold the trained weights into it.
 pub struct WeightAverage {

@@ -10,6 +10,7 @@
 pub mod adam;
 mod args;
 pub mod average;
+pub mod config;
 mod evaluation;
 pub mod run_dir;
 mod session;
@@ -26,19 +27,20 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
-use crate::baselines::EvalBaselines;
-use crate::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT};
-use crate::config::{Architecture, FrameSampling, ModelConfig, TrainConfig, TrainingLoss};
-use crate::features::{History, Normaliser, SceneStatics};
-use crate::ghost::GhostSelector;
-use crate::memory::{self, MemoryEstimate};
-use crate::metrics::{EvalScene, one_step_mse, rollout_mse, true_accelerations};
-use crate::rollout::{self, BlowUpLimits, rollout};
-use crate::simulator::LearnedSimulator;
 use adam::Adam;
-pub use args::TrainArgs;
 use average::WeightAverage;
+pub use config::{FrameSampling, TrainConfig, TrainingLoss};
 pub use evaluation::{EvalPlan, Evaluation, evaluate};
+use models::baselines::EvalBaselines;
+use models::checkpoint::{self, CheckpointError, CheckpointMeta, FORMAT};
+use models::config::{Architecture, ModelConfig};
+use models::features::{History, Normaliser, SceneStatics};
+use models::ghost::GhostSelector;
+use models::memory::{self, MemoryEstimate};
+use models::metrics::{one_step_mse, rollout_mse, true_accelerations};
+use models::rollout::{self, rollout};
+use models::simulator::LearnedSimulator;
+use models::trajectory::{BlowUpLimits, EvalScene};
 pub use run_dir::{
     EvaluatedWeights, LogRow, Resumable, RunDir, RunDirError, RunStamp, Snapshot, TrainState, snapshots,
 };

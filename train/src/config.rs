@@ -4,7 +4,7 @@
 use dataset::config_file::{ConfigFile, in_range, positive_up_to};
 use serde::{Deserialize, Serialize};
 
-use super::{defaults, is_default};
+use models::config::is_default;
 
 /// How training draws its frames.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -201,9 +201,18 @@ impl ConfigFile for TrainConfig {
 
 /// The shipped laptop budget, `configs/train/quick.toml`.
 #[cfg(test)]
-pub(super) fn quick_budget() -> TrainConfig {
+fn quick_budget() -> TrainConfig {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/train/quick.toml");
     dataset::config_file::parse(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+mod defaults {
+    pub fn frames_per_step() -> usize {
+        1
+    }
+    pub fn eval_frame_stride() -> usize {
+        1
+    }
 }
 
 #[cfg(test)]
@@ -325,5 +334,58 @@ mod tests {
         .validate()
         .unwrap_err();
         assert!(e.contains("decay_steps"), "{e}");
+    }
+
+    #[test]
+    fn a_budget_out_of_range_is_refused_naming_its_key() {
+        let train = quick_budget();
+        train.validate().unwrap();
+        for (edit, key) in [
+            (
+                TrainConfig {
+                    learning_rate: [f64::INFINITY, 1e-4],
+                    ..train.clone()
+                },
+                "learning_rate[0]",
+            ),
+            (
+                TrainConfig {
+                    learning_rate: [1e-3, 1e300],
+                    ..train.clone()
+                },
+                "learning_rate[1]",
+            ),
+            (
+                TrainConfig {
+                    noise_std: f32::INFINITY,
+                    ..train.clone()
+                },
+                "noise_std",
+            ),
+            (
+                TrainConfig {
+                    memory_limit_gib: f64::NAN,
+                    ..train.clone()
+                },
+                "memory_limit_gib",
+            ),
+            (
+                TrainConfig {
+                    memory_limit_gib: -5.0,
+                    ..train.clone()
+                },
+                "memory_limit_gib",
+            ),
+            (
+                TrainConfig {
+                    pushforward_steps: 1000,
+                    ..train.clone()
+                },
+                "pushforward_steps",
+            ),
+        ] {
+            let e = edit.validate().unwrap_err();
+            assert!(e.contains(key), "{e}");
+        }
     }
 }

@@ -104,8 +104,8 @@ impl ImpactSampler {
         let mut entries = Vec::new();
         for (index, path) in paths.iter().enumerate() {
             let scene = EvalScene::of(Scene::read(&dir.join(path))?);
-            for e in crate::metrics::one_step_errors(&scene, m, 1, normaliser, |h, _| {
-                crate::baselines::constant_velocity(h.particles())
+            for e in models::metrics::one_step_errors(&scene, m, 1, normaliser, |h, _| {
+                models::baselines::constant_velocity(h.particles())
             }) {
                 entries.push((index, e.frame, e.normalised));
             }
@@ -346,7 +346,7 @@ pub struct LossGap {
 pub fn loss_gap(model: &LearnedSimulator, scene: &EvalScene, stride: usize, noise_std: f32, seed: u64) -> Vec<LossGap> {
     let m = model.config.history;
     let ghosts = model.ghost_selector(&scene.statics);
-    let eval = crate::metrics::model_one_step_errors(model, scene, stride);
+    let eval = models::metrics::model_one_step_errors(model, scene, stride);
     let mut rng = step_rng(seed, 0);
     eval.iter()
         .map(|e| {
@@ -402,7 +402,7 @@ pub fn update(
     };
     adam.zero_grad();
     let loss = accumulate(model, statics, ghosts, &ex, 1.0, settings.checkpoint, Objective::Mse);
-    crate::profile::section("training: optimiser update", || adam.step(settings.learning_rate));
+    models::profile::section("training: optimiser update", || adam.step(settings.learning_rate));
     loss
 }
 
