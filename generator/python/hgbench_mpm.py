@@ -267,6 +267,17 @@ class Solver:
             for d in ti.static(range(3)):
                 out[p, d] = self.x[p][d]
 
+    def volume_ratios(self, out):
+        """Copies each particle's tracked volume ratio into `out`, float32 of shape (n,): J for
+        water (its pressure is K (1 - J)), the plastic J for snow, 1 for sand."""
+        self._export_volume(self.n, out)
+        return out
+
+    @ti.kernel
+    def _export_volume(self, n: ti.i32, out: ti.types.ndarray()):
+        for p in range(n):
+            out[p] = self.Jp[p]
+
     @ti.kernel
     def grid_mass(self) -> ti.f64:
         """Mass on the grid after the last substep's particle-to-grid transfer."""

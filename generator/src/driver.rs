@@ -30,6 +30,9 @@ pub struct Trajectory {
     /// equal when the transfers conserve mass (frame 0: before any transfer, 0).
     pub particle_mass: f64,
     pub grid_mass: Vec<f64>,
+    /// Each particle's tracked volume ratio after the last frame (`volume_ratios` in the
+    /// solver: water's J, snow's plastic J, 1 for sand).
+    pub volume_ratios: Vec<f32>,
 }
 
 struct Loaded {
@@ -296,11 +299,18 @@ pub fn simulate(
             grid_mass[frame] = solver.call_method0("grid_mass").and_then(|m| m.extract()).map_err(e)?;
             on_frame(frame);
         }
+        let ratios = np.call_method1("zeros", (n, "float32")).map_err(e)?;
+        solver.call_method1("volume_ratios", (&ratios,)).map_err(e)?;
+        let mut volume_ratios = vec![0.0f32; n];
+        PyBuffer::<f32>::get(&ratios)
+            .and_then(|buf| buf.copy_to_slice(py, &mut volume_ratios))
+            .map_err(e)?;
         Ok(Trajectory {
             positions,
             substeps,
             particle_mass,
             grid_mass,
+            volume_ratios,
         })
     })
 }

@@ -188,6 +188,19 @@ fn water_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
         format!("{:+.2}%", 100.0 * change),
         Some(change.abs() < 0.01),
     );
+    // Hydrostatics: at rest the pressure grows with depth at rho g (exact; the water's weak
+    // compressibility changes its density by 0.6% over the depth). A criterion the positions'
+    // projection cannot meet for the solver: it reads the tracked volume ratio J.
+    let ratio = rest.pressure_gradient / rest.hydrostatic_gradient;
+    rows.add(
+        "same",
+        "pressure K (1 - J) grows with depth at rho g (hydrostatics), within 10%",
+        format!(
+            "{:.0} Pa/m against {:.0}",
+            rest.pressure_gradient, rest.hydrostatic_gradient
+        ),
+        Some((ratio - 1.0).abs() < 0.1),
+    );
     dam_break_rows(rows, seconds)?;
     let clumps = dam_break_clumps(seconds.max(2.0))?;
     rows.add(

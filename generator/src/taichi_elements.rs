@@ -153,7 +153,11 @@ fn read_run(out: &Path, frame_dt: f32) -> Result<Timed> {
         .map(|f| f.chunks_exact(3).map(|p| [p[0], p[1] - LIFT, p[2]]).collect())
         .collect();
     Ok(Timed {
-        run: Run { frames, frame_dt },
+        run: Run {
+            frames,
+            frame_dt,
+            volume_ratios: Vec::new(),
+        },
         seconds: meta["seconds"].as_f64().context("seconds")?,
     })
 }

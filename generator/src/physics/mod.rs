@@ -139,6 +139,9 @@ pub fn tank(inner: f32) -> Vec<Solid> {
 pub struct Run {
     pub frames: Vec<Vec<Vec3>>,
     pub frame_dt: f32,
+    /// Each particle's volume ratio after the last frame (`Trajectory::volume_ratios`); empty
+    /// from a solver that does not report it.
+    pub volume_ratios: Vec<f32>,
 }
 
 impl Run {
@@ -165,6 +168,7 @@ pub fn run(config: &DatasetConfig, spec: &SceneSpec) -> Result<Run, SolverError>
     Ok(Run {
         frames,
         frame_dt: config.solver.frame_dt,
+        volume_ratios: traj.volume_ratios,
     })
 }
 
@@ -335,6 +339,10 @@ pub struct Rest {
     /// Depth at the start and the end: the surface's mean plus half a spacing.
     pub depth_start: f32,
     pub depth_end: f32,
+    /// The pressure's gradient with depth, K (1 - J) fitted linearly against the depth below
+    /// the mean surface over every particle at the end (Pa/m), and hydrostatics' rho g.
+    pub pressure_gradient: f64,
+    pub hydrostatic_gradient: f64,
 }
 
 /// A 6 cm water layer at rest in a 20 cm square tank, `seconds` later.
@@ -349,14 +357,39 @@ pub fn water_at_rest(seconds: f32) -> Result<Rest, SolverError> {
         vec![Part::at_rest(block(lo, [inner, 0.06, inner]), Material::Water)],
         tank(inner),
     );
-    let r = run(&config(seconds, ""), &spec)?;
+    let c = config(seconds, "");
+    let r = run(&c, &spec)?;
     let (h0, _) = mean_std(&surface_heights(&r.frames[0]));
     let (h1, sd) = mean_std(&surface_heights(r.last()));
+    let water = &c.materials.water;
+    // The solver's water: no shear, bulk modulus K = E / (3 (1 - 2 nu)), pressure K (1 - J).
+    let bulk = water.youngs_modulus / (3.0 * (1.0 - 2.0 * water.poisson_ratio));
+    let surface = f64::from(h1 + SPACING / 2.0);
+    let points: Vec<(f64, f64)> = r
+        .last()
+        .iter()
+        .zip(&r.volume_ratios)
+        .map(|(p, &j)| (surface - f64::from(p[1]), bulk * (1.0 - f64::from(j))))
+        .collect();
     Ok(Rest {
         surface_sd_cells: sd / DX,
         depth_start: h0 + SPACING / 2.0,
         depth_end: h1 + SPACING / 2.0,
+        pressure_gradient: slope(&points),
+        hydrostatic_gradient: water.density * f64::from(c.solver.gravity),
     })
+}
+
+/// The least-squares slope of y against x.
+fn slope(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    let (mx, my) = (
+        points.iter().map(|p| p.0).sum::<f64>() / n,
+        points.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    sxy / sxx
 }
 
 /// Fraction of particles with a neighbour closer than `radius` (a cell-hash search).
