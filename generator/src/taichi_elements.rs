@@ -298,3 +298,57 @@ pub fn table(c: &Comparison) -> TableBuilder {
 fn text(cells: [String; 5]) -> Vec<tables::Cell> {
     cells.into_iter().map(tables::Cell::Text).collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write_run(dir: &Path, frames: usize, particles: usize, values: &[f32]) -> PathBuf {
+        let out = dir.join("scene");
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        std::fs::write(out.with_extension("bin"), bytes).unwrap();
+        let meta = serde_json::json!({"frames": frames, "particles": particles, "seconds": 1.5});
+        std::fs::write(out.with_extension("json"), meta.to_string()).unwrap();
+        out
+    }
+
+    #[test]
+    fn a_run_is_read_back_frame_by_frame_and_lowered_onto_the_floor() {
+        let dir = tempfile::tempdir().unwrap();
+        let values = [0.1, LIFT + 0.25, 0.3, 0.4, LIFT, 0.6];
+        let t = read_run(&write_run(dir.path(), 2, 1, &values), 0.5).unwrap();
+        assert_eq!(t.run.frames.len(), 2);
+        assert_eq!(t.run.frames[0], vec![[0.1, 0.25, 0.3]]);
+        assert_eq!(t.run.frames[1], vec![[0.4, 0.0, 0.6]]);
+        assert_eq!((t.run.frame_dt, t.seconds), (0.5, 1.5));
+        assert!(
+            t.run.volume_ratios.is_empty(),
+            "Taichi Elements reports no volume ratio"
+        );
+    }
+
+    #[test]
+    fn a_run_of_the_wrong_size_is_refused_naming_its_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = write_run(dir.path(), 2, 2, &[0.0; 9]);
+        let e = read_run(&out, 0.5).err().expect("9 values for 2 frames of 2 particles");
+        assert!(
+            e.to_string().contains("scene.bin") && e.to_string().contains("36 bytes"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_channel_walls_face_into_the_channel() {
+        let d = dam_break::dam_break(0.1, 64, 5.5);
+        let inside = [
+            (d.channel_x[0] + d.channel_x[1]) / 2.0,
+            0.1,
+            (d.channel_z[0] + d.channel_z[1]) / 2.0,
+        ];
+        for p in channel_planes(&d) {
+            let offset: f32 = (0..3).map(|k| (inside[k] - p.point[k]) * p.normal[k]).sum();
+            assert!(offset > 0.0, "{p:?} faces away from the channel");
+        }
+    }
+}
