@@ -8,13 +8,15 @@ mod generation;
 mod physics;
 mod predictability;
 mod probe;
+mod replay;
 mod train;
 
 pub use compute::Compute;
 pub use generation::{DatasetArgs, Shard, WorkerArgs};
-pub use physics::PhysicsArgs;
+pub use physics::{PhysicsArgs, PhysicsCheck};
 pub use predictability::PredictabilityArgs;
 pub use probe::ProbeArgs;
+pub use replay::{ReplayArgs, SolverTiming};
 pub use train::TrainArgs;
 
 /// The machine's cores: the default for threads and worker processes.

@@ -1,4 +1,7 @@
-//! `harness bench physics`'s flags.
+//! `harness bench physics`'s flags and the rows it writes.
+
+use serde::{Deserialize, Serialize};
+use tables::TableBuilder;
 
 /// `harness bench physics`'s flags, parsed by the binary and written by the study's physics
 /// stage (which runs it as a child process: the solver's Python stays out of the study).
@@ -28,5 +31,36 @@ impl PhysicsArgs {
     /// The checks this command writes (`<out>/physics.json`).
     pub fn results(&self) -> std::path::PathBuf {
         self.out.join("physics.json")
+    }
+}
+
+/// One row of `harness bench physics`: what was simulated, the law's criterion, the measured
+/// value and whether it holds (None for a row that only reports).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PhysicsCheck {
+    pub scene: String,
+    pub criterion: String,
+    pub measured: String,
+    pub holds: Option<bool>,
+}
+
+impl PhysicsCheck {
+    /// The checks as a table: what was simulated, the criterion, the value, whether it holds.
+    pub fn table(checks: &[PhysicsCheck]) -> TableBuilder {
+        let mut t = TableBuilder::new(&["scene", "criterion", "measured", "holds"]);
+        for c in checks {
+            let holds = match c.holds {
+                Some(true) => "yes",
+                Some(false) => "**no**",
+                None => "-",
+            };
+            t.row(vec![
+                c.scene.clone().into(),
+                c.criterion.clone().into(),
+                c.measured.clone().into(),
+                holds.into(),
+            ]);
+        }
+        t
     }
 }

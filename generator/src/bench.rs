@@ -7,10 +7,10 @@ use anyhow::Result;
 use serde::Serialize;
 use tables::TableBuilder;
 
-use crate::cpu_time::process_cpu_seconds;
 use crate::driver::simulate;
 use crate::sampler::{sample_scene, scene_rng};
 use dataset::config::{DatasetConfig, SceneId};
+use dataset::resources::process_cpu_seconds;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchCase {

@@ -33,7 +33,7 @@ pub fn generate_scene(
     // which holds the kernels' compilation in a fresh process.
     let (mut on_frame, mut marks) = (on_frame, Vec::new());
     let trajectory = simulate(config, &spec, |f| {
-        marks.push(crate::cpu_time::process_cpu_seconds());
+        marks.push(dataset::resources::process_cpu_seconds());
         on_frame(f)
     })
     .map_err(|source| GenerateError::Solver { id, source })?;

@@ -3,7 +3,6 @@
 //! touches Python.
 
 pub mod bench;
-pub mod cpu_time;
 pub mod dam_break;
 pub mod driver;
 pub mod error;

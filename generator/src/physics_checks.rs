@@ -2,26 +2,15 @@
 //! law (its criterion, the measured value, whether it holds), as a table and markdown.
 
 use dataset::{Material, ObstacleKind};
-use serde::{Deserialize, Serialize};
-use tables::TableBuilder;
 
 use crate::error::SolverError;
 use crate::granular;
 use crate::physics::*;
-
-/// One row of `harness bench physics`: what was simulated, the law's criterion, the measured
-/// value and whether it holds (None for a row that only reports).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Check {
-    pub scene: String,
-    pub criterion: String,
-    pub measured: String,
-    pub holds: Option<bool>,
-}
+use commands::PhysicsCheck;
 
 /// The physics checks over `seconds` of simulated time (the tests use 1 s; the dam break runs at
 /// least 2 s); `log` gets each row as it is measured.
-pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, SolverError> {
+pub fn checks(seconds: f32, mut log: impl FnMut(&PhysicsCheck)) -> Result<Vec<PhysicsCheck>, SolverError> {
     let mut rows = Rows {
         out: Vec::new(),
         log: &mut log,
@@ -37,13 +26,13 @@ pub fn checks(seconds: f32, mut log: impl FnMut(&Check)) -> Result<Vec<Check>, S
 
 /// The checks measured so far, each also given to the log as it comes.
 struct Rows<'a> {
-    out: Vec<Check>,
-    log: &'a mut dyn FnMut(&Check),
+    out: Vec<PhysicsCheck>,
+    log: &'a mut dyn FnMut(&PhysicsCheck),
 }
 
 impl Rows<'_> {
     fn add(&mut self, scene: &str, criterion: &str, measured: String, holds: Option<bool>) {
-        let c = Check {
+        let c = PhysicsCheck {
             scene: scene.into(),
             criterion: criterion.into(),
             measured,
@@ -256,28 +245,9 @@ fn snow_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     Ok(())
 }
 
-/// The checks as a table: what was simulated, the criterion, the value, whether it holds.
-pub fn table(checks: &[Check]) -> TableBuilder {
-    let mut t = TableBuilder::new(&["scene", "criterion", "measured", "holds"]);
-    for c in checks {
-        let holds = match c.holds {
-            Some(true) => "yes",
-            Some(false) => "**no**",
-            None => "-",
-        };
-        t.row(vec![
-            c.scene.clone().into(),
-            c.criterion.clone().into(),
-            c.measured.clone().into(),
-            holds.into(),
-        ]);
-    }
-    t
-}
-
 /// The checks as a markdown table.
-pub fn markdown(checks: &[Check], seconds: f32) -> String {
-    let t = table(checks);
+pub fn markdown(checks: &[PhysicsCheck], seconds: f32) -> String {
+    let t = PhysicsCheck::table(checks);
     let mut s = format!("Physics checks over {seconds} s of simulated time (`harness bench physics`).\n\n");
     s += &t.markdown();
     s

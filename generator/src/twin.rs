@@ -5,7 +5,8 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+
+use commands::{ReplayArgs, SolverTiming};
 
 use crate::driver::simulate;
 use crate::error::SolverError;
@@ -52,27 +53,12 @@ pub fn perturbed_twin(scene: &Scene, displacement: f32, seed: u64) -> Result<Vec
     twin_with(scene, displacement, seed, None, |_| {})
 }
 
-/// The solver's cost on a stored scene, measured in this process (on this host, now), not read
-/// from the file's header (written where and when the data was made).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct SolverTiming {
-    /// Per frame, over every frame after the first, whose interval holds the kernels'
-    /// compilation (or their load from the cache) in a fresh process. CPU: all of this
-    /// process's threads (the solver runs on one).
-    pub cpu_seconds_per_frame: f64,
-    pub wall_seconds_per_frame: f64,
-    pub frames_timed: usize,
-    /// Whether the replay reproduced the stored frames bit for bit (it does on the CPU family
-    /// and code that made them): the time is that of the scene itself.
-    pub reproduced: bool,
-}
-
 /// `scene` simulated again from its own start, its first `frames` frames (all: `None`), timed
 /// frame by frame; `None` below 3 frames.
 pub fn timed_replay(scene: &Scene, frames: Option<usize>) -> Result<Option<SolverTiming>, TwinError> {
     let mut marks = Vec::with_capacity(scene.header.frames);
     let positions = twin_with(scene, 0.0, 0, frames, |_| {
-        marks.push((crate::cpu_time::process_cpu_seconds(), std::time::Instant::now()))
+        marks.push((dataset::resources::process_cpu_seconds(), std::time::Instant::now()))
     })?;
     let n = marks.len();
     if n < 3 {
@@ -149,6 +135,19 @@ fn unit_vector(rng: &mut ChaCha8Rng) -> Vec3 {
             return v.map(|x| x / r);
         }
     }
+}
+
+/// `harness mpm-replay`: every scene of `args` replayed and timed in this process, the timings
+/// (one per scene, in order) written to its `out` as JSON.
+pub fn replay_to_file(args: &ReplayArgs) -> anyhow::Result<()> {
+    let mut timings = Vec::with_capacity(args.scenes.len());
+    for path in &args.scenes {
+        let scene = Scene::read(path)?;
+        timings.push(timed_replay(&scene, args.frames)?);
+    }
+    crate::driver::shutdown()?;
+    dataset::atomic::write(&args.out, serde_json::to_string_pretty(&timings)?)?;
+    Ok(())
 }
 
 #[cfg(test)]

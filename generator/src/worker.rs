@@ -5,9 +5,9 @@
 use std::io::{BufRead, Write};
 use std::path::Path;
 
-use crate::cpu_time::process_cpu_seconds;
 use crate::generate::generate_scene;
 use dataset::config::{DatasetConfig, SceneId};
+use dataset::resources::process_cpu_seconds;
 
 pub const TAG: &str = "@hgbench ";
 

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use clap::builder::RangedU64ValueParser;
 use clap::{Parser, Subcommand};
-use commands::{Compute, DatasetArgs, PhysicsArgs, PredictabilityArgs, ProbeArgs, TrainArgs, WorkerArgs};
+use commands::{Compute, DatasetArgs, PhysicsArgs, PredictabilityArgs, ProbeArgs, ReplayArgs, TrainArgs, WorkerArgs};
 
 /// hgbench: learned 3D multi-material MPM, from dataset to benchmark.
 /// Counts, strides and frames of 0 mean nothing: refused when parsed, not taken as 1.
@@ -57,6 +57,9 @@ pub enum Command {
     /// (internal) Time one model on one dataset, for `bench models`.
     #[command(name = ProbeArgs::SUBCOMMAND, hide = true)]
     BenchProbe(ProbeArgs),
+    /// The MPM replaying stored scenes, timed in a process of its own (run by the study).
+    #[command(name = ReplayArgs::SUBCOMMAND, hide = true)]
+    MpmReplay(ReplayArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -352,6 +355,14 @@ mod tests {
             out: "r/p".into(),
         };
         assert!(matches!(parse(twins.to_args()), Command::Predictability(a) if a == twins));
+        let replay = ReplayArgs {
+            scenes: vec!["d/valid/00000.h5".into(), "d e/valid/00001.h5".into()],
+            frames: Some(20),
+            out: "r/t.json".into(),
+        };
+        assert!(matches!(parse(replay.to_args()), Command::MpmReplay(a) if a == replay));
+        let whole = ReplayArgs { frames: None, ..replay };
+        assert!(matches!(parse(whole.to_args()), Command::MpmReplay(a) if a == whole));
     }
 
     #[test]

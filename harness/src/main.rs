@@ -66,8 +66,9 @@ fn run(command: Command) -> Result<Done> {
         Command::Train(args) => return train(&args),
         Command::Rollout(args) => rollout(&args)?,
         Command::Evaluate(args) => evaluate(&args)?,
-        Command::Predictability(args) => study::twins::predictability(&args)?,
+        Command::Predictability(args) => twins::predictability(&args)?,
         Command::BenchProbe(args) => eval::probe::run_probe(&args)?,
+        Command::MpmReplay(args) => generator::twin::replay_to_file(&args)?,
         Command::Bench { which } => bench(which)?,
     }
     Ok(Done::Finished)

@@ -17,7 +17,8 @@ use crate::measure::load_run;
 use crate::records::{SleepingRollout, SolverRecord, SolverScene};
 use crate::stages::Stage;
 use crate::{Study, TrainedRun};
-use generator::cpu_time::process_cpu_seconds;
+use commands::SolverTiming;
+use dataset::resources::process_cpu_seconds;
 
 impl Study {
     /// Returns that dataset's folder for the stability suite.
@@ -35,9 +36,12 @@ impl Study {
             let run = self.main_run(runs);
             let model = load_run(run, self.opts.device)?;
             let manifest = Manifest::read(&data)?;
+            let paths: Vec<_> = manifest.split(Split::Valid).iter().map(|rel| data.join(rel)).collect();
+            // The MPM first, every scene in one process of its own; then the model, here.
+            let timings = self.mpm_replay(paths.clone(), None)?;
             let mut scenes = Vec::new();
-            for rel in manifest.split(Split::Valid) {
-                let scene = self.solver_scene(&model, Scene::read(&data.join(rel))?)?;
+            for (path, mpm) in paths.iter().zip(timings) {
+                let scene = self.solver_scene(&model, Scene::read(path)?, mpm)?;
                 self.log(&format!(
                     "  {}: {} particles, MPM {:.3} CPU-s / {:.3} s a frame, {} {:.3} CPU-s / {:.0} ms a frame",
                     scene.scene,
@@ -73,11 +77,10 @@ impl Study {
         Ok(Some(record.dataset_dir))
     }
 
-    /// One scene: the MPM replays it, then the model rolls it out from its first frames after a
-    /// two-frame warm-up.
-    fn solver_scene(&self, model: &LearnedSimulator, scene: Scene) -> Result<SolverScene> {
+    /// One scene: the model rolls it out from its first frames after a two-frame warm-up,
+    /// beside the MPM's replay of it (`mpm`).
+    fn solver_scene(&self, model: &LearnedSimulator, scene: Scene, mpm: Option<SolverTiming>) -> Result<SolverScene> {
         let m = model.config.history;
-        let mpm = generator::twin::timed_replay(&scene, None)?;
         let substeps = scene.substeps.iter().skip(1).map(|&s| s as f64).sum::<f64>() / (scene.header.frames - 1) as f64;
         let s = EvalScene::of(scene);
         rollout(model, &s.statics, &s.window(m, m), m + 3, BlowUpLimits::default());

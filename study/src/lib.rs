@@ -16,7 +16,6 @@ pub mod records;
 pub mod report;
 mod scaling_stage;
 pub mod stages;
-pub mod twins;
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -24,7 +23,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use commands::{Compute, DatasetArgs, TrainArgs};
+use commands::{Compute, DatasetArgs, ReplayArgs, SolverTiming, TrainArgs};
 use dataset::config_file::ConfigFile;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -191,6 +190,24 @@ impl Study {
             .with_context(|| format!("{}", times.display()))?;
         self.log(&format!("{key}: done in {seconds:.0} s"));
         Ok(value)
+    }
+
+    /// The MPM's timing on stored scenes, one per scene (`harness mpm-replay`: a process of its
+    /// own, in this run, on this host; the study links no solver).
+    fn mpm_replay(&self, scenes: Vec<PathBuf>, frames: Option<usize>) -> Result<Vec<Option<SolverTiming>>> {
+        let out = self.dir.join("mpm-replay.json");
+        self.harness(
+            ReplayArgs {
+                scenes,
+                frames,
+                out: out.clone(),
+            }
+            .to_args(),
+        )?;
+        let text = std::fs::read_to_string(&out).with_context(|| format!("{}: cannot read", out.display()))?;
+        let timings = serde_json::from_str(&text).with_context(|| format!("{}: not timings", out.display()))?;
+        let _ = std::fs::remove_file(&out);
+        Ok(timings)
     }
 
     /// Runs `harness <args>` with the terminal, so its progress shows; fails on a non-zero exit.

@@ -247,12 +247,16 @@ impl Study {
         let ref_manifest = Manifest::read(reference)?;
         points.push(self.stage(Stage::SweepMpmReference, || {
             // The reference scenes simulated again here, over the frames the other points cover.
-            let mut ms = Vec::new();
-            for rel in ref_manifest.split(Split::Valid).iter().take(plan.scenes) {
-                let scene = Scene::read(&reference.join(rel))?;
-                let timing = generator::twin::timed_replay(&scene, Some(plan.rollout_frames))?;
-                ms.extend(timing.map(|t| 1e3 * t.wall_seconds_per_frame));
-            }
+            let scenes = ref_manifest.split(Split::Valid).iter().take(plan.scenes);
+            let timings = self.mpm_replay(
+                scenes.map(|rel| reference.join(rel)).collect(),
+                Some(plan.rollout_frames),
+            )?;
+            let ms: Vec<f64> = timings
+                .iter()
+                .flatten()
+                .map(|t| 1e3 * t.wall_seconds_per_frame)
+                .collect();
             Ok(SweepPoint {
                 name: "mpm (reference)".into(),
                 family: Family::Mpm,
@@ -304,7 +308,7 @@ impl Study {
             Err(e) => return Ok(point(None, None, Some(format!("diverged or failed: {e:#}")))),
         };
         let manifest = Manifest::read(&data)?;
-        let (mut errors, mut ms) = (Vec::new(), Vec::new());
+        let (mut errors, mut replayed) = (Vec::new(), Vec::new());
         for (rel, ref_rel) in manifest
             .split(Split::Valid)
             .iter()
@@ -323,8 +327,14 @@ impl Study {
             for t in history + 1..a.header.frames.min(b.header.frames) {
                 errors.push(mean_squared_error(&triples(a.frame(t)), &triples(b.frame(t))));
             }
-            ms.extend(generator::twin::timed_replay(&a, None)?.map(|t| 1e3 * t.wall_seconds_per_frame));
+            replayed.push(data.join(rel));
         }
+        let timings = self.mpm_replay(replayed, None)?;
+        let ms: Vec<f64> = timings
+            .iter()
+            .flatten()
+            .map(|t| 1e3 * t.wall_seconds_per_frame)
+            .collect();
         Ok(point((!ms.is_empty()).then(|| mean(&ms)), Some(mean(&errors)), None))
     }
 
@@ -356,7 +366,7 @@ impl Study {
 
     /// The solver's physics checks, in a child process (the solver's Python stays out of the
     /// study); `None` where the config plans none.
-    pub(super) fn physics(&self) -> Result<Option<Vec<generator::physics_checks::Check>>> {
+    pub(super) fn physics(&self) -> Result<Option<Vec<commands::PhysicsCheck>>> {
         let Some(plan) = &self.cfg.physics else {
             return Ok(None);
         };

@@ -40,7 +40,7 @@ pub enum Stage<'a> {
     SweepMpm(&'a str),
     /// The MPM's own twin of the validation scenes (`eval::predictability::Predictability`).
     Predictability,
-    /// The solver's physics checks (`Vec<generator::physics_checks::Check>`).
+    /// The solver's physics checks (`Vec<commands::PhysicsCheck>`).
     Physics,
     /// A model at the extremes (`Vec<Outcome>`).
     Stability(&'a str),

@@ -11,6 +11,7 @@ use crate::probe::{Phase, ProbeResult};
 use commands::{Compute, ProbeArgs};
 use tables::{Cell, TableBuilder};
 
+mod ceiling;
 mod markdown;
 mod ratios;
 pub use ratios::Ratio;

@@ -33,7 +33,7 @@ pub(super) fn physics_section(w: &mut Writer, dir: &Path) -> Result<()> {
         return Ok(());
     }
     use dataset::config_file::ConfigFile;
-    let checks: Vec<generator::physics_checks::Check> = read(&path)?;
+    let checks: Vec<commands::PhysicsCheck> = read(&path)?;
     let seconds = crate::config::BenchConfig::load(&dir.join(crate::CONFIG_STAMP))
         .ok()
         .and_then(|c| c.physics)
@@ -46,7 +46,7 @@ The data's solver against laws it must obey (`generator::physics`, the scenes of
          physics tests): {seconds} s of simulated time per scene. A criterion states the law; `holds` is `-` where a row \
          only reports.\n\n"
     );
-    w.table(generator::physics_checks::table(&checks), "physics")
+    w.table(commands::PhysicsCheck::table(&checks), "physics")
 }
 
 pub(super) fn stability_section(w: &mut Writer, dir: &Path) -> Result<()> {

@@ -165,7 +165,7 @@ fn fixture(dir: &Path) {
         result("gns-ghost", 80.0, None, Some("would need 40 GiB")),
     ]);
     std::fs::write(stages.join("timing.json"), serde_json::to_string(&bench).unwrap()).unwrap();
-    let checks = vec![generator::physics_checks::Check {
+    let checks = vec![commands::PhysicsCheck {
         scene: "sand column on the floor".into(),
         criterion: "flank angle in [20, 34] degrees".into(),
         measured: "26.1 degrees".into(),
