@@ -227,13 +227,18 @@ impl Default for Materials {
 }
 
 impl Materials {
+    /// One material's parameters.
+    pub fn of(&self, material: Material) -> &MaterialParams {
+        match material {
+            Material::Water => &self.water,
+            Material::Sand => &self.sand,
+            Material::Snow => &self.snow,
+        }
+    }
+
     /// Each material with its parameters, in `Material::ALL`'s order.
     pub fn each(&self) -> [(Material, &MaterialParams); 3] {
-        [
-            (Material::Water, &self.water),
-            (Material::Sand, &self.sand),
-            (Material::Snow, &self.snow),
-        ]
+        Material::ALL.map(|m| (m, self.of(m)))
     }
 
     /// Each material's parameters where the solver's formulas are defined: the Lame parameters

@@ -79,6 +79,20 @@ impl RunningStats {
     }
 }
 
+/// The least-squares slope of y against x; None without two points spread in x.
+pub fn slope(points: &[(f64, f64)]) -> Option<f64> {
+    if points.len() < 2 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let (mx, my) = (
+        points.iter().map(|p| p.0).sum::<f64>() / n,
+        points.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    (sxx > 0.0).then(|| points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / sxx)
+}
+
 /// Velocity and acceleration accumulators of one scene.
 pub fn scene_stats(scene: &Scene) -> (RunningStats, RunningStats) {
     let (mut vel, mut acc) = (RunningStats::default(), RunningStats::default());
@@ -101,6 +115,14 @@ pub fn scene_stats(scene: &Scene) -> (RunningStats, RunningStats) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_slope_of_a_line_is_its_gradient_and_needs_spread_in_x() {
+        let line: Vec<(f64, f64)> = (0..5).map(|i| (i as f64, 3.0 - 2.5 * i as f64)).collect();
+        assert!((slope(&line).unwrap() + 2.5).abs() < 1e-12);
+        assert_eq!(slope(&[(1.0, 2.0), (1.0, 5.0)]), None);
+        assert_eq!(slope(&[(1.0, 2.0)]), None);
+    }
 
     #[test]
     fn merged_stats_equal_stats_of_all_values() {

@@ -171,21 +171,12 @@ pub fn time_point(
 
 /// Least-squares slope of log y against log x: the exponent of y ~ x^k.
 pub fn log_log_slope(points: &[(f64, f64)]) -> Option<f64> {
-    let p: Vec<(f64, f64)> = points
+    let logged: Vec<(f64, f64)> = points
         .iter()
         .filter(|(x, y)| *x > 0.0 && *y > 0.0)
         .map(|(x, y)| (x.ln(), y.ln()))
         .collect();
-    if p.len() < 2 {
-        return None;
-    }
-    let n = p.len() as f64;
-    let (mx, my) = (
-        p.iter().map(|q| q.0).sum::<f64>() / n,
-        p.iter().map(|q| q.1).sum::<f64>() / n,
-    );
-    let sxx: f64 = p.iter().map(|q| (q.0 - mx).powi(2)).sum();
-    (sxx > 0.0).then(|| p.iter().map(|q| (q.0 - mx) * (q.1 - my)).sum::<f64>() / sxx)
+    dataset::stats::slope(&logged)
 }
 
 #[cfg(test)]

@@ -71,13 +71,7 @@ impl TaichiElements {
     /// Runs `spec` (one material) as `config` says, lifted onto a floor plane, with `walls`.
     fn run(&self, name: &str, config: &DatasetConfig, spec: &SceneSpec, walls: Vec<Plane>) -> Result<Timed> {
         let material = one_material(spec)?;
-        let params = config
-            .materials
-            .each()
-            .into_iter()
-            .find(|(m, _)| *m == material)
-            .unwrap()
-            .1;
+        let params = config.materials.of(material);
         let friction = params.boundary_friction();
         let mut planes = vec![Plane {
             point: [0.0, LIFT, 0.0],

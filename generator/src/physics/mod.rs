@@ -375,21 +375,9 @@ pub fn water_at_rest(seconds: f32) -> Result<Rest, SolverError> {
         surface_sd_cells: sd / DX,
         depth_start: h0 + SPACING / 2.0,
         depth_end: h1 + SPACING / 2.0,
-        pressure_gradient: slope(&points),
+        pressure_gradient: dataset::stats::slope(&points).unwrap_or(f64::NAN),
         hydrostatic_gradient: water.density * f64::from(c.solver.gravity),
     })
-}
-
-/// The least-squares slope of y against x.
-fn slope(points: &[(f64, f64)]) -> f64 {
-    let n = points.len() as f64;
-    let (mx, my) = (
-        points.iter().map(|p| p.0).sum::<f64>() / n,
-        points.iter().map(|p| p.1).sum::<f64>() / n,
-    );
-    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
-    sxy / sxx
 }
 
 /// Fraction of particles with a neighbour closer than `radius` (a cell-hash search).
