@@ -46,14 +46,15 @@ PLANE, SPHERE, CONE = 0, 1, 2
 PAD = 3
 # Cap on the SVD's Jacobi sweeps; it stops at f32 resolution, after two or three for an MPM F.
 SVD_MAX_SWEEPS = 6
-# The boundary condition's band of grid nodes, in cells: an obstacle's nodes closer than
-# OBSTACLE_BAND outside its surface (and all inside it), a wall's nodes on its face and the
-# WALL_LAYERS - 1 layers inside the domain. With the band at the surface (0 and 1 layer) the
-# particles next to it rest on nodes that get no friction (a 30-degree sand slid off a 15-degree
-# incline) and, at a wall, the particle layers nearest it collapse into one (a water layer at
-# rest lost 4-6% of its depth against 1.3% with two layers): measured in generator/tests/boundaries.rs.
+# The boundary condition's band of grid nodes, in cells: every node closer than OBSTACLE_BAND
+# outside a surface (and all inside it), one rule for obstacles and the domain's walls (whose
+# faces lie on a node layer, so their band is that layer and the ones beyond). A band at the
+# surface itself leaves the particles next to it on nodes without friction (a 30-degree sand
+# slid off a 15-degree incline); a wall band one layer deeper than the obstacles' (as this solver
+# had) holds the two particle layers on the floor by their nodes instead of by a pressure
+# (hydrostatics failed there) and rests material a cell higher on the domain's floor than on an
+# obstacle's: docs/solver-references.md, "The floor band".
 OBSTACLE_BAND = 0.5
-WALL_LAYERS = 2
 # Water pairs closer than this many particle spacings (dx / 2) are pushed apart at the end of
 # each frame, each particle by half the overlap (see `separate_water`).
 WATER_SEPARATION = 0.5
@@ -616,13 +617,13 @@ class Solver:
             phi, nrm = self.obstacle_sdf(pos)
             if phi < OBSTACLE_BAND * self.dx:
                 v = self.coulomb(v, nrm, mu)
-            # Domain walls on the faces of the unit cube: the nodes on a face, beyond it, and the
-            # layer inside it.
+            # Domain walls on the faces of the unit cube: the nodes on a face and beyond it (the
+            # next layer inside is a cell away, past OBSTACLE_BAND).
             for d in ti.static(range(3)):
                 e = ti.Vector([1.0 if k == d else 0.0 for k in ti.static(range(3))])
-                if idx[d] <= PAD + WALL_LAYERS - 1:
+                if idx[d] <= PAD:
                     v = self.coulomb(v, e, mu)
-                if idx[d] >= self.nodes - PAD - WALL_LAYERS:
+                if idx[d] >= self.nodes - PAD - 1:
                     v = self.coulomb(v, -e, mu)
             self.grid[idx] = [v[0], v[1], v[2], m, g[4]]
 

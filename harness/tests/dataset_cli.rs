@@ -298,9 +298,12 @@ print(json.dumps({"shapes": [list(s) for s in shapes], "types": sorted(types), "
         stderr(&o)
     );
     for k in 0..3 {
+        // A component no training particle moves along (these cubes fall straight for all 5
+        // frames) has its deviation set to 1, not 0, which would divide (`RunningStats::finish`).
+        let recomputed = v["vel_std_recomputed"][k].as_f64().unwrap();
         let (a, b) = (
             v["vel_std"][k].as_f64().unwrap(),
-            v["vel_std_recomputed"][k].as_f64().unwrap(),
+            if recomputed > 0.0 { recomputed } else { 1.0 },
         );
         assert!(
             (a - b).abs() <= 1e-3 * b.abs().max(1e-12),

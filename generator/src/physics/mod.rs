@@ -257,8 +257,6 @@ pub fn sand_collapse(friction_angle: f64, width: f32, height: f32, seconds: f32)
 pub struct Landing {
     /// Width along x at the end.
     pub spread: f32,
-    /// Height of the lowest particle above the floor, in cells.
-    pub lowest_cells: f32,
 }
 
 /// A 0.1 m cube of `material` dropped from 0.3 m onto the floor.
@@ -268,11 +266,51 @@ pub fn drop_on_floor(material: Material, seconds: f32) -> Result<Landing, Solver
         vec![],
     );
     let r = run(&config(seconds, ""), &spec)?;
-    let lowest = r.last().iter().map(|p| p[1]).fold(f32::MAX, f32::min);
     Ok(Landing {
         spread: spread(r.last()),
-        lowest_cells: lowest / DX,
     })
+}
+
+/// Where a dropped block comes to rest: on the domain's floor, or on an obstacle's top face at
+/// `top` (m) whose box spans the domain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Floor {
+    Domain,
+    Obstacle { top: f32 },
+}
+
+impl Floor {
+    fn height(self) -> f32 {
+        match self {
+            Floor::Domain => 0.0,
+            Floor::Obstacle { top } => top,
+        }
+    }
+}
+
+/// A 0.1 m cube of `material` released 5 cm above `floor`: after `seconds`, the mean height
+/// above the floor of its lowest layer (as many particles as a layer of the cube holds), less
+/// the half spacing at which a lattice's lowest layer starts, in cells. A continuum at rest
+/// meets the floor, so the lattice's bottom layer should sit where it started: 0.
+pub fn resting_offset(material: Material, floor: Floor, seconds: f32) -> Result<f32, SolverError> {
+    let (size, base) = (0.1, floor.height());
+    let obstacles = match floor {
+        Floor::Domain => vec![],
+        Floor::Obstacle { top } => vec![solid(
+            ObstacleKind::Box,
+            [0.5, top / 2.0 - 0.05, 0.5],
+            [1.2, top + 0.1, 1.2],
+            IDENTITY,
+        )],
+    };
+    let lo = [0.5 - size / 2.0, base + 0.05, 0.5 - size / 2.0];
+    let spec = scene(vec![Part::at_rest(block(lo, [size, size, size]), material)], obstacles);
+    let r = run(&config(seconds, ""), &spec)?;
+    let per_layer = ((size / SPACING).round() as usize).pow(2);
+    let mut heights: Vec<f32> = r.last().iter().map(|p| p[1] - base).collect();
+    heights.sort_by(f32::total_cmp);
+    let bottom = heights[..per_layer].iter().sum::<f32>() / per_layer as f32;
+    Ok((bottom - SPACING / 2.0) / DX)
 }
 
 /// Share of an 8 cm cube of `material`, set down on the upper half of a 15-degree incline, still
@@ -336,9 +374,14 @@ fn mean_std(v: &[f32]) -> (f32, f32) {
 pub struct Rest {
     /// Standard deviation of the surface at the end, in cells.
     pub surface_sd_cells: f32,
-    /// Depth at the start and the end: the surface's mean plus half a spacing.
+    /// Depth at the start and the end: the surface's mean plus half a spacing. Not a volume:
+    /// particles rearranging within cells move it while the grid's density stays.
     pub depth_start: f32,
     pub depth_end: f32,
+    /// The water's volume at the end against hydrostatic rest's: the mean volume ratio J the
+    /// solver tracks (a particle's volume is its initial one times J) over 1 - rho g h / (2 K),
+    /// less 1.
+    pub volume_change: f64,
     /// The pressure's gradient with depth, K (1 - J) fitted linearly against the depth below
     /// the mean surface over every particle at the end (Pa/m), and hydrostatics' rho g.
     pub pressure_gradient: f64,
@@ -365,6 +408,9 @@ pub fn water_at_rest(seconds: f32) -> Result<Rest, SolverError> {
     // The solver's water: no shear, bulk modulus K = E / (3 (1 - 2 nu)), pressure K (1 - J).
     let bulk = water.youngs_modulus / (3.0 * (1.0 - 2.0 * water.poisson_ratio));
     let surface = f64::from(h1 + SPACING / 2.0);
+    let mean_j = r.volume_ratios.iter().map(|&j| f64::from(j)).sum::<f64>() / r.volume_ratios.len() as f64;
+    let hydrostatic_j =
+        1.0 - water.density * f64::from(c.solver.gravity) * f64::from(h0 + SPACING / 2.0) / (2.0 * bulk);
     let points: Vec<(f64, f64)> = r
         .last()
         .iter()
@@ -375,6 +421,7 @@ pub fn water_at_rest(seconds: f32) -> Result<Rest, SolverError> {
         surface_sd_cells: sd / DX,
         depth_start: h0 + SPACING / 2.0,
         depth_end: h1 + SPACING / 2.0,
+        volume_change: mean_j / hydrostatic_j - 1.0,
         pressure_gradient: dataset::stats::slope(&points).unwrap_or(f64::NAN),
         hydrostatic_gradient: water.density * f64::from(c.solver.gravity),
     })
