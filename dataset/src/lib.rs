@@ -16,6 +16,7 @@ pub mod obstacle;
 pub mod resources;
 pub mod scene;
 pub mod stats;
+pub mod stride;
 pub mod synthetic;
 pub mod vtk;
 

@@ -49,6 +49,10 @@ pub struct Manifest {
     pub dx: f32,
     pub frame_dt: f32,
     pub frames: usize,
+    /// Simulated frames one of this dataset's frames spans: 1 as simulated, k after `harness
+    /// stride` (`dataset::stride`); absent from manifests written before it.
+    #[serde(default = "one")]
+    pub frame_stride: usize,
     /// Scene files per split, relative to the manifest's folder.
     pub train: Vec<PathBuf>,
     pub valid: Vec<PathBuf>,
@@ -57,6 +61,10 @@ pub struct Manifest {
     pub stats: NormalisationStats,
     /// The dataset config (TOML), verbatim.
     pub config: String,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Manifest {

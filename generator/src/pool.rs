@@ -385,6 +385,7 @@ pub fn manifest_of(
         dx: config.solver.dx(),
         frame_dt: config.solver.frame_dt,
         frames: config.frames,
+        frame_stride: 1,
         train,
         valid,
         test,

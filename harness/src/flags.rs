@@ -36,6 +36,10 @@ pub enum Command {
     Export(ExportArgs),
     /// Print what a scene file holds.
     Inspect { scene: PathBuf },
+    /// A dataset at a longer time step: every --every-th frame of each scene of --dataset (the
+    /// same trajectories, not new simulations), its normalisation statistics recomputed, for
+    /// models that step several frames at a time.
+    Stride(StrideArgs),
     /// Compare a trained model's training loss with its evaluation on the same frames: the
     /// one-step error, then the loss without noise or jitter, with HGN's grid jitter, with the
     /// budget's input noise, and with both (CSV on stdout, means on stderr).
@@ -86,6 +90,18 @@ pub struct ExportArgs {
     /// vtk: every N-th frame
     #[arg(long, default_value_t = 1, value_parser = at_least_one())]
     pub every: usize,
+}
+
+#[derive(clap::Args)]
+pub struct StrideArgs {
+    /// Dataset folder (with manifest.json)
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Frames a step: keep frames 0, N, 2N, ...
+    #[arg(long, value_parser = at_least_one())]
+    pub every: usize,
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(clap::Args)]

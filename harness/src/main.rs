@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use commands::{Compute, DatasetArgs, TrainArgs, cores};
 use dataset::config_file::ConfigFile;
-use flags::{Bench, Cli, Command, EvaluateArgs, ExportArgs, ExportFormat, ModelsArgs, RolloutArgs};
+use flags::{Bench, Cli, Command, EvaluateArgs, ExportArgs, ExportFormat, ModelsArgs, RolloutArgs, StrideArgs};
 
 /// The exit status of a command stopped by Ctrl-C (128 + SIGINT), so `train && evaluate` stops.
 const INTERRUPTED: i32 = 130;
@@ -62,6 +62,7 @@ fn run(command: Command) -> Result<Done> {
         Command::DatasetWorker(args) => generator::worker::run_worker(&args.config, &args.out)?,
         Command::Export(args) => export(&args)?,
         Command::Inspect { scene } => print!("{}: {}", scene.display(), dataset::Scene::read(&scene)?.summary()),
+        Command::Stride(args) => stride(&args)?,
         Command::LossGap(a) => eval::loss_gap::print(&a.model, &a.budget, &a.dataset, a.scenes, a.stride)?,
         Command::Train(args) => return train(&args),
         Command::Rollout(args) => rollout(&args)?,
@@ -101,6 +102,18 @@ fn dataset(args: &DatasetArgs) -> Result<()> {
             s.missing
         );
     }
+    Ok(())
+}
+
+fn stride(args: &StrideArgs) -> Result<()> {
+    let s = dataset::stride::stride_dataset(&args.dataset, args.every, &args.out)?;
+    eprintln!(
+        "{}: {} scenes of {} frames, {:.4} s a frame",
+        args.out.display(),
+        s.scenes,
+        s.frames,
+        s.frame_dt
+    );
     Ok(())
 }
 
