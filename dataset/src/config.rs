@@ -138,6 +138,10 @@ impl Default for SceneConfig {
     }
 }
 
+/// The largest CFL number a config may ask for: explicit MPM is unstable past 1 (a wave crosses
+/// more than a cell a substep); values up to 4 are for finding where, not for data.
+pub const MAX_CFL: f64 = 4.0;
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverConfig {
@@ -147,7 +151,8 @@ pub struct SolverConfig {
     /// Substep size as a fraction of dx / (max particle speed + max material wave speed).
     /// Default 0.5: an isolated particle's pressure mode is stable only below 1/sqrt(3) =
     /// 0.577 (generator/tests/stability.rs derives it); 0.6 turned one water particle resting
-    /// near the floor into NaN within 2 frames.
+    /// near the floor into NaN within 2 frames. Accepted up to `MAX_CFL`, past every stable
+    /// value, so that the study's speed/accuracy sweep can find where scenes fail.
     pub cfl: f32,
     /// A frame that would need more substeps than this has blown up.
     pub max_substeps: u32,
@@ -175,7 +180,7 @@ impl SolverConfig {
         // 512^3 nodes of 16 bytes: 2 GiB of grid per worker.
         in_range("solver.grid_resolution", self.grid_resolution, 8, 512)?;
         positive_up_to("solver.frame_dt", self.frame_dt as f64, 1.0)?;
-        positive_up_to("solver.cfl", self.cfl as f64, 1.0)?;
+        positive_up_to("solver.cfl", self.cfl as f64, MAX_CFL)?;
         in_range("solver.max_substeps", self.max_substeps, 1, 1_000_000)?;
         in_range("solver.gravity", self.gravity, -100.0, 100.0)
     }
@@ -441,6 +446,7 @@ mod tests {
                 "solver.grid_resolution",
             ),
             (format!("{MINIMAL}[solver]\nframe_dt = inf\n"), "solver.frame_dt"),
+            (format!("{MINIMAL}[solver]\ncfl = 4.5\n"), "solver.cfl"),
             (
                 format!("{MINIMAL}{water}poisson_ratio = 0.5\n"),
                 "materials.water.poisson_ratio",

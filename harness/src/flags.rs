@@ -155,6 +155,12 @@ pub struct EvaluateArgs {
     /// One-step MSE over every N-th frame
     #[arg(long, default_value_t = 1, value_parser = at_least_one())]
     pub frame_stride: usize,
+    /// The frame each rollout's given frames start at
+    #[arg(long, default_value_t = 0)]
+    pub rollout_start: usize,
+    /// Frames of each rollout, the given ones included [default: to the scene's end]
+    #[arg(long)]
+    pub rollout_frames: Option<usize>,
     /// Where the JSON and markdown go [default: beside the checkpoint]
     #[arg(long)]
     pub out: Option<PathBuf>,

@@ -194,6 +194,8 @@ fn evaluate(args: &EvaluateArgs) -> Result<()> {
         split: args.split.split(),
         scenes: args.scenes,
         frame_stride: args.frame_stride,
+        rollout_start: args.rollout_start,
+        rollout_frames: args.rollout_frames,
         ..Default::default()
     };
     let device = setup(&args.compute)?;

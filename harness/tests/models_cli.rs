@@ -170,6 +170,46 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
     // An --out that is a folder is refused before the rollout, naming the flag.
     let e = stderr(&rollout(tmp.path(), &[]));
     assert!(e.contains("--out") && e.contains("is a folder"), "{e}");
+
+    // The dataset at every second frame (10 of its 20), evaluated with rollouts given from its
+    // third frame on: each rollout holds the frames asked for, and the scores say which.
+    let strided = tmp.path().join("stride2");
+    let path = |p: &Path| p.to_str().unwrap().to_string();
+    let o = run(&[
+        "stride",
+        "--dataset",
+        &path(&data),
+        "--every",
+        "2",
+        "--out",
+        &path(&strided),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let scores = tmp.path().join("scores");
+    let best = path(&straight.join("best"));
+    let o = run(&[
+        "evaluate",
+        "--checkpoint",
+        &best,
+        "--dataset",
+        &path(&strided),
+        "--scenes",
+        "1",
+        "--rollout-start",
+        "2",
+        "--rollout-frames",
+        "6",
+        "--out",
+        &path(&scores),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let file = std::fs::read_dir(&scores)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "json"))
+        .expect("the scores' JSON");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap();
+    assert_eq!(v["scenes"][0]["frames"], 6, "{v}");
 }
 
 #[test]

@@ -296,10 +296,11 @@ impl ConfigFile for BenchConfig {
             return Err("scaling.extents: sides of at least 1 (the unit domain)".into());
         }
         for v in &self.sweep.mpm {
-            if !(v.cfl > 0.0 && v.cfl <= 1.0) {
+            if !(v.cfl > 0.0 && f64::from(v.cfl) <= dataset::config::MAX_CFL) {
                 return Err(format!(
-                    "sweep.mpm {:?}: cfl must be in (0, 1], the solver's stability bound",
-                    v.name
+                    "sweep.mpm {:?}: cfl must be in (0, {}] (past 1 to find where the solver fails)",
+                    v.name,
+                    dataset::config::MAX_CFL
                 ));
             }
         }
