@@ -99,6 +99,16 @@ impl Manifest {
     }
 }
 
+/// The scenes a dataset's normalisation statistics come from: its training split, or every
+/// other scene where it has none (an evaluation-only dataset).
+pub fn stats_scenes(train: &[PathBuf], valid: &[PathBuf], test: &[PathBuf]) -> Vec<PathBuf> {
+    if train.is_empty() {
+        [valid, test].concat()
+    } else {
+        train.to_vec()
+    }
+}
+
 /// Normalisation statistics over the given scene files (the training split).
 pub fn compute_stats(dir: &Path, scenes: &[PathBuf]) -> Result<NormalisationStats> {
     let (mut vel, mut acc) = (RunningStats::default(), RunningStats::default());

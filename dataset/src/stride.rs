@@ -7,8 +7,13 @@
 use std::path::{Path, PathBuf};
 
 use crate::error::{DatasetError, Result};
-use crate::manifest::{Manifest, compute_stats};
+use crate::manifest::{Manifest, compute_stats, stats_scenes};
 use crate::scene::Scene;
+
+/// Frames left of `frames` at every `k`-th: 0, k, 2k, ..., a tail shorter than k dropped.
+fn strided_frames(frames: usize, k: usize) -> usize {
+    (frames - 1) / k + 1
+}
 
 impl Scene {
     /// Frames 0, k, 2k, ... (a tail shorter than k dropped), `k` times the frame's seconds;
@@ -16,8 +21,7 @@ impl Scene {
     pub fn strided(&self, k: usize) -> Scene {
         assert!(k >= 1, "a stride of 0 frames");
         let h = &self.header;
-        let frames = (h.frames - 1) / k + 1;
-        let n = h.particles * 3;
+        let frames = strided_frames(h.frames, k);
         let positions = (0..frames).flat_map(|t| self.frame(t * k).iter().copied()).collect();
         let substeps = (0..frames)
             .map(|t| {
@@ -28,7 +32,6 @@ impl Scene {
                 }
             })
             .collect();
-        debug_assert_eq!(self.positions.len() % n, 0);
         let mut header = h.clone();
         header.frames = frames;
         header.frame_dt = h.frame_dt * k as f32;
@@ -75,19 +78,16 @@ pub fn stride_dataset(from: &Path, k: usize, out: &Path) -> Result<Strided> {
             what: format!("{} frames a scene, fewer than two steps of {k}", source.frames),
         });
     }
-    // As the source computed them: on the training split, or on the others when it has none.
-    let rest = [source.valid.clone(), source.test.clone()].concat();
-    let stats_scenes = if source.train.is_empty() { &rest } else { &source.train };
     let all: Vec<&PathBuf> = source.train.iter().chain(&source.valid).chain(&source.test).collect();
     for rel in &all {
         Scene::read(&from.join(rel))?.strided(k).write(&out.join(rel))?;
     }
-    let stats = compute_stats(out, stats_scenes)?;
+    let stats = compute_stats(out, &stats_scenes(&source.train, &source.valid, &source.test))?;
     let scenes = all.len();
     let manifest = Manifest {
         name: format!("{}-stride{k}", source.name),
         frame_dt: source.frame_dt * k as f32,
-        frames: (source.frames - 1) / k + 1,
+        frames: strided_frames(source.frames, k),
         frame_stride: source.frame_stride * k,
         stats,
         ..source

@@ -99,6 +99,12 @@ pub struct Deviation {
     pub points: usize,
 }
 
+/// The smallest mean deviation, in size, of a front from any of the experiments: within
+/// `experiments_spread` of the nearest, it agrees as well as they agree with one another.
+pub fn nearest(deviations: &[Deviation]) -> f32 {
+    deviations.iter().map(|d| d.mean.abs()).fold(f32::MAX, f32::min)
+}
+
 /// Walls of a channel along x: a back wall at `x0`, a far wall at `x1`, sides at `z0`, `z1`;
 /// thin boxes that overlap at the corners and reach below the floor (as `physics::tank`).
 fn channel(x0: f32, x1: f32, z0: f32, z1: f32) -> Vec<Solid> {

@@ -146,8 +146,8 @@ fn resting_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
     let mut measured = Vec::new();
     for material in Material::ALL {
         let domain = resting_offset(material, Floor::Domain, seconds)?;
-        let aligned = resting_offset(material, Floor::Obstacle { top: 12.0 * DX }, seconds)?;
-        let off = resting_offset(material, Floor::Obstacle { top: 12.6 * DX }, seconds)?;
+        let on = |top| resting_offset(material, Floor::Obstacle { top }, seconds);
+        let (aligned, off) = (on(OBSTACLE_FLOOR_TOPS[0])?, on(OBSTACLE_FLOOR_TOPS[1])?);
         worst = worst.max((domain - aligned).abs()).max((domain - off).abs());
         measured.push(format!("{material:?} {domain:.2} / {aligned:.2} / {off:.2}"));
     }
@@ -242,7 +242,7 @@ fn dam_break_rows(rows: &mut Rows, seconds: f32) -> Result<(), SolverError> {
                 .map(|d| format!("{:+.1}% (max {:.1}%)", 100.0 * d.mean, 100.0 * d.max_abs))
                 .collect::<Vec<_>>()
                 .join(" / "),
-            Some(d.iter().any(|d| d.mean.abs() <= spread)),
+            Some(crate::dam_break::nearest(&d) <= spread),
         );
     }
     Ok(())

@@ -371,11 +371,7 @@ pub fn manifest_of(
     valid: Vec<PathBuf>,
     test: Vec<PathBuf>,
 ) -> Result<Manifest> {
-    let stat_scenes = if train.is_empty() {
-        [valid.clone(), test.clone()].concat()
-    } else {
-        train.clone()
-    };
+    let stat_scenes = dataset::manifest::stats_scenes(&train, &valid, &test);
     let stats =
         compute_stats(out, &stat_scenes).with_context(|| format!("{}: normalisation statistics", out.display()))?;
     Ok(Manifest {

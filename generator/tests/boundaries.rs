@@ -5,8 +5,8 @@
 
 use dataset::{Material, ObstacleKind};
 use generator::physics::{
-    DX, Floor, Heap, dam_break_clumps, deepest_inside, drop_on_floor, left_on_incline, resting_offset, sand_collapse,
-    snow_bounce, spin_change, water_at_rest,
+    DX, Floor, Heap, OBSTACLE_FLOOR_TOPS, dam_break_clumps, deepest_inside, drop_on_floor, left_on_incline,
+    resting_offset, sand_collapse, snow_bounce, spin_change, water_at_rest,
 };
 
 fn heap(friction_angle: f64, width: f32, height: f32) -> Heap {
@@ -139,7 +139,7 @@ fn material_rests_on_the_domain_floor_where_it_rests_on_an_obstacle_floor() {
     // lattice and off it by 0.6 cell.
     for material in Material::ALL {
         let domain = resting_offset(material, Floor::Domain, 1.0).unwrap();
-        for top in [12.0 * DX, 12.6 * DX] {
+        for top in OBSTACLE_FLOOR_TOPS {
             let obstacle = resting_offset(material, Floor::Obstacle { top }, 1.0).unwrap();
             eprintln!(
                 "{material:?}: lowest layer {domain:.3} dx above the domain floor, {obstacle:.3} above an obstacle's at {:.1} dx",

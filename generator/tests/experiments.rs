@@ -1,7 +1,7 @@
 //! The solver against experiments no one here ran (issue 41): each test names its source and
 //! takes its band from it.
 
-use generator::dam_break::{EXPERIMENTS, experiments_spread, surge_front};
+use generator::dam_break::{EXPERIMENTS, experiments_spread, nearest, surge_front};
 use generator::granular::{collapse, envelope, published_height, published_runout, radius_for};
 
 #[test]
@@ -16,9 +16,8 @@ fn a_collapsing_water_column_surges_as_martin_and_moyce_measured() {
     // under either band: docs/solver-references.md.)
     let spread = experiments_spread();
     let front = surge_front(0.1, 64, 5.5).unwrap();
-    let mut nearest = f32::MAX;
-    for e in &EXPERIMENTS {
-        let d = front.against(e);
+    let deviations: Vec<_> = EXPERIMENTS.iter().map(|e| front.against(e)).collect();
+    for d in &deviations {
         eprintln!(
             "{}: mean {:+.1}%, largest {:.1}% over {} points (experiments' scatter {:.1}%)",
             d.experiment,
@@ -28,8 +27,8 @@ fn a_collapsing_water_column_surges_as_martin_and_moyce_measured() {
             100.0 * spread
         );
         assert!(d.points >= 7, "{}: only {} points compared", d.experiment, d.points);
-        nearest = nearest.min(d.mean.abs());
     }
+    let nearest = nearest(&deviations);
     assert!(
         nearest <= spread,
         "the front lies {:.1}% on average from the nearest experiment",

@@ -296,13 +296,11 @@ impl ConfigFile for BenchConfig {
             return Err("scaling.extents: sides of at least 1 (the unit domain)".into());
         }
         for v in &self.sweep.mpm {
-            if !(v.cfl > 0.0 && f64::from(v.cfl) <= dataset::config::MAX_CFL) {
-                return Err(format!(
-                    "sweep.mpm {:?}: cfl must be in (0, {}] (past 1 to find where the solver fails)",
-                    v.name,
-                    dataset::config::MAX_CFL
-                ));
-            }
+            dataset::config_file::positive_up_to(
+                &format!("sweep.mpm {:?}: cfl", v.name),
+                f64::from(v.cfl),
+                dataset::config::MAX_CFL,
+            )?;
         }
         let mut names: Vec<&str> = self
             .sweep

@@ -271,6 +271,10 @@ pub fn drop_on_floor(material: Material, seconds: f32) -> Result<Landing, Solver
     })
 }
 
+/// The obstacle floors `resting_offset` is compared on: a top face on a node layer, and one 0.6
+/// cell off it (whose node band reaches up to half a cell past the face).
+pub const OBSTACLE_FLOOR_TOPS: [f32; 2] = [12.0 * DX, 12.6 * DX];
+
 /// Where a dropped block comes to rest: on the domain's floor, or on an obstacle's top face at
 /// `top` (m) whose box spans the domain.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -403,14 +407,14 @@ pub fn water_at_rest(seconds: f32) -> Result<Rest, SolverError> {
     let c = config(seconds, "");
     let r = run(&c, &spec)?;
     let (h0, _) = mean_std(&surface_heights(&r.frames[0]));
+    let depth_start = h0 + SPACING / 2.0;
     let (h1, sd) = mean_std(&surface_heights(r.last()));
     let water = &c.materials.water;
     // The solver's water: no shear, bulk modulus K = E / (3 (1 - 2 nu)), pressure K (1 - J).
     let bulk = water.youngs_modulus / (3.0 * (1.0 - 2.0 * water.poisson_ratio));
     let surface = f64::from(h1 + SPACING / 2.0);
     let mean_j = r.volume_ratios.iter().map(|&j| f64::from(j)).sum::<f64>() / r.volume_ratios.len() as f64;
-    let hydrostatic_j =
-        1.0 - water.density * f64::from(c.solver.gravity) * f64::from(h0 + SPACING / 2.0) / (2.0 * bulk);
+    let hydrostatic_j = 1.0 - water.density * f64::from(c.solver.gravity) * f64::from(depth_start) / (2.0 * bulk);
     let points: Vec<(f64, f64)> = r
         .last()
         .iter()
@@ -419,7 +423,7 @@ pub fn water_at_rest(seconds: f32) -> Result<Rest, SolverError> {
         .collect();
     Ok(Rest {
         surface_sd_cells: sd / DX,
-        depth_start: h0 + SPACING / 2.0,
+        depth_start,
         depth_end: h1 + SPACING / 2.0,
         volume_change: mean_j / hydrostatic_j - 1.0,
         pressure_gradient: dataset::stats::slope(&points).unwrap_or(f64::NAN),
