@@ -6,8 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::error::{DatasetError, Result};
-use crate::manifest::{Manifest, compute_stats, stats_scenes};
+use crate::error::{DatasetError, Result, io_at};
+use crate::lock::FolderLock;
+use crate::manifest::{MANIFEST_FILE, Manifest, compute_stats, stats_scenes};
 use crate::scene::Scene;
 
 /// Frames left of `frames` at every `k`-th: 0, k, 2k, ..., a tail shorter than k dropped.
@@ -56,8 +57,9 @@ pub struct Strided {
 /// Writes every scene of the dataset at `from` strided by `k` to `out` (the same relative paths),
 /// then its manifest: the normalisation statistics recomputed on the strided scenes the source
 /// took them from (velocities and accelerations per step grow as k and k^2), `frame_stride` the product of
-/// the source's and `k`. Scenes are written whole before the manifest, so a folder with a
-/// manifest is complete; rerunning rewrites every scene.
+/// the source's and `k`. One writer at a time (`FolderLock`); a manifest already in `out` is
+/// removed before any scene is written and the new one written after them all, so a folder with
+/// a manifest is complete even after a killed rerun; rerunning rewrites every scene.
 pub fn stride_dataset(from: &Path, k: usize, out: &Path) -> Result<Strided> {
     if k == 0 {
         return Err(DatasetError::Invalid {
@@ -74,9 +76,15 @@ pub fn stride_dataset(from: &Path, k: usize, out: &Path) -> Result<Strided> {
     let source = Manifest::read(from)?;
     if source.frames < 2 * k {
         return Err(DatasetError::Invalid {
-            path: from.join(crate::manifest::MANIFEST_FILE),
+            path: from.join(MANIFEST_FILE),
             what: format!("{} frames a scene, fewer than two steps of {k}", source.frames),
         });
+    }
+    let _lock = FolderLock::acquire(out)?;
+    let old = out.join(MANIFEST_FILE);
+    match std::fs::remove_file(&old) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io_at(&old)(e)),
+        _ => {}
     }
     let all: Vec<&PathBuf> = source.train.iter().chain(&source.valid).chain(&source.test).collect();
     for rel in &all {
@@ -162,5 +170,23 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(missing.contains("none"), "{missing}");
+        // A folder another command is writing is refused, and left as it was.
+        let busy = tmp.path().join("busy");
+        let _held = FolderLock::acquire(&busy).unwrap();
+        let e = err(2, &busy);
+        assert!(e.contains("busy") && e.contains(crate::lock::LOCK_FILE), "{e}");
+        assert!(!busy.join(MANIFEST_FILE).exists());
+    }
+
+    #[test]
+    fn a_rerun_at_another_stride_replaces_the_manifest_it_finds() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (from, out) = (tmp.path().join("k1"), tmp.path().join("out"));
+        damped_fall_dataset(&from, 1, 1, 5, 9).unwrap();
+        stride_dataset(&from, 2, &out).unwrap();
+        stride_dataset(&from, 4, &out).unwrap();
+        let m = Manifest::read(&out).unwrap();
+        assert_eq!((m.frame_stride, m.frames), (4, 3));
+        assert_eq!(Scene::read(&out.join(&m.valid[0])).unwrap().header.frames, 3);
     }
 }
