@@ -210,6 +210,25 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
         .expect("the scores' JSON");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap();
     assert_eq!(v["scenes"][0]["frames"], 6, "{v}");
+    // A window past the strided scenes' 10 frames is refused, naming the flag, not cut to fit.
+    let o = run(&[
+        "evaluate",
+        "--checkpoint",
+        &best,
+        "--dataset",
+        &path(&strided),
+        "--rollout-start",
+        "2",
+        "--rollout-frames",
+        "9",
+        "--out",
+        &path(&scores),
+    ]);
+    let e = stderr(&o);
+    assert!(
+        !o.status.success() && e.contains("--rollout-frames 9") && e.contains("stride2"),
+        "{e}"
+    );
 }
 
 #[test]

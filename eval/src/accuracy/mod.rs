@@ -155,6 +155,35 @@ pub struct AccuracyOptions {
     pub keep_rollouts: usize,
 }
 
+impl AccuracyOptions {
+    /// Whether the rollout window fits scenes of `frames` frames for a model of history `m`
+    /// (`m + 1` given frames and at least one predicted): `accuracy` would cut a window that does
+    /// not to fit, which a study may want and a user who typed the flags would not. The error
+    /// names the CLI's flags.
+    pub fn check_window(&self, m: usize, frames: usize) -> Result<(), String> {
+        let least = m + 2;
+        if self.rollout_start + least > frames {
+            return Err(format!(
+                "--rollout-start {}: the scenes have {frames} frames, and a rollout needs {least} from its start \
+                 ({} given, one predicted), so it may start at most at frame {}",
+                self.rollout_start,
+                m + 1,
+                frames.saturating_sub(least)
+            ));
+        }
+        match self.rollout_frames {
+            Some(f) if f < least || self.rollout_start + f > frames => Err(format!(
+                "--rollout-frames {f}: between {least} (the model's {} given frames and one predicted) and {} \
+                 (the scenes' {frames} frames from --rollout-start {})",
+                m + 1,
+                frames - self.rollout_start,
+                self.rollout_start
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
 impl Default for AccuracyOptions {
     fn default() -> Self {
         // epsilon = (dx / 2)^2: finer than a particle spacing, so the divergence sees shapes.
@@ -364,6 +393,9 @@ pub fn evaluate_to_files(
     let out = out.unwrap_or(beside);
     writable_folder(out)?;
     let model = LearnedSimulator::load(checkpoint, device)?;
+    let manifest = Manifest::read(dataset_dir)?;
+    opts.check_window(model.config.history, manifest.frames)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", dataset_dir.display()))?;
     let result = accuracy(&model, dataset_dir, opts)?;
     let name = format!("accuracy-{}-{}", result.dataset, result.split);
     dataset::atomic::write(
@@ -512,6 +544,29 @@ mod tests {
             (0, "-".to_string())
         );
         assert!(back.gravity.is_none());
+    }
+
+    #[test]
+    fn a_rollout_window_past_the_scenes_is_refused_naming_the_flag() {
+        let window = |start, frames| AccuracyOptions {
+            rollout_start: start,
+            rollout_frames: frames,
+            ..Default::default()
+        };
+        // History 3: 4 given frames and one predicted, in scenes of 20 frames.
+        for (start, frames) in [(0, None), (15, None), (0, Some(5)), (0, Some(20)), (10, Some(10))] {
+            assert_eq!(window(start, frames).check_window(3, 20), Ok(()), "{start} {frames:?}");
+        }
+        let e = window(16, None).check_window(3, 20).unwrap_err();
+        assert!(
+            e.contains("--rollout-start 16") && e.contains("at most at frame 15"),
+            "{e}"
+        );
+        for (start, frames) in [(0, Some(4)), (0, Some(21)), (10, Some(11))] {
+            let e = window(start, frames).check_window(3, 20).unwrap_err();
+            assert!(e.contains(&format!("--rollout-frames {}", frames.unwrap())), "{e}");
+            assert!(e.contains(&format!("and {}", 20 - start)), "{e}");
+        }
     }
 
     #[test]
