@@ -41,6 +41,18 @@ impl Default for SleepRule {
     }
 }
 
+impl SleepRule {
+    /// The rule for a rollout at `k` frames a step: the same speed in metres a second (per step,
+    /// k times the distance) and at least the same seconds still.
+    pub fn at_stride(self, k: usize) -> SleepRule {
+        SleepRule {
+            still_speed: self.still_speed * k as f32,
+            still_frames: self.still_frames.div_ceil(k as u32),
+            ..self
+        }
+    }
+}
+
 /// Which particles sleep, and for how long each has been still.
 #[derive(Debug, Clone)]
 pub struct Sleep {
@@ -194,6 +206,18 @@ fn cell(p: [f32; 3], size: f32) -> [i32; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn at_a_stride_the_rule_keeps_its_speed_and_seconds() {
+        let r = SleepRule::default();
+        assert_eq!(r.at_stride(1), r);
+        let r4 = r.at_stride(4);
+        assert_eq!(
+            (r4.still_speed, r4.still_frames, r4.reach_radii),
+            (4e-4, 3, r.reach_radii)
+        );
+        assert!(r4.still_frames as usize * 4 >= r.still_frames as usize);
+    }
 
     fn history(positions: Vec<[f32; 3]>, velocity: [f32; 3]) -> History {
         let n = positions.len();

@@ -183,7 +183,13 @@ pub struct SweepPlan {
     /// network's rollout without the projection into the domain).
     #[serde(default)]
     pub walls: Vec<models::Walls>,
-    /// Validation scenes the sweep's errors are taken on, and rollout frames.
+    /// The main model trained again at each of these frames a step (on its own budget, its
+    /// training data strided by `dataset::stride`); each divides the largest. Every point of the
+    /// sweep is then given the truth to frame m times the largest (`sweep::SweepWindow`).
+    #[serde(default)]
+    pub strides: Vec<usize>,
+    /// Validation scenes the sweep's errors are taken on, and the frames of the scenes the
+    /// points are scored in (the given ones included).
     pub scenes: usize,
     pub rollout_frames: usize,
 }
@@ -233,6 +239,10 @@ pub struct StabilityPlan {
     /// Frames of every other case.
     pub frames: usize,
 }
+
+/// The largest time stride a sweep trains at: 16 frames a step is 0.27 s at 60 frames a second,
+/// most of a scene's motion in one step.
+pub const MAX_STRIDE: usize = 16;
 
 impl ConfigFile for BenchConfig {
     fn check(&self) -> Result<(), String> {
@@ -302,6 +312,19 @@ impl ConfigFile for BenchConfig {
                 dataset::config::MAX_CFL,
             )?;
         }
+        let largest = self.sweep.strides.iter().copied().max().unwrap_or(1);
+        if self
+            .sweep
+            .strides
+            .iter()
+            .any(|&k| !(2..=MAX_STRIDE).contains(&k) || largest % k != 0)
+        {
+            return Err(format!(
+                "sweep.strides {:?}: each from 2 to {MAX_STRIDE} frames a step, and a divisor of the largest (every \
+                 point is given the truth to a frame all strides land on)",
+                self.sweep.strides
+            ));
+        }
         let mut names: Vec<&str> = self
             .sweep
             .variants
@@ -336,6 +359,29 @@ mod tests {
         let medium = BenchConfig::load(&shipped("medium.toml")).unwrap();
         let plan = medium.predictability.expect("medium plans twins");
         assert_eq!(plan.displacements, vec![0.0, 1e-5, 1e-4, 1e-3]);
+    }
+
+    #[test]
+    fn sweep_strides_must_each_divide_the_largest_and_stay_in_range() {
+        let text = std::fs::read_to_string(shipped("quick.toml")).unwrap();
+        let text: String = text
+            .lines()
+            .filter(|l| !l.starts_with("strides"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let with = |strides: &str| -> BenchConfig {
+            dataset::config_file::parse(&text.replace("[sweep]\n", &format!("[sweep]\nstrides = {strides}\n"))).unwrap()
+        };
+        for ok in ["[]", "[2]", "[2, 4]", "[4, 2, 8]", "[3, 6]"] {
+            assert_eq!(with(ok).check(), Ok(()), "{ok}");
+        }
+        for bad in ["[1]", "[2, 3]", "[0]", "[32]", "[4, 6]"] {
+            let e = with(bad).check().unwrap_err();
+            assert!(
+                e.contains("sweep.strides") && e.contains("divisor of the largest"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]

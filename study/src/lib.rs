@@ -16,6 +16,7 @@ pub mod records;
 pub mod report;
 mod scaling_stage;
 pub mod stages;
+mod sweep;
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -127,6 +128,10 @@ impl Study {
             models::ModelConfig::load(&m.config)?;
             train::TrainConfig::load(&m.budget)?;
         }
+        // The sweep's window is checked here, not after hours of training.
+        let history = models::ModelConfig::load(&cfg.models[0].config)?.history;
+        sweep::SweepWindow::new(history, &cfg.sweep.strides, cfg.sweep.rollout_frames)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", opts.config.display()))?;
         let dir = opts.results_root.join(&cfg.name);
         std::fs::create_dir_all(dir.join("stages")).with_context(|| format!("{}: cannot create", dir.display()))?;
         let lock = dataset::lock::FolderLock::acquire(&dir)?;
@@ -353,12 +358,13 @@ pub fn run(opts: StudyOptions) -> Result<PathBuf> {
         study.dataset_dir(kind)?;
     }
     let (runs, seeds) = study.train_all()?;
+    let strided = study.train_strides(&runs)?;
     study.accuracy(&[runs.as_slice(), seeds.as_slice()].concat())?;
     study.predictability(&runs)?;
     study.budgets_stage(&runs)?;
     study.timing()?;
-    let large = study.solver(&runs)?;
-    study.sweep(&runs)?;
+    let large = study.solver(&runs, &strided)?;
+    study.sweep(&runs, &strided)?;
     study.scaling(&runs)?;
     study.stability(&runs, large.as_deref())?;
     study.physics()?;

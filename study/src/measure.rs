@@ -6,19 +6,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use dataset::config_file::ConfigFile;
-use dataset::{Manifest, Scene, Split, triples};
-use models::metrics::{mean, mean_squared_error};
+use dataset::{Manifest, Scene};
 use models::rollout::rollout_scene;
 use models::trajectory::EvalScene;
-use models::{Architecture, LearnedSimulator, ModelConfig, NetworkConfig};
+use models::{LearnedSimulator, ModelConfig};
 use train::EvaluatedWeights;
 
-use crate::config::{MpmVariant, SweepVariant};
-use crate::derive::{self, validation_only};
-use crate::records::{AccuracyRecord, Family, StabilityRecord, SweepPoint, SweepRecord};
+use crate::records::{AccuracyRecord, StabilityRecord};
 use crate::stages::Stage;
 use crate::{DatasetKind, Study, TrainedRun};
-use dataset::config::DatasetConfig;
 use eval::accuracy::{AccuracyOptions, accuracy};
 use eval::bench_models::{self, ModelsBench};
 use eval::stability;
@@ -47,7 +43,7 @@ impl Study {
             .unwrap_or(&runs[0])
     }
 
-    fn reference_dir(&self) -> Result<PathBuf> {
+    pub(super) fn reference_dir(&self) -> Result<PathBuf> {
         self.dataset_dir(DatasetKind::Obstacles)
     }
 
@@ -154,190 +150,6 @@ impl Study {
         })
     }
 
-    pub(super) fn sweep(&self, runs: &[TrainedRun]) -> Result<SweepRecord> {
-        let plan = &self.cfg.sweep;
-        let main = self.main_run(runs);
-        let reference = self.reference_dir()?;
-        let eval_opts = AccuracyOptions {
-            split: Split::Valid,
-            scenes: plan.scenes,
-            frame_stride: self.cfg.accuracy.frame_stride,
-            rollout_frames: Some(plan.rollout_frames),
-            ..Default::default()
-        };
-        let learned = |name: &str, settings: String, model: &LearnedSimulator| -> Result<SweepPoint> {
-            Ok(learned_point(name, settings, &accuracy(model, &reference, &eval_opts)?))
-        };
-        let describe = ModelConfig::shape;
-        let mut points = Vec::new();
-        // The trained HGNs first, on the same frames. (GNS is left out: at seconds a frame its
-        // rollouts over the sweep's frames would cost more than the rest of the study; its time
-        // and memory are in the timing stage.)
-        let is_hgn = |r: &TrainedRun| ModelConfig::load(&r.config).is_ok_and(|c| c.architecture() == Architecture::Hgn);
-        for run in runs.iter().filter(|r| r.dataset_kind == main.dataset_kind && is_hgn(r)) {
-            points.push(self.stage(Stage::SweepTrained(&run.model), || {
-                let model = load_run(run, self.opts.device)?;
-                learned(
-                    &run.model,
-                    format!("{} (trained budget)", describe(&model.config)),
-                    &model,
-                )
-            })?);
-            for &precision in &plan.precisions {
-                let name = format!("{}-{}", run.model, precision.name());
-                if precision == models::Precision::Bf16 && !models::runtime::native_bf16(self.opts.device) {
-                    points.push(self.stage(Stage::SweepTrained(&name), || Ok(emulated_bf16_point(&name)))?);
-                    continue;
-                }
-                points.push(self.stage(Stage::SweepTrained(&name), || {
-                    let model = load_run(run, self.opts.device)?.with_precision(precision);
-                    let settings = format!(
-                        "{} (trained budget, its weights in {})",
-                        describe(&model.config),
-                        precision.name()
-                    );
-                    learned(&name, settings, &model)
-                })?);
-            }
-            for &walls in &plan.walls {
-                let name = format!("{}-walls-{}", run.model, walls.name());
-                points.push(self.stage(Stage::SweepTrained(&name), || {
-                    let model = load_run(run, self.opts.device)?.with_walls(walls);
-                    let settings = format!("{} (trained budget, walls {})", describe(&model.config), walls.name());
-                    learned(&name, settings, &model)
-                })?);
-            }
-        }
-        for v in &plan.variants {
-            points.push(self.stage(Stage::SweepVariant(&v.name), || {
-                let model = self.train_variant(main, v)?;
-                learned(&v.name, format!("{} (sweep budget)", describe(&model.config)), &model)
-            })?);
-        }
-        points.extend(self.sweep_mpm(runs, &reference)?);
-        Ok(SweepRecord {
-            scenes: plan.scenes,
-            rollout_frames: plan.rollout_frames,
-            points,
-        })
-    }
-
-    /// The main model's config changed by a sweep variant, trained on the sweep's budget.
-    fn train_variant(&self, main: &TrainedRun, v: &SweepVariant) -> Result<LearnedSimulator> {
-        let config = derive::model(&main.config, &self.dir.join("configs"), &v.name, |c| {
-            apply_variant(c, v)
-        })?;
-        let run_dir = self.dir.join("runs").join("sweep").join(&v.name);
-        self.train(&config, &self.cfg.sweep.budget, &main.dataset_dir, &run_dir)?;
-        let run = TrainedRun {
-            run_dir,
-            config,
-            model: v.name.clone(),
-            ..main.clone()
-        };
-        load_run(&run, self.opts.device)
-    }
-
-    /// The sweep's MPM points: the reference itself, then the solver at other settings, each
-    /// scored against the reference scenes.
-    fn sweep_mpm(&self, runs: &[TrainedRun], reference: &Path) -> Result<Vec<SweepPoint>> {
-        let plan = &self.cfg.sweep;
-        let mut points = Vec::new();
-        let (base_config, _) = DatasetConfig::load(&self.cfg.datasets.obstacles)?;
-        let ref_manifest = Manifest::read(reference)?;
-        points.push(self.stage(Stage::SweepMpmReference, || {
-            // The reference scenes simulated again here, over the frames the other points cover.
-            let scenes = ref_manifest.split(Split::Valid).iter().take(plan.scenes);
-            let timings = self.mpm_replay(
-                scenes.map(|rel| reference.join(rel)).collect(),
-                Some(plan.rollout_frames),
-            )?;
-            let ms: Vec<f64> = timings
-                .iter()
-                .flatten()
-                .map(|t| 1e3 * t.wall_seconds_per_frame)
-                .collect();
-            Ok(SweepPoint {
-                name: "mpm (reference)".into(),
-                family: Family::Mpm,
-                settings: format!("cfl {} (the dataset's)", base_config.solver.cfl),
-                ms_per_frame: (!ms.is_empty()).then(|| mean(&ms)),
-                rollout_mse: Some(0.0),
-                one_step_mse: None,
-                diverged: 0,
-                note: Some("the ground truth: zero error by definition".into()),
-            })
-        })?);
-        for v in &plan.mpm {
-            points.push(self.stage(Stage::SweepMpm(&v.name), || {
-                self.mpm_point(v, &base_config.name, main_history(runs), reference, &ref_manifest)
-            })?);
-        }
-        Ok(points)
-    }
-
-    /// The solver at a variant's CFL on the reference's validation scenes: its wall time a frame
-    /// (simulated again in this process, one thread) and its position error against the reference past the models' history (a variant that
-    /// fails or starts from other particles is a point with a note and no values).
-    fn mpm_point(
-        &self,
-        v: &MpmVariant,
-        base_name: &str,
-        history: usize,
-        reference: &Path,
-        ref_manifest: &Manifest,
-    ) -> Result<SweepPoint> {
-        let plan = &self.cfg.sweep;
-        let name = format!("{base_name}-mpm-{}", v.name);
-        let config = derive::dataset(&self.cfg.datasets.obstacles, &self.dir.join("configs"), &name, |c| {
-            validation_only(c, plan.scenes as u32, plan.rollout_frames);
-            c.solver.cfl = v.cfl;
-        })?;
-        let point = |ms, mse, note| SweepPoint {
-            name: v.name.clone(),
-            family: Family::Mpm,
-            settings: format!("cfl {}", v.cfl),
-            ms_per_frame: ms,
-            rollout_mse: mse,
-            one_step_mse: None,
-            diverged: 0,
-            note,
-        };
-        let data = match self.generate(&config) {
-            Ok(d) => d,
-            Err(e) => return Ok(point(None, None, Some(format!("diverged or failed: {e:#}")))),
-        };
-        let manifest = Manifest::read(&data)?;
-        let (mut errors, mut replayed) = (Vec::new(), Vec::new());
-        for (rel, ref_rel) in manifest
-            .split(Split::Valid)
-            .iter()
-            .zip(ref_manifest.split(Split::Valid))
-        {
-            let (a, b) = (Scene::read(&data.join(rel))?, Scene::read(&reference.join(ref_rel))?);
-            if a.header.particles != b.header.particles
-                || a.frame(0).iter().zip(b.frame(0)).any(|(x, y)| (x - y).abs() > 1e-6)
-            {
-                let note = format!(
-                    "{}: other initial particles than the reference; not comparable",
-                    rel.display()
-                );
-                return Ok(point(None, None, Some(note)));
-            }
-            for t in history + 1..a.header.frames.min(b.header.frames) {
-                errors.push(mean_squared_error(&triples(a.frame(t)), &triples(b.frame(t))));
-            }
-            replayed.push(data.join(rel));
-        }
-        let timings = self.mpm_replay(replayed, None)?;
-        let ms: Vec<f64> = timings
-            .iter()
-            .flatten()
-            .map(|t| 1e3 * t.wall_seconds_per_frame)
-            .collect();
-        Ok(point((!ms.is_empty()).then(|| mean(&ms)), Some(mean(&errors)), None))
-    }
-
     /// The twins of the main model's scenes (`harness predictability`), in a child process (the
     /// solver's Python stays out of the study), scored from that model's given frames; `None`
     /// where the config plans none.
@@ -424,67 +236,6 @@ impl Study {
         }
         Ok(StabilityRecord { outcomes })
     }
-}
-
-/// A bf16 point on a device that would only emulate bf16: not run (its rollouts would cost
-/// 25-60x f32's and measure the emulation), named in the table with the reason.
-fn emulated_bf16_point(name: &str) -> SweepPoint {
-    SweepPoint {
-        name: name.into(),
-        family: Family::Learned,
-        settings: "its weights in bf16".into(),
-        ms_per_frame: None,
-        rollout_mse: None,
-        one_step_mse: None,
-        diverged: 0,
-        note: Some(
-            "not run: this CPU has no native bf16 (AVX512-BF16 or AMX), and libtorch's emulation of it is 25-60x \
-             slower than f32 (models::runtime::native_bf16)"
-                .into(),
-        ),
-    }
-}
-
-/// A learned model's sweep point from its accuracy on the sweep's frames; a blown-up rollout
-/// is scored past it (by `accuracy`) and keeps the point off the front.
-fn learned_point(name: &str, settings: String, a: &eval::accuracy::Accuracy) -> SweepPoint {
-    let blown = a.scenes.iter().filter(|s| s.blow_up.is_some()).count();
-    let avg = |f: fn(&eval::accuracy::SceneAccuracy) -> f64| Some(mean(&a.scenes.iter().map(f).collect::<Vec<_>>()));
-    SweepPoint {
-        name: name.into(),
-        family: Family::Learned,
-        settings,
-        ms_per_frame: avg(|s| s.ms_per_frame),
-        rollout_mse: avg(|s| s.rollout_mse),
-        one_step_mse: avg(|s| s.one_step_mse),
-        diverged: blown,
-        note: (blown > 0).then(|| {
-            format!(
-                "{blown} of {} rollouts blew up (scored past it; off the front)",
-                a.scenes.len()
-            )
-        }),
-    }
-}
-
-/// A sweep variant's changes to the main model's config.
-fn apply_variant(c: &mut ModelConfig, v: &SweepVariant) -> Result<()> {
-    if let Some(x) = v.message_passing {
-        c.set_message_passing(x);
-    }
-    if let Some(x) = v.levels {
-        match &mut c.network {
-            NetworkConfig::Hgn(h) => h.levels = x,
-            NetworkConfig::Gns(_) => anyhow::bail!(
-                "sweep variant {}: levels is an HGN setting, and the main model is a GNS",
-                v.name
-            ),
-        }
-    }
-    if let Some(x) = v.latent {
-        c.latent = x;
-    }
-    Ok(())
 }
 
 /// The history length every configured model shares (the paper's m = 5).

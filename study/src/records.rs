@@ -75,6 +75,19 @@ pub struct SolverRecord {
     pub host: Option<eval::host::Host>,
     #[serde(default)]
     pub matmul_gflops: Option<f64>,
+    /// The main model trained at other frames a step (`sweep.strides`), on the same scenes at
+    /// its stride, beside the same MPM timings; absent from older records.
+    #[serde(default)]
+    pub strides: Vec<SolverStride>,
+}
+
+/// One stride's rollouts of the solver stage's scenes: each scene's MPM fields are the main
+/// model's scene's (one replay for all), its model fields per simulated frame (a step's over k).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SolverStride {
+    pub frames_per_step: usize,
+    pub model: String,
+    pub scenes: Vec<SolverScene>,
 }
 
 /// Which kind of simulator a sweep point is.
@@ -108,6 +121,16 @@ pub struct SweepPoint {
     #[serde(default)]
     pub diverged: usize,
     pub note: Option<String>,
+    /// A learned point's frames a step (`sweep.strides`); None for the MPM and in older records.
+    #[serde(default)]
+    pub frames_per_step: Option<usize>,
+    /// The ballistic baseline's position MSE on the same frames at the same stride (learned
+    /// points; absent from older records).
+    #[serde(default)]
+    pub ballistic_mse: Option<f64>,
+    /// The first and last frame scored (`sweep::SweepWindow`); absent from older records.
+    #[serde(default)]
+    pub scored_frames: Option<(usize, usize)>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]

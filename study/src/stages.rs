@@ -18,6 +18,9 @@ pub enum Stage<'a> {
     Dataset(DatasetKind),
     /// A model trained on a dataset (`TrainedRun`).
     Train(DatasetKind, &'a str),
+    /// The main model trained at this many frames a step (`TrainedRun`; not of the Train
+    /// family: its losses are in its stride's units).
+    TrainStride(usize),
     /// A model's accuracy on a split (`AccuracyRecord`); `walls` when not the model's own.
     Accuracy {
         kind: DatasetKind,
@@ -35,6 +38,8 @@ pub enum Stage<'a> {
     SweepTrained(&'a str),
     /// An untrained variant's point (`SweepPoint`).
     SweepVariant(&'a str),
+    /// The main model trained and scored at this many frames a step (`SweepPoint`).
+    SweepStride(usize),
     /// The MPM reference and its variants at other CFL numbers (`SweepPoint`).
     SweepMpmReference,
     SweepMpm(&'a str),
@@ -80,6 +85,7 @@ impl Stage<'_> {
         match *self {
             Stage::Dataset(kind) => format!("dataset-{}", kind.label()),
             Stage::Train(kind, model) => format!("{}{}-{model}", p(Family::Train), kind.label()),
+            Stage::TrainStride(k) => format!("trained-stride-{k}"),
             Stage::Accuracy {
                 kind,
                 model,
@@ -98,6 +104,7 @@ impl Stage<'_> {
             Stage::Solver => "solver".into(),
             Stage::SweepTrained(name) => format!("{}trained-{name}", p(Family::Sweep)),
             Stage::SweepVariant(name) => format!("{}{name}", p(Family::Sweep)),
+            Stage::SweepStride(k) => format!("{}stride-{k}", p(Family::Sweep)),
             Stage::SweepMpmReference => format!("{}mpm-reference", p(Family::Sweep)),
             Stage::SweepMpm(name) => format!("{}mpm-{name}", p(Family::Sweep)),
             Stage::Predictability => "predictability".into(),
@@ -168,6 +175,7 @@ mod tests {
                 "sweep-trained-hgn-bf16",
                 Some(Family::Sweep),
             ),
+            (Stage::SweepStride(4), "sweep-stride-4", Some(Family::Sweep)),
             (Stage::SweepMpmReference, "sweep-mpm-reference", Some(Family::Sweep)),
             (Stage::SweepMpm("cfl-0.8"), "sweep-mpm-cfl-0.8", Some(Family::Sweep)),
             (Stage::Stability("hgn"), "stability-hgn", Some(Family::Stability)),
@@ -181,7 +189,13 @@ mod tests {
             }
         }
         // No single stage's key starts like a family the report gathers.
-        for single in [Stage::Timing, Stage::Solver, Stage::Predictability, Stage::Physics] {
+        for single in [
+            Stage::Timing,
+            Stage::Solver,
+            Stage::Predictability,
+            Stage::Physics,
+            Stage::TrainStride(2),
+        ] {
             let key = single.key();
             let families = [
                 Family::Train,

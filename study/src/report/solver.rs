@@ -10,6 +10,8 @@ pub(super) fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
     w.md += &solver_caption(&s);
     let mut t = TableBuilder::new(&[
         "scene",
+        "model",
+        "frames/step",
         "particles",
         "frames",
         "MPM CPU-s/frame",
@@ -25,10 +27,18 @@ pub(super) fn solver_section(w: &mut Writer, dir: &Path) -> Result<()> {
         "sleeping: awake",
         "sleeping: rollout MSE",
     ]);
-    for c in &s.scenes {
+    let main = s.scenes.iter().map(|c| (c, s.model.as_str(), 1));
+    let strided = s.strides.iter().flat_map(|st| {
+        st.scenes
+            .iter()
+            .map(move |c| (c, st.model.as_str(), st.frames_per_step))
+    });
+    for (c, model, k) in main.chain(strided) {
         let (cpu, wall) = solver_ratios(c);
         t.row(vec![
             c.scene.clone().into(),
+            model.to_string().into(),
+            k.into(),
             c.particles.into(),
             c.frames.into(),
             c.mpm_cpu_seconds_per_frame.into(),
@@ -76,8 +86,28 @@ pub(super) fn solver_caption(s: &SolverRecord) -> String {
          slower.\n\n",
         s.groups_factor, s.model, s.model_threads
     );
+    md += &ratio_lines(&s.scenes, &s.model);
+    md += &sleeping_lines(&s.scenes);
+    for st in &s.strides {
+        let _ = writeln!(
+            md,
+            "- {} at {} frames a step (trained on the training scenes at that stride; its times a step over {}, per \
+             simulated frame; its rollout error on its own frames, {} apart, given the first m + 1 of them):",
+            st.model, st.frames_per_step, st.frames_per_step, st.frames_per_step
+        );
+        md += &indented(&ratio_lines(&st.scenes, &st.model));
+        md += &indented(&sleeping_lines(&st.scenes));
+    }
+    if s.scenes.iter().any(|c| c.mpm_reproduced == Some(false)) {
+        md += "- A replay did not reproduce its stored frames bit for bit (another CPU or code made the data).\n";
+    }
+    md + "\n"
+}
+
+/// The MPM over `model` in CPU and in wall seconds, paired over the scenes.
+fn ratio_lines(scenes: &[SolverScene], model: &str) -> String {
     let nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
-    let side = |f: &dyn Fn(&SolverScene) -> f64| s.scenes.iter().map(f).collect::<Vec<f64>>();
+    let side = |f: &dyn Fn(&SolverScene) -> f64| scenes.iter().map(f).collect::<Vec<f64>>();
     let cpu = PairedRatio::of(
         &side(&|c| nan(c.mpm_cpu_seconds_per_frame)),
         &side(&|c| nan(c.model_cpu_seconds_per_frame)),
@@ -86,27 +116,27 @@ pub(super) fn solver_caption(s: &SolverRecord) -> String {
         &side(&|c| nan(c.mpm_wall_seconds_per_frame)),
         &side(&|c| c.model_ms_per_frame / 1e3),
     );
+    let mut md = String::new();
     for (what, ratio) in [("CPU seconds", cpu), ("wall seconds", wall)] {
         if ratio.scenes > 0 {
             let _ = writeln!(
                 md,
-                "- MPM / model in {what}, paired over scenes: {} (lower: the MPM was faster)",
+                "- MPM / {model} in {what}, paired over scenes: {} (lower: the MPM was faster)",
                 ratio.text()
             );
         }
     }
-    md += &sleeping_lines(s);
-    if s.scenes.iter().any(|c| c.mpm_reproduced == Some(false)) {
-        md += "- A replay did not reproduce its stored frames bit for bit (another CPU or code made the data).\n";
-    }
-    md + "\n"
+    md
+}
+
+fn indented(lines: &str) -> String {
+    lines.lines().map(|l| format!("  {l}\n")).collect()
 }
 
 /// The sleeping rollouts against the MPM (CPU seconds) and against the full rollouts (error),
 /// paired over the scenes; empty for records made before them.
-fn sleeping_lines(s: &SolverRecord) -> String {
-    let with: Vec<(&SolverScene, &SleepingRollout)> = s
-        .scenes
+fn sleeping_lines(scenes: &[SolverScene]) -> String {
+    let with: Vec<(&SolverScene, &SleepingRollout)> = scenes
         .iter()
         .filter_map(|c| c.sleeping.as_ref().map(|z| (c, z)))
         .collect();

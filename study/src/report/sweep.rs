@@ -11,10 +11,13 @@ pub fn pareto(points: &[(f64, f64)]) -> Vec<bool> {
 }
 
 pub(super) fn sweep_section(w: &mut Writer, dir: &Path) -> Result<()> {
-    w.md += "## The speed/accuracy trade\n\nEvery point rolled out (or simulated) on the same validation scenes and frames; error: \
-             position MSE against the reference MPM; time: wall ms per frame in this run (learned: on the study's threads; MPM: \
-             re-simulated on one thread, every frame after the first). The Pareto front is the points no other beats on both, among those whose every rollout survived (a \
-             diverged rollout is scored on its missing frames at the larger of its last error and the stay baseline's).\n\n";
+    w.md += "## The speed/accuracy trade\n\nEvery point rolled out (or simulated) on the same validation scenes (development \
+             data) and scored on the same frames (`scored`): each is given the truth to the frame before them, a model at k \
+             frames a step on every k-th frame, and scored on every k-th (beside the ballistic baseline at its stride); error: \
+             position MSE against the reference MPM; time: wall ms per simulated frame in this run (learned: on the study's \
+             threads, a step's time over k; MPM: re-simulated on one thread, every frame after the first). The Pareto front \
+             is the points no other beats on both, among those whose every rollout survived (a diverged rollout is scored on \
+             its missing frames at the larger of its last error and the stay baseline's).\n\n";
     let points: Vec<SweepPoint> = stages(dir)?;
     let (xy, front) = pareto_front(&points);
     w.table(sweep_table(&points, &front), "sweep")?;
@@ -47,8 +50,11 @@ fn sweep_table(points: &[SweepPoint], front: &[bool]) -> TableBuilder {
         "point",
         "family",
         "settings",
+        "frames/step",
+        "scored",
         "ms/frame",
         "rollout MSE",
+        "ballistic MSE",
         "one-step MSE",
         "diverged",
         "Pareto front",
@@ -59,8 +65,13 @@ fn sweep_table(points: &[SweepPoint], front: &[bool]) -> TableBuilder {
             p.name.clone().into(),
             p.family.name().into(),
             p.settings.clone().into(),
+            p.frames_per_step.into(),
+            p.scored_frames
+                .map_or("-".to_string(), |(a, b)| format!("{a}-{b}"))
+                .into(),
             p.ms_per_frame.into(),
             p.rollout_mse.into(),
+            p.ballistic_mse.into(),
             p.one_step_mse.into(),
             p.diverged.into(),
             (if f { "yes" } else { "" }).into(),
@@ -108,5 +119,46 @@ fn pareto_plot(points: &[SweepPoint], xy: &[(f64, f64)], front: &[bool]) -> Line
             series_of(Family::Mpm, false),
             Series::new("Pareto front", front_line, Style::Dashed),
         ],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_strided_point_shows_its_stride_window_and_baseline_and_an_older_record_reads_back() {
+        let strided = SweepPoint {
+            name: "hgn-stride4".into(),
+            family: Family::Learned,
+            settings: "at 4 frames a step".into(),
+            ms_per_frame: Some(25.0),
+            rollout_mse: Some(0.07),
+            one_step_mse: None,
+            diverged: 0,
+            note: None,
+            frames_per_step: Some(4),
+            ballistic_mse: Some(0.06),
+            scored_frames: Some((21, 96)),
+        };
+        // A point stored before strides: no stride, window or baseline.
+        let old: SweepPoint = serde_json::from_str(
+            r#"{"name":"mpm-cfl-1.0","family":"mpm","settings":"cfl 1","ms_per_frame":40.0,
+                "rollout_mse":0.008,"one_step_mse":null,"note":null}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            (old.frames_per_step, old.scored_frames, old.ballistic_mse),
+            (None, None, None)
+        );
+        let points = [strided, old];
+        let (_, front) = pareto_front(&points);
+        let md = sweep_table(&points, &front).markdown();
+        let row = md.lines().find(|l| l.contains("hgn-stride4")).unwrap();
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        assert_eq!(&cells[4..8], ["4", "21-96", "25", "0.07"], "{row}");
+        assert_eq!(cells[8], "0.06", "{row}");
+        let old_row = md.lines().find(|l| l.contains("mpm-cfl-1.0")).unwrap();
+        assert!(old_row.contains("| - |"), "{old_row}");
     }
 }

@@ -1,5 +1,6 @@
 use super::*;
 use crate::DatasetKind;
+use crate::records::SolverStride;
 use eval::accuracy::{AccuracyOptions, accuracy};
 use eval::fixtures::{bench_of, result};
 
@@ -356,6 +357,7 @@ fn the_solver_comparison_pairs_both_sides_timed_on_one_named_host() {
             logical_cpus: 2,
         }),
         matmul_gflops: Some(150.0),
+        strides: vec![],
     };
     let md = solver_caption(&record);
     assert!(
@@ -373,6 +375,29 @@ fn the_solver_comparison_pairs_both_sides_timed_on_one_named_host() {
     assert_eq!(solver_ratios(&record.scenes[0]), (Some(2.0), Some(4.0)));
     assert!(
         md.contains("25% of the particles awake on average: MPM / model in CPU seconds 20.00x [20.00, 20.00], lower on 0/2; rollout MSE with sleeping / without 1.10x [1.10, 1.10], lower on 0/2"),
+        "{md}"
+    );
+    // The model at 4 frames a step, twice as cheap a simulated frame as at 1: its own lines.
+    let faster = |c: &SolverScene| SolverScene {
+        model_cpu_seconds_per_frame: c.model_cpu_seconds_per_frame.map(|x| x / 2.0),
+        ..c.clone()
+    };
+    let record = SolverRecord {
+        strides: vec![SolverStride {
+            frames_per_step: 4,
+            model: "hgn-stride4".into(),
+            scenes: record.scenes.iter().map(faster).collect(),
+        }],
+        ..record
+    };
+    let md = solver_caption(&record);
+    assert!(md.contains("- hgn-stride4 at 4 frames a step"), "{md}");
+    assert!(
+        md.contains("  - MPM / hgn-stride4 in CPU seconds, paired over scenes: 4.00x [4.00, 4.00]"),
+        "{md}"
+    );
+    assert!(
+        md.contains("MPM / hgn in CPU seconds, paired over scenes: 2.00x"),
         "{md}"
     );
 }
