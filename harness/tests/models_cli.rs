@@ -187,21 +187,24 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
     assert!(o.status.success(), "{}", stderr(&o));
     let scores = tmp.path().join("scores");
     let best = path(&straight.join("best"));
-    let o = run(&[
-        "evaluate",
-        "--checkpoint",
-        &best,
-        "--dataset",
-        &path(&strided),
-        "--scenes",
-        "1",
-        "--rollout-start",
-        "2",
-        "--rollout-frames",
-        "6",
-        "--out",
-        &path(&scores),
-    ]);
+    let evaluate = |rollout_frames: &str| {
+        run(&[
+            "evaluate",
+            "--checkpoint",
+            &best,
+            "--dataset",
+            &path(&strided),
+            "--scenes",
+            "1",
+            "--rollout-start",
+            "2",
+            "--rollout-frames",
+            rollout_frames,
+            "--out",
+            &path(&scores),
+        ])
+    };
+    let o = evaluate("6");
     assert!(o.status.success(), "{}", stderr(&o));
     let file = std::fs::read_dir(&scores)
         .unwrap()
@@ -211,19 +214,7 @@ fn a_killed_training_run_resumes_to_the_same_weights_and_rolls_out_to_a_scene_fi
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap();
     assert_eq!(v["scenes"][0]["frames"], 6, "{v}");
     // A window past the strided scenes' 10 frames is refused, naming the flag, not cut to fit.
-    let o = run(&[
-        "evaluate",
-        "--checkpoint",
-        &best,
-        "--dataset",
-        &path(&strided),
-        "--rollout-start",
-        "2",
-        "--rollout-frames",
-        "9",
-        "--out",
-        &path(&scores),
-    ]);
+    let o = evaluate("9");
     let e = stderr(&o);
     assert!(
         !o.status.success() && e.contains("--rollout-frames 9") && e.contains("stride2"),
